@@ -1,0 +1,88 @@
+"""Analytic policies with an SB3-style ``predict()``, and the registry the CLI resolves names with.
+
+Protocol (shared with SB3 models so one evaluator serves both):
+
+``predict(observation, state=None, episode_start=None, deterministic=True) -> (actions, state)``
+
+``observation`` is (B * N, OBS_DIM), rows ordered env-major then robot (row = b * N + i), exactly the
+parameter-sharing layout of :mod:`agents.vec_env`; ``actions`` is (B * N, 2) in [-1, 1]. Analytic
+policies that need the plan or the target's known future also have ``reset(core, env_mask=None)``,
+which the evaluator and the CLI call after every reset of a :class:`~enclose_env.core.EncloseCore`.
+Time is read from the observation's ``time_fraction`` entry (rounded to the step), so a policy needs
+no clock of its own.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from enclose_env.core import OBS_FIELDS, EncloseCore
+
+from .plan import FormationPlan, rigid_plan
+
+TIME_COL = OBS_FIELDS.index("time_fraction")
+
+
+def step_from_observation(obs: np.ndarray, horizon: int) -> np.ndarray:
+    """The step index k of each observation row, from its time fraction k / horizon."""
+    return np.rint(np.asarray(obs)[..., TIME_COL].astype(np.float64) * horizon).astype(np.int64)
+
+
+class FeedForwardPolicy:
+    """Open loop: command each robot's reference (v_ri, omega_ri) of a plan, sampled at t + dt/2.
+
+    Sampling at the middle of the step makes the constant-command arc match the reference to third
+    order in dt (the drift test in ``tests/test_references.py`` measures it). With the rigid plan this
+    is the paper's rigid formation of Fig. 3.
+    """
+
+    def __init__(self, plan_factory: Callable[[EncloseCore, int], FormationPlan]):
+        self._plan_factory = plan_factory
+        self.core: EncloseCore | None = None
+        self.plans: list[FormationPlan | None] = []
+
+    def reset(self, core: EncloseCore, env_mask=None) -> None:
+        if self.core is not core:
+            self.core = core
+            self.plans = [None] * core.B
+        mask = np.ones(core.B, dtype=bool) if env_mask is None else np.asarray(env_mask, dtype=bool)
+        for b in np.flatnonzero(mask):
+            self.plans[b] = self._plan_factory(core, int(b))
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        core = self.core
+        if core is None:
+            raise RuntimeError("call reset(core) before predict()")
+        obs = np.asarray(observation).reshape(core.B, core.N, -1)
+        k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
+        actions = np.zeros((core.B, core.N, 2))
+        for b in range(core.B):  # one plan per env; vectorised over robots
+            tm = core.target_motion(b)
+            ref = self.plans[b].references(tm, np.array([(k[b] + 0.5) * core.dt]))
+            actions[b] = np.stack([ref.v[0], ref.omega[0]], axis=-1) / core.speed_scale
+        return np.clip(actions, -1.0, 1.0).reshape(core.B * core.N, 2).astype(np.float32), state
+
+
+def rigid_formation_policy() -> FeedForwardPolicy:
+    """Feed-forward of the rigid formation (d_0i, theta_0i): no FOV handling (paper Fig. 3)."""
+    return FeedForwardPolicy(lambda core, b: rigid_plan(core.radii, core.theta0, core.cfg.fov_half_angle))
+
+
+def make_policy(spec: str, **kwargs: Any):
+    """Resolve a policy name: ``rigid``, ``expert:<strategy>`` (baselines.expert) or a path to an SB3
+    model zip (agents.evaluate loads it)."""
+    if spec == "rigid":
+        return rigid_formation_policy()
+    if spec.startswith("expert:"):
+        from .expert import make_expert
+
+        return make_expert(spec.split(":", 1)[1], **kwargs)
+    if spec.endswith(".zip"):
+        from agents.evaluate import load_model_policy
+
+        return load_model_policy(spec, **kwargs)
+    raise ValueError(
+        f"policy = {spec!r} is not known; use 'rigid', 'expert:<strategy>' or a path to an SB3 model .zip"
+    )

@@ -1,0 +1,8 @@
+"""enclose-env: multi-robot target enclosing under camera field-of-view limits."""
+
+from .config import EnvConfig, RewardWeights
+from .core import OBS_DIM, OBS_FIELDS, EncloseCore
+from .target import TargetMotion
+
+__all__ = ["EnvConfig", "RewardWeights", "EncloseCore", "OBS_DIM", "OBS_FIELDS", "TargetMotion"]
+__version__ = "0.1.0"

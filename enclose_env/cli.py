@@ -1,0 +1,52 @@
+"""The ``enclose`` command: one click group whose subcommands live in their own modules and load lazily
+(so ``enclose plan`` never imports torch).
+
+Exit status: 0 success, 2 bad arguments (click's usage errors and our ValueErrors), 3 an infeasible
+plan (``baselines.strategies.InfeasiblePlanError``).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import click
+
+#: subcommand name -> "module:attribute" of a click.Command
+SUBCOMMANDS = {
+    "simulate": "enclose_env.simulate_cli:simulate",
+    "plan": "baselines.plan_cli:plan",
+    "figures": "baselines.plan_cli:figures",
+    "robustness": "baselines.robustness_cli:robustness",
+    "reproduce": "baselines.robustness_cli:reproduce",
+    "train": "agents.cli:train",
+    "evaluate": "agents.cli:evaluate",
+    "bench": "enclose_env.bench_cli:bench",
+}
+
+
+class LazyGroup(click.Group):
+    def list_commands(self, ctx):
+        return sorted(SUBCOMMANDS)
+
+    def get_command(self, ctx, name):
+        target = SUBCOMMANDS.get(name)
+        if target is None:
+            return None
+        module, attr = target.split(":")
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:  # a subcommand whose module is not written yet
+            if exc.name and exc.name.startswith(module.split(".")[0]):
+                return None
+            raise
+        return getattr(mod, attr)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="enclose-env")
+def main():
+    """Multi-robot target enclosing under camera field-of-view limits (López-Nicolás et al.)."""
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,197 @@
+"""Frozen, validated configuration of the enclosing environment.
+
+Every field is in SI units (m, s, rad). Construction validates every value and raises ``ValueError``
+naming the field, the value and the allowed range; :meth:`EnvConfig.from_dict` also rejects unknown
+keys with the list of known ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from .geometry import default_formation_angles
+
+TARGET_SOURCES = ("paper-ellipse", "line", "circle", "figure-eight", "random", "csv")
+VELOCITY_SOURCES = ("exact", "estimated")
+
+
+def _check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False) -> None:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    lo_s = "-inf" if lo is None else repr(lo)
+    hi_s = "inf" if hi is None else repr(hi)
+    rng = f"{'(' if lo_open or lo is None else '['}{lo_s}, {hi_s}{')' if hi_open or hi is None else ']'}"
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {value!r}; allowed range {rng}")
+    bad = (lo is not None and (x <= lo if lo_open else x < lo)) or (
+        hi is not None and (x >= hi if hi_open else x > hi)
+    )
+    if bad:
+        raise ValueError(f"{name} = {value!r} is outside the allowed range {rng}")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the per-robot reward terms (see the README's MDP contract)."""
+
+    fov: float = 1.0  #: penalty per step with the target outside the usable FOV
+    fov_excess: float = 1.0  #: penalty per unit of (|beta_ti| - beta_usable) / beta_usable
+    formation: float = 0.1  #: penalty per unit of slot distance / d_0i
+    control: float = 0.01  #: penalty per unit of |action|^2
+    collision: float = 10.0  #: penalty per step in collision
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _check_range(f"reward.{f.name}", getattr(self, f.name), lo=0.0)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Configuration of the enclosing task (paper Sections II and IV-F).
+
+    Robot ``i`` (0-based, the paper's i + 1) sits at polar coordinates (d_0i, theta_0i) around the
+    target, theta_0i = pi (2 (i + 1) / N - 1) by default (eq. 6), with its camera fixed at
+    wrap(theta_0i + pi) from its heading.
+    """
+
+    n_robots: int = 5  #: N >= 1
+    fov_half_angle: float = math.pi / 6  #: beta in (0, pi), rad
+    formation_radius: float = 5.0  #: d_0 > 0, m (used where formation_radii is None)
+    formation_radii: tuple[float, ...] | None = None  #: per-robot d_0i > 0 (a polar shape)
+    formation_angles: tuple[float, ...] | None = None  #: per-robot theta_0i in [-pi, pi]
+    target_radius: float = 0.0  #: R >= 0: the target's size (Section IV-F)
+    robot_safety_radius: float = 0.0  #: R_r >= 0, m
+    target_safety_radius: float = 0.0  #: R_t >= 0, m
+    dt: float = 0.1  #: control period, s
+    horizon: int = 2000  #: steps per episode (truncation)
+    max_speed: float = 1.5  #: |v_i| limit, m/s (action +-1 maps to +-max_speed)
+    max_turn_rate: float = 1.0  #: |omega_i| limit, rad/s
+    target: str = "paper-ellipse"  #: one of TARGET_SOURCES
+    target_csv: str | None = None  #: CSV path (header t,v,omega) when target == "csv"
+    random_speed_range: tuple[float, float] = (0.3, 0.8)  #: m/s, for target == "random"
+    random_kappa_max: float = math.pi / 20  #: 1/m, curvature bound for target == "random"
+    init_position_noise: float = 0.0  #: std of the seeded start perturbation, m
+    init_heading_noise: float = 0.0  #: std of the seeded start heading perturbation, rad
+    reward: RewardWeights = field(default_factory=RewardWeights)
+    terminate_on_collision: bool = False
+    observation_scale: float = 20.0  #: metres that map to 1.0 in observations
+    bearing_noise_std: float = 0.0  #: camera bearing noise, rad
+    range_noise_std: float = 0.0  #: range measurement noise, m
+    velocity_noise_std: tuple[float, float] = (0.0, 0.0)  #: noise on told (v_t, omega_t)
+    latency_steps: int = 0  #: measurement delay, in steps
+    velocity_source: str = "exact"  #: "exact" (told) or "estimated" (from own measurements)
+
+    def __post_init__(self):
+        if isinstance(self.n_robots, bool) or not isinstance(self.n_robots, (int, np.integer)):
+            raise ValueError(f"n_robots must be an integer >= 1, got {self.n_robots!r}")
+        if self.n_robots < 1:
+            raise ValueError(f"n_robots = {self.n_robots!r} is outside the allowed range [1, inf)")
+        _check_range("fov_half_angle", self.fov_half_angle, 0.0, math.pi, lo_open=True, hi_open=True)
+        _check_range("formation_radius", self.formation_radius, 0.0, lo_open=True)
+        for name in ("formation_radii", "formation_angles"):
+            val = getattr(self, name)
+            if val is None:
+                continue
+            if len(val) != self.n_robots:
+                raise ValueError(f"{name} must have n_robots = {self.n_robots} entries, got {len(val)}")
+            object.__setattr__(self, name, tuple(float(x) for x in val))
+            for k, x in enumerate(val):
+                if name == "formation_radii":
+                    _check_range(f"{name}[{k}]", x, 0.0, lo_open=True)
+                else:
+                    _check_range(f"{name}[{k}]", x, -math.pi, math.pi)
+        for name in ("target_radius", "robot_safety_radius", "target_safety_radius"):
+            _check_range(name, getattr(self, name), 0.0)
+        if self.target_radius > 0 and self.target_radius >= float(np.min(self.radii)):
+            raise ValueError(
+                f"target_radius = {self.target_radius!r} must be smaller than every formation radius "
+                f"(min {float(np.min(self.radii))!r}): the camera would sit inside the target"
+            )
+        _check_range("dt", self.dt, 0.0, lo_open=True)
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)):
+            raise ValueError(f"horizon must be an integer >= 1, got {self.horizon!r}")
+        if self.horizon < 1:
+            raise ValueError(f"horizon = {self.horizon!r} is outside the allowed range [1, inf)")
+        _check_range("max_speed", self.max_speed, 0.0, lo_open=True)
+        _check_range("max_turn_rate", self.max_turn_rate, 0.0, lo_open=True)
+        if self.target not in TARGET_SOURCES:
+            raise ValueError(f"target = {self.target!r} is not one of {list(TARGET_SOURCES)}")
+        if self.target == "csv" and not self.target_csv:
+            raise ValueError("target_csv must name a CSV file (header t,v,omega) when target = 'csv'")
+        lo, hi = self.random_speed_range
+        _check_range("random_speed_range[0]", lo, 0.0, lo_open=True)
+        _check_range("random_speed_range[1]", hi, lo)
+        _check_range("random_kappa_max", self.random_kappa_max, 0.0, lo_open=True)
+        _check_range("init_position_noise", self.init_position_noise, 0.0)
+        _check_range("init_heading_noise", self.init_heading_noise, 0.0, math.pi)
+        if not isinstance(self.reward, RewardWeights):
+            raise ValueError(f"reward must be a RewardWeights, got {type(self.reward).__name__}")
+        _check_range("observation_scale", self.observation_scale, 0.0, lo_open=True)
+        _check_range("bearing_noise_std", self.bearing_noise_std, 0.0, math.pi)
+        _check_range("range_noise_std", self.range_noise_std, 0.0)
+        if len(self.velocity_noise_std) != 2:
+            raise ValueError(f"velocity_noise_std must be (sigma_v, sigma_omega), got {self.velocity_noise_std!r}")
+        _check_range("velocity_noise_std[0]", self.velocity_noise_std[0], 0.0)
+        _check_range("velocity_noise_std[1]", self.velocity_noise_std[1], 0.0)
+        if isinstance(self.latency_steps, bool) or not isinstance(self.latency_steps, (int, np.integer)):
+            raise ValueError(f"latency_steps must be an integer >= 0, got {self.latency_steps!r}")
+        if self.latency_steps < 0:
+            raise ValueError(f"latency_steps = {self.latency_steps!r} is outside the allowed range [0, inf)")
+        if self.velocity_source not in VELOCITY_SOURCES:
+            raise ValueError(f"velocity_source = {self.velocity_source!r} is not one of {list(VELOCITY_SOURCES)}")
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def angles(self) -> np.ndarray:
+        """theta_0i (N,), rad."""
+        if self.formation_angles is not None:
+            return np.asarray(self.formation_angles, dtype=float)
+        return default_formation_angles(self.n_robots)
+
+    @property
+    def radii(self) -> np.ndarray:
+        """d_0i (N,), m."""
+        if self.formation_radii is not None:
+            return np.asarray(self.formation_radii, dtype=float)
+        return np.full(self.n_robots, float(self.formation_radius))
+
+    @property
+    def duration(self) -> float:
+        return self.horizon * self.dt
+
+    # ------------------------------------------------------------------ (de)serialisation
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "EnvConfig":
+        """Build from a plain mapping (YAML/JSON); unknown keys raise with the list of known ones."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown config key(s) {unknown}; known keys: {sorted(known)}")
+        kwargs = dict(data)
+        if isinstance(kwargs.get("reward"), Mapping):
+            rknown = {f.name for f in dataclasses.fields(RewardWeights)}
+            runknown = sorted(set(kwargs["reward"]) - rknown)
+            if runknown:
+                raise ValueError(f"unknown reward key(s) {runknown}; known keys: {sorted(rknown)}")
+            kwargs["reward"] = RewardWeights(**kwargs["reward"])
+        for key in ("formation_radii", "formation_angles", "random_speed_range", "velocity_noise_std"):
+            if isinstance(kwargs.get(key), list):
+                kwargs[key] = tuple(kwargs[key])
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes) -> "EnvConfig":
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ValueError(f"unknown config key(s) {unknown}; known keys: {sorted(known)}")
+        return dataclasses.replace(self, **changes)

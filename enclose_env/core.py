@@ -1,0 +1,363 @@
+"""The batched simulation engine: B independent envs x N robots, one target per env.
+
+State lives here and nowhere else. Every step is array code over (B, N); the only Python loops are
+over the envs being reset (per-env seeded generators) and, when measurement noise is on, one draw per
+env so that env b of a batch reproduces a single env with the same seed bit for bit.
+
+Time: env b is at step k_b, time t = k_b dt. The target's states at the step times are tabulated at
+reset (``target_table``: (M, K + 1, 7) columns x, y, phi, v, omega, vdot, omegadot) so a step is a
+lookup; M = 1 when every env shares one target motion, M = B for random targets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from . import target as target_mod
+from .config import EnvConfig
+from .dynamics import unicycle_step
+from .geometry import camera_angles, rotate_to_frame, wrap_angle
+from .references import FormationState, compute_references
+from .sensing import projection, relative_geometry, usable_half_angle
+from .target import TargetMotion
+
+#: observation layout, one row per robot; see the README's MDP contract.
+OBS_FIELDS = (
+    "beta",  # target's angle in the image / pi
+    "fov_margin",  # (beta_usable - |beta|) / beta
+    "range",  # distance to the target / observation_scale
+    "target_fx",  # target position in the robot frame / observation_scale
+    "target_fy",
+    "target_cos_heading",  # target heading relative to the robot heading
+    "target_sin_heading",
+    "target_v",  # target speed estimate / max_speed
+    "target_omega",  # target turn-rate estimate / max_turn_rate
+    "target_vdot",  # / max_speed (per s)
+    "target_omegadot",  # / max_turn_rate (per s)
+    "last_v",  # own last command, normalised to [-1, 1]
+    "last_omega",
+    "slot_fx",  # own formation slot relative to itself, robot frame / observation_scale
+    "slot_fy",
+    "slot_cos_angle",  # theta_0i of its slot
+    "slot_sin_angle",
+    "slot_radius",  # d_0i / observation_scale
+    "time_fraction",  # k / horizon
+)
+OBS_DIM = len(OBS_FIELDS)
+#: every observation entry is clipped to [-OBS_CLIP, OBS_CLIP] (documented bound).
+OBS_CLIP = 10.0
+TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
+
+
+def make_target(cfg: EnvConfig, rng: np.random.Generator | None = None) -> TargetMotion:
+    """The target motion a config asks for, on the control grid (K + 1 = horizon + 1 samples)."""
+    dur = cfg.duration
+    if cfg.target == "paper-ellipse":
+        tm = target_mod.paper_ellipse(dt=cfg.dt, duration=dur)
+    elif cfg.target == "line":
+        tm = target_mod.straight_line(duration=dur, dt=cfg.dt)
+    elif cfg.target == "circle":
+        tm = target_mod.circle(duration=dur, dt=cfg.dt)
+    elif cfg.target == "figure-eight":
+        tm = target_mod.figure_eight(duration=dur, dt=cfg.dt)
+    elif cfg.target == "random":
+        if rng is None:
+            raise ValueError("a random target needs a generator (seeded through reset)")
+        tm = target_mod.smooth_random(
+            rng, duration=dur, dt=cfg.dt, speed_range=cfg.random_speed_range, kappa_max=cfg.random_kappa_max
+        )
+    else:  # csv
+        tm = target_mod.from_csv(cfg.target_csv)
+        if tm.duration + 1e-9 < dur:
+            raise ValueError(
+                f"horizon = {cfg.horizon} steps of dt = {cfg.dt} s ({dur} s) is longer than the CSV "
+                f"target's {tm.duration} s; allowed range [1, {int(tm.duration / cfg.dt + 1e-9)}]"
+            )
+        tm = tm.resample(cfg.dt, dur)
+    return tm
+
+
+def _table(tm: TargetMotion, n: int) -> np.ndarray:
+    st = tm.knots_state()
+    tab = np.stack([np.asarray(c, dtype=float)[:n] for c in st], axis=-1)  # (K + 1, 7)
+    if tab.shape[0] < n:
+        raise ValueError(f"target motion has {tab.shape[0]} samples, the horizon needs {n}")
+    return tab
+
+
+class EncloseCore:
+    """Batched enclosing simulation. Actions (B, N, 2) in [-1, 1]; see ``step``."""
+
+    def __init__(self, config: EnvConfig | None = None, batch_size: int = 1):
+        self.cfg = config if config is not None else EnvConfig()
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        cfg = self.cfg
+        self.B, self.N = int(batch_size), cfg.n_robots
+        self.dt, self.horizon = cfg.dt, cfg.horizon
+        self.theta0 = cfg.angles  # (N,)
+        self.radii = cfg.radii  # (N,)
+        self.camera = camera_angles(self.theta0)  # (N,)
+        self.speed_scale = np.array([cfg.max_speed, cfg.max_turn_rate])  # (2,)
+        self.shared_target = cfg.target != "random"
+        n_samples = cfg.horizon + 1
+        if self.shared_target:
+            tm = make_target(cfg)
+            self.target_motions: list[TargetMotion | None] = [tm]
+            self.target_table = _table(tm, n_samples)[None]  # (1, K + 1, 7)
+            self.target_index = np.zeros(self.B, dtype=np.int64)  # (B,)
+        else:
+            self.target_motions = [None] * self.B
+            self.target_table = np.zeros((self.B, n_samples, 7))  # (B, K + 1, 7)
+            self.target_index = np.arange(self.B)
+        self.robots = np.zeros((self.B, self.N, 3))  # (B, N, 3) x, y, phi
+        self.last_action = np.zeros((self.B, self.N, 2))  # (B, N, 2) normalised
+        self.step_count = np.zeros(self.B, dtype=np.int64)  # (B,)
+        self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.B)]
+        self.seeds: list[int | None] = [None] * self.B
+        self._pair_i, self._pair_j = np.triu_indices(self.N, k=1)
+        self._noise = cfg.bearing_noise_std > 0 or cfg.range_noise_std > 0 or any(cfg.velocity_noise_std)
+        self._meas_hist: np.ndarray | None = None
+        self._estimator = None
+        if cfg.velocity_source == "estimated":
+            from .estimation import TargetVelocityEstimator
+
+            self._estimator = TargetVelocityEstimator(cfg, self.B)
+        self._needs_reset = np.ones(self.B, dtype=bool)
+
+    # ------------------------------------------------------------------ helpers
+    def target_motion(self, env: int = 0) -> TargetMotion:
+        """The TargetMotion env ``env`` follows (valid after its reset)."""
+        tm = self.target_motions[int(self.target_index[env])]
+        if tm is None:
+            raise RuntimeError(f"env {env} has not been reset yet")
+        return tm
+
+    def target_state(self, index: np.ndarray | None = None) -> np.ndarray:
+        """(B, 7) target state at each env's current step (columns TABLE_COLUMNS)."""
+        k = np.minimum(self.step_count, self.horizon) if index is None else index
+        return self.target_table[self.target_index, k]
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.step_count * self.dt  # (B,)
+
+    def slot_positions(self, tgt: np.ndarray) -> np.ndarray:
+        """World positions (B, N, 2) of the rigid formation's slots for target states (B, 7)."""
+        ang = tgt[:, None, 2] + self.theta0  # (B, N)
+        return np.stack(
+            [tgt[:, None, 0] + self.radii * np.cos(ang), tgt[:, None, 1] + self.radii * np.sin(ang)], axis=-1
+        )
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seeds: Sequence[int | None] | int | None = None, env_mask=None):
+        """Reset the envs selected by ``env_mask`` (B,) bool (all by default).
+
+        ``seeds``: one int for all selected envs (env b gets seed + b, SB3's convention), a sequence of
+        B seeds (None entries keep the env's generator), or None (keep generators). Returns
+        (observations (B, N, OBS_DIM), info dict).
+        """
+        mask = np.ones(self.B, dtype=bool) if env_mask is None else np.asarray(env_mask, dtype=bool)
+        if mask.shape != (self.B,):
+            raise ValueError(f"env_mask must have shape ({self.B},), got {mask.shape}")
+        idx = np.flatnonzero(mask)
+        if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+            seed_list: list[int | None] = [None] * self.B
+            for b in idx:
+                seed_list[b] = int(seeds) + int(b)
+        elif seeds is None:
+            seed_list = [None] * self.B
+        else:
+            seed_list = list(seeds)
+            if len(seed_list) != self.B:
+                raise ValueError(f"seeds must have {self.B} entries, got {len(seed_list)}")
+        cfg = self.cfg
+        n_samples = cfg.horizon + 1
+        for b in idx:
+            if seed_list[b] is not None:
+                self.rngs[b] = np.random.default_rng(int(seed_list[b]))
+                self.seeds[b] = int(seed_list[b])
+            rng = self.rngs[b]
+            if not self.shared_target:
+                tm = make_target(cfg, rng)
+                self.target_motions[b] = tm
+                self.target_table[b] = _table(tm, n_samples)
+        self.step_count[idx] = 0
+        self.last_action[idx] = 0.0
+        # Start on the rigid formation's reference poses (the paper's assumption), then perturb.
+        tgt0 = self.target_table[self.target_index[idx], 0]  # (b, 7)
+        st = target_mod.TargetState(*tgt0.T)
+        f = FormationState.constant(self.radii, self.theta0, len(idx))
+        ref = compute_references(st, f, self.theta0)
+        self.robots[idx] = ref.pose
+        if cfg.init_position_noise > 0 or cfg.init_heading_noise > 0:
+            for j, b in enumerate(idx):
+                rng = self.rngs[b]
+                self.robots[b, :, :2] += rng.normal(0.0, cfg.init_position_noise, (self.N, 2))
+                self.robots[b, :, 2] = wrap_angle(
+                    self.robots[b, :, 2] + rng.normal(0.0, cfg.init_heading_noise, self.N)
+                )
+        self._needs_reset[idx] = False
+        if self._estimator is not None:
+            self._estimator.reset(mask)
+        obs, info = self._observe(mask_reset=mask)
+        return obs, info
+
+    # ------------------------------------------------------------------ step
+    def scale_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Clip normalised actions to [-1, 1] and scale to (v, omega) within the limits."""
+        return np.clip(actions, -1.0, 1.0) * self.speed_scale
+
+    def step(self, actions):
+        """Advance every env by dt.
+
+        ``actions`` (B, N, 2) normalised (v / max_speed, omega / max_turn_rate); values outside
+        [-1, 1] are clipped, NaN or inf raise ValueError. Returns observations (B, N, OBS_DIM) float32,
+        rewards (B, N), terminated (B,), truncated (B,), info (dict of (B, N) or (B,) arrays).
+        Envs already past their horizon must be reset first.
+        """
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (self.B, self.N, 2):
+            raise ValueError(f"actions must have shape ({self.B}, {self.N}, 2), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
+        if np.any(self._needs_reset):
+            raise RuntimeError(f"envs {np.flatnonzero(self._needs_reset).tolist()} must be reset before step")
+        a = np.clip(a, -1.0, 1.0)
+        vel = a * self.speed_scale  # (B, N, 2)
+        r = self.robots
+        x, y, phi = unicycle_step(r[..., 0], r[..., 1], r[..., 2], vel[..., 0], vel[..., 1], self.dt)
+        r[..., 0], r[..., 1], r[..., 2] = x, y, wrap_angle(phi)
+        self.last_action = a
+        self.step_count += 1
+        obs, info = self._observe()
+        rewards = self._rewards(a, info)
+        terminated = np.zeros(self.B, dtype=bool)
+        if self.cfg.terminate_on_collision:
+            terminated = info["collision"].any(axis=1)
+        truncated = (self.step_count >= self.horizon) & ~terminated
+        self._needs_reset |= terminated | truncated
+        return obs, rewards, terminated, truncated, info
+
+    # ------------------------------------------------------------------ sensing, rewards
+    def _observe(self, mask_reset=None):
+        cfg = self.cfg
+        tgt = self.target_state()  # (B, 7)
+        robots = self.robots
+        dx, dy, rng, fx, fy = relative_geometry(robots, tgt[:, :2])
+        beta = projection(fx, fy, self.camera)  # (B, N)
+        usable = usable_half_angle(cfg.fov_half_angle, cfg.target_radius, rng)  # (B, N)
+        margin = usable - np.abs(beta)
+        in_fov = margin >= 0.0
+        rel_heading = tgt[:, None, 2] - robots[..., 2]  # (B, N)
+        # the formation coordinates actually achieved, in the target frame (for info and metrics)
+        theta = wrap_angle(np.arctan2(-dy, -dx) - tgt[:, None, 2])
+        slots = self.slot_positions(tgt)  # (B, N, 2)
+        sdx, sdy = slots[..., 0] - robots[..., 0], slots[..., 1] - robots[..., 1]
+        slot_dist = np.hypot(sdx, sdy)
+        sfx, sfy = rotate_to_frame(sdx, sdy, robots[..., 2])
+        collision = self._collisions(rng)
+        # measurements: what the robot's camera, range estimate and velocity source give
+        m_beta, m_rng, m_vel = beta, rng, np.broadcast_to(tgt[:, None, 3:7], (self.B, self.N, 4))
+        m_relh = rel_heading
+        if self._noise or cfg.latency_steps > 0 or self._estimator is not None:
+            m_beta, m_rng, m_relh, m_vel = self._measure(beta, rng, rel_heading, tgt, mask_reset)
+        m_ang = m_beta + self.camera  # bearing in the robot frame
+        obs = np.empty((self.B, self.N, OBS_DIM), dtype=np.float64)
+        sc = cfg.observation_scale
+        obs[..., 0] = m_beta / np.pi
+        obs[..., 1] = (usable_half_angle(cfg.fov_half_angle, cfg.target_radius, m_rng) - np.abs(m_beta)) / cfg.fov_half_angle
+        obs[..., 2] = m_rng / sc
+        obs[..., 3] = m_rng * np.cos(m_ang) / sc
+        obs[..., 4] = m_rng * np.sin(m_ang) / sc
+        obs[..., 5] = np.cos(m_relh)
+        obs[..., 6] = np.sin(m_relh)
+        obs[..., 7] = m_vel[..., 0] / cfg.max_speed
+        obs[..., 8] = m_vel[..., 1] / cfg.max_turn_rate
+        obs[..., 9] = m_vel[..., 2] / cfg.max_speed
+        obs[..., 10] = m_vel[..., 3] / cfg.max_turn_rate
+        obs[..., 11:13] = self.last_action
+        obs[..., 13] = sfx / sc
+        obs[..., 14] = sfy / sc
+        obs[..., 15] = np.cos(self.theta0)
+        obs[..., 16] = np.sin(self.theta0)
+        obs[..., 17] = self.radii / sc
+        obs[..., 18] = (self.step_count / self.horizon)[:, None]
+        np.clip(obs, -OBS_CLIP, OBS_CLIP, out=obs)
+        info = {
+            "beta": beta,
+            "in_fov": in_fov,
+            "fov_margin": margin,
+            "d": rng,
+            "theta": theta,
+            "scale_error": rng - self.radii,
+            "angle_error": wrap_angle(theta - self.theta0),
+            "slot_distance": slot_dist,
+            "collision": collision,
+        }
+        return obs.astype(np.float32), info
+
+    def _collisions(self, rng):
+        cfg = self.cfg
+        col = np.zeros((self.B, self.N), dtype=bool)
+        if cfg.robot_safety_radius > 0 or cfg.target_safety_radius > 0:
+            col |= rng < cfg.robot_safety_radius + cfg.target_safety_radius
+        if cfg.robot_safety_radius > 0 and self.N > 1:
+            p = self.robots[..., :2]
+            dd = np.linalg.norm(p[:, self._pair_i] - p[:, self._pair_j], axis=-1)  # (B, P)
+            hit = dd < 2 * cfg.robot_safety_radius
+            np.logical_or.at(col, (slice(None), self._pair_i), hit)
+            np.logical_or.at(col, (slice(None), self._pair_j), hit)
+        return col
+
+    def _rewards(self, a, info):
+        w = self.cfg.reward
+        usable = info["fov_margin"] + np.abs(info["beta"])
+        excess = np.maximum(-info["fov_margin"], 0.0) / np.maximum(usable, 1e-6)
+        r = (
+            -w.fov * (~info["in_fov"])
+            - w.fov_excess * np.minimum(excess, OBS_CLIP)
+            - w.formation * np.minimum(info["slot_distance"] / self.radii, OBS_CLIP)
+            - w.control * np.sum(a * a, axis=-1)
+            - w.collision * info["collision"]
+        )
+        return r
+
+    def _measure(self, beta, rng, rel_heading, tgt, mask_reset):
+        """Noisy, delayed measurements (Section IV-E); velocities from the estimator when asked."""
+        cfg = self.cfg
+        vel = np.broadcast_to(tgt[:, None, 3:7], (self.B, self.N, 4)).copy()
+        meas = np.concatenate(
+            [beta[..., None], rng[..., None], rel_heading[..., None], vel], axis=-1
+        )  # (B, N, 7)
+        if self._noise:
+            sv, sw = cfg.velocity_noise_std
+            std = np.array([cfg.bearing_noise_std, cfg.range_noise_std, cfg.bearing_noise_std, sv, sw, 0.0, 0.0])
+            noise = np.stack([self.rngs[b].normal(0.0, 1.0, (self.N, 7)) for b in range(self.B)])
+            meas = meas + noise * std
+            meas[..., 1] = np.maximum(meas[..., 1], 1e-6)
+        L = cfg.latency_steps
+        if L > 0:
+            if self._meas_hist is None:
+                self._meas_hist = np.repeat(meas[None], L + 1, axis=0)  # (L + 1, B, N, 7)
+            hist = self._meas_hist
+            if mask_reset is not None:
+                hist[:, mask_reset] = meas[mask_reset][None]
+            hist[:-1] = hist[1:]
+            hist[-1] = meas
+            meas = hist[0].copy()
+        if self._estimator is not None:
+            meas[..., 3:7] = self._estimator.update(meas, self.last_action * self.speed_scale, mask_reset)
+        return meas[..., 0], meas[..., 1], meas[..., 2], meas[..., 3:7]
+
+    # ------------------------------------------------------------------ introspection
+    def state_dict(self) -> dict[str, Any]:
+        """Copies of the state arrays (for tests and rendering)."""
+        return {
+            "robots": self.robots.copy(),
+            "target": self.target_state().copy(),
+            "step": self.step_count.copy(),
+        }

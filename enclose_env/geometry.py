@@ -1,0 +1,42 @@
+"""Small pure helpers on angles and planar frames shared by every module."""
+
+from __future__ import annotations
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+
+
+def wrap_angle(angle):
+    """Wrap angles to [-pi, pi). Works on scalars and arrays of any shape."""
+    return (np.asarray(angle, dtype=float) + np.pi) % TWO_PI - np.pi
+
+
+def rotate_to_frame(dx, dy, heading):
+    """Express a world-frame vector (dx, dy) in a frame rotated by `heading`."""
+    c, s = np.cos(heading), np.sin(heading)
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def rotate_from_frame(fx, fy, heading):
+    """Inverse of :func:`rotate_to_frame`: a frame vector back to the world frame."""
+    c, s = np.cos(heading), np.sin(heading)
+    return c * fx - s * fy, s * fx + c * fy
+
+
+def default_formation_angles(n_robots: int) -> np.ndarray:
+    """Paper eq. 6: theta_0i = pi (2 i / N - 1), i = 1..N (robot i-1 in code). The last one is +pi."""
+    i = np.arange(1, n_robots + 1)
+    return np.pi * (2.0 * i / n_robots - 1.0)  # (N,)
+
+
+def camera_angles(formation_angles) -> np.ndarray:
+    """Fixed camera axis of each robot relative to its heading: wrap(theta_0i + pi) (Section II)."""
+    return wrap_angle(np.asarray(formation_angles, dtype=float) + np.pi)
+
+
+def check_finite(name: str, value) -> None:
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        bad = arr[~np.isfinite(arr)].ravel()[0]
+        raise ValueError(f"{name} must be finite, got {bad!r}")
