@@ -1,0 +1,1 @@
+"""The paper's planner (Sections III-IV), tracking experts and robustness studies."""

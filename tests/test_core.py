@@ -1,0 +1,126 @@
+"""The batched core: batch equals single env, subset reset, episode end, degenerate targets."""
+
+import numpy as np
+import pytest
+
+from enclose_env import EncloseCore, EnvConfig
+from enclose_env.core import OBS_CLIP, OBS_DIM
+
+
+def rollout(core, seeds, steps, action_seed=7):
+    rng = np.random.default_rng(action_seed)
+    out = []
+    obs, info = core.reset(seeds=seeds)
+    out.append((obs.copy(), None, info))
+    for _ in range(steps):
+        a = rng.uniform(-1.2, 1.2, (core.B, core.N, 2))  # some outside [-1, 1]: clipped
+        obs, r, term, trunc, info = core.step(a)
+        out.append((obs.copy(), r.copy(), info))
+    return out
+
+
+@pytest.mark.parametrize("extra", [{}, {"bearing_noise_std": 0.01, "range_noise_std": 0.05, "latency_steps": 2}])
+def test_batched_equals_single_for_same_seed(extra):
+    cfg = EnvConfig(target="random", horizon=60, init_position_noise=0.3, init_heading_noise=0.1, **extra)
+    seeds = [11, 42, 7]
+    batch = EncloseCore(cfg, 3)
+    # env b in the batch gets actions row b: build identical per-env action streams
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (40, 3, cfg.n_robots, 2))
+    ob, _ = batch.reset(seeds=seeds)
+    traj_b = [ob]
+    for a in acts:
+        ob, r, *_ = batch.step(a)
+        traj_b.append(ob)
+    traj_b = np.stack(traj_b)
+    for b, s in enumerate(seeds):
+        single = EncloseCore(cfg, 1)
+        o, _ = single.reset(seeds=[s])
+        traj = [o]
+        for a in acts:
+            o, *_ = single.step(a[b : b + 1])
+            traj.append(o)
+        np.testing.assert_array_equal(np.stack(traj)[:, 0], traj_b[:, b])
+
+
+def test_int_seed_gives_env_b_seed_plus_b():
+    cfg = EnvConfig(target="random", horizon=10, init_position_noise=0.2)
+    a = EncloseCore(cfg, 3)
+    oa, _ = a.reset(seeds=100)
+    b = EncloseCore(cfg, 1)
+    ob, _ = b.reset(seeds=[102])
+    np.testing.assert_array_equal(oa[2], ob[0])
+
+
+def test_subset_reset_leaves_other_envs_untouched():
+    cfg = EnvConfig(horizon=20, init_position_noise=0.1)
+    core = EncloseCore(cfg, 4)
+    core.reset(seeds=0)
+    for _ in range(5):
+        core.step(np.zeros((4, cfg.n_robots, 2)))
+    before = core.robots.copy()
+    mask = np.array([False, True, False, True])
+    core.reset(seeds=[None, 5, None, 9], env_mask=mask)
+    np.testing.assert_array_equal(core.robots[~mask], before[~mask])
+    assert list(core.step_count) == [5, 0, 5, 0]
+
+
+def test_truncation_at_horizon_and_step_after_end_raises():
+    cfg = EnvConfig(horizon=3)
+    core = EncloseCore(cfg, 2)
+    core.reset(seeds=0)
+    for k in range(3):
+        _, _, term, trunc, _ = core.step(np.zeros((2, cfg.n_robots, 2)))
+    assert trunc.all() and not term.any()
+    with pytest.raises(RuntimeError, match="must be reset"):
+        core.step(np.zeros((2, cfg.n_robots, 2)))
+
+
+def test_collision_terminates_when_enabled():
+    cfg = EnvConfig(horizon=50, robot_safety_radius=0.5, target_safety_radius=4.8, terminate_on_collision=True)
+    core = EncloseCore(cfg, 1)
+    core.reset(seeds=0)
+    # robots drive at the target-ish (forward then the circle shrinks relative to target): just hold still
+    ended = False
+    for _ in range(50):
+        _, r, term, trunc, info = core.step(np.zeros((1, cfg.n_robots, 2)))
+        if term[0]:
+            ended = True
+            assert info["collision"].any() and not trunc[0]
+            assert np.all(r[info["collision"]] <= -cfg.reward.collision)
+            break
+    assert ended
+
+
+@pytest.mark.parametrize("v, w", [(0.0, 0.0), (0.0, 0.3)])
+def test_target_at_rest_or_turning_on_the_spot_gives_finite_outputs(tmp_path, v, w):
+    p = tmp_path / "t.csv"
+    p.write_text("t,v,omega\n" + "".join(f"{k * 0.1:.1f},{v},{w}\n" for k in range(101)))
+    cfg = EnvConfig(target="csv", target_csv=str(p), horizon=100, init_position_noise=0.2)
+    core = EncloseCore(cfg, 2)
+    for obs, r, info in rollout(core, 3, 100):
+        assert obs.shape == (2, cfg.n_robots, OBS_DIM) and obs.dtype == np.float32
+        assert np.all(np.isfinite(obs)) and np.all(np.abs(obs) <= OBS_CLIP)
+        if r is not None:
+            assert np.all(np.isfinite(r))
+        for key, val in info.items():
+            assert np.all(np.isfinite(np.asarray(val, dtype=float))), key
+
+
+def test_clipped_actions_equal_explicitly_clipped():
+    cfg = EnvConfig(horizon=5)
+    a, b = EncloseCore(cfg, 1), EncloseCore(cfg, 1)
+    a.reset(seeds=0)
+    b.reset(seeds=0)
+    act = np.array([[[3.0, -2.0]] * cfg.n_robots])
+    oa, ra, *_ = a.step(act)
+    ob, rb, *_ = b.step(np.clip(act, -1, 1))
+    np.testing.assert_array_equal(oa, ob)
+    np.testing.assert_array_equal(ra, rb)
+
+
+def test_start_on_slots_headings_along_reference():
+    core = EncloseCore(EnvConfig(), 1)
+    _, info = core.reset(seeds=0)
+    assert np.max(info["slot_distance"]) < 1e-9
+    assert np.max(np.abs(info["scale_error"])) < 1e-9
