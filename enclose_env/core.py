@@ -18,10 +18,10 @@ import numpy as np
 
 from . import target as target_mod
 from .config import EnvConfig
-from .dynamics import unicycle_step
-from .geometry import camera_angles, rotate_to_frame, wrap_angle
+from .dynamics import unicycle_arc
+from .geometry import TWO_PI, camera_angles, wrap_angle
 from .references import FormationState, compute_references
-from .sensing import projection, relative_geometry, usable_half_angle
+from .sensing import usable_half_angle
 from .target import TargetMotion
 
 #: observation layout, one row per robot; see the README's MDP contract.
@@ -127,6 +127,15 @@ class EncloseCore:
 
             self._estimator = TargetVelocityEstimator(cfg, self.B)
         self._needs_reset = np.ones(self.B, dtype=bool)
+        self._cam_c, self._cam_s = np.cos(self.camera), np.sin(self.camera)  # (N,)
+        self._inv_radii = 1.0 / self.radii  # (N,)
+        self._obs_scratch = np.empty((OBS_DIM, self.B, self.N), dtype=np.float32)
+        self._can_collide = cfg.robot_safety_radius > 0 or cfg.target_safety_radius > 0
+        self._slot_x = self.radii * np.cos(self.theta0)  # (N,) slot offsets in the target frame
+        self._slot_y = self.radii * np.sin(self.theta0)
+        sc = cfg.observation_scale
+        self._slot_obs = np.stack([np.cos(self.theta0), np.sin(self.theta0), self.radii / sc], axis=-1)  # (N, 3)
+        self._vel_obs_scale = 1.0 / np.array([cfg.max_speed, cfg.max_turn_rate, cfg.max_speed, cfg.max_turn_rate])
 
     # ------------------------------------------------------------------ helpers
     def target_motion(self, env: int = 0) -> TargetMotion:
@@ -229,11 +238,11 @@ class EncloseCore:
         a = np.clip(a, -1.0, 1.0)
         vel = a * self.speed_scale  # (B, N, 2)
         r = self.robots
-        x, y, phi = unicycle_step(r[..., 0], r[..., 1], r[..., 2], vel[..., 0], vel[..., 1], self.dt)
+        x, y, phi, cphi, sphi = unicycle_arc(r[..., 0], r[..., 1], r[..., 2], vel[..., 0], vel[..., 1], self.dt)
         r[..., 0], r[..., 1], r[..., 2] = x, y, wrap_angle(phi)
         self.last_action = a
         self.step_count += 1
-        obs, info = self._observe()
+        obs, info = self._observe(heading_cs=(cphi, sphi))
         rewards = self._rewards(a, info)
         terminated = np.zeros(self.B, dtype=bool)
         if self.cfg.terminate_on_collision:
@@ -243,50 +252,72 @@ class EncloseCore:
         return obs, rewards, terminated, truncated, info
 
     # ------------------------------------------------------------------ sensing, rewards
-    def _observe(self, mask_reset=None):
+    def _observe(self, mask_reset=None, heading_cs=None):
+        """Observations (B, N, OBS_DIM) float32 and the info arrays at the current state.
+
+        Written for speed: one sin/cos of the robots' headings and of the target's heading serve every
+        frame change, angles come from one arctan2 each, and constant rotations (camera, slots) use
+        precomputed cosines (the bare-kernel benchmark in ``benchmarks/bench_core.py`` is the yardstick).
+        """
         cfg = self.cfg
         tgt = self.target_state()  # (B, 7)
         robots = self.robots
-        dx, dy, rng, fx, fy = relative_geometry(robots, tgt[:, :2])
-        beta = projection(fx, fy, self.camera)  # (B, N)
-        usable = usable_half_angle(cfg.fov_half_angle, cfg.target_radius, rng)  # (B, N)
+        if heading_cs is None:
+            ch, sh = np.cos(robots[..., 2]), np.sin(robots[..., 2])  # (B, N)
+        else:  # from the step's arc, which already knows them
+            ch, sh = heading_cs
+        ct, st = np.cos(tgt[:, 2:3]), np.sin(tgt[:, 2:3])  # (B, 1)
+        dx = tgt[:, 0:1] - robots[..., 0]  # (B, N) robot -> target, world frame
+        dy = tgt[:, 1:2] - robots[..., 1]
+        rng = np.sqrt(dx * dx + dy * dy)
+        fx, fy = ch * dx + sh * dy, ch * dy - sh * dx  # target in the robot frame
+        # beta = angle of (fx, fy) measured from the camera axis: rotate by -camera, then one arctan2
+        beta = np.arctan2(self._cam_c * fy - self._cam_s * fx, self._cam_c * fx + self._cam_s * fy)
+        usable = self._usable(rng)
         margin = usable - np.abs(beta)
         in_fov = margin >= 0.0
-        rel_heading = tgt[:, None, 2] - robots[..., 2]  # (B, N)
-        # the formation coordinates actually achieved, in the target frame (for info and metrics)
-        theta = wrap_angle(np.arctan2(-dy, -dx) - tgt[:, None, 2])
-        slots = self.slot_positions(tgt)  # (B, N, 2)
-        sdx, sdy = slots[..., 0] - robots[..., 0], slots[..., 1] - robots[..., 1]
-        slot_dist = np.hypot(sdx, sdy)
-        sfx, sfy = rotate_to_frame(sdx, sdy, robots[..., 2])
+        # formation coordinates achieved, in the target frame: angle of (robot - target) from phi_t
+        theta = np.arctan2(ct * -dy + st * dx, ct * -dx - st * dy)
+        angle_error = theta - self.theta0
+        angle_error -= TWO_PI * (angle_error >= np.pi)
+        angle_error += TWO_PI * (angle_error < -np.pi)
+        # slots: target + R(phi_t) (d_0i cos theta_0i, d_0i sin theta_0i)
+        sdx = tgt[:, 0:1] + ct * self._slot_x - st * self._slot_y - robots[..., 0]
+        sdy = tgt[:, 1:2] + st * self._slot_x + ct * self._slot_y - robots[..., 1]
+        slot_dist = np.sqrt(sdx * sdx + sdy * sdy)
         collision = self._collisions(rng)
-        # measurements: what the robot's camera, range estimate and velocity source give
-        m_beta, m_rng, m_vel = beta, rng, np.broadcast_to(tgt[:, None, 3:7], (self.B, self.N, 4))
-        m_relh = rel_heading
-        if self._noise or cfg.latency_steps > 0 or self._estimator is not None:
+        obs = self._obs_scratch  # (OBS_DIM, B, N) float32, field-major: contiguous writes
+        inv = 1.0 / cfg.observation_scale
+        noisy = self._noise or cfg.latency_steps > 0 or self._estimator is not None
+        if noisy:
+            # measurements: what the robot's camera, range estimate and velocity source give
+            rel_heading = tgt[:, 2:3] - robots[..., 2]
             m_beta, m_rng, m_relh, m_vel = self._measure(beta, rng, rel_heading, tgt, mask_reset)
-        m_ang = m_beta + self.camera  # bearing in the robot frame
-        obs = np.empty((self.B, self.N, OBS_DIM), dtype=np.float64)
-        sc = cfg.observation_scale
-        obs[..., 0] = m_beta / np.pi
-        obs[..., 1] = (usable_half_angle(cfg.fov_half_angle, cfg.target_radius, m_rng) - np.abs(m_beta)) / cfg.fov_half_angle
-        obs[..., 2] = m_rng / sc
-        obs[..., 3] = m_rng * np.cos(m_ang) / sc
-        obs[..., 4] = m_rng * np.sin(m_ang) / sc
-        obs[..., 5] = np.cos(m_relh)
-        obs[..., 6] = np.sin(m_relh)
-        obs[..., 7] = m_vel[..., 0] / cfg.max_speed
-        obs[..., 8] = m_vel[..., 1] / cfg.max_turn_rate
-        obs[..., 9] = m_vel[..., 2] / cfg.max_speed
-        obs[..., 10] = m_vel[..., 3] / cfg.max_turn_rate
-        obs[..., 11:13] = self.last_action
-        obs[..., 13] = sfx / sc
-        obs[..., 14] = sfy / sc
-        obs[..., 15] = np.cos(self.theta0)
-        obs[..., 16] = np.sin(self.theta0)
-        obs[..., 17] = self.radii / sc
-        obs[..., 18] = (self.step_count / self.horizon)[:, None]
+            m_ang = m_beta + self.camera  # bearing in the robot frame
+            obs[0] = m_beta / np.pi
+            obs[1] = (self._usable(m_rng) - np.abs(m_beta)) / cfg.fov_half_angle
+            obs[2] = m_rng * inv
+            obs[3] = m_rng * np.cos(m_ang) * inv
+            obs[4] = m_rng * np.sin(m_ang) * inv
+            obs[5] = np.cos(m_relh)
+            obs[6] = np.sin(m_relh)
+            obs[7:11] = np.moveaxis(m_vel * self._vel_obs_scale, -1, 0)
+        else:
+            obs[0] = beta * (1.0 / np.pi)
+            obs[1] = margin * (1.0 / cfg.fov_half_angle)
+            obs[2] = rng * inv
+            obs[3] = fx * inv
+            obs[4] = fy * inv
+            obs[5] = ct * ch + st * sh  # cos(phi_t - phi_i)
+            obs[6] = st * ch - ct * sh  # sin(phi_t - phi_i)
+            obs[7:11] = (tgt[:, 3:7] * self._vel_obs_scale).T[:, :, None]
+        obs[11:13] = np.moveaxis(self.last_action, -1, 0)
+        obs[13] = (ch * sdx + sh * sdy) * inv  # slot in the robot frame
+        obs[14] = (ch * sdy - sh * sdx) * inv
+        obs[15:18] = self._slot_obs.T[:, None, :]
+        obs[18] = (self.step_count * (1.0 / self.horizon))[:, None]
         np.clip(obs, -OBS_CLIP, OBS_CLIP, out=obs)
+        obs = np.ascontiguousarray(obs.transpose(1, 2, 0))  # (B, N, OBS_DIM), a fresh array
         info = {
             "beta": beta,
             "in_fov": in_fov,
@@ -294,11 +325,17 @@ class EncloseCore:
             "d": rng,
             "theta": theta,
             "scale_error": rng - self.radii,
-            "angle_error": wrap_angle(theta - self.theta0),
+            "angle_error": angle_error,
             "slot_distance": slot_dist,
             "collision": collision,
         }
-        return obs.astype(np.float32), info
+        return obs, info
+
+    def _usable(self, rng):
+        """Usable half-angle beta - beta_R (B, N); the scalar beta when the target has no size."""
+        if self.cfg.target_radius <= 0.0:
+            return self.cfg.fov_half_angle
+        return usable_half_angle(self.cfg.fov_half_angle, self.cfg.target_radius, rng)
 
     def _collisions(self, rng):
         cfg = self.cfg
@@ -314,16 +351,19 @@ class EncloseCore:
         return col
 
     def _rewards(self, a, info):
+        """Per-robot reward (B, N); the terms and weights are documented in the README's MDP contract."""
         w = self.cfg.reward
-        usable = info["fov_margin"] + np.abs(info["beta"])
-        excess = np.maximum(-info["fov_margin"], 0.0) / np.maximum(usable, 1e-6)
-        r = (
-            -w.fov * (~info["in_fov"])
-            - w.fov_excess * np.minimum(excess, OBS_CLIP)
-            - w.formation * np.minimum(info["slot_distance"] / self.radii, OBS_CLIP)
-            - w.control * np.sum(a * a, axis=-1)
-            - w.collision * info["collision"]
-        )
+        margin = info["fov_margin"]
+        usable = margin + np.abs(info["beta"])
+        r = np.minimum(info["slot_distance"] * self._inv_radii, OBS_CLIP)
+        r *= -w.formation
+        r -= w.control * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
+        out = margin < 0.0
+        if out.any():
+            excess = np.minimum(np.maximum(-margin, 0.0) / np.maximum(usable, 1e-6), OBS_CLIP)
+            r -= w.fov * out + w.fov_excess * excess
+        if self._can_collide:
+            r -= w.collision * info["collision"]
         return r
 
     def _measure(self, beta, rng, rel_heading, tgt, mask_reset):
