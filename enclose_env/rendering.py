@@ -8,12 +8,13 @@ target's whole trajectory plus the formation's size, so nothing jitters or zooms
 
 matplotlib is imported lazily (Agg canvas, no pyplot, so it never touches the global backend) and the
 figure and every artist are created once: a frame only updates data, then draws (about 10-20 ms for
-640 x 640 px). ``human`` mode opens a pyplot window when a display exists; headless it warns once and
-keeps drawing off screen.
+640 x 640 px). ``human`` mode opens a pyplot window when a display exists; headless it logs once and
+keeps drawing off screen (logged once, no crash).
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import tempfile
@@ -30,6 +31,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .core import EncloseCore
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+_LOG = logging.getLogger(__name__)
 
 
 def _import_matplotlib():
@@ -225,11 +227,11 @@ class Renderer:
         frame = self.rgb_array()
         if not _has_display():
             if not self._warned_headless:
-                warnings.warn(
+                # a log line, not a warnings.warn: env checkers run human mode headless and treat
+                # warnings as failures
+                _LOG.warning(
                     "render_mode='human' but no display was found (DISPLAY unset); drawing off screen only. "
-                    "Use render_mode='rgb_array' to get frames.",
-                    UserWarning,
-                    stacklevel=2,
+                    "Use render_mode='rgb_array' to get frames."
                 )
                 self._warned_headless = True
             return
@@ -248,8 +250,7 @@ class Renderer:
             plt.pause(1e-3)
         except Exception as exc:  # a display that cannot open a window: degrade, never crash
             if not self._warned_headless:
-                warnings.warn(f"could not open a matplotlib window ({exc}); drawing off screen only", UserWarning,
-                              stacklevel=2)
+                _LOG.warning("could not open a matplotlib window (%s); drawing off screen only", exc)
                 self._warned_headless = True
 
     def close(self) -> None:

@@ -1,0 +1,328 @@
+"""PettingZoo face of the core: :class:`EncloseParallelEnv` is :class:`~enclose_env.core.EncloseCore`
+with B = 1, plus dictionaries keyed by agent name.
+
+The MDP contract is the class docstring (the README's table is generated from the same fields).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from .config import EnvConfig
+from .core import OBS_CLIP, OBS_DIM, EncloseCore
+
+#: info entries returned per agent (python scalars), all from the core's info arrays
+INFO_FIELDS = (
+    "beta",
+    "in_fov",
+    "fov_margin",
+    "d",
+    "theta",
+    "scale_error",
+    "angle_error",
+    "slot_distance",
+    "collision",
+)
+_BOOL_INFO = ("in_fov", "collision")
+
+
+def resolve_config(config: EnvConfig | Mapping[str, Any] | None, overrides: Mapping[str, Any]) -> EnvConfig:
+    """An EnvConfig from a config, a plain mapping (unknown keys raise) or None, then ``overrides``
+    (EnvConfig field names; unknown ones raise with the list of known ones)."""
+    if config is None:
+        cfg = EnvConfig()
+    elif isinstance(config, EnvConfig):
+        cfg = config
+    elif isinstance(config, Mapping):
+        cfg = EnvConfig.from_dict(config)
+    else:
+        raise ValueError(f"config must be an EnvConfig, a dict or None, got {type(config).__name__}")
+    if overrides:
+        data = dict(overrides)
+        if isinstance(data.get("reward"), Mapping):
+            data["reward"] = EnvConfig.from_dict({"reward": data["reward"]}).reward
+        cfg = cfg.replace(**data)
+    return cfg
+
+
+def resolve_expert(expert):
+    """A policy object from a spec (``baselines.policies.make_policy``) or the object itself."""
+    if expert is None:
+        return None
+    if isinstance(expert, str):
+        from baselines.policies import make_policy
+
+        return make_policy(expert)
+    if not callable(getattr(expert, "predict", None)):
+        raise ValueError(
+            f"expert must be a policy spec string ('rigid', 'expert:<strategy>', '*.zip') or an object "
+            f"with predict(), got {type(expert).__name__}"
+        )
+    return expert
+
+
+class EncloseParallelEnv(ParallelEnv):
+    """N unicycle robots with fixed limited-FOV cameras enclose and track a moving target.
+
+    ## Description
+
+    The task of López-Nicolás, Aranda and Mezouar (IEEE T-RO), Section II: a target moves as a
+    unicycle (eq. 1) along a known C1 velocity profile (default: the paper's ellipse, 200 s). Robot
+    ``robot_i`` (the paper's robot i + 1) is a unicycle (eq. 2) whose camera axis is fixed at
+    wrap(theta_0i + pi) from its heading, with half field of view beta. The robots must keep their
+    formation slots (d_0i, theta_0i) around the target (eq. 3-6; theta_0i = pi (2 (i + 1) / N - 1) by
+    default) AND keep the target inside every camera's FOV, |beta_ti| <= beta (eq. 14). A rigid
+    formation does not: with d_0 = 5 m some robots lose the target near t = 50 s and t = 150 s
+    (Fig. 3-4); adapting d(t) and theta_i(t) is the paper's planner. Every agent acts at once
+    (parallel API); the env is the batched core with B = 1.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)`` per agent: (v_i / max_speed, omega_i / max_turn_rate). Values
+    outside [-1, 1] are clipped (documented, same result as clipped input); NaN or inf raise
+    ``ValueError``. Integrated exactly over dt as an arc (eq. 2 with constant commands).
+
+    ## Observation Space
+
+    ``Box(-10, 10, (19,), float32)`` per agent, in the robot's own frame, everything a robot can know
+    (its camera, a range estimate, the target's told or estimated velocity, its own slot). Every entry
+    is clipped to [-OBS_CLIP, OBS_CLIP] = [-10, 10]; the typical range is in the third column.
+
+    | # | name | typical range | meaning |
+    |---|------|---------------|---------|
+    | 0 | beta | [-1, 1) | target's angle in the image beta_ti / pi (eq. 14) |
+    | 1 | fov_margin | [-1 - pi/beta, 1] | (beta_usable - abs(beta_ti)) / beta; < 0 outside the FOV |
+    | 2 | range | [0, 10] | distance to the target / observation_scale (20 m) |
+    | 3 | target_fx | [-10, 10] | target position, robot frame x / observation_scale |
+    | 4 | target_fy | [-10, 10] | target position, robot frame y / observation_scale |
+    | 5 | target_cos_heading | [-1, 1] | cos(phi_t - phi_i) |
+    | 6 | target_sin_heading | [-1, 1] | sin(phi_t - phi_i) |
+    | 7 | target_v | [-10, 10] | target speed v_t / max_speed |
+    | 8 | target_omega | [-10, 10] | target turn rate omega_t / max_turn_rate |
+    | 9 | target_vdot | [-10, 10] | vdot_t / max_speed (per s) |
+    | 10 | target_omegadot | [-10, 10] | omegadot_t / max_turn_rate (per s) |
+    | 11 | last_v | [-1, 1] | own last normalised command v |
+    | 12 | last_omega | [-1, 1] | own last normalised command omega |
+    | 13 | slot_fx | [-10, 10] | own formation slot relative to itself, robot frame x / observation_scale |
+    | 14 | slot_fy | [-10, 10] | same, y |
+    | 15 | slot_cos_angle | [-1, 1] | cos(theta_0i) |
+    | 16 | slot_sin_angle | [-1, 1] | sin(theta_0i) |
+    | 17 | slot_radius | (0, 10] | d_0i / observation_scale |
+    | 18 | time_fraction | [0, 1] | step k / horizon |
+
+    Entries 0-10 come from the camera, the range estimate and the velocity source
+    (``velocity_source='exact'``: told; ``'estimated'``: the robot's own estimator) and carry the
+    configured measurement noise and latency (Section IV-E).
+
+    ## Rewards
+
+    Per robot and step, with weights ``config.reward`` (defaults in brackets)::
+
+        r_i = - w_fov        [1.0]  * 1[|beta_ti| > beta_usable]
+              - w_fov_excess [1.0]  * min((|beta_ti| - beta_usable)^+ / beta_usable, 10)
+              - w_formation  [0.1]  * min(|p_i - slot_i| / d_0i, 10)
+              - w_control    [0.01] * |a_i|^2          (a_i the normalised action)
+              - w_collision  [10.0] * 1[collision_i]
+
+    beta_usable = beta - asin(R / d_i) with a target of radius R (Section IV-F), else beta. Rewards
+    are python floats; 0 is the best possible.
+
+    ## Starting State
+
+    Every robot on its slot's reference pose at t = 0 (the paper's assumption: position on the
+    rigid formation, heading along its reference velocity, eq. 9-11), then perturbed by seeded
+    Gaussian noise of std ``init_position_noise`` (m, each axis) and ``init_heading_noise`` (rad).
+    A random target (``target='random'``) is drawn from the same seed.
+
+    ## Episode End
+
+    - Truncation: after ``horizon`` steps (default 2000 steps of dt = 0.1 s = the paper's 200 s).
+    - Termination: a collision (robot-robot distance < 2 R_r or robot-target distance < R_r + R_t)
+      when ``terminate_on_collision=True``.
+
+    Both end the episode for every agent at once; the agents are then removed (``env.agents == []``)
+    as PettingZoo asks, and ``reset`` must be called.
+
+    ## Info
+
+    Per agent, python scalars: ``beta`` (rad), ``in_fov`` (bool), ``fov_margin`` (rad), ``d`` (m),
+    ``theta`` (rad, achieved polar angle in the target frame), ``scale_error`` d_i - d_0i (m),
+    ``angle_error`` wrap(theta_i - theta_0i) (rad), ``slot_distance`` (m), ``collision`` (bool);
+    with ``expert=...`` also ``expert_action`` (2,) float32: what that policy would command in the
+    state just observed (for imitation learning).
+
+    ## Arguments
+
+    ``EncloseParallelEnv(config=None, render_mode=None, expert=None, **overrides)``: ``config`` an
+    :class:`~enclose_env.config.EnvConfig` or a dict of its fields; ``overrides`` any EnvConfig field
+    (``n_robots=4, fov_half_angle=0.4, target='circle', ...``); ``render_mode`` ``None``,
+    ``'rgb_array'`` (``render()`` returns (640, 640, 3) uint8) or ``'human'``; ``expert`` a policy
+    spec for :func:`baselines.policies.make_policy` (``'rigid'``, ``'expert:<strategy>'``, a model
+    ``.zip``) or an object with ``predict``.
+
+    ## Example
+
+    >>> from enclose_env.parallel_env import EncloseParallelEnv
+    >>> env = EncloseParallelEnv(horizon=50)
+    >>> obs, infos = env.reset(seed=0)
+    >>> while env.agents:
+    ...     actions = {a: env.action_space(a).sample() for a in env.agents}
+    ...     obs, rewards, terminations, truncations, infos = env.step(actions)
+    >>> env.close()
+    """
+
+    metadata = {
+        "name": "enclose_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,  # real time at the default dt = 0.1 s (instances set 1 / dt)
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        config: EnvConfig | Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        expert=None,
+        **overrides: Any,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r} is not one of {[None, *self.metadata['render_modes']]}")
+        self.config = resolve_config(config, overrides)
+        self.core = EncloseCore(self.config, batch_size=1)
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.config.dt}
+        self.render_mode = render_mode
+        self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.observation_spaces = {
+            a: gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {a: gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
+        self.state_space = gymnasium.spaces.Box(
+            -OBS_CLIP, OBS_CLIP, (self.config.n_robots * OBS_DIM,), np.float32
+        )
+        self.expert = resolve_expert(expert)
+        self._obs = np.zeros((1, self.config.n_robots, OBS_DIM), dtype=np.float32)
+        self._renderer = None
+        if render_mode is not None:
+            from .rendering import Renderer  # matplotlib itself loads at the first frame
+
+            self._renderer = Renderer(self.core)
+
+    # ------------------------------------------------------------------ spaces (cached: same object)
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        """Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), float32); the same object on every call."""
+        if agent not in self.observation_spaces:
+            raise ValueError(f"agent = {agent!r} is not one of {self.possible_agents}")
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        """Box(-1, 1, (2,), float32); the same object on every call."""
+        if agent not in self.action_spaces:
+            raise ValueError(f"agent = {agent!r} is not one of {self.possible_agents}")
+        return self.action_spaces[agent]
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode; ``seed`` (int) makes it reproducible bit for bit. ``options`` is unused
+        (accepted for the API). Returns (observations, infos) keyed by agent."""
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed = {seed!r} must be None or an integer in [0, inf)")
+        obs, info = self.core.reset(seeds=None if seed is None else [int(seed)])
+        self._obs = obs
+        self.agents = list(self.possible_agents)
+        if self.expert is not None and callable(getattr(self.expert, "reset", None)):
+            self.expert.reset(self.core)
+        if self._renderer is not None:
+            self._renderer.reset()
+        infos = self._infos(info, obs)
+        if self.render_mode == "human":
+            self.render()
+        return self._obs_dict(obs), infos
+
+    def step(self, actions: Mapping[str, Any]):
+        """Step every live agent at once. ``actions`` must hold one (2,) action per live agent."""
+        if not self.agents:
+            raise RuntimeError("the episode is over (env.agents is empty); call reset() before step()")
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict agent -> (2,) array, got {type(actions).__name__}")
+        unknown = sorted(set(actions) - set(self.agents))
+        if unknown:
+            raise ValueError(f"actions for unknown or finished agent(s) {unknown}; live agents: {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions lack the live agent(s) {missing}; every live agent must act")
+        a = np.zeros((1, self.core.N, 2))
+        for agent in self.agents:
+            act = np.asarray(actions[agent], dtype=float)
+            if act.shape != (2,):
+                raise ValueError(f"actions[{agent!r}] must have shape (2,), got {act.shape}")
+            a[0, self._index[agent]] = act
+        obs, rewards, terminated, truncated, info = self.core.step(a)
+        self._obs = obs
+        if self._renderer is not None:
+            self._renderer.record()
+        agents = self.agents
+        rew = {ag: float(rewards[0, self._index[ag]]) for ag in agents}
+        term = {ag: bool(terminated[0]) for ag in agents}
+        trunc = {ag: bool(truncated[0]) for ag in agents}
+        infos = self._infos(info, obs)
+        obs_d = self._obs_dict(obs)
+        if terminated[0] or truncated[0]:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs_d, rew, term, trunc, infos
+
+    def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return {a: obs[0, self._index[a]] for a in self.agents}
+
+    def _infos(self, info: Mapping[str, np.ndarray], obs: np.ndarray) -> dict[str, dict[str, Any]]:
+        expert = None
+        if self.expert is not None:
+            expert, _ = self.expert.predict(obs.reshape(self.core.N, -1), deterministic=True)
+            expert = np.asarray(expert, dtype=np.float32).reshape(self.core.N, 2)
+        out = {}
+        for ag in self.agents:
+            i = self._index[ag]
+            d = {k: (bool(info[k][0, i]) if k in _BOOL_INFO else float(info[k][0, i])) for k in INFO_FIELDS}
+            if expert is not None:
+                d["expert_action"] = expert[i].copy()
+            out[ag] = d
+        return out
+
+    def state(self) -> np.ndarray:
+        """Global state for centralised critics: every robot's observation, concatenated
+        (N * OBS_DIM,) float32, robot-major; within ``state_space``."""
+        return self._obs[0].reshape(-1).copy()
+
+    def render(self):
+        """``rgb_array``: the frame (H, W, 3) uint8; ``human``: draw in a window (headless: off screen);
+        no render mode: warn and return None (Gymnasium's convention)."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self.render_mode == "rgb_array":
+            return self._renderer.rgb_array()
+        self._renderer.show()
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+
+
+def parallel_env(**kwargs: Any) -> EncloseParallelEnv:
+    """The parallel env (PettingZoo's module-level constructor convention)."""
+    return EncloseParallelEnv(**kwargs)
+
+
+def env(**kwargs: Any):
+    """The AEC face: ``pettingzoo.utils.parallel_to_aec`` of :func:`parallel_env`."""
+    from pettingzoo.utils import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(**kwargs))
