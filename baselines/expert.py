@@ -1,0 +1,261 @@
+"""Expert policies: a formation plan (Section IV) plus the Kanayama tracking law, run from each
+robot's own observation.
+
+What an expert uses, per robot and step (nothing else):
+
+* from its observation (``enclose_env.core.OBS_FIELDS``): the target's position in its own frame
+  (``target_fx``, ``target_fy``), the target's heading relative to its own (``target_cos_heading``,
+  ``target_sin_heading``), the target's velocities as the robot knows them (``target_v``,
+  ``target_omega``, ``target_vdot``, ``target_omegadot``: told exactly, noisy, delayed or estimated,
+  whatever the env's ``velocity_source`` gives) and the step (``time_fraction``);
+* the plan: d_i(t), theta_i(t) and their derivatives, built at reset. Offline strategies (B, D,
+  combined) are planned from the target's known future (``core.target_motion(b)``), online ones
+  (A, C) from the curvature bound alone (``cfg.random_kappa_max`` for random targets, the scenario's
+  own kappa_t_max otherwise), as Section IV-A/C allow.
+
+The reference is computed in the target's frame from eq. 9-13 with the *observed* target velocities,
+so the true robot or target state never enters: with the target at the origin heading along x, the
+reference position is q = d (cos theta, sin theta) and the reference heading psi_r = atan2(p'_y, p'_x)
+(eq. 10-11). With rel = phi_t - phi (observed) and f the target's position in the robot's frame, the
+pose error in the robot's frame is ``e = f + R(rel) q`` and ``e_phi = wrap(psi_r + rel)``; the
+feed-forward (v_ri, omega_ri) is sampled at t + dt/2 with the observed velocities extrapolated to the
+middle of the step by their derivatives (see :class:`baselines.policies.FeedForwardPolicy`).
+
+FOV edge. Strategies A and C put some robot exactly on |beta_ri| = beta at the curvature peak, and
+time-stepping can cross it by a hair. The expert therefore plans with a default safety margin
+:data:`DEFAULT_FOV_MARGIN` = 0.25 deg (the planner's ``fov_margin``); ``tests/test_expert.py`` checks
+100 % time-in-FOV with it closed loop. Pass ``fov_margin=0`` to plan on the edge itself.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+from enclose_env.core import OBS_DIM, OBS_FIELDS, EncloseCore
+from enclose_env.geometry import wrap_angle
+from enclose_env.references import FormationState, compute_references
+from enclose_env.target import TargetState
+
+from .plan import FormationPlan, rigid_plan
+from .policies import step_from_observation
+from .tracking import TrackingGains, tracking_command
+
+#: strategy names of baselines.strategies (kept here so name errors do not need the planner)
+KNOWN_STRATEGIES = ("rigid", "constant-scale", "variable-scale", "constant-angles", "variable-angles", "combined")
+#: default planning margin on the FOV half-angle, rad (0.25 deg; see the module docstring)
+DEFAULT_FOV_MARGIN = math.radians(0.25)
+
+_COL = {name: k for k, name in enumerate(OBS_FIELDS)}
+
+
+def curvature_bound(core: EncloseCore, env: int = 0) -> float:
+    """kappa_t_max an online strategy may assume for env ``env``: the config's bound for random
+    targets, the scenario's own maximum curvature otherwise (known a priori for a designed path)."""
+    if core.cfg.target == "random":
+        return float(core.cfg.random_kappa_max)
+    return float(core.target_motion(env).max_curvature)
+
+
+def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float = DEFAULT_FOV_MARGIN, **plan_kw: Any) -> FormationPlan:
+    """The plan an expert uses in env ``env`` of ``core`` (raises InfeasiblePlanError)."""
+    cfg = core.cfg
+    if strategy == "rigid":
+        return rigid_plan(core.radii, core.theta0, cfg.fov_half_angle)
+    from .strategies import ONLINE, make_plan  # the planner (issue 3)
+
+    kw: dict[str, Any] = dict(
+        formation_radii=core.radii,
+        formation_angles=core.theta0,
+        fov_half_angle=cfg.fov_half_angle,
+        target_radius=cfg.target_radius,
+        robot_safety_radius=cfg.robot_safety_radius,
+        target_safety_radius=cfg.target_safety_radius,
+        fov_margin=fov_margin,
+    )
+    kw.update(plan_kw)
+    if strategy in ONLINE:
+        kw.setdefault("kappa_max", curvature_bound(core, env))
+        return make_plan(strategy, None, **kw)
+    tm = core.target_motion(env)
+    kw.setdefault("times", tm.t)
+    return make_plan(strategy, tm, **kw)
+
+
+class ExpertPolicy:
+    """Plan + tracking from observations; SB3-style ``predict`` (see :mod:`baselines.policies`).
+
+    ``strategy``: "rigid" or one of ``baselines.strategies.STRATEGIES``. ``fov_margin`` (rad, >= 0)
+    is the planning margin on the FOV. ``gains``: :class:`~baselines.tracking.TrackingGains`.
+    ``plan_factory(core, b) -> FormationPlan`` overrides how plans are made (tests, custom plans).
+    ``plan_kwargs`` go to ``make_plan`` (e.g. ``alpha``).
+    """
+
+    def __init__(
+        self,
+        strategy: str = "rigid",
+        *,
+        fov_margin: float = DEFAULT_FOV_MARGIN,
+        gains: TrackingGains | None = None,
+        plan_factory: Callable[[EncloseCore, int], FormationPlan] | None = None,
+        plan_kwargs: dict[str, Any] | None = None,
+    ):
+        if plan_factory is None and strategy not in KNOWN_STRATEGIES:
+            raise ValueError(f"strategy = {strategy!r} is not one of {list(KNOWN_STRATEGIES)}")
+        if not (math.isfinite(fov_margin) and fov_margin >= 0):
+            raise ValueError(f"fov_margin = {fov_margin!r} rad is outside the allowed range [0, beta)")
+        self.strategy = strategy
+        self.fov_margin = float(fov_margin)
+        self.gains = TrackingGains() if gains is None else gains
+        self._plan_factory = plan_factory
+        self._plan_kwargs = dict(plan_kwargs or {})
+        self.core: EncloseCore | None = None
+        self.plans: list[FormationPlan | None] = []
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self, core: EncloseCore, env_mask=None) -> None:
+        """(Re)build the plans of the envs in ``env_mask`` (B,) bool (all by default)."""
+        if self.core is not core:
+            self.core = core
+            self.plans = [None] * core.B
+        if self.fov_margin >= core.cfg.fov_half_angle:
+            raise ValueError(
+                f"fov_margin = {self.fov_margin!r} rad is outside the allowed range [0, {core.cfg.fov_half_angle!r})"
+            )
+        mask = np.ones(core.B, dtype=bool) if env_mask is None else np.asarray(env_mask, dtype=bool)
+        shared: FormationPlan | None = None
+        for b in np.flatnonzero(mask):
+            if self._plan_factory is not None:
+                self.plans[b] = self._plan_factory(core, int(b))
+            elif core.shared_target and shared is not None:
+                self.plans[b] = shared  # same target, same config: same plan
+            else:
+                self.plans[b] = plan_for_env(core, int(b), self.strategy, self.fov_margin, **self._plan_kwargs)
+                shared = self.plans[b]
+        if any(p is None for p in self.plans):
+            missing = [b for b, p in enumerate(self.plans) if p is None]
+            raise RuntimeError(f"envs {missing} have no plan yet: reset(core) once with every env")
+        self._tabulate()
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """Actions (B * N, 2) float32 in [-1, 1] for observations (B * N, OBS_DIM)."""
+        core = self.core
+        if core is None:
+            raise RuntimeError("call reset(core) before predict()")
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape != (core.B * core.N, OBS_DIM):
+            raise ValueError(f"observation must have shape ({core.B * core.N}, {OBS_DIM}), got {obs.shape}")
+        obs = obs.reshape(core.B, core.N, OBS_DIM)
+        cmd = self.commands(obs)  # (B, N, 2) SI
+        act = np.clip(cmd / core.speed_scale, -1.0, 1.0)
+        return act.reshape(core.B * core.N, 2).astype(np.float32), state
+
+    # ------------------------------------------------------------------ the law
+    def _tabulate(self) -> None:
+        """Each distinct plan on the control grid: d, ddot, ..., thetaddot at k dt and (k + 1/2) dt,
+        k = 0..horizon, so that predict() is a lookup (the observation's time is always k dt)."""
+        core = self.core
+        k = np.arange(core.horizon + 1) * core.dt
+        times = np.concatenate([k, k + 0.5 * core.dt])
+        index: dict[int, int] = {}
+        tables: list[np.ndarray] = []
+        self._table_index = np.zeros(core.B, dtype=np.int64)
+        for b in range(core.B):
+            plan = self.plans[b]
+            if plan is None:
+                continue
+            if id(plan) not in index:
+                f = plan.formation(times)
+                arr = np.stack([np.broadcast_to(np.asarray(x, float), (times.size, core.N)) for x in f])
+                tables.append(arr.reshape(6, 2, k.size, core.N))  # (6, 2, K + 1, N)
+                index[id(plan)] = len(tables) - 1
+            self._table_index[b] = index[id(plan)]
+        self._tables = np.stack(tables)  # (P, 6, 2, K + 1, N)
+
+    def formation_at(self, steps: np.ndarray) -> np.ndarray:
+        """Each env's plan at its step k_b: (B, 6, 2, N) fields of FormationState at (k dt, (k + 1/2) dt)."""
+        k = np.clip(np.asarray(steps, dtype=np.int64), 0, self.core.horizon)
+        return self._tables[self._table_index, :, :, k]
+
+    def commands(self, obs: np.ndarray) -> np.ndarray:
+        """(v, omega) commands (B, N, 2) in SI units from observations (B, N, OBS_DIM)."""
+        core = self.core
+        cfg = core.cfg
+        B, N, dt = core.B, core.N, core.dt
+        sc = cfg.observation_scale
+        fx, fy = obs[..., _COL["target_fx"]] * sc, obs[..., _COL["target_fy"]] * sc  # (B, N)
+        rel = np.arctan2(obs[..., _COL["target_sin_heading"]], obs[..., _COL["target_cos_heading"]])
+        vt = obs[..., _COL["target_v"]] * cfg.max_speed
+        wt = obs[..., _COL["target_omega"]] * cfg.max_turn_rate
+        vdt = obs[..., _COL["target_vdot"]] * cfg.max_speed
+        wdt = obs[..., _COL["target_omegadot"]] * cfg.max_turn_rate
+        f = self.formation_at(step_from_observation(obs[:, 0], core.horizon))  # (B, 6, 2, N)
+        # one "time row" per (sample, env, robot), one column: each robot has its own velocity estimate
+        half = np.stack([np.zeros_like(vt), np.full_like(vt, 0.5 * dt)])  # (2, B, N)
+        tgt = TargetState(
+            np.zeros(2 * B * N),
+            np.zeros(2 * B * N),
+            np.zeros(2 * B * N),
+            (vt + half * vdt).ravel(),
+            (wt + half * wdt).ravel(),
+            np.broadcast_to(vdt, (2, B, N)).ravel(),
+            np.broadcast_to(wdt, (2, B, N)).ravel(),
+        )
+        fs = FormationState(*np.moveaxis(f, (1, 2), (0, 1)).reshape(6, 2 * B * N, 1))  # (2 B N, 1)
+        theta0 = np.broadcast_to(core.theta0, (2, B, N)).reshape(-1, 1)
+        ref = compute_references(tgt, fs, theta0)
+        qx, qy, psi = (a.reshape(2, B, N)[0] for a in (ref.x, ref.y, ref.phi))  # target frame, at t
+        v_ff, w_ff = ref.v.reshape(2, B, N)[1], ref.omega.reshape(2, B, N)[1]
+        c, s = np.cos(rel), np.sin(rel)
+        ex = fx + c * qx - s * qy
+        ey = fy + s * qx + c * qy
+        ephi = wrap_angle(psi + rel)
+        return tracking_command(ex, ey, ephi, v_ff, w_ff, cfg.max_speed, cfg.max_turn_rate, self.gains)
+
+
+def make_expert(strategy: str, **kwargs: Any) -> ExpertPolicy:
+    """The expert for ``strategy`` ("rigid" or one of baselines.strategies.STRATEGIES); keyword
+    arguments go to :class:`ExpertPolicy` (``fov_margin``, ``gains``, ``plan_factory``, ``plan_kwargs``).
+    ``fov_margin_deg`` is accepted as a CLI convenience."""
+    if "fov_margin_deg" in kwargs:
+        kwargs["fov_margin"] = math.radians(float(kwargs.pop("fov_margin_deg")))
+    return ExpertPolicy(strategy, **kwargs)
+
+
+def expert_action(core: EncloseCore, policy, obs) -> np.ndarray:
+    """Normalised actions (B, N, 2) of ``policy`` (already reset on ``core``) for observations
+    (B, N, OBS_DIM): what the env puts in ``info["expert_action"]``."""
+    flat = np.asarray(obs).reshape(core.B * core.N, -1)
+    act, _ = policy.predict(flat, deterministic=True)
+    return np.asarray(act, dtype=np.float64).reshape(core.B, core.N, 2)
+
+
+def rollout(core: EncloseCore, policy, seed: int | None = 0, steps: int | None = None) -> dict[str, np.ndarray]:
+    """Closed-loop episode of ``policy`` on every env of ``core``: reset with ``seed``, step
+    ``steps`` times (default the horizon). Returns stacked info arrays (T, B, N) plus
+    ``robots`` (T + 1, B, N, 3) and ``target`` (T + 1, B, 7), ``actions`` (T, B, N, 2)."""
+    obs, info = core.reset(seeds=seed)
+    if hasattr(policy, "reset"):
+        policy.reset(core)
+    steps = core.horizon if steps is None else int(steps)
+    keys = ("beta", "in_fov", "fov_margin", "scale_error", "angle_error", "slot_distance")
+    rec: dict[str, list] = {k: [info[k].copy()] for k in keys}
+    robots = [core.robots.copy()]
+    target = [core.target_state().copy()]
+    actions = []
+    for _ in range(steps):
+        act, _ = policy.predict(obs.reshape(core.B * core.N, -1), deterministic=True)
+        act = np.asarray(act, dtype=np.float64).reshape(core.B, core.N, 2)
+        obs, _, _, _, info = core.step(act)
+        for k in keys:
+            rec[k].append(info[k].copy())
+        robots.append(core.robots.copy())
+        target.append(core.target_state().copy())
+        actions.append(act)
+    out = {k: np.stack(v) for k, v in rec.items()}
+    out["robots"] = np.stack(robots)
+    out["target"] = np.stack(target)
+    out["actions"] = np.stack(actions)
+    return out
