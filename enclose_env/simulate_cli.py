@@ -1,0 +1,230 @@
+"""``enclose simulate``: run one episode of a policy on a target and print the FOV and formation metrics.
+
+With the defaults (the rigid formation, the paper's ellipse, N = 5, beta = 30 deg, d_0 = 5 m) it
+reproduces the paper's Fig. 3-4: the robot at theta_0 = -108 deg keeps the target in view 100% of the
+time, others lose it around t = 50 s and t = 150 s, where the ellipse's curvature peaks.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from .config import TARGET_SOURCES, VELOCITY_SOURCES, EnvConfig
+from .metrics import EpisodeRecorder, format_intervals, summarize
+
+DEFAULT_DURATION = 200.0  #: s, the paper's scenario length (every built-in target)
+
+
+def _default_horizon(target: str, target_csv: str | None, dt: float) -> int:
+    """Steps that cover the target's whole motion: 200 s for the built-ins, the CSV's own length."""
+    duration = DEFAULT_DURATION
+    if target == "csv" and target_csv:
+        from .target import from_csv
+
+        duration = from_csv(target_csv).duration
+    return max(1, int(math.floor(duration / dt + 1e-9)))
+
+
+def _is_infeasible(exc: BaseException) -> bool:
+    return type(exc).__name__ == "InfeasiblePlanError"
+
+
+def _build_config(opts: dict[str, Any]) -> EnvConfig:
+    horizon = opts["horizon"]
+    if horizon is None:
+        horizon = _default_horizon(opts["target"], opts["target_csv"], opts["dt"])
+    sv, sw_deg = opts["velocity_noise"]
+    return EnvConfig(
+        n_robots=opts["n_robots"],
+        fov_half_angle=math.radians(opts["fov_deg"]),
+        formation_radius=opts["d0"],
+        target_radius=opts["target_radius"],
+        dt=opts["dt"],
+        horizon=horizon,
+        max_speed=opts["max_speed"],
+        max_turn_rate=math.radians(opts["max_turn_rate_deg"]),
+        target=opts["target"],
+        target_csv=opts["target_csv"],
+        init_position_noise=opts["init_noise"],
+        init_heading_noise=math.radians(opts["init_heading_noise_deg"]),
+        bearing_noise_std=math.radians(opts["bearing_noise_deg"]),
+        range_noise_std=opts["range_noise"],
+        velocity_noise_std=(sv, math.radians(sw_deg)),
+        latency_steps=opts["latency_steps"],
+        velocity_source=opts["velocity_source"],
+    )
+
+
+def run_episode(
+    cfg: EnvConfig,
+    policy,
+    seed: int,
+    video: Path | None = None,
+    video_fps: float = 20.0,
+    video_speed: float = 10.0,
+    progress: bool | None = None,
+) -> dict[str, Any]:
+    """One episode of ``policy`` on a B = 1 core; returns the metrics dict of :func:`summarize` plus
+    ``wall_time_s`` (the episode loop, policy included, rendering excluded) and ``video``."""
+    from tqdm import tqdm
+
+    from .core import EncloseCore
+
+    core = EncloseCore(cfg, batch_size=1)
+    obs, info = core.reset(seeds=[seed])
+    if callable(getattr(policy, "reset", None)):
+        policy.reset(core)
+    rec = EpisodeRecorder(1, core.N, core.dt)
+    rec.record_reset(info, core.robots)
+    renderer, frames, every = None, [], 1
+    if video is not None:
+        from .rendering import Renderer
+
+        renderer = Renderer(core)
+        renderer.reset()
+        every = max(1, int(round(video_speed / (video_fps * core.dt))))  # steps per video frame
+        frames.append(renderer.rgb_array())
+    wall = 0.0
+    render_time = 0.0
+    with tqdm(total=core.horizon, desc="simulate", unit="step", disable=None if progress is None else not progress, leave=False) as bar:
+        for k in range(core.horizon):
+            t0 = time.perf_counter()
+            actions, _ = policy.predict(obs.reshape(core.B * core.N, -1), deterministic=True)
+            a = np.asarray(actions, dtype=float).reshape(core.B, core.N, 2)
+            obs, _, terminated, truncated, info = core.step(a)
+            wall += time.perf_counter() - t0
+            rec.record_step(a, info, core.robots)
+            if renderer is not None:
+                t1 = time.perf_counter()
+                renderer.record()
+                done = bool(terminated[0] or truncated[0])
+                if (k + 1) % every == 0 or done:
+                    frames.append(renderer.rgb_array())
+                render_time += time.perf_counter() - t1
+            bar.update(1)
+            if terminated[0] or truncated[0]:
+                break
+    summary = summarize(rec.arrays(), dt=core.dt, radii=core.radii, speed_scale=core.speed_scale, theta0=core.theta0)[0]
+    summary["wall_time_s"] = wall
+    summary["steps_per_s"] = summary["n_steps"] / wall if wall > 0 else 0.0
+    summary["terminated"] = bool(terminated[0])
+    summary["video"] = None
+    if renderer is not None:
+        from .rendering import write_video
+
+        written = write_video(frames, video, fps=video_fps)
+        summary["video"] = str(written)
+        summary["video_frames"] = len(frames)
+        summary["render_time_s"] = render_time
+        renderer.close()
+    return summary
+
+
+def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: int) -> str:
+    """The human-readable table printed by ``enclose simulate``."""
+    n = cfg.n_robots
+    lines = [
+        f"policy {policy} | target {cfg.target} | {summary['n_steps']} steps of dt = {cfg.dt:g} s "
+        f"({summary['duration']:.1f} s) | N = {n} | beta = {math.degrees(cfg.fov_half_angle):.1f} deg | "
+        f"d0 = {cfg.formation_radius:g} m | seed {seed}",
+        "",
+        f"{'robot':>5} {'theta_0i':>9} {'in FOV':>7} {'min margin':>10} {'|d-d0| mean/max':>16} "
+        f"{'|th err| mean/max':>18}  FOV violations",
+        f"{'':>5} {'(deg)':>9} {'(%)':>7} {'(deg)':>10} {'(m)':>16} {'(deg)':>18}  (s)",
+    ]
+    for i in range(n):
+        lines.append(
+            f"{i:>5} {summary['theta0_deg'][i]:>9.2f} {summary['time_in_fov'][i]:>7.2f} "
+            f"{summary['min_fov_margin_deg'][i]:>10.2f} "
+            f"{summary['scale_error_mean'][i]:>7.3f} / {summary['scale_error_max'][i]:<6.3f} "
+            f"{summary['angle_error_mean_deg'][i]:>8.2f} / {summary['angle_error_max_deg'][i]:<7.2f}  "
+            f"{format_intervals(summary['fov_violation_intervals'][i])}"
+        )
+    lines += [
+        "",
+        f"time in FOV: mean {summary['time_in_fov_mean']:.2f} %, all robots at once "
+        f"{summary['time_all_in_fov']:.2f} %; min FOV margin {summary['min_fov_margin_deg_overall']:.2f} deg",
+        f"formation error: |d - d0| mean {summary['scale_error_mean_overall']:.4f} m, max "
+        f"{summary['scale_error_max_overall']:.4f} m ({100 * summary['scale_error_rel_max_overall']:.2f} % of d0); "
+        f"|theta - theta0| mean {summary['angle_error_mean_deg_overall']:.3f} deg, max "
+        f"{summary['angle_error_max_deg_overall']:.3f} deg",
+        f"commands: peak v {summary['peak_v_overall']:.3f} m/s, peak |omega| {summary['peak_omega_deg_overall']:.2f} deg/s, "
+        f"effort {summary['control_effort_overall']:.4f}, smoothness {summary['smoothness_overall']:.4f} /s; "
+        f"collision steps {summary['collision_steps_overall']}",
+        f"wall time {summary['wall_time_s']:.3f} s ({summary['steps_per_s']:.0f} steps/s)"
+        + (f"; video {summary['video']} ({summary['video_frames']} frames)" if summary.get("video") else ""),
+    ]
+    return "\n".join(lines)
+
+
+@click.command("simulate")
+@click.option("--policy", default="rigid", show_default=True,
+              help="'rigid', 'expert:<strategy>' or a trained model .zip (baselines.policies.make_policy).")
+@click.option("--target", type=click.Choice(TARGET_SOURCES), default="paper-ellipse", show_default=True)
+@click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
+              help="CSV with header t,v,omega (with --target csv).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--n-robots", type=click.IntRange(min=1), default=5, show_default=True)
+@click.option("--fov-deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=30.0, show_default=True, help="FOV half-angle beta (deg).")
+@click.option("--d0", type=click.FloatRange(0, min_open=True), default=5.0, show_default=True, help="Formation radius d_0 (m).")
+@click.option("--target-radius", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Target size R (m), Sec. IV-F.")
+@click.option("--dt", type=click.FloatRange(0, min_open=True), default=0.1, show_default=True, help="Control period (s).")
+@click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps [default: the target's 200 s, or the CSV's length].")
+@click.option("--max-speed", type=click.FloatRange(0, min_open=True), default=1.5, show_default=True, help="Robot speed limit (m/s).")
+@click.option("--max-turn-rate-deg", type=click.FloatRange(0, min_open=True), default=math.degrees(1.0), show_default=True,
+              help="Robot turn-rate limit (deg/s).")
+@click.option("--init-noise", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Start position noise std (m).")
+@click.option("--init-heading-noise-deg", type=click.FloatRange(0, 180), default=0.0, show_default=True,
+              help="Start heading noise std (deg).")
+@click.option("--velocity-source", type=click.Choice(VELOCITY_SOURCES), default="exact", show_default=True)
+@click.option("--bearing-noise-deg", type=click.FloatRange(0, 180), default=0.0, show_default=True, help="Camera bearing noise std (deg).")
+@click.option("--range-noise", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Range noise std (m).")
+@click.option("--velocity-noise", type=(float, float), default=(0.0, 0.0), show_default=True,
+              metavar="SIGMA_V SIGMA_OMEGA_DEG", help="Noise std on the told target (v m/s, omega deg/s).")
+@click.option("--latency-steps", type=click.IntRange(min=0), default=0, show_default=True, help="Measurement delay (steps).")
+@click.option("--video", type=click.Path(dir_okay=False, writable=True), default=None,
+              help="Write the episode to a .mp4 (imageio-ffmpeg) or .gif file.")
+@click.option("--video-fps", type=click.FloatRange(0, 120, min_open=True), default=20.0, show_default=True)
+@click.option("--video-speed", type=click.FloatRange(0, 1000, min_open=True), default=10.0, show_default=True,
+              help="Simulated seconds per video second.")
+@click.option("--json", "as_json", is_flag=True, help="Print one line of JSON instead of the table.")
+@click.option("--progress/--no-progress", default=None, help="Progress bar [default: only on a terminal].")
+def simulate(**opts: Any) -> None:
+    """Run one episode of a policy on a target and print per-robot time-in-FOV and formation errors."""
+    try:
+        cfg = _build_config(opts)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    video = opts["video"]
+    if video is not None and Path(video).suffix.lower() not in (".mp4", ".gif"):
+        raise click.BadParameter(f"{video!r} must end with .mp4 or .gif", param_hint="--video")
+    from baselines.policies import make_policy
+
+    try:
+        policy = make_policy(opts["policy"])
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--policy") from None
+    try:
+        summary = run_episode(
+            cfg, policy, opts["seed"], video=Path(video) if video else None, video_fps=opts["video_fps"],
+            video_speed=opts["video_speed"], progress=opts["progress"],
+        )
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    except Exception as exc:
+        if _is_infeasible(exc):  # the CLI's documented exit status for an infeasible plan
+            click.echo(f"Error: infeasible plan: {exc}", err=True)
+            raise SystemExit(3) from None
+        raise
+    if opts["as_json"]:
+        record = {"policy": opts["policy"], "seed": opts["seed"], "config": cfg.to_dict(), "metrics": summary}
+        click.echo(json.dumps(record, allow_nan=False, separators=(",", ":")))
+    else:
+        click.echo(format_report(summary, cfg, opts["policy"], opts["seed"]))
