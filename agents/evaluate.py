@@ -1,0 +1,449 @@
+"""Evaluation of any ``predict()`` policy (SB3 models, experts, feed-forward plans) on one fixed bank
+of episodes, against the planned references of the paper's strategies.
+
+The bank (:class:`EvalBank`) is the paper scenario (``shared/paper/README.md``: the ellipse, N = 5,
+beta = 30 deg, d_0 = 5 m, 200 s) plus ``n_random`` seeded smooth random targets whose seeds
+(``EVAL_SEED_BASE + 10000 * seed + j``) are disjoint from every training seed (training seeds are
+checked to stay below ``agents.train.TRAIN_SEED_LIMIT``). Every policy starts from identical initial
+conditions (the core's reset for those seeds); the random targets run through one batched
+``EncloseCore(B = n_random)`` per policy, the paper scenario through a B = 1 core.
+
+Metrics per episode come from :func:`enclose_env.metrics.summarize` (definitions there): time-in-FOV
+per robot and overall, the minimum FOV margin, scale error |d_i - d_0i| / d_0i and angle error
+|theta_i - theta_0i| against the desired formation, control effort and smoothness, peak speeds,
+collisions; plus the episode return of the env's reward.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from enclose_env.config import EnvConfig
+from enclose_env.core import EncloseCore
+from enclose_env.metrics import EpisodeRecorder
+
+#: the evaluation bank's random targets use seeds from here up (training seeds stay below 1e6)
+EVAL_SEED_BASE = 10_000_000
+
+#: the per-episode columns of episodes.csv (besides policy, group, episode, seed and per-robot FOV)
+METRIC_COLUMNS = (
+    "time_in_fov_mean",
+    "time_all_in_fov",
+    "min_fov_margin_deg_overall",
+    "scale_error_rel_mean_overall",
+    "scale_error_mean_overall",
+    "angle_error_mean_deg_overall",
+    "control_effort_overall",
+    "smoothness_overall",
+    "peak_v_overall",
+    "peak_omega_deg_overall",
+    "collision_steps_overall",
+    "return",
+)
+
+
+class ModelPolicy:
+    """An SB3 model behind the policy protocol of :mod:`baselines.policies` (``reset`` is a no-op:
+    the learned policy is a function of the observation)."""
+
+    def __init__(self, model, deterministic: bool = True):
+        self.model = model
+        self.deterministic = deterministic
+
+    def reset(self, core: EncloseCore, env_mask=None) -> None:  # noqa: D401 - protocol
+        return None
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool | None = None):
+        det = self.deterministic if deterministic is None else deterministic
+        act, state = self.model.predict(np.asarray(observation, dtype=np.float32), state, episode_start, det)
+        return np.clip(np.asarray(act, dtype=np.float32), -1.0, 1.0), state
+
+
+def _algo_of_zip(path: Path) -> str:
+    """'ppo' or 'sac', from the run's config.yml next to the model or the zip's policy class."""
+    cfg = path.parent / "config.yml"
+    if cfg.exists():
+        import yaml
+
+        algo = (yaml.safe_load(cfg.read_text()) or {}).get("algo")
+        if algo in ("ppo", "sac"):
+            return algo
+    with zipfile.ZipFile(path) as zf:
+        data = json.loads(zf.read("data").decode())
+    cls = str(data.get("policy_class", {}).get(":serialized:", "")) + json.dumps(data.get("policy_class", ""))
+    return "sac" if "SACPolicy" in cls or "sac" in cls.lower() else "ppo"
+
+
+def load_model_policy(path: str | os.PathLike, algo: str | None = None, device: str = "cpu",
+                      deterministic: bool = True, **_: Any) -> ModelPolicy:
+    """Load an SB3 model zip (PPO or SAC, guessed from the run's config.yml) as a protocol policy."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "model.zip"
+    if not p.exists():
+        raise FileNotFoundError(f"policy = {str(path)!r}: no such model file")
+    from stable_baselines3 import PPO, SAC
+
+    algo = algo or _algo_of_zip(p)
+    cls = {"ppo": PPO, "sac": SAC}.get(algo)
+    if cls is None:
+        raise ValueError(f"algo = {algo!r} is not one of ['ppo', 'sac']")
+    return ModelPolicy(cls.load(p, device=device), deterministic=deterministic)
+
+
+# ---------------------------------------------------------------------------------------- the bank
+@dataclass(frozen=True)
+class EvalBank:
+    """The fixed set of evaluation episodes: the paper scenario and ``n_random`` random targets.
+
+    ``config``: the base env configuration (default ``EnvConfig()``, the paper's settings; its
+    ``target`` is replaced per group). ``horizon`` overrides its steps per episode.
+    ``terminate_on_collision`` is forced off so that every policy runs the whole episode.
+    """
+
+    n_random: int = 20
+    seed: int = 0
+    horizon: int | None = None
+    include_paper: bool = True
+    config: EnvConfig = field(default_factory=EnvConfig)
+
+    def __post_init__(self):
+        if isinstance(self.n_random, bool) or not isinstance(self.n_random, (int, np.integer)) or self.n_random < 0:
+            raise ValueError(f"n_random = {self.n_random!r} is outside the allowed range [0, inf)")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed < 100_000:
+            raise ValueError(f"seed = {self.seed!r} is outside the allowed range [0, 100000)")
+        if self.n_random > 10_000:
+            raise ValueError(f"n_random = {self.n_random!r} is outside the allowed range [0, 10000]")
+        if not self.include_paper and self.n_random == 0:
+            raise ValueError("the bank is empty: include_paper = False and n_random = 0")
+
+    def groups(self) -> list[tuple[str, EnvConfig, list[int]]]:
+        """(group name, config, seeds per env) for each batched group of the bank."""
+        base = self.config.replace(terminate_on_collision=False)
+        if self.horizon is not None:
+            base = base.replace(horizon=int(self.horizon))
+        out = []
+        if self.include_paper:
+            out.append(("paper", base.replace(target="paper-ellipse"), [EVAL_SEED_BASE - 1 - self.seed]))
+        if self.n_random:
+            s0 = EVAL_SEED_BASE + 10_000 * self.seed
+            out.append(("random", base.replace(target="random"), [s0 + j for j in range(self.n_random)]))
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "n_random": self.n_random, "seed": self.seed, "include_paper": self.include_paper,
+            "random_seeds": [g[2] for g in self.groups() if g[0] == "random"][0] if self.n_random else [],
+            "horizon": self.groups()[0][1].horizon, "dt": self.config.dt,
+        }
+
+
+@dataclass
+class EvalResult:
+    """Metrics per policy and episode, and the recorded arrays of the paper scenario (for plots)."""
+
+    bank: EvalBank
+    episodes: list[dict[str, Any]]  # one row per (policy, episode)
+    paper: dict[str, dict[str, np.ndarray]]  # policy -> arrays of the paper episode
+    plans: dict[str, dict[str, np.ndarray]]  # strategy -> planned x, y, d, theta (T, N) on the paper scenario
+    target_xy: np.ndarray | None = None  # (T, 2) paper scenario target path
+    policy_plan: dict[str, str] = field(default_factory=dict)  # policy -> name of its own plan, if any
+
+    def summary(self) -> list[dict[str, Any]]:
+        """Per policy: mean over the whole bank, over the random targets and on the paper scenario."""
+        out = []
+        for pol in dict.fromkeys(r["policy"] for r in self.episodes):
+            rows = [r for r in self.episodes if r["policy"] == pol]
+            for scope, sel in (("bank", rows), ("random", [r for r in rows if r["group"] == "random"]),
+                               ("paper", [r for r in rows if r["group"] == "paper"])):
+                if not sel:
+                    continue
+                d: dict[str, Any] = {"policy": pol, "scope": scope, "episodes": len(sel)}
+                for c in METRIC_COLUMNS:
+                    vals = np.array([r[c] for r in sel], dtype=float)
+                    agg = {"min_fov_margin_deg_overall": np.min, "peak_v_overall": np.max,
+                           "peak_omega_deg_overall": np.max, "collision_steps_overall": np.sum}.get(c, np.mean)
+                    d[c] = float(agg(vals))
+                d["worst_time_in_fov"] = float(min(r["time_in_fov_mean"] for r in sel))
+                n = len(sel[0]["time_in_fov"])
+                d["time_in_fov"] = [float(np.mean([r["time_in_fov"][i] for r in sel])) for i in range(n)]
+                out.append(d)
+        return out
+
+
+def _rollout(policy: Any, cfg: EnvConfig, seeds: list[int]) -> tuple[list[dict[str, Any]], dict[str, np.ndarray], EncloseCore]:
+    core = EncloseCore(cfg, len(seeds))
+    obs, info = core.reset(seeds=list(seeds))
+    if callable(getattr(policy, "reset", None)):
+        policy.reset(core)
+    B, N = core.B, core.N
+    rec = EpisodeRecorder(B, N, core.dt)
+    rec.record_reset(info, core.robots)
+    targets = [core.target_state()[:, :2].copy()]
+    ret = np.zeros(B)
+    for _ in range(core.horizon):
+        act, _ = policy.predict(obs.reshape(B * N, -1), deterministic=True)
+        act = np.asarray(act, dtype=np.float64).reshape(B, N, 2)
+        obs, rew, _, _, info = core.step(act)
+        ret += rew.mean(axis=1)
+        rec.record_step(act, info, core.robots)
+        targets.append(core.target_state()[:, :2].copy())
+    arrays = rec.arrays()
+    arrays["target_xy"] = np.stack(targets)  # (T, B, 2)
+    rows = rec.summarize(core.radii, core.speed_scale, theta0=core.theta0)
+    for b, r in enumerate(rows):
+        r["return"] = float(ret[b])
+    return rows, arrays, core
+
+
+def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None, progress: bool = False) -> EvalResult:
+    """Roll every policy out on ``bank`` (default: paper scenario + 20 random targets).
+
+    ``policies``: name -> object with ``predict(obs (B*N, OBS_DIM)) -> (actions, state)`` and optionally
+    ``reset(core, env_mask)``. Policies that carry plans (``.plans``, the experts) also give the planned
+    references the plots compare the learned formation with.
+    """
+    if not policies:
+        raise ValueError("policies is empty: give at least one policy")
+    bank = bank if bank is not None else EvalBank()
+    groups = bank.groups()
+    from tqdm.auto import tqdm
+
+    episodes: list[dict[str, Any]] = []
+    paper: dict[str, dict[str, np.ndarray]] = {}
+    plans: dict[str, dict[str, np.ndarray]] = {}
+    policy_plan: dict[str, str] = {}
+    target_xy = None
+    bar = tqdm(total=len(policies) * len(groups), desc="evaluate", disable=not progress, unit="rollout")
+    for name, pol in policies.items():
+        for gname, cfg, seeds in groups:
+            rows, arrays, core = _rollout(pol, cfg, seeds)
+            for b, r in enumerate(rows):
+                ep = "paper" if gname == "paper" else f"random_{b:02d}"
+                row = {"policy": name, "group": gname, "episode": ep, "seed": int(seeds[b])}
+                row.update({c: r[c] for c in METRIC_COLUMNS})
+                row["time_in_fov"] = r["time_in_fov"]
+                row["fov_violation_intervals"] = r["fov_violation_intervals"]
+                episodes.append(row)
+            if gname == "paper":
+                paper[name] = {k: v[:, 0] for k, v in arrays.items() if isinstance(v, np.ndarray) and v.ndim >= 2}
+                paper[name]["times"] = arrays["times"]
+                target_xy = arrays["target_xy"][:, 0]
+                pl = getattr(pol, "plans", None)
+                if pl and pl[0] is not None:
+                    strategy = str(getattr(pl[0], "strategy", name))
+                    policy_plan[name] = strategy
+                    if strategy not in plans:
+                        t = arrays["times"]
+                        ref = pl[0].references(core.target_motion(0), t)
+                        f = pl[0].formation(t)
+                        N = core.N
+                        plans[strategy] = {
+                            "x": np.asarray(ref.x), "y": np.asarray(ref.y),
+                            "d": np.broadcast_to(np.asarray(f.d, float), (t.size, N)).copy(),
+                            "theta": np.broadcast_to(np.asarray(f.theta, float), (t.size, N)).copy(),
+                        }
+            bar.update(1)
+    bar.close()
+    return EvalResult(bank, episodes, paper, plans, target_xy, policy_plan)
+
+
+# ---------------------------------------------------------------------------------------- report
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _csv_bytes(rows: list[dict[str, Any]], columns: list[str]) -> bytes:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for r in rows:
+        w.writerow([_fmt_csv(r[c]) for c in columns])
+    return buf.getvalue().encode()
+
+
+def _fmt_csv(v: Any) -> Any:
+    if isinstance(v, float):
+        return repr(float(v)) if math.isfinite(v) else "0.0"
+    return v
+
+
+def _save_fig(fig, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    _atomic_bytes(path, buf.getvalue())
+
+
+def _plots(result: EvalResult, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(result.paper)
+    if not names:
+        return []
+    files = []
+    n = len(names)
+    beta_deg = math.degrees(result.bank.config.fov_half_angle)
+    styles = ["--", ":", "-."]
+    # 1. trajectories against the planned references
+    fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 4.2), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        arr = result.paper[name]
+        poses = arr["poses"]  # (T, N, 3)
+        ax.plot(result.target_xy[:, 0], result.target_xy[:, 1], "k-", lw=1.2, label="target")
+        own = result.policy_plan.get(name)
+        show = [own] if own in result.plans else list(result.plans)[:3]
+        for j, strat in enumerate(show):
+            pl = result.plans[strat]
+            for i in range(poses.shape[1]):
+                ax.plot(pl["x"][:, i], pl["y"][:, i], styles[j % 3], color=f"C{i}", lw=0.8,
+                        label=f"plan {strat}" if i == 0 else None)
+        for i in range(poses.shape[1]):
+            ax.plot(poses[:, i, 0], poses[:, i, 1], "-", color=f"C{i}", lw=1.0, alpha=0.7,
+                    label=f"robot {i + 1}")
+        ax.set_title(name, fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.legend(fontsize=6, loc="lower right")
+    fig.suptitle("Paper scenario: executed trajectories (solid) vs planned references (dashed)")
+    fig.tight_layout()
+    _save_fig(fig, out / "trajectories.png")
+    plt.close(fig)
+    files.append("trajectories.png")
+    # 2. beta_ti over time
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n), squeeze=False, sharex=True)
+    for ax, name in zip(axes[:, 0], names):
+        arr = result.paper[name]
+        t = arr["times"]
+        for i in range(arr["beta"].shape[1]):
+            ax.plot(t, np.degrees(arr["beta"][:, i]), color=f"C{i}", lw=0.9, label=f"robot {i + 1}")
+        for s in (-1, 1):
+            ax.axhline(s * beta_deg, color="r", ls="--", lw=0.8)
+        ax.set_ylabel("beta_ti (deg)")
+        ax.set_title(name, fontsize=9)
+    axes[0, 0].legend(fontsize=6, ncol=5)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    _save_fig(fig, out / "beta.png")
+    plt.close(fig)
+    files.append("beta.png")
+    # 3. d_i(t) and theta_i(t) against each strategy's plan
+    fig, axes = plt.subplots(2, n, figsize=(4.5 * n, 6), squeeze=False, sharex=True)
+    for j, name in enumerate(names):
+        arr = result.paper[name]
+        t = arr["times"]
+        for i in range(arr["d"].shape[1]):
+            axes[0, j].plot(t, arr["d"][:, i], color=f"C{i}", lw=1.0)
+            axes[1, j].plot(t, np.degrees(arr["theta"][:, i]), color=f"C{i}", lw=1.0)
+            for k, (strat, pl) in enumerate(result.plans.items()):
+                axes[0, j].plot(t, pl["d"][:, i], styles[k % 3], color=f"C{i}", lw=0.7,
+                                label=f"plan {strat}" if i == 0 else None)
+                axes[1, j].plot(t, np.degrees(pl["theta"][:, i]), styles[k % 3], color=f"C{i}", lw=0.7)
+        axes[0, j].set_title(name, fontsize=9)
+        axes[0, j].set_ylabel("d_i (m)")
+        axes[1, j].set_ylabel("theta_i (deg)")
+        axes[1, j].set_xlabel("t (s)")
+        if result.plans:
+            axes[0, j].legend(fontsize=6)
+    fig.suptitle("Achieved formation (solid) vs each strategy's plan (dashed/dotted)")
+    fig.tight_layout()
+    _save_fig(fig, out / "formation.png")
+    plt.close(fig)
+    files.append("formation.png")
+    # 4. time-in-FOV over the random bank
+    rand = {p: [r["time_in_fov_mean"] for r in result.episodes if r["policy"] == p and r["group"] == "random"]
+            for p in names}
+    if any(rand.values()):
+        fig, ax = plt.subplots(figsize=(max(4, 1.5 * n), 3.5))
+        ax.boxplot([rand[p] for p in names], tick_labels=names, showmeans=True)
+        ax.set_ylabel("time in FOV (%)")
+        ax.set_title("Held-out random targets")
+        ax.tick_params(axis="x", labelsize=7, rotation=15)
+        fig.tight_layout()
+        _save_fig(fig, out / "fov_bank.png")
+        plt.close(fig)
+        files.append("fov_bank.png")
+    return files
+
+
+def write_report(result: EvalResult, out_dir: str | os.PathLike, plots: bool = True) -> Path:
+    """Write report.md, episodes.csv, summary.csv, summary.json and the PNGs into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    N = len(result.episodes[0]["time_in_fov"])
+    ep_cols = ["policy", "group", "episode", "seed", *METRIC_COLUMNS] + [f"time_in_fov_{i + 1}" for i in range(N)]
+    ep_rows = []
+    for r in result.episodes:
+        row = dict(r)
+        for i in range(N):
+            row[f"time_in_fov_{i + 1}"] = float(r["time_in_fov"][i])
+        ep_rows.append(row)
+    _atomic_bytes(out / "episodes.csv", _csv_bytes(ep_rows, ep_cols))
+    summ = result.summary()
+    s_cols = ["policy", "scope", "episodes", *METRIC_COLUMNS, "worst_time_in_fov"] + [f"time_in_fov_{i + 1}" for i in range(N)]
+    s_rows = []
+    for d in summ:
+        row = dict(d)
+        for i in range(N):
+            row[f"time_in_fov_{i + 1}"] = d["time_in_fov"][i]
+        s_rows.append(row)
+    _atomic_bytes(out / "summary.csv", _csv_bytes(s_rows, s_cols))
+    _atomic_bytes(out / "summary.json", json.dumps({"bank": result.bank.describe(), "summary": summ}, indent=2).encode())
+    files = _plots(result, out) if plots else []
+    _atomic_bytes(out / "report.md", _markdown(result, summ, files, N).encode())
+    return out / "report.md"
+
+
+def _markdown(result: EvalResult, summ: list[dict[str, Any]], files: list[str], N: int) -> str:
+    b = result.bank.describe()
+    lines = ["# Evaluation report", ""]
+    seeds = b["random_seeds"]
+    lines.append(
+        f"Bank: the paper scenario{' and ' + str(b['n_random']) + ' held-out random targets (seeds ' + str(seeds[0]) + '..' + str(seeds[-1]) + ')' if seeds else ''}, "
+        f"{b['horizon']} steps of {b['dt']} s each, identical initial conditions for every policy."
+    )
+    lines.append("")
+    hdr = ("| policy | scope | episodes | time in FOV % | worst episode % | all robots in FOV % | min FOV margin (deg) | "
+           "scale error / d_0 | angle error (deg) | effort | smoothness (1/s) | peak v (m/s) | peak omega (deg/s) | collision steps | return |")
+    lines += [hdr, "|" + "---|" * (hdr.count("|") - 1)]
+    for d in summ:
+        lines.append(
+            f"| {d['policy']} | {d['scope']} | {d['episodes']} | {d['time_in_fov_mean']:.2f} | {d['worst_time_in_fov']:.2f} | "
+            f"{d['time_all_in_fov']:.2f} | {d['min_fov_margin_deg_overall']:.2f} | {d['scale_error_rel_mean_overall']:.3f} | "
+            f"{d['angle_error_mean_deg_overall']:.2f} | {d['control_effort_overall']:.3f} | {d['smoothness_overall']:.3f} | "
+            f"{d['peak_v_overall']:.2f} | {d['peak_omega_deg_overall']:.1f} | {int(d['collision_steps_overall'])} | {d['return']:.1f} |"
+        )
+    lines += ["", "Time in FOV per robot (%, mean over the bank):", ""]
+    lines.append("| policy | " + " | ".join(f"robot {i + 1}" for i in range(N)) + " |")
+    lines.append("|---|" + "---|" * N)
+    for d in summ:
+        if d["scope"] == "bank":
+            lines.append(f"| {d['policy']} | " + " | ".join(f"{x:.2f}" for x in d["time_in_fov"]) + " |")
+    lines += ["", "Definitions: `enclose_env/metrics.py`. Scale error is |d_i - d_0i| / d_0i against the desired "
+              "formation (a variable-scale strategy departs from it on purpose); min FOV margin < 0 means the "
+              "target left some image. Files: `episodes.csv` (one row per policy and episode), `summary.csv`.", ""]
+    for f in files:
+        lines += [f"![{f}]({f})", ""]
+    return "\n".join(lines)

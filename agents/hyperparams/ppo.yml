@@ -1,0 +1,40 @@
+# PPO on the parameter-sharing VecEnv (rl-zoo style). Time steps count agent slots: one vector step
+# is n_envs * n_robots = 80 time steps.
+algo: ppo
+env:                      # enclose_env.config.EnvConfig fields
+  target: random          # seeded smooth random targets (speed 0.3-0.8 m/s, curvature <= pi/20 1/m)
+  horizon: 1000           # 100 s episodes
+  init_position_noise: 0.3   # m: start off the slots, so recovery is in the data
+  init_heading_noise: 0.1    # rad
+n_envs: 16
+policy: MlpPolicy
+time_masked: true         # the policy does not see time_fraction (episode-length independent)
+policy_kwargs:
+  net_arch: {pi: [128, 128], vf: [128, 128]}
+  activation_fn: tanh
+  log_std_init: -1.0
+algo_kwargs:
+  n_steps: 128            # 10240 samples per rollout
+  batch_size: 2048
+  n_epochs: 5
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+checkpoint_freq: 200000
+bc:                       # behaviour cloning (used with --warm-start expert:<strategy>)
+  n_envs: 16
+  steps: 500              # vector steps of demonstrations: 500 * 80 = 40k samples
+  heldout_steps: 100
+  epochs: 30
+  batch_size: 512
+  learning_rate: 1.0e-3
+  log_std: -2.0           # start the fine-tuning close to the cloned behaviour
+  value_pretrain: true
+dagger:                   # with --dagger
+  iterations: 3
+  steps: 200
+  beta0: 0.5
+  decay: 0.5

@@ -1,0 +1,299 @@
+"""Training: PPO or SAC on :class:`~agents.vec_env.EncloseVecEnv`, with an optional warm start by
+behaviour cloning (and DAgger) of an expert, TensorBoard logs, atomic periodic checkpoints, resume.
+
+A run directory holds::
+
+    model.zip              the final model (atomic write)
+    config.yml             the resolved configuration (env, algo, policy, bc/dagger settings)
+    command.json           argv, the seed, the package versions, start time
+    checkpoints/           model_<steps>_steps.zip every ``checkpoint_freq`` slot-steps
+    tb/                    TensorBoard event files
+    timing.json            wall time of learn(), time inside the env, their ratio, throughput
+    warm_start.json        BC / DAgger losses and action errors (when warm-started)
+
+Time steps are counted per agent slot, as SB3 does: one vector step of B envs x N robots is B * N
+time steps.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import platform
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from gymnasium import spaces
+
+from enclose_env.config import EnvConfig
+from enclose_env.core import OBS_FIELDS
+
+from .vec_env import EncloseVecEnv
+
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+#: seeds used by training envs must stay below this; the evaluation bank starts at EVAL_SEED_BASE
+TRAIN_SEED_LIMIT = 1_000_000
+DEMO_SEED_OFFSET = 500_000
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+TIME_COL = OBS_FIELDS.index("time_fraction")
+ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}
+
+
+class TimeMaskedExtractor(BaseFeaturesExtractor):
+    """Flatten, with the ``time_fraction`` entry zeroed: the learned policy is a function of the
+    physical state only, so it does not depend on the episode length it was trained with (the
+    evaluation episodes may be longer). The observation still carries the time for analytic experts."""
+
+    def __init__(self, observation_space: spaces.Box):
+        super().__init__(observation_space, int(np.prod(observation_space.shape)))
+        mask = torch.ones(int(np.prod(observation_space.shape)))
+        mask[TIME_COL] = 0.0
+        self.register_buffer("mask", mask)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return torch.flatten(observations, 1) * self.mask
+
+
+# ---------------------------------------------------------------------------------------- config
+def load_config(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a hyperparameter YAML (see ``agents/hyperparams/ppo.yml``) and check its keys."""
+    with open(path) as fh:
+        cfg = yaml.safe_load(fh) or {}
+    known = {"algo", "env", "n_envs", "policy", "policy_kwargs", "algo_kwargs", "bc", "dagger",
+             "checkpoint_freq", "time_masked"}
+    unknown = sorted(set(cfg) - known)
+    if unknown:
+        raise ValueError(f"unknown key(s) {unknown} in {path}; known keys: {sorted(known)}")
+    EnvConfig.from_dict(cfg.get("env", {}))  # validates the env section early
+    return cfg
+
+
+def _policy_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
+    kw = copy.deepcopy(cfg.get("policy_kwargs", {}) or {})
+    act = kw.pop("activation_fn", None)
+    if act is not None:
+        if act not in ACTIVATIONS:
+            raise ValueError(f"policy_kwargs.activation_fn = {act!r} is not one of {sorted(ACTIVATIONS)}")
+        kw["activation_fn"] = ACTIVATIONS[act]
+    if cfg.get("time_masked", True):
+        kw["features_extractor_class"] = TimeMaskedExtractor
+        kw["share_features_extractor"] = True
+    return kw
+
+
+def make_vec_env(cfg: dict[str, Any], expert: Any | None = None, n_envs: int | None = None) -> EncloseVecEnv:
+    env_cfg = EnvConfig.from_dict(cfg.get("env", {}))
+    return EncloseVecEnv(env_cfg, n_envs=int(n_envs or cfg.get("n_envs", 8)), expert=expert)
+
+
+# ---------------------------------------------------------------------------------------- io
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_save_model(model: BaseAlgorithm, path: str | os.PathLike) -> Path:
+    """``model.save`` to a temporary zip in the same folder, then ``os.replace`` onto ``path``."""
+    path = Path(path)
+    tmp = path.parent / f".{path.stem}.{os.getpid()}.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
+    """The checkpoint with the most steps in ``run_dir/checkpoints`` (or None)."""
+    ck = Path(run_dir) / "checkpoints"
+    best, best_steps = None, -1
+    for p in ck.glob("model_*_steps.zip"):
+        m = re.fullmatch(r"model_(\d+)_steps\.zip", p.name)
+        if m and int(m.group(1)) > best_steps:
+            best, best_steps = p, int(m.group(1))
+    return best
+
+
+# ---------------------------------------------------------------------------------------- callbacks
+class AtomicCheckpointCallback(BaseCallback):
+    """Save ``checkpoints/model_<steps>_steps.zip`` every ``save_freq`` time steps (atomic writes)."""
+
+    def __init__(self, save_freq: int, save_path: str | os.PathLike):
+        super().__init__()
+        if save_freq < 1:
+            raise ValueError(f"checkpoint_freq = {save_freq!r} is outside the allowed range [1, inf)")
+        self.save_freq, self.save_path = int(save_freq), Path(save_path)
+        self._next = None
+
+    def _on_training_start(self) -> None:
+        self.save_path.mkdir(parents=True, exist_ok=True)
+        self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            atomic_save_model(self.model, self.save_path / f"model_{self.num_timesteps}_steps.zip")
+            self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
+        return True
+
+
+class TqdmCallback(BaseCallback):
+    """A tqdm progress bar over time steps (SB3's own bar needs ``rich``)."""
+
+    def __init__(self, total: int, initial: int = 0, disable: bool = False):
+        super().__init__()
+        self.total, self.initial, self.disable = int(total), int(initial), disable
+        self.bar = None
+
+    def _on_training_start(self) -> None:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=self.total, initial=self.initial, unit="step", disable=self.disable,
+                        dynamic_ncols=True, desc="train")
+
+    def _on_step(self) -> bool:
+        self.bar.n = min(self.num_timesteps, self.total)
+        self.bar.refresh() if self.num_timesteps % (50 * self.training_env.num_envs) == 0 else None
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.n = min(self.num_timesteps, self.total)
+            self.bar.close()
+
+
+# ---------------------------------------------------------------------------------------- warm start
+def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool) -> dict[str, Any]:
+    """Behaviour-clone ``expert_spec`` into ``model.policy`` (then DAgger if asked); returns a log."""
+    from baselines.policies import make_policy
+
+    from .imitation import action_error, bc_train, collect_demonstrations, dagger
+
+    bc = dict(cfg.get("bc", {}) or {})
+    n_envs = int(bc.pop("n_envs", cfg.get("n_envs", 8)))
+    steps = int(bc.pop("steps", 400))
+    heldout_steps = int(bc.pop("heldout_steps", max(steps // 4, 1)))
+    gamma = float(getattr(model, "gamma", 0.99))
+    venv = make_vec_env(cfg, expert=make_policy(expert_spec), n_envs=n_envs)
+    t0 = time.perf_counter()
+    demos = collect_demonstrations(venv, steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET)
+    heldout = collect_demonstrations(venv, heldout_steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET + n_envs)
+    log: dict[str, Any] = {"expert": expert_spec, "samples": len(demos), "heldout_samples": len(heldout)}
+    log["heldout_error_before"] = action_error(model.policy, heldout)
+    res = bc_train(model.policy, demos, seed=seed, **bc)
+    log["bc"] = res.to_dict()
+    log["heldout_error_after_bc"] = action_error(model.policy, heldout)
+    if use_dagger:
+        dg = dict(cfg.get("dagger", {}) or {})
+        _, dlog = dagger(model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **dg, **bc)
+        log["dagger"] = dlog
+        log["heldout_error_after_dagger"] = action_error(model.policy, heldout)
+    log["wall_s"] = time.perf_counter() - t0
+    return log
+
+
+# ---------------------------------------------------------------------------------------- train
+def train(
+    algo: str,
+    config: str | os.PathLike,
+    timesteps: int,
+    out: str | os.PathLike,
+    seed: int = 0,
+    warm_start_expert: str | None = None,
+    use_dagger: bool = False,
+    resume: str | os.PathLike | None = None,
+    progress: bool = True,
+    argv: list[str] | None = None,
+) -> Path:
+    """Train and return the path of ``model.zip``; see the module docstring for what is written.
+
+    ``timesteps`` is the total step count: with ``resume`` the run continues from the latest
+    checkpoint of ``resume`` up to ``timesteps`` (``reset_num_timesteps=False``).
+    """
+    algo = algo.lower()
+    if algo not in ALGOS:
+        raise ValueError(f"algo = {algo!r} is not one of {sorted(ALGOS)}")
+    if isinstance(timesteps, bool) or int(timesteps) < 1:
+        raise ValueError(f"timesteps = {timesteps!r} is outside the allowed range [1, inf)")
+    cfg = load_config(config)
+    n_envs = int(cfg.get("n_envs", 8))
+    if not 0 <= seed < TRAIN_SEED_LIMIT - n_envs - DEMO_SEED_OFFSET:
+        raise ValueError(f"seed = {seed!r} is outside the allowed range [0, {TRAIN_SEED_LIMIT - n_envs - DEMO_SEED_OFFSET})"
+                         " (higher seeds are reserved for the evaluation bank)")
+    if cfg.get("algo", algo) != algo:
+        raise ValueError(f"config {config} is for algo {cfg['algo']!r}, not {algo!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_vec_env(cfg)
+    cls = ALGOS[algo]
+    tb = str(out / "tb")
+    warm_log = None
+    if resume is not None:
+        ck = latest_checkpoint(resume)
+        if ck is None:
+            raise ValueError(f"resume = {str(resume)!r} has no checkpoints/model_<steps>_steps.zip")
+        model = cls.load(ck, env=env, tensorboard_log=tb, device="cpu")
+        model.set_random_seed(seed + int(model.num_timesteps) % 100_000)
+    else:
+        model = cls(cfg.get("policy", "MlpPolicy"), env, seed=seed, tensorboard_log=tb, device="cpu",
+                    policy_kwargs=_policy_kwargs(cfg), verbose=0, **(cfg.get("algo_kwargs", {}) or {}))
+        if warm_start_expert:
+            warm_log = warm_start(model, cfg, warm_start_expert, seed, use_dagger)
+            atomic_write_text(out / "warm_start.json", json.dumps(warm_log, indent=2))
+    start_steps = int(model.num_timesteps)
+    remaining = int(timesteps) - start_steps
+    cmd = {
+        "argv": argv if argv is not None else sys.argv,
+        "algo": algo, "config": str(config), "timesteps": int(timesteps), "seed": int(seed),
+        "warm_start": warm_start_expert, "dagger": bool(use_dagger),
+        "resume": str(resume) if resume else None, "resumed_from_steps": start_steps,
+        "python": platform.python_version(), "torch": torch.__version__,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    import stable_baselines3
+
+    cmd["stable_baselines3"] = stable_baselines3.__version__
+    atomic_write_text(out / "config.yml", yaml.safe_dump({"algo": algo, **cfg}, sort_keys=False))
+    atomic_write_text(out / "command.json", json.dumps(cmd, indent=2))
+    ck_freq = int(cfg.get("checkpoint_freq", max(int(timesteps) // 5, 1)))
+    callbacks = CallbackList([
+        AtomicCheckpointCallback(ck_freq, out / "checkpoints"),
+        TqdmCallback(int(timesteps), initial=start_steps, disable=not progress),
+    ])
+    env.env_time, env.env_steps = 0.0, 0
+    t0 = time.perf_counter()
+    if remaining > 0:
+        model.learn(remaining, callback=callbacks, reset_num_timesteps=resume is None, tb_log_name="run")
+    wall = time.perf_counter() - t0
+    path = atomic_save_model(model, out / "model.zip")
+    timing = {
+        "learn_wall_s": wall,
+        "env_s": env.env_time,
+        "env_fraction": env.env_time / wall if wall > 0 else 0.0,
+        "vector_steps": env.env_steps,
+        "timesteps_this_run": int(model.num_timesteps) - start_steps,
+        "total_timesteps": int(model.num_timesteps),
+        "timesteps_per_s": (int(model.num_timesteps) - start_steps) / wall if wall > 0 else 0.0,
+        "warm_start_s": warm_log["wall_s"] if warm_log else 0.0,
+        "n_envs": n_envs, "n_robots": env.n_robots, "torch_threads": torch.get_num_threads(),
+    }
+    atomic_write_text(out / "timing.json", json.dumps(timing, indent=2))
+    env.close()
+    return path
