@@ -51,12 +51,19 @@ DEFAULT_FOV_MARGIN = math.radians(0.25)
 _COL = {name: k for k, name in enumerate(OBS_FIELDS)}
 
 
-def curvature_bound(core: EncloseCore, env: int = 0) -> float:
-    """kappa_t_max an online strategy may assume for env ``env``: the config's bound for random
-    targets, the scenario's own maximum curvature otherwise (known a priori for a designed path)."""
+def curvature_bound(core: EncloseCore, env: int = 0) -> tuple[float, float]:
+    """Signed curvature range (kappa_min, kappa_max) an online strategy may assume for env ``env``:
+    +-``cfg.random_kappa_max`` for random targets; otherwise the scenario's own signed range (known a
+    priori for a designed path: the paper's ellipse turns one way only, which is what gives its
+    constant angles theta_ci of Fig. 8)."""
     if core.cfg.target == "random":
-        return float(core.cfg.random_kappa_max)
-    return float(core.target_motion(env).max_curvature)
+        k = float(core.cfg.random_kappa_max)
+        return -k, k
+    tm = core.target_motion(env)
+    moving = np.abs(tm.v) > 1e-12
+    k = np.where(moving, tm.omega / np.where(moving, tm.v, 1.0), 0.0)
+    kmax = float(tm.max_curvature)
+    return min(float(np.min(k)), 0.0) if kmax > 0 else 0.0, kmax
 
 
 def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float = DEFAULT_FOV_MARGIN, **plan_kw: Any) -> FormationPlan:
@@ -76,8 +83,10 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
         fov_margin=fov_margin,
     )
     kw.update(plan_kw)
-    if strategy in ONLINE:
-        kw.setdefault("kappa_max", curvature_bound(core, env))
+    online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE
+    if online:
+        if "kappa_max" not in kw:
+            kw["kappa_min"], kw["kappa_max"] = curvature_bound(core, env)
         return make_plan(strategy, None, **kw)
     tm = core.target_motion(env)
     kw.setdefault("times", tm.t)
@@ -232,13 +241,35 @@ def expert_action(core: EncloseCore, policy, obs) -> np.ndarray:
     return np.asarray(act, dtype=np.float64).reshape(core.B, core.N, 2)
 
 
-def rollout(core: EncloseCore, policy, seed: int | None = 0, steps: int | None = None) -> dict[str, np.ndarray]:
-    """Closed-loop episode of ``policy`` on every env of ``core``: reset with ``seed``, step
-    ``steps`` times (default the horizon). Returns stacked info arrays (T, B, N) plus
-    ``robots`` (T + 1, B, N, 3) and ``target`` (T + 1, B, 7), ``actions`` (T, B, N, 2)."""
+def start_on_plan(core: EncloseCore, policy: ExpertPolicy, perturbation: np.ndarray | None = None):
+    """Move every env's robots onto their plan's reference poses at t = 0 (the paper's assumption
+    that the robots start on the formation; ``EncloseCore.reset`` starts them on the rigid d_0i,
+    theta_0i instead), optionally plus a perturbation (B, N, 3). Call right after ``core.reset`` and
+    ``policy.reset(core)``; returns the fresh (observations, info). Uses the core's ``_observe``."""
+    if policy.core is not core:
+        raise ValueError("policy must be reset on this core first: policy.reset(core)")
+    for b in range(core.B):
+        ref = policy.plans[b].references(core.target_motion(b), np.array([0.0]))
+        core.robots[b] = ref.pose[0]
+    if perturbation is not None:
+        core.robots += np.asarray(perturbation, dtype=float)
+        core.robots[..., 2] = wrap_angle(core.robots[..., 2])
+    return core._observe(mask_reset=np.ones(core.B, dtype=bool))
+
+
+def rollout(
+    core: EncloseCore, policy, seed: int | None = 0, steps: int | None = None, on_plan: bool = False,
+    perturbation: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """Closed-loop episode of ``policy`` on every env of ``core``: reset with ``seed`` (then, with
+    ``on_plan``, :func:`start_on_plan` with ``perturbation``), step ``steps`` times (default the
+    horizon). Returns stacked info arrays (T + 1, B, N) plus ``robots`` (T + 1, B, N, 3),
+    ``target`` (T + 1, B, 7) and ``actions`` (T, B, N, 2)."""
     obs, info = core.reset(seeds=seed)
     if hasattr(policy, "reset"):
         policy.reset(core)
+    if on_plan:
+        obs, info = start_on_plan(core, policy, perturbation)
     steps = core.horizon if steps is None else int(steps)
     keys = ("beta", "in_fov", "fov_margin", "scale_error", "angle_error", "slot_distance")
     rec: dict[str, list] = {k: [info[k].copy()] for k in keys}

@@ -1,0 +1,154 @@
+"""Expert policies closed loop: 100 % time-in-FOV on the paper scenario and on random targets,
+recovery from perturbed starts, observation-only inputs, the FOV-edge margin."""
+
+import math
+
+import numpy as np
+import pytest
+
+from baselines.constraints import InfeasiblePlanError
+from baselines.expert import DEFAULT_FOV_MARGIN, ExpertPolicy, expert_action, make_expert, rollout, start_on_plan
+from baselines.policies import make_policy
+from baselines.strategies import STRATEGIES
+from enclose_env.config import EnvConfig
+from enclose_env.core import OBS_DIM, EncloseCore
+
+SHORT = 1000  # 100 s: the ellipse's first curvature peak (t = 50 s) and the flat part after it
+
+
+def _available(strategy):
+    try:
+        core = EncloseCore(EnvConfig(horizon=10), 1)
+        core.reset(seeds=0)
+        make_expert(strategy).reset(core)
+    except NotImplementedError:
+        return False
+    return True
+
+
+ALL = ["rigid"] + [s for s in STRATEGIES if _available(s)]
+PLANNED = [s for s in ALL if s != "rigid"]
+
+
+@pytest.mark.parametrize("strategy", PLANNED)
+def test_paper_scenario_full_episode_in_fov(strategy):
+    core = EncloseCore(EnvConfig(), 1)
+    rec = rollout(core, make_expert(strategy), seed=0, on_plan=True)
+    assert rec["in_fov"].all(), f"{strategy}: out of view at {np.argwhere(~rec['in_fov'])[:3]}"
+    assert rec["fov_margin"].min() >= 0.0
+    assert np.abs(rec["actions"]).max() <= 1.0
+
+
+def test_rigid_expert_reproduces_fig3_fov_loss():
+    # the rigid formation (no FOV handling) loses the target around the curvature peaks (Fig. 3)
+    core = EncloseCore(EnvConfig(horizon=SHORT), 1)
+    rec = rollout(core, make_expert("rigid"), seed=0)
+    frac = rec["in_fov"][:, 0].mean(axis=0)
+    assert frac.min() < 0.95 and frac.max() == 1.0
+    assert rec["slot_distance"].max() < 1e-2  # it still holds the formation
+
+
+@pytest.mark.parametrize("strategy", PLANNED)
+def test_recovers_from_seeded_start_perturbation(strategy):
+    core = EncloseCore(EnvConfig(horizon=SHORT), 1)
+    pol = make_expert(strategy)
+    core.reset(seeds=5)
+    pol.reset(core)
+    rng = np.random.default_rng(5)
+    pert = np.concatenate([rng.normal(0, 0.3, (1, 5, 2)), rng.normal(0, 0.1, (1, 5, 1))], axis=-1)
+    obs, info = start_on_plan(core, pol, pert)
+    ref_pose = np.stack([pol.plans[0].references(core.target_motion(0), np.array([k * core.dt])).pose[0] for k in (200, 999)])
+    errs = []
+    for k in range(SHORT):
+        act, _ = pol.predict(obs.reshape(5, -1))
+        obs, _, _, _, info = core.step(act.reshape(1, 5, 2))
+        if k + 1 in (200, 999):
+            errs.append(np.hypot(*(core.robots[0, :, :2] - ref_pose[len(errs), :, :2]).T))
+        if k + 1 >= 300:  # stated bound: back in every FOV after 30 s and stays
+            assert info["in_fov"].all(), f"{strategy}: out of view at step {k + 1}"
+    assert errs[0].max() < 0.05  # below 5 cm from its reference after 20 s
+    assert errs[1].max() < 1e-3  # below 1 mm after 100 s
+
+
+@pytest.mark.parametrize("strategy", PLANNED)
+def test_random_bounded_curvature_targets(strategy):
+    feasible = 0
+    for seed in (11, 12, 13):
+        core = EncloseCore(EnvConfig(target="random", horizon=SHORT, random_kappa_max=0.1), 1)
+        pol = make_expert(strategy)
+        core.reset(seeds=seed)
+        try:
+            pol.reset(core)
+        except InfeasiblePlanError:
+            continue
+        feasible += 1
+        obs, info = start_on_plan(core, pol)
+        for _ in range(SHORT):
+            act, _ = pol.predict(obs.reshape(5, -1))
+            obs, _, _, _, info = core.step(act.reshape(1, 5, 2))
+            assert info["in_fov"].all(), f"{strategy}, seed {seed}: target out of view"
+    assert feasible >= 1
+
+
+def test_fov_edge_margin():
+    # constant-angles sits on the FOV edge at the curvature peak: planned on the edge (margin 0) the
+    # closed loop crosses it by a hair (measured -0.027 deg); the default 0.25 deg margin keeps it inside.
+    core = EncloseCore(EnvConfig(horizon=SHORT), 1)
+    edge = rollout(core, make_expert("constant-angles", fov_margin=0.0), seed=0, on_plan=True)
+    m0 = math.degrees(edge["fov_margin"].min())
+    assert -0.05 < m0 < 0.0
+    safe = rollout(core, make_expert("constant-angles"), seed=0, on_plan=True)
+    assert safe["fov_margin"].min() > 0.0
+    assert math.isclose(DEFAULT_FOV_MARGIN, math.radians(0.25))
+
+
+def test_uses_only_the_observation():
+    # moving the true robot state without changing the observation must not change the action
+    core = EncloseCore(EnvConfig(horizon=50), 1)
+    pol = make_expert("constant-scale")
+    obs, _ = core.reset(seeds=1)
+    pol.reset(core)
+    a1, _ = pol.predict(obs.reshape(5, -1))
+    core.robots[:] += 3.0
+    a2, _ = pol.predict(obs.reshape(5, -1))
+    np.testing.assert_array_equal(a1, a2)
+    assert a1.shape == (5, 2) and a1.dtype == np.float32 and np.abs(a1).max() <= 1
+
+
+def test_batched_equals_single_and_expert_action():
+    cfg = EnvConfig(target="random", horizon=100, init_position_noise=0.2)
+    single = []
+    for b in range(2):
+        c = EncloseCore(cfg, 1)
+        single.append(rollout(c, make_expert("constant-scale"), seed=7 + b)["robots"][:, 0])
+    core = EncloseCore(cfg, 2)
+    pol = make_policy("expert:constant-scale")
+    batched = rollout(core, pol, seed=7)["robots"]
+    np.testing.assert_array_equal(batched[:, 0], single[0])
+    np.testing.assert_array_equal(batched[:, 1], single[1])
+    obs, _ = core.reset(seeds=7)
+    pol.reset(core)
+    act = expert_action(core, pol, obs)
+    assert act.shape == (2, 5, 2)
+
+
+def test_closed_loop_with_estimated_velocities():
+    # no noise, velocities estimated by each robot's filter: still 100 % in view after the filter settles
+    core = EncloseCore(EnvConfig(horizon=SHORT, velocity_source="estimated"), 1)
+    rec = rollout(core, make_expert("constant-angles"), seed=0, on_plan=True)
+    assert rec["in_fov"][20:].all()
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="strategy"):
+        make_expert("nonsense")
+    with pytest.raises(ValueError, match="fov_margin"):
+        ExpertPolicy("rigid", fov_margin=-1.0)
+    core = EncloseCore(EnvConfig(horizon=10), 1)
+    pol = make_expert("rigid")
+    with pytest.raises(RuntimeError, match="reset"):
+        pol.predict(np.zeros((5, OBS_DIM)))
+    core.reset(seeds=0)
+    pol.reset(core)
+    with pytest.raises(ValueError, match="observation"):
+        pol.predict(np.zeros((4, OBS_DIM)))
