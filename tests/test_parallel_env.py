@@ -1,0 +1,231 @@
+"""The PettingZoo face: upstream API and seed tests, our whole-episode determinism, bad input,
+degenerate targets, the expert's actions, and equality with the batched core."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+with warnings.catch_warnings():  # pettingzoo.test imports its deprecated classic envs
+    warnings.simplefilter("ignore", DeprecationWarning)
+    from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+
+from enclose_env import OBS_DIM, EncloseCore, EnvConfig
+from enclose_env.parallel_env import INFO_FIELDS, EncloseParallelEnv, env, parallel_env
+
+SHORT = dict(horizon=60)
+
+
+def rollout(e, seed, action_seed, n_steps=None):
+    """Whole episode with seeded random actions; returns every output, in order."""
+    rng = np.random.default_rng(action_seed)
+    obs, infos = e.reset(seed=seed)
+    out = [(obs, infos)]
+    k = 0
+    while e.agents and (n_steps is None or k < n_steps):
+        acts = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in e.agents}
+        out.append(e.step(acts))
+        k += 1
+    return out
+
+
+def assert_same(x, y):
+    if isinstance(x, dict):
+        assert x.keys() == y.keys()
+        for k in x:
+            assert_same(x[k], y[k])
+    elif isinstance(x, (tuple, list)):
+        assert len(x) == len(y)
+        for a, b in zip(x, y):
+            assert_same(a, b)
+    elif isinstance(x, np.ndarray):
+        assert x.dtype == y.dtype and np.array_equal(x, y)
+    else:
+        assert type(x) is type(y) and x == y
+
+
+def test_parallel_api_test():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_api_test(EncloseParallelEnv(init_position_noise=0.2, **SHORT), num_cycles=100)
+
+
+def test_parallel_seed_test():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_seed_test(lambda: EncloseParallelEnv(target="random", init_position_noise=0.2, **SHORT))
+
+
+def test_aec_api_test():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        api_test(env(init_position_noise=0.2, **SHORT), num_cycles=100)
+
+
+def test_whole_episode_determinism_and_seed_sensitivity():
+    kw = dict(target="random", init_position_noise=0.3, init_heading_noise=0.1, bearing_noise_std=0.01, **SHORT)
+    a = rollout(EncloseParallelEnv(**kw), seed=7, action_seed=1)
+    b = rollout(EncloseParallelEnv(**kw), seed=7, action_seed=1)
+    assert len(a) == SHORT["horizon"] + 1
+    assert_same(a, b)  # obs, rewards, terminations, truncations, infos: bit for bit
+    c = rollout(EncloseParallelEnv(**kw), seed=8, action_seed=1)
+    assert not np.array_equal(a[0][0]["robot_0"], c[0][0]["robot_0"])
+    # re-seeding the same instance reproduces it too
+    e = EncloseParallelEnv(**kw)
+    rollout(e, seed=3, action_seed=2)
+    assert_same(rollout(e, seed=7, action_seed=1), a)
+
+
+def test_spaces_are_cached_and_bounded():
+    e = EncloseParallelEnv(n_robots=3)
+    assert e.possible_agents == ["robot_0", "robot_1", "robot_2"]
+    for ag in e.possible_agents:
+        assert e.observation_space(ag) is e.observation_space(ag)
+        assert e.action_space(ag) is e.action_space(ag)
+        sp = e.observation_space(ag)
+        assert sp.shape == (OBS_DIM,) and sp.dtype == np.float32 and np.all(sp.high == 10.0)
+        assert e.action_space(ag).shape == (2,) and np.all(e.action_space(ag).low == -1.0)
+    with pytest.raises(ValueError, match="robot_9"):
+        e.observation_space("robot_9")
+    obs, _ = e.reset(seed=0)
+    assert all(e.observation_space(a).contains(o) for a, o in obs.items())
+    assert e.state_space.contains(e.state())
+    assert np.array_equal(e.state(), np.concatenate([obs[a] for a in e.possible_agents]))
+    assert e.metadata["name"] == "enclose_v0" and e.metadata["render_fps"] == pytest.approx(10.0)
+
+
+def test_agents_removed_at_truncation_and_step_after_end_raises():
+    e = EncloseParallelEnv(horizon=3)
+    e.reset(seed=0)
+    for k in range(3):
+        _, rew, term, trunc, infos = e.step({a: np.zeros(2) for a in e.agents})
+        assert set(infos) == set(rew) == set(e.possible_agents)
+        assert all(isinstance(r, float) for r in rew.values())
+        assert all(trunc.values()) == (k == 2) and not any(term.values())
+    assert e.agents == []
+    with pytest.raises(RuntimeError, match="reset"):
+        e.step({})
+
+
+def test_termination_on_collision_ends_every_agent():
+    # robots 1 m from the target, robot + target safety radii 1.1 m: in collision from the start
+    e = EncloseParallelEnv(n_robots=2, formation_radius=1.0, robot_safety_radius=0.6, target_safety_radius=0.5,
+                           terminate_on_collision=True, horizon=10)
+    e.reset(seed=0)
+    _, rew, term, trunc, infos = e.step({a: np.zeros(2) for a in e.agents})
+    assert all(term.values()) and not any(trunc.values())
+    assert all(i["collision"] is True for i in infos.values())
+    assert all(r <= -10.0 for r in rew.values())  # the collision weight is 10
+    assert e.agents == []
+
+
+def test_info_fields_are_python_scalars():
+    e = EncloseParallelEnv(**SHORT)
+    _, infos = e.reset(seed=0)
+    obs, *_, infos = e.step({a: np.zeros(2) for a in e.agents})
+    for info in infos.values():
+        assert set(info) == set(INFO_FIELDS)
+        assert isinstance(info["in_fov"], bool) and isinstance(info["collision"], bool)
+        assert all(isinstance(info[k], float) for k in INFO_FIELDS if k not in ("in_fov", "collision"))
+
+
+def test_bad_actions():
+    e = EncloseParallelEnv(**SHORT)
+    e.reset(seed=0)
+    acts = {a: np.zeros(2) for a in e.agents}
+    with pytest.raises(ValueError, match="NaN"):
+        e.step({**acts, "robot_1": np.array([np.nan, 0.0])})
+    with pytest.raises(ValueError, match=r"lack the live agent\(s\) \['robot_4'\]"):
+        e.step({a: v for a, v in acts.items() if a != "robot_4"})
+    with pytest.raises(ValueError, match="unknown or finished"):
+        e.step({**acts, "robot_7": np.zeros(2)})
+    with pytest.raises(ValueError, match=r"actions\['robot_0'\] must have shape \(2,\)"):
+        e.step({**acts, "robot_0": np.zeros(3)})
+    with pytest.raises(ValueError, match="render_mode"):
+        EncloseParallelEnv(render_mode="ansi")
+    with pytest.raises(ValueError, match="unknown config key"):
+        EncloseParallelEnv(fov=0.3)
+    with pytest.raises(ValueError, match="fov_half_angle"):
+        EncloseParallelEnv({"fov_half_angle": -1.0})
+    with pytest.raises(ValueError, match="seed"):
+        e.reset(seed=-1)
+
+
+def test_out_of_range_actions_are_clipped():
+    rng = np.random.default_rng(0)
+    big = {f"robot_{i}": rng.uniform(-3, 3, 2) for i in range(5)}
+    a, b = EncloseParallelEnv(**SHORT), EncloseParallelEnv(**SHORT)
+    a.reset(seed=1)
+    b.reset(seed=1)
+    ra = a.step(big)
+    rb = b.step({k: np.clip(v, -1, 1) for k, v in big.items()})
+    assert_same(ra, rb)
+
+
+@pytest.mark.parametrize("omega", [0.0, 0.3], ids=["at-rest", "turning-on-the-spot"])
+def test_degenerate_targets_stay_finite(tmp_path, omega):
+    csv = tmp_path / "target.csv"
+    t = np.arange(0, 10.01, 0.5)
+    csv.write_text("t,v,omega\n" + "".join(f"{x:.2f},0.0,{omega}\n" for x in t))
+    e = EncloseParallelEnv(target="csv", target_csv=str(csv), horizon=80, expert="rigid")
+    rng = np.random.default_rng(0)
+    obs, infos = e.reset(seed=0)
+    outs = [(obs, {}, infos)]
+    while e.agents:
+        acts = {a: rng.uniform(-1, 1, 2) for a in e.agents}
+        obs, rew, _, _, infos = e.step(acts)
+        outs.append((obs, rew, infos))
+    for obs, rew, infos in outs:
+        assert all(np.all(np.isfinite(o)) for o in obs.values())
+        assert all(np.isfinite(r) for r in rew.values())
+        for info in infos.values():
+            assert all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in info.values())
+
+
+def test_expert_action_is_what_the_policy_commands():
+    """Following the rigid expert's info actions reproduces the rigid formation: the robots stay on
+    their slots (the paper's Fig. 3 set-up), so expert_action is the action for the observed state."""
+    from baselines.policies import make_policy
+
+    e = EncloseParallelEnv(expert="rigid", horizon=300)
+    obs, infos = e.reset(seed=0)
+    core = EncloseCore(EnvConfig(horizon=300))
+    cobs, _ = core.reset(seeds=[0])
+    pol = make_policy("rigid")
+    pol.reset(core)
+    max_slot = 0.0
+    while e.agents:
+        acts = {a: infos[a]["expert_action"] for a in e.agents}
+        ref, _ = pol.predict(cobs.reshape(5, -1))
+        assert np.array_equal(np.stack([acts[f"robot_{i}"] for i in range(5)]), ref)
+        obs, _, _, _, infos = e.step(acts)
+        cobs, *_ = core.step(ref.reshape(1, 5, 2))
+        max_slot = max(max_slot, max(i["slot_distance"] for i in infos.values()))
+    assert max_slot < 1e-2  # on the slots to < 1 cm over 30 s
+    with pytest.raises(ValueError, match="expert"):
+        EncloseParallelEnv(expert=42)
+
+
+def test_same_trajectory_as_the_batched_core():
+    kw = dict(target="random", init_position_noise=0.2, **SHORT)
+    e = EncloseParallelEnv(**kw)
+    core = EncloseCore(EnvConfig(**kw), batch_size=3)
+    obs, _ = e.reset(seed=11)
+    cobs, _ = core.reset(seeds=[5, 11, 2])
+    rng = np.random.default_rng(3)
+    while e.agents:
+        a = rng.uniform(-1, 1, (5, 2))
+        assert np.array_equal(np.stack([obs[f"robot_{i}"] for i in range(5)]), cobs[1])
+        obs, rew, *_ = e.step({f"robot_{i}": a[i] for i in range(5)})
+        batch = rng.uniform(-1, 1, (3, 5, 2))
+        batch[1] = a
+        cobs, crew, *_ = core.step(batch)
+        assert np.array_equal(np.array([rew[f"robot_{i}"] for i in range(5)]), crew[1])
+
+
+def test_module_level_constructors():
+    p = parallel_env(n_robots=2, **SHORT)
+    assert isinstance(p, EncloseParallelEnv) and p.possible_agents == ["robot_0", "robot_1"]
+    aec = env(n_robots=2, **SHORT)
+    aec.reset(seed=0)
+    assert aec.agent_selection == "robot_0"
