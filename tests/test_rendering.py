@@ -1,0 +1,92 @@
+"""Rendering: frame shape and dtype, a fixed world frame, headless human mode, videos written atomically."""
+
+import logging
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from enclose_env import EncloseCore, EnvConfig
+from enclose_env.parallel_env import EncloseParallelEnv
+from enclose_env.rendering import Renderer, write_video
+
+
+def test_rgb_array_frames_and_fixed_world_frame():
+    e = EncloseParallelEnv(render_mode="rgb_array", horizon=400)
+    e.reset(seed=0)
+    r = e._renderer
+    first = e.render()
+    assert first.shape == (640, 640, 3) and first.dtype == np.uint8
+    lims0 = (r._ax.get_xlim(), r._ax.get_ylim())
+    for _ in range(200):
+        e.step({a: np.array([0.5, 0.1]) for a in e.agents})
+    later = e.render()
+    assert (r._ax.get_xlim(), r._ax.get_ylim()) == lims0  # no auto-zoom: same axis limits
+    assert not np.array_equal(first, later)  # but the picture moved
+    # the frame holds the whole target trajectory of the episode plus the formation
+    x0, x1, y0, y1 = r.bounds
+    xy = e.core.target_table[0, :, :2]
+    d0 = float(np.max(e.core.radii))
+    assert x0 < xy[:, 0].min() - d0 and x1 > xy[:, 0].max() + d0
+    assert y0 < xy[:, 1].min() - d0 and y1 > xy[:, 1].max() + d0
+    assert x1 - x0 == pytest.approx(y1 - y0)  # square, equal aspect
+    e.close()
+
+
+def test_world_bounds_override_and_bad_arguments():
+    core = EncloseCore(EnvConfig(horizon=10))
+    core.reset(seeds=[0])
+    r = Renderer(core, world_bounds=(-50, 50, -40, 60), size_px=128)
+    r.reset()
+    frame = r.rgb_array()
+    assert frame.shape == (128, 128, 3)
+    assert r._ax.get_xlim() == (-50, 50) and r._ax.get_ylim() == (-40, 60)
+    with pytest.raises(ValueError, match="world_bounds"):
+        Renderer(core, world_bounds=(1, 0, 0, 1))
+    with pytest.raises(ValueError, match=r"env_index = 1 is outside the allowed range \[0, 0\]"):
+        Renderer(core, env_index=1)
+    with pytest.raises(ValueError, match="size_px"):
+        Renderer(core, size_px=10)
+
+
+def test_human_mode_headless_does_not_crash(monkeypatch, caplog):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    e = EncloseParallelEnv(render_mode="human", horizon=3, n_robots=2)
+    with caplog.at_level(logging.WARNING, logger="enclose_env.rendering"):
+        e.reset(seed=0)
+        while e.agents:
+            e.step({a: np.zeros(2) for a in e.agents})
+    assert sum("no display" in rec.message for rec in caplog.records) == 1  # said once
+    e.close()
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".mp4"])
+def test_write_video_round_trip(tmp_path, suffix):
+    core = EncloseCore(EnvConfig(horizon=6))
+    core.reset(seeds=[0])
+    r = Renderer(core, size_px=160)
+    r.reset()
+    frames = [r.rgb_array()]
+    for _ in range(5):
+        core.step(np.zeros((1, 5, 2)))
+        r.record()
+        frames.append(r.rgb_array())
+    path = write_video(frames, tmp_path / f"episode{suffix}", fps=5)
+    assert path == tmp_path / f"episode{suffix}" and path.stat().st_size > 0
+    back = iio.imread(path)  # (frames, H, W, C)
+    assert back.shape[0] == len(frames) and back.shape[1:3] == (160, 160)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary file left behind
+
+
+def test_write_video_bad_input(tmp_path):
+    good = np.zeros((32, 32, 3), np.uint8)
+    with pytest.raises(ValueError, match="must end with one of"):
+        write_video([good], tmp_path / "x.avi")
+    with pytest.raises(ValueError, match="frames is empty"):
+        write_video([], tmp_path / "x.gif")
+    with pytest.raises(ValueError, match=r"frames\[1\] must be \(H, W, 3\) uint8"):
+        write_video([good, np.zeros((16, 32, 3), np.uint8)], tmp_path / "x.gif")
+    with pytest.raises(ValueError, match="fps"):
+        write_video([good], tmp_path / "x.gif", fps=0)
+    assert list(tmp_path.iterdir()) == []
