@@ -18,8 +18,8 @@ import numpy as np
 
 from . import target as target_mod
 from .config import EnvConfig
-from .dynamics import unicycle_arc
-from .geometry import TWO_PI, camera_angles, wrap_angle
+from ._kernels import INFO_ROWS, step_observe, validate_actions
+from .geometry import camera_angles, wrap_angle
 from .references import FormationState, compute_references
 from .sensing import usable_half_angle
 from .target import TargetMotion
@@ -129,7 +129,10 @@ class EncloseCore:
         self._needs_reset = np.ones(self.B, dtype=bool)
         self._cam_c, self._cam_s = np.cos(self.camera), np.sin(self.camera)  # (N,)
         self._inv_radii = 1.0 / self.radii  # (N,)
-        self._obs_scratch = np.empty((OBS_DIM, self.B, self.N), dtype=np.float32)
+        w = cfg.reward
+        self._weights = np.array([w.fov, w.fov_excess, w.formation, w.control])
+        self._action_shape = (self.B, self.N, 2)
+        self._no_termination = np.zeros(self.B, dtype=bool)
         self._can_collide = cfg.robot_safety_radius > 0 or cfg.target_safety_radius > 0
         self._slot_x = self.radii * np.cos(self.theta0)  # (N,) slot offsets in the target frame
         self._slot_y = self.radii * np.sin(self.theta0)
@@ -228,23 +231,16 @@ class EncloseCore:
         rewards (B, N), terminated (B,), truncated (B,), info (dict of (B, N) or (B,) arrays).
         Envs already past their horizon must be reset first.
         """
-        a = np.asarray(actions, dtype=float)
-        if a.shape != (self.B, self.N, 2):
+        a = actions if type(actions) is np.ndarray and actions.dtype == np.float64 else np.asarray(actions, dtype=float)
+        if a.shape != self._action_shape:
             raise ValueError(f"actions must have shape ({self.B}, {self.N}, 2), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not validate_actions(a):
             raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
-        if np.any(self._needs_reset):
+        if self._needs_reset.any():
             raise RuntimeError(f"envs {np.flatnonzero(self._needs_reset).tolist()} must be reset before step")
-        a = np.clip(a, -1.0, 1.0)
-        vel = a * self.speed_scale  # (B, N, 2)
-        r = self.robots
-        x, y, phi, cphi, sphi = unicycle_arc(r[..., 0], r[..., 1], r[..., 2], vel[..., 0], vel[..., 1], self.dt)
-        r[..., 0], r[..., 1], r[..., 2] = x, y, wrap_angle(phi)
-        self.last_action = a
         self.step_count += 1
-        obs, info = self._observe(heading_cs=(cphi, sphi))
-        rewards = self._rewards(a, info)
-        terminated = np.zeros(self.B, dtype=bool)
+        obs, info, rewards = self._run_kernel(True, a)
+        terminated = self._no_termination
         if self.cfg.terminate_on_collision:
             terminated = info["collision"].any(axis=1)
         truncated = (self.step_count >= self.horizon) & ~terminated
@@ -252,90 +248,61 @@ class EncloseCore:
         return obs, rewards, terminated, truncated, info
 
     # ------------------------------------------------------------------ sensing, rewards
-    def _observe(self, mask_reset=None, heading_cs=None):
-        """Observations (B, N, OBS_DIM) float32 and the info arrays at the current state.
+    def _observe(self, mask_reset=None):
+        """Observations (B, N, OBS_DIM) float32 and the info dict at the current state (no step).
 
-        Written for speed: one sin/cos of the robots' headings and of the target's heading serve every
-        frame change, angles come from one arctan2 each, and constant rotations (camera, slots) use
-        precomputed cosines (the bare-kernel benchmark in ``benchmarks/bench_core.py`` is the yardstick).
+        With measurement noise or latency this draws from the envs' generators and advances the
+        measurement history, so it is part of the episode, not a side-effect-free query.
         """
-        cfg = self.cfg
-        tgt = self.target_state()  # (B, 7)
-        robots = self.robots
-        if heading_cs is None:
-            ch, sh = np.cos(robots[..., 2]), np.sin(robots[..., 2])  # (B, N)
-        else:  # from the step's arc, which already knows them
-            ch, sh = heading_cs
-        ct, st = np.cos(tgt[:, 2:3]), np.sin(tgt[:, 2:3])  # (B, 1)
-        dx = tgt[:, 0:1] - robots[..., 0]  # (B, N) robot -> target, world frame
-        dy = tgt[:, 1:2] - robots[..., 1]
-        rng = np.sqrt(dx * dx + dy * dy)
-        fx, fy = ch * dx + sh * dy, ch * dy - sh * dx  # target in the robot frame
-        # beta = angle of (fx, fy) measured from the camera axis: rotate by -camera, then one arctan2
-        beta = np.arctan2(self._cam_c * fy - self._cam_s * fx, self._cam_c * fx + self._cam_s * fy)
-        usable = self._usable(rng)
-        margin = usable - np.abs(beta)
-        in_fov = margin >= 0.0
-        # formation coordinates achieved, in the target frame: angle of (robot - target) from phi_t
-        theta = np.arctan2(ct * -dy + st * dx, ct * -dx - st * dy)
-        angle_error = theta - self.theta0
-        angle_error -= TWO_PI * (angle_error >= np.pi)
-        angle_error += TWO_PI * (angle_error < -np.pi)
-        # slots: target + R(phi_t) (d_0i cos theta_0i, d_0i sin theta_0i)
-        sdx = tgt[:, 0:1] + ct * self._slot_x - st * self._slot_y - robots[..., 0]
-        sdy = tgt[:, 1:2] + st * self._slot_x + ct * self._slot_y - robots[..., 1]
-        slot_dist = np.sqrt(sdx * sdx + sdy * sdy)
-        collision = self._collisions(rng)
-        obs = self._obs_scratch  # (OBS_DIM, B, N) float32, field-major: contiguous writes
-        inv = 1.0 / cfg.observation_scale
-        noisy = self._noise or cfg.latency_steps > 0 or self._estimator is not None
-        if noisy:
-            # measurements: what the robot's camera, range estimate and velocity source give
-            rel_heading = tgt[:, 2:3] - robots[..., 2]
-            m_beta, m_rng, m_relh, m_vel = self._measure(beta, rng, rel_heading, tgt, mask_reset)
-            m_ang = m_beta + self.camera  # bearing in the robot frame
-            obs[0] = m_beta / np.pi
-            obs[1] = (self._usable(m_rng) - np.abs(m_beta)) / cfg.fov_half_angle
-            obs[2] = m_rng * inv
-            obs[3] = m_rng * np.cos(m_ang) * inv
-            obs[4] = m_rng * np.sin(m_ang) * inv
-            obs[5] = np.cos(m_relh)
-            obs[6] = np.sin(m_relh)
-            obs[7:11] = np.moveaxis(m_vel * self._vel_obs_scale, -1, 0)
-        else:
-            obs[0] = beta * (1.0 / np.pi)
-            obs[1] = margin * (1.0 / cfg.fov_half_angle)
-            obs[2] = rng * inv
-            obs[3] = fx * inv
-            obs[4] = fy * inv
-            obs[5] = ct * ch + st * sh  # cos(phi_t - phi_i)
-            obs[6] = st * ch - ct * sh  # sin(phi_t - phi_i)
-            obs[7:11] = (tgt[:, 3:7] * self._vel_obs_scale).T[:, :, None]
-        obs[11:13] = np.moveaxis(self.last_action, -1, 0)
-        obs[13] = (ch * sdx + sh * sdy) * inv  # slot in the robot frame
-        obs[14] = (ch * sdy - sh * sdx) * inv
-        obs[15:18] = self._slot_obs.T[:, None, :]
-        obs[18] = (self.step_count * (1.0 / self.horizon))[:, None]
-        np.clip(obs, -OBS_CLIP, OBS_CLIP, out=obs)
-        obs = np.ascontiguousarray(obs.transpose(1, 2, 0))  # (B, N, OBS_DIM), a fresh array
-        info = {
-            "beta": beta,
-            "in_fov": in_fov,
-            "fov_margin": margin,
-            "d": rng,
-            "theta": theta,
-            "scale_error": rng - self.radii,
-            "angle_error": angle_error,
-            "slot_distance": slot_dist,
-            "collision": collision,
-        }
+        obs, info, _ = self._run_kernel(False, self.last_action, mask_reset)
         return obs, info
 
-    def _usable(self, rng):
-        """Usable half-angle beta - beta_R (B, N); the scalar beta when the target has no size."""
-        if self.cfg.target_radius <= 0.0:
-            return self.cfg.fov_half_angle
-        return usable_half_angle(self.cfg.fov_half_angle, self.cfg.target_radius, rng)
+    def _run_kernel(self, do_step: bool, actions, mask_reset=None):
+        """Step (if asked), sense, observe and reward every robot in one compiled loop."""
+        cfg = self.cfg
+        tgt = self.target_state()  # (B, 7)
+        obs = np.empty((self.B, self.N, OBS_DIM), dtype=np.float32)
+        block = np.empty((len(INFO_ROWS), self.B, self.N))  # (7, B, N) info arrays
+        rewards = np.empty((self.B, self.N))
+        step_observe(
+            do_step, self.robots, actions, self.last_action, self.speed_scale, self.dt, tgt,
+            self.step_count * (1.0 / self.horizon), self._cam_c, self._cam_s, self.theta0, self.radii,
+            self._slot_x, self._slot_y, self._slot_obs, self._vel_obs_scale, 1.0 / cfg.observation_scale,
+            cfg.fov_half_angle, cfg.target_radius, self._weights, OBS_CLIP, obs, block, rewards,
+        )
+        info = dict(zip(INFO_ROWS, block))
+        info["in_fov"] = info["fov_margin"] >= 0.0
+        if self._can_collide:
+            info["collision"] = self._collisions(info["d"])
+            rewards -= cfg.reward.collision * info["collision"]
+        else:
+            info["collision"] = np.zeros((self.B, self.N), dtype=bool)
+        if self._noise or cfg.latency_steps > 0 or self._estimator is not None:
+            self._observe_measured(obs, info, tgt, mask_reset)
+        return obs, info, rewards
+
+    def _observe_measured(self, obs, info, tgt, mask_reset):
+        """Overwrite the sensed entries of ``obs`` with noisy, delayed or estimated measurements."""
+        cfg = self.cfg
+        rel_heading = tgt[:, 2:3] - self.robots[..., 2]  # (B, N)
+        m_beta, m_rng, m_relh, m_vel = self._measure(info["beta"], info["d"], rel_heading, tgt, mask_reset)
+        m_ang = m_beta + self.camera  # bearing in the robot frame
+        inv = 1.0 / cfg.observation_scale
+        usable = cfg.fov_half_angle
+        if cfg.target_radius > 0:
+            usable = usable_half_angle(cfg.fov_half_angle, cfg.target_radius, m_rng)
+        cols = [
+            m_beta / np.pi,
+            (usable - np.abs(m_beta)) / cfg.fov_half_angle,
+            m_rng * inv,
+            m_rng * np.cos(m_ang) * inv,
+            m_rng * np.sin(m_ang) * inv,
+            np.cos(m_relh),
+            np.sin(m_relh),
+        ]
+        obs[..., :7] = np.stack(cols, axis=-1)
+        obs[..., 7:11] = m_vel * self._vel_obs_scale
+        np.clip(obs[..., :11], -OBS_CLIP, OBS_CLIP, out=obs[..., :11])
 
     def _collisions(self, rng):
         cfg = self.cfg
@@ -349,22 +316,6 @@ class EncloseCore:
             np.logical_or.at(col, (slice(None), self._pair_i), hit)
             np.logical_or.at(col, (slice(None), self._pair_j), hit)
         return col
-
-    def _rewards(self, a, info):
-        """Per-robot reward (B, N); the terms and weights are documented in the README's MDP contract."""
-        w = self.cfg.reward
-        margin = info["fov_margin"]
-        usable = margin + np.abs(info["beta"])
-        r = np.minimum(info["slot_distance"] * self._inv_radii, OBS_CLIP)
-        r *= -w.formation
-        r -= w.control * (a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1])
-        out = margin < 0.0
-        if out.any():
-            excess = np.minimum(np.maximum(-margin, 0.0) / np.maximum(usable, 1e-6), OBS_CLIP)
-            r -= w.fov * out + w.fov_excess * excess
-        if self._can_collide:
-            r -= w.collision * info["collision"]
-        return r
 
     def _measure(self, beta, rng, rel_heading, tgt, mask_reset):
         """Noisy, delayed measurements (Section IV-E); velocities from the estimator when asked."""

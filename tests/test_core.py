@@ -124,3 +124,68 @@ def test_start_on_slots_headings_along_reference():
     _, info = core.reset(seeds=0)
     assert np.max(info["slot_distance"]) < 1e-9
     assert np.max(np.abs(info["scale_error"])) < 1e-9
+
+
+def numpy_reference(core, prev, acts):
+    """A plain numpy transcription of the step, observation and reward formulas, written apart
+    from the compiled kernel: the kernel must agree with it to rounding."""
+    from enclose_env.dynamics import unicycle_step
+    from enclose_env.geometry import wrap_angle
+
+    cfg = core.cfg
+    a = np.clip(acts, -1, 1)
+    v, w = a[..., 0] * cfg.max_speed, a[..., 1] * cfg.max_turn_rate
+    x, y, phi = unicycle_step(prev[..., 0], prev[..., 1], prev[..., 2], v, w, cfg.dt)
+    phi = wrap_angle(phi)
+    tgt = core.target_state()
+    dx, dy = tgt[:, None, 0] - x, tgt[:, None, 1] - y
+    d = np.hypot(dx, dy)
+    beta = wrap_angle(np.arctan2(dy, dx) - phi - core.camera)
+    usable = cfg.fov_half_angle - np.arcsin(np.minimum(cfg.target_radius / d, 1.0))
+    margin = usable - np.abs(beta)
+    theta = wrap_angle(np.arctan2(-dy, -dx) - tgt[:, None, 2])
+    slot = tgt[:, None, :2] + core.radii[:, None] * np.stack(
+        [np.cos(tgt[:, None, 2] + core.theta0), np.sin(tgt[:, None, 2] + core.theta0)], -1
+    )
+    sd = slot - np.stack([x, y], -1)
+    sdist = np.hypot(sd[..., 0], sd[..., 1])
+    c, s = np.cos(phi), np.sin(phi)
+    obs = np.stack(
+        [
+            beta / np.pi, margin / cfg.fov_half_angle, d / 20, (c * dx + s * dy) / 20, (c * dy - s * dx) / 20,
+            np.cos(tgt[:, None, 2] - phi), np.sin(tgt[:, None, 2] - phi),
+            *(np.broadcast_to(tgt[:, None, 3 + k] / sc, d.shape) for k, sc in enumerate([1.5, 1.0, 1.5, 1.0])),
+            a[..., 0], a[..., 1], (c * sd[..., 0] + s * sd[..., 1]) / 20, (c * sd[..., 1] - s * sd[..., 0]) / 20,
+            np.broadcast_to(np.cos(core.theta0), d.shape), np.broadcast_to(np.sin(core.theta0), d.shape),
+            np.broadcast_to(core.radii / 20, d.shape), np.broadcast_to(core.step_count[:, None] / cfg.horizon, d.shape),
+        ],
+        axis=-1,
+    ).clip(-10, 10)
+    rw = cfg.reward
+    excess = np.maximum(-margin, 0) / usable
+    reward = (
+        -rw.fov * (margin < 0) - rw.fov_excess * np.minimum(excess, 10)
+        - rw.formation * np.minimum(sdist / core.radii, 10) - rw.control * (a**2).sum(-1)
+    )
+    return np.stack([x, y, phi], -1), obs, reward, dict(beta=beta, fov_margin=margin, d=d, theta=theta, slot_distance=sdist)
+
+
+@pytest.mark.parametrize("radius", [0.0, 0.8])
+def test_compiled_step_matches_numpy_transcription(radius):
+    cfg = EnvConfig(target="random", horizon=40, init_position_noise=1.0, init_heading_noise=0.5, target_radius=radius)
+    core = EncloseCore(cfg, 6)
+    core.reset(seeds=3)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        prev = core.robots.copy()
+        acts = rng.uniform(-1.3, 1.3, (6, cfg.n_robots, 2))
+        obs, r, _, _, info = core.step(acts)
+        pose, obs_ref, r_ref, info_ref = numpy_reference(core, prev, acts)
+        np.testing.assert_allclose(core.robots, pose, atol=1e-12)
+        np.testing.assert_allclose(obs, obs_ref, atol=2e-6)  # float32 observations
+        np.testing.assert_allclose(r, r_ref, atol=1e-10)
+        for k, ref in info_ref.items():
+            diff = info[k] - ref
+            if k in ("beta", "theta"):
+                diff = (diff + np.pi) % (2 * np.pi) - np.pi
+            assert np.max(np.abs(diff)) < 1e-10, k
