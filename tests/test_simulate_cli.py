@@ -1,0 +1,120 @@
+"""``enclose simulate`` through click's CliRunner: the paper's Fig. 3-4 behaviour, the table, --json,
+--video, and bad arguments exiting with status 2."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from enclose_env.cli import main
+from enclose_env.geometry import default_formation_angles
+from enclose_env.references import FormationState, compute_references
+from enclose_env.target import paper_ellipse
+
+
+def run(*args):
+    res = CliRunner().invoke(main, ["simulate", *args])
+    return res
+
+
+@pytest.fixture(scope="module")
+def paper_run():
+    res = run("--json")
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+def test_paper_fig3_rigid_formation_behaviour(paper_run):
+    m = paper_run["metrics"]
+    assert m["n_steps"] == 2000 and m["theta0_deg"][0] == pytest.approx(-108.0)
+    # Fig. 3-4: the robot at theta = -108 deg keeps the target in view all the time ...
+    assert m["time_in_fov"][0] == 100.0 and m["fov_violation_intervals"][0] == []
+    # ... while others lose it around t = 50 s and t = 150 s, where the ellipse's curvature peaks
+    violators = [i for i in range(5) if m["time_in_fov"][i] < 100.0]
+    assert len(violators) >= 2
+    for i in violators:
+        ivs = m["fov_violation_intervals"][i]
+        assert any(a < 50.0 < b for a, b in ivs) and any(a < 150.0 < b for a, b in ivs)
+        assert all(abs(0.5 * (a + b) - c) < 2.0 for (a, b), c in zip(ivs, (50.0, 150.0)))
+    # the rigid formation holds its shape: robots stay on their slots (< 1 cm)
+    assert m["scale_error_max_overall"] < 1e-2
+
+
+def test_time_in_fov_equals_the_analytic_reference_projection(paper_run):
+    """Independent check: beta_ri of the robots' reference poses (eq. 15-17, no simulation) gives the
+    same percentage per robot, to one sample of 2001."""
+    tm = paper_ellipse()
+    th = default_formation_angles(5)
+    ref = compute_references(tm.evaluate(tm.t), FormationState.constant(np.full(5, 5.0), th, tm.t.size), th)
+    expected = 100.0 * np.mean(np.abs(ref.beta) <= math.radians(30.0), axis=0)
+    assert np.allclose(paper_run["metrics"]["time_in_fov"], expected, atol=100.0 / 2001 + 1e-9)
+
+
+def test_table_output_lists_every_robot_and_the_overall_figures():
+    res = run("--horizon", "600", "--n-robots", "4")
+    assert res.exit_code == 0, res.output
+    out = res.stdout
+    rows = [ln for ln in out.splitlines() if ln.strip()[:1].isdigit()]
+    assert len(rows) == 4
+    for key in ("in FOV", "min margin", "FOV violations", "formation error", "peak v", "wall time"):
+        assert key in out
+
+
+def test_json_is_one_line_and_finite():
+    res = run("--horizon", "50", "--json", "--init-noise", "0.2", "--seed", "3")
+    assert res.exit_code == 0
+    lines = res.stdout.strip().splitlines()
+    assert len(lines) == 1
+    rec = json.loads(lines[0], parse_constant=lambda c: pytest.fail(f"non-finite {c} in JSON"))
+    assert rec["seed"] == 3 and rec["config"]["init_position_noise"] == 0.2
+    assert len(rec["metrics"]["time_in_fov"]) == 5
+
+
+def test_seeded_runs_are_reproducible():
+    a = json.loads(run("--horizon", "80", "--json", "--init-noise", "0.3", "--target", "random").stdout)
+    b = json.loads(run("--horizon", "80", "--json", "--init-noise", "0.3", "--target", "random").stdout)
+    for k in ("time_in_fov", "min_fov_margin_deg", "scale_error_mean", "peak_v"):
+        assert a["metrics"][k] == b["metrics"][k]
+
+
+def test_video_is_written(tmp_path):
+    path = tmp_path / "ep.gif"
+    res = run("--horizon", "30", "--video", str(path), "--video-speed", "2", "--video-fps", "10")
+    assert res.exit_code == 0, res.output
+    assert path.is_file() and path.stat().st_size > 0
+    assert "video" in res.stdout and "(16 frames)" in res.stdout  # 1 + 30 steps / 2 steps per frame
+
+
+def test_csv_target_at_rest(tmp_path):
+    csv = tmp_path / "rest.csv"
+    csv.write_text("t,v,omega\n0,0,0\n5,0,0\n10,0,0\n")
+    res = run("--target", "csv", "--target-csv", str(csv), "--json")
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.stdout)["metrics"]
+    assert m["n_steps"] == 100  # the CSV's 10 s at dt = 0.1 s
+    assert m["time_in_fov"] == [100.0] * 5  # a target at rest stays in the centre of every image
+
+
+@pytest.mark.parametrize(
+    "args, pattern",
+    [
+        (["--fov-deg", "200"], "--fov-deg"),
+        (["--n-robots", "0"], "--n-robots"),
+        (["--d0", "-1"], "--d0"),
+        (["--dt", "0"], "--dt"),
+        (["--horizon", "0"], "--horizon"),
+        (["--policy", "nope"], "policy = 'nope' is not known"),
+        (["--target", "spiral"], "--target"),
+        (["--target", "csv"], "target_csv must name a CSV file"),
+        (["--target", "csv", "--target-csv", "/no/such.csv"], "does not exist"),
+        (["--video", "ep.avi"], "must end with .mp4 or .gif"),
+        (["--fov-deg", "nan"], "fov_half_angle must be finite"),
+        (["--target-radius", "6"], "target_radius = 6.0 must be smaller"),
+    ],
+)
+def test_bad_arguments_exit_2(args, pattern):
+    res = run(*args)
+    assert res.exit_code == 2, res.output
+    assert pattern in res.output
