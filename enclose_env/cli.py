@@ -41,6 +41,24 @@ class LazyGroup(click.Group):
             raise
         return getattr(mod, attr)
 
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except ValueError as exc:  # our validation errors: name, value, allowed range
+            if _is_infeasible(exc):
+                click.echo(f"infeasible: {exc}", err=True)
+                ctx.exit(3)
+            click.echo(f"Error: {exc}", err=True)
+            ctx.exit(2)
+
+
+def _is_infeasible(exc: BaseException) -> bool:
+    try:
+        from baselines.constraints import InfeasiblePlanError
+    except ImportError:  # pragma: no cover - the planner is part of the distribution
+        return False
+    return isinstance(exc, InfeasiblePlanError)
+
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="enclose-env")

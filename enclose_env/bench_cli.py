@@ -1,0 +1,48 @@
+"""``enclose bench``: run the benchmark scripts of ``benchmarks/`` (a source checkout is needed)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import click
+
+#: benchmark name -> script in benchmarks/
+SCRIPTS = {
+    "core": "bench_core.py",
+    "planner": "bench_planner.py",
+    "experts": "bench_experts.py",
+    "training": "bench_training.py",
+}
+
+
+def benchmarks_dir() -> Path:
+    """The checkout's benchmarks/ folder (beside the installed package in an editable install)."""
+    here = Path(__file__).resolve().parents[1] / "benchmarks"
+    if not here.is_dir():
+        raise click.UsageError(
+            "the benchmark scripts live in the source checkout's benchmarks/ folder, which this "
+            "installation does not have; clone the repository and `pip install -e .[bench]`"
+        )
+    return here
+
+
+@click.command(context_settings={"ignore_unknown_options": True})
+@click.argument("name", type=click.Choice([*SCRIPTS, "all"]))
+@click.argument("script_args", nargs=-1, type=click.UNPROCESSED)
+def bench(name: str, script_args: tuple[str, ...]) -> None:
+    """Run benchmark NAME (core, planner, experts, training or all); extra arguments such as --quick
+    or --json FILE go to the script. Figures are ratios against baselines run in the same process."""
+    folder = benchmarks_dir()
+    names = list(SCRIPTS) if name == "all" else [name]
+    status = 0
+    for n in names:
+        script = folder / SCRIPTS[n]
+        if not script.is_file():
+            click.echo(f"(benchmark {n}: {script.name} is missing)", err=True)
+            status = 1
+            continue
+        click.echo(f"== {n}: {script.name} {' '.join(script_args)}")
+        status = max(status, subprocess.call([sys.executable, str(script), *script_args]))
+    sys.exit(status)
