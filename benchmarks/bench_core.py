@@ -1,0 +1,171 @@
+"""Simulation-core benchmark (issue 2): ratios against baselines run in the same process.
+
+* our PettingZoo ParallelEnv step (N = 5) against PettingZoo MPE ``simple_spread`` (package mpe2,
+  N = 5, continuous actions, parallel API);
+* our batched core at B = 1, 64, 1024, 4096 (N = 5, observations, rewards and info included) against
+  VMAS ``navigation`` with 5 agents on the CPU at the same batch sizes, and against the bare numpy
+  unicycle-plus-bearing kernel of ``_kernel.py`` (the practical limit of a numpy step).
+
+Goals: ParallelEnv >= 20x MPE; core at B = 4096 >= 10x VMAS and >= 25% of the bare kernel's speed.
+Timings interleave the contenders in rounds and keep each one's median, because these machines are
+noisy. Usage: ``python benchmarks/bench_core.py [--quick] [--json out.json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata as md
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _kernel import BareKernel  # noqa: E402
+
+from enclose_env import EncloseCore, EnvConfig  # noqa: E402
+
+N = 5
+
+
+def per_step(fn, steps: int) -> float:
+    """Seconds per call of ``fn`` averaged over ``steps`` calls."""
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    return (time.perf_counter() - t0) / steps
+
+
+def rounds(contenders: dict, steps: dict, n_rounds: int) -> dict:
+    """Median seconds per step of each contender, measured in interleaved rounds."""
+    out = {k: [] for k in contenders}
+    for _ in range(n_rounds):
+        for k, fn in contenders.items():
+            out[k].append(per_step(fn, steps[k]))
+    return {k: statistics.median(v) for k, v in out.items()}
+
+
+def make_ours_parallel():
+    from enclose_env.parallel_env import EncloseParallelEnv
+
+    env = EncloseParallelEnv(horizon=10**6)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+    return lambda: env.step(acts)
+
+
+def make_mpe():
+    from mpe2 import simple_spread_v3
+
+    env = simple_spread_v3.parallel_env(N=N, continuous_actions=True, max_cycles=10**6)
+    env.reset(seed=0)
+    acts = {a: env.action_space(a).sample() for a in env.agents}
+    return lambda: env.step(acts)
+
+
+def make_core(batch: int):
+    core = EncloseCore(EnvConfig(horizon=10**6), batch)
+    core.reset(seeds=0)
+    acts = np.random.default_rng(0).uniform(-1, 1, (batch, N, 2))
+    return lambda: core.step(acts)
+
+
+def make_vmas(batch: int):
+    import torch
+    import vmas
+
+    env = vmas.make_env("navigation", num_envs=batch, device="cpu", continuous_actions=True, n_agents=N, seed=0)
+    env.reset()
+    acts = [torch.zeros(batch, 2) for _ in range(N)]
+    return lambda: env.step(acts)
+
+
+def make_kernel(batch: int):
+    k = BareKernel(batch, N)
+    v, w = np.full((batch, N), 0.5), np.full((batch, N), 0.2)
+    return lambda: k.step(v, w)
+
+
+def version(pkg: str) -> str:
+    try:
+        return md.version(pkg)
+    except md.PackageNotFoundError:
+        return "not installed"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer rounds and steps (a smoke run)")
+    ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    ap.add_argument("--no-vmas", action="store_true", help="skip VMAS (slow to build at large B)")
+    args = ap.parse_args()
+    try:
+        import torch
+
+        torch.set_num_threads(1)  # VMAS on one thread, like numpy here
+    except ImportError:
+        pass
+    n_rounds = 2 if args.quick else 5
+    scale = 0.2 if args.quick else 1.0
+    results: dict = {
+        "versions": {p: version(p) for p in ("enclose-env", "numpy", "pettingzoo", "mpe2", "vmas", "torch")},
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+    }
+    # ParallelEnv vs MPE
+    pe = {"mpe": make_mpe()}
+    try:
+        pe["ours"] = make_ours_parallel()
+    except ImportError as exc:  # the face is optional for this script
+        print(f"(ParallelEnv not available: {exc})")
+    med = rounds(pe, {k: int(2000 * scale) for k in pe}, n_rounds)
+    results["parallel_env"] = {k: v * 1e6 for k, v in med.items()}
+    print(f"ParallelEnv step, N = {N}:  MPE simple_spread {med['mpe'] * 1e6:8.1f} us", end="")
+    if "ours" in med:
+        ratio = med["mpe"] / med["ours"]
+        results["parallel_env"]["speedup_vs_mpe"] = ratio
+        print(f" | ours {med['ours'] * 1e6:7.1f} us | ours is {ratio:5.1f}x faster (goal >= 20x)")
+    else:
+        print()
+    # batched core vs VMAS vs bare kernel
+    print(f"\n{'B':>5} {'ours ms':>9} {'VMAS ms':>9} {'kernel ms':>10} {'x VMAS':>7} {'% kernel':>9} {'Msteps/s':>9}")
+    results["core"] = []
+    for batch in (1, 64, 1024, 4096):
+        cont = {"ours": make_core(batch), "kernel": make_kernel(batch)}
+        if not args.no_vmas:
+            cont["vmas"] = make_vmas(batch)
+        base = max(1, int((20000 if batch < 1000 else 400 if batch < 4000 else 100) * scale))
+        steps = {"ours": base, "kernel": base, "vmas": max(5, base // 10)}
+        m = rounds(cont, steps, n_rounds)
+        row = {
+            "batch": batch,
+            "ours_ms": m["ours"] * 1e3,
+            "kernel_ms": m["kernel"] * 1e3,
+            "fraction_of_kernel": m["kernel"] / m["ours"],
+            "robot_steps_per_s": batch * N / m["ours"],
+        }
+        if "vmas" in m:
+            row.update(vmas_ms=m["vmas"] * 1e3, speedup_vs_vmas=m["vmas"] / m["ours"])
+        results["core"].append(row)
+        vm = f"{row['vmas_ms']:9.3f}" if "vmas" in m else f"{'-':>9}"
+        xv = f"{row['speedup_vs_vmas']:7.1f}" if "vmas" in m else f"{'-':>7}"
+        print(
+            f"{batch:5d} {row['ours_ms']:9.3f} {vm} {row['kernel_ms']:10.3f} {xv} "
+            f"{100 * row['fraction_of_kernel']:8.1f}% {row['robot_steps_per_s'] / 1e6:9.2f}"
+        )
+    print("\ngoals: ParallelEnv >= 20x MPE; B = 4096: >= 10x VMAS and >= 25% of the bare kernel")
+    print("versions:", ", ".join(f"{k} {v}" for k, v in results["versions"].items()))
+    if args.json:
+        tmp = args.json.with_suffix(args.json.suffix + ".tmp")
+        tmp.write_text(json.dumps(results, indent=2))
+        os.replace(tmp, args.json)
+
+
+if __name__ == "__main__":
+    main()
