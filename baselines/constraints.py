@@ -184,6 +184,23 @@ def kappa_worst_case(v, omega, fov_half_angle: float, target_radius: float = 0.0
     return kappa_for_curvature(signed_curvature(v, omega), fov_half_angle, target_radius, fov_margin)
 
 
+def kappa_wc(v, omega, formation_angles, fov_half_angle: float, *, shape=None, target_radius: float = 0.0,
+             fov_margin: float = 0.0) -> np.ndarray:
+    """kappa_wc(t) = max_i kappa_i(t) (eq. 21) for the actual formation angles; (T,).
+
+    ``shape`` s_i = d_0i / max_j d_0j expresses it as the inverse scale of the farthest robot
+    (robot i needs 1/d_i = kappa / s_i >= kappa_i). Without a target size this is exact (eq. 20
+    with the sign of omega kept, :func:`kappa_robots`); with a size R it uses the worst case over
+    angles (eq. 44 with eq. 23), which is conservative. Always <= the eq. 22 worst case.
+    """
+    th0 = np.asarray(formation_angles, dtype=float)
+    s = np.ones_like(th0) if shape is None else np.asarray(shape, dtype=float)
+    if target_radius > 0:
+        return kappa_worst_case(v, omega, fov_half_angle, target_radius, fov_margin) * float(np.max(s))
+    kr = kappa_robots(v, omega, th0, fov_half_angle - fov_margin)
+    return np.max(kr * s, axis=-1)
+
+
 def kappa_limit(kappa_t_max: float, fov_half_angle: float, target_radius: float = 0.0,
                 fov_margin: float = 0.0) -> float:
     """kappa_L = max_t kappa_wc = kappa_t_max / sin(beta) (eq. 22; eq. 44 with a target size)."""

@@ -378,13 +378,508 @@ def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, 
     return make_plan(strategy, target, **args)
 
 
-def make_variable_scale(target, radii, angles, beta, **kw):  # filled in below
-    raise NotImplementedError("variable-scale is being implemented")
+
+# ---------------------------------------------------------------------- Gaussian machinery
+#: number of Gaussian centres N_delta of eq. 35 (at most; fewer on short grids)
+N_DELTA = 200
+_GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
 
 
-def make_variable_angles(target, radii, angles, beta, **kw):
-    raise NotImplementedError("variable-angles is being implemented")
+class _Basis:
+    """Sums of Gaussians at the centres t_delta (eq. 35) on a fixed sample grid, for many widths c.
+
+    ``sums(W, c)`` gives S0, S1, S2 (value and first two time derivatives) of
+    sum_b W[b] exp(-((t - b) / (c sqrt 2))^2) at the samples, for every column of W at once; the
+    plan's parameter a only scales these, so one width costs one evaluation and any number of a
+    values are then free. On a uniform grid the centres are every m-th sample (eq. 35 with
+    N_delta = (T - 1) / m) and the sums are convolutions done by FFT (kernel cut at 8 c, where it is
+    below 1e-13 of its peak); otherwise a dense (T, M) matrix is used.
+    """
+
+    def __init__(self, t: np.ndarray, n_delta: int = N_DELTA):
+        self.t = t
+        T = t.size
+        h = np.diff(t)
+        self.uniform = bool(np.allclose(h, h[0], rtol=1e-9, atol=1e-12))
+        if self.uniform:
+            self.h = float((t[-1] - t[0]) / (T - 1))
+            m = max(1, int(round((T - 1) / max(1, min(n_delta, T - 1)))))
+            self.idx = np.arange(0, T, m)
+            self.centers = t[self.idx]
+            self.spacing = m * self.h
+        else:
+            n = int(max(2, min(n_delta, T - 1)))
+            self.centers = t[0] + (t[-1] - t[0]) * np.arange(n + 1) / n
+            self.spacing = (t[-1] - t[0]) / n
+            self.D2 = (t[:, None] - self.centers[None, :]) ** 2  # (T, M)
+            self.mid = 0.5 * (t[0] + t[-1])
+            self.tm = t - self.mid
+            self.bm = self.centers - self.mid
+
+    def sums(self, W: np.ndarray, c: float):
+        """W (M, K) -> S0, S1, S2 each (T, K)."""
+        inv = 1.0 / (c * c)
+        if self.uniform:
+            T = self.t.size
+            L = int(min(T - 1, math.ceil(8.0 * c / self.h)))
+            tau = self.h * np.arange(-L, L + 1)
+            g = np.exp(-0.5 * inv * tau * tau)
+            kern = np.stack([g, -inv * tau * g, (inv * inv * tau * tau - inv) * g])  # (3, 2L+1)
+            u = np.zeros((T, W.shape[1]))
+            u[self.idx] = W
+            n = T + 2 * L + 1
+            nfft = 1 << (n - 1).bit_length()
+            U = np.fft.rfft(u, nfft, axis=0)  # (F, K)
+            Kf = np.fft.rfft(kern, nfft, axis=1)  # (3, F)
+            full = np.fft.irfft(U[None, :, :] * Kf[:, :, None], nfft, axis=1)  # (3, nfft, K)
+            out = full[:, L:L + T, :]
+            return out[0], out[1], out[2]
+        g = np.exp(self.D2 * (-0.5 * inv))
+        b = self.bm[:, None]
+        P = g @ np.concatenate([W, b * W, b * b * W], axis=1)  # (T, 3K)
+        k = W.shape[1]
+        p0, p1, p2 = P[:, :k], P[:, k:2 * k], P[:, 2 * k:]
+        t = self.tm[:, None]
+        m1 = t * p0 - p1  # sum (t - b) G w
+        m2 = t * t * p0 - 2.0 * t * p1 + p2  # sum (t - b)^2 G w
+        return p0, -inv * m1, inv * inv * m2 - inv * p0
+
+    def width_range(self) -> tuple[float, float]:
+        return self.spacing, 0.5 * (self.t[-1] - self.t[0])
 
 
-def make_combined(target, radii, angles, beta, *, alpha=0.5, **kw):
-    raise NotImplementedError("combined is being implemented")
+def _search_width(objective, lo: float, hi: float, n_grid: int = 10, n_refine: int = 6):
+    """Maximise objective(c) over c in [lo, hi]: log grid, then golden section around the best."""
+    cs = np.geomspace(lo, hi, n_grid)
+    vals = [objective(float(c)) for c in cs]
+    k = int(np.argmax(vals))
+    if not np.isfinite(vals[k]):
+        return float(cs[k]), -math.inf
+    a, b = math.log(cs[max(k - 1, 0)]), math.log(cs[min(k + 1, n_grid - 1)])
+    best_c, best_v = float(cs[k]), vals[k]
+    x1, x2 = b - _GOLDEN * (b - a), a + _GOLDEN * (b - a)
+    f1, f2 = objective(math.exp(x1)), objective(math.exp(x2))
+    for _ in range(n_refine):
+        if f1 >= f2:
+            b, x2, f2 = x2, x1, f1
+            x1 = b - _GOLDEN * (b - a)
+            f1 = objective(math.exp(x1))
+        else:
+            a, x1, f1 = x1, x2, f2
+            x2 = a + _GOLDEN * (b - a)
+            f2 = objective(math.exp(x2))
+    for x, f in ((x1, f1), (x2, f2)):
+        if f > best_v:
+            best_c, best_v = math.exp(x), f
+    return best_c, best_v
+
+
+def _largest_feasible(ok, lo: float, hi: float, rtol: float = 1e-6) -> float:
+    """Largest a in [lo, hi] with ok(a), given ok(lo); bisection (feasible set taken as an interval)."""
+    if ok(hi):
+        return hi
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def _largest_feasible_2level(ok_coarse, ok_full, lo: float, hi: float) -> float:
+    """:func:`_largest_feasible` on a coarse sub-grid first, then confirmed on every sample: the
+    answer is always checked on the full grid, the coarse pass only saves evaluations."""
+    a = _largest_feasible(ok_coarse, lo, hi)
+    if ok_full(a):
+        return a
+    b = a * (1 - 1e-3)
+    if ok_full(b):
+        return _largest_feasible(ok_full, b, a)
+    return _largest_feasible(ok_full, lo, b)
+
+
+# ---------------------------------------------------------------------- B: variable scale
+class _ScaleProblem:
+    """Eq. 34-36 on a sample grid: kappa_r = kappa_L + a sum_b (kappa_wc(b) - kappa_L) G_c(t - b)."""
+
+    def __init__(self, t, st, radii, angles, beta, target_radius, fov_margin, kappa_L, kappa_floor,
+                 basis: _Basis, target: TargetMotion):
+        self.t, self.v, self.w = t, st.v, st.omega
+        self.shape = radii / np.max(radii)
+        self.angles = angles
+        self.c0, self.s0 = np.cos(angles), np.sin(angles)
+        self.beta, self.R, self.margin = beta, target_radius, fov_margin
+        self.kL = kappa_L
+        kw = dict(shape=self.shape, target_radius=target_radius, fov_margin=fov_margin)
+        self.kwc = np.maximum(C.kappa_wc(st.v, st.omega, angles, beta, **kw), kappa_floor)
+        cst = target.evaluate(basis.centers)
+        kwc_b = np.maximum(C.kappa_wc(cst.v, cst.omega, angles, beta, **kw), kappa_floor)
+        self.weights = (np.minimum(kwc_b, kappa_L) - kappa_L)[:, None]  # (M, 1), <= 0
+        self.basis = basis
+        self.dt_w = np.gradient(t)  # trapezoid-like weights for the area integral
+
+    def fov_ok(self, kappa, kdot, sel=slice(None)) -> bool:
+        """|beta_ri| <= usable beta at every sample (Case 1, eq. 18-19 with the plan's ddot);
+        ``kappa``, ``kdot`` are given on the samples ``sel``."""
+        s = self.shape
+        d = s / kappa[:, None]  # (T, N)
+        ddot = -s * (kdot / kappa**2)[:, None]
+        dw = d * self.w[sel, None]
+        x = self.v[sel, None] + ddot * self.c0 - dw * self.s0  # X' of eq. 19 (its denominator, negated)
+        y = dw * self.c0 + ddot * self.s0  # -Y'
+        if self.R > 0:
+            usable = C.effective_fov(self.beta, self.R, d, self.margin)
+        else:
+            usable = self.beta - self.margin
+        if np.all(usable < 0.5 * math.pi):
+            return bool(np.all((x > 0) & (np.abs(y) <= np.tan(usable) * x * (1 + 1e-12))))
+        return bool(np.all(np.abs(np.arctan2(-y, x)) <= usable + 1e-12))
+
+    def best_a(self, c: float):
+        s0, s1, _ = self.basis.sums(self.weights, c)
+        s0, s1 = s0[:, 0], s1[:, 0]
+        neg = s0 < -1e-15
+        if not np.any(neg):
+            return 0.0, 0.0, (s0, s1)
+        # kappa_r >= kappa_wc (the lower bound of Section IV-B) is linear in a
+        a_cap = float(np.min((self.kL - self.kwc[neg]) / -s0[neg]))
+        if not a_cap > 0:
+            return 0.0, 0.0, (s0, s1)
+        sel = slice(None, None, 4)
+        c0, c1 = s0[sel], s1[sel]
+        a = _largest_feasible_2level(lambda x: self.fov_ok(self.kL + x * c0, x * c1, sel),
+                                     lambda x: self.fov_ok(self.kL + x * s0, x * s1), 0.0, a_cap)
+        area = -a * float(np.sum(s0 * self.dt_w))
+        return a, area, (s0, s1)
+
+
+def make_variable_scale(target, radii, angles, beta, *, kappa_max=None, target_radius=0.0,
+                        robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0,
+                        times=None, kappa_min=None, n_delta: int = N_DELTA) -> GaussianFormationPlan:
+    """Strategy B (Section IV-B): kappa_r(t) of eq. 34 with (a, c) maximising eq. 36,
+    area = int (kappa_L - kappa_r) dt, subject to |beta_ri| <= beta at every sample, where beta_ri
+    is Case 1 (eq. 19) evaluated with the plan's own ddot_r, and kappa_wc <= kappa_r <= kappa_L.
+
+    Offline: the whole future v_t, omega_t is used. Starts from strategy A (a = 0, always feasible),
+    so it never does worse than A.
+    """
+    strategy = "variable-scale"
+    base = make_constant_scale(target, radii, angles, beta, kappa_max=kappa_max, target_radius=target_radius,
+                               robot_safety_radius=robot_safety_radius,
+                               target_safety_radius=target_safety_radius, fov_margin=fov_margin,
+                               times=times, kappa_min=kappa_min)
+    kL = base.meta["kappa_L"]
+    dmax = float(np.max(radii))
+    t, st, _ = _target_samples(target, times)
+    meta = dict(base.meta)
+    meta["strategy"], meta["online"] = strategy, False
+    shape = radii / dmax
+    if kL == 0.0:  # straight line: any scale works; keep the prescribed one
+        meta.update(a=0.0, c=None, area=0.0, kappa_r_min=1.0 / dmax, kappa_r_max=1.0 / dmax)
+        return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+                                     feasible=True, meta=meta, shape=shape, kappa_base=1.0 / dmax,
+                                     angle_gauss=(None,) * angles.size)
+    basis = _Basis(t, n_delta)
+    prob = _ScaleProblem(t, st, radii, angles, beta, target_radius, fov_margin, kL, 1e-3 * kL, basis, target)
+    lo, hi = basis.width_range()
+    c, area = _search_width(lambda c: prob.best_a(c)[1], lo, hi)
+    a, area, (s0, _) = prob.best_a(c)
+    kr = kL + a * s0
+    gs = GaussianSum(basis.centers, a * prob.weights[:, 0], c) if a > 0 else None
+    # the paper's a multiplies unnormalised Gaussians; a_normalised = a c sqrt(2 pi) / spacing
+    meta.update(a=float(a), c=float(c), a_normalised=float(a * c * math.sqrt(2 * math.pi) / basis.spacing),
+                n_delta=int(basis.centers.size - 1), area=float(area),
+                kappa_r_min=float(kr.min()), kappa_r_max=float(kr.max()),
+                d_r_max=float(1.0 / kr.min()), d_r_min=float(1.0 / kr.max()))
+    return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+                                 feasible=True, meta=meta, shape=shape, kappa_base=float(kL),
+                                 kappa_gauss=gs, angle_gauss=(None,) * angles.size)
+
+
+def variable_scale_plan(target: TargetMotion, *, formation_radii, formation_angles, fov_half_angle: float,
+                        a: float, c: float, times=None, target_radius: float = 0.0, fov_margin: float = 0.0,
+                        n_delta: int = N_DELTA) -> GaussianFormationPlan:
+    """The eq. 34 plan for given (a, c), unchecked: for brute-force studies of eq. 36."""
+    radii, angles = _check_inputs("variable-scale", target, formation_radii, formation_angles,
+                                  fov_half_angle, None, target_radius, 0.0, 0.0, 0.5, fov_margin)
+    t, st, _ = _target_samples(target, times)
+    kL = C.kappa_limit(float(np.max(np.abs(C.signed_curvature(st.v, st.omega)))), fov_half_angle,
+                       target_radius, fov_margin)
+    basis = _Basis(t, n_delta)
+    prob = _ScaleProblem(t, st, radii, angles, fov_half_angle, target_radius, fov_margin, kL, 1e-3 * kL,
+                         basis, target)
+    gs = GaussianSum(basis.centers, a * prob.weights[:, 0], c)
+    return GaussianFormationPlan(strategy="variable-scale", formation_angles=angles,
+                                 fov_half_angle=float(fov_half_angle), meta={"a": a, "c": c, "kappa_L": kL},
+                                 shape=radii / np.max(radii), kappa_base=kL, kappa_gauss=gs,
+                                 angle_gauss=(None,) * angles.size)
+
+
+# ---------------------------------------------------------------------- D: variable angles
+class _AngleProblem:
+    """Eq. 39-42 for one robot: theta_g = theta_0 + a sum_b (theta_x_up + theta_x_low)(b) G_c(t - b)
+    with (a, c) minimising int |theta_0 - theta_g| dt under |beta_ri| <= beta (Proposition 1: eq. 26
+    with thetadot, plus ddot when the scale varies, as in the combined strategy)."""
+
+    def __init__(self, t, v, w, d, ddot, theta0, usable, low, up, corr_b, basis: _Basis):
+        self.t, self.v, self.w = t, v, w
+        self.d, self.ddot = d, ddot  # (T,)
+        self.th0 = float(theta0)
+        self.c0, self.s0 = math.cos(theta0), math.sin(theta0)
+        self.usable = usable  # (T,) or scalar
+        self.tan_u = np.tan(usable)
+        self.low, self.up = low, up  # (T,)
+        self.corr = corr_b[:, None]  # (M, 1)
+        self.basis = basis
+        self.dt_w = np.gradient(t)
+        self.sub = slice(None, None, 4)
+
+    def fov_ok(self, a, s0, s1, sel=slice(None)) -> np.ndarray:
+        """a (K,) -> (K,) booleans: |beta| <= usable at every sample of ``sel``."""
+        a = np.asarray(a, dtype=float)[:, None]
+        dth = a * s0[sel]  # theta - theta_0, (K, T)
+        om = self.w[sel] + a * s1[sel]
+        dW = self.d[sel] * om
+        dd = self.ddot[sel] if np.ndim(self.ddot) else self.ddot
+        v = self.v[sel]
+        cs, sn = np.cos(dth), np.sin(dth)
+        # X = ddot + v cos th, Y = v sin th - d W, rotated by -theta_0 (eq. 17 in the camera frame)
+        x = v * cs + dd * (cs * self.c0 - sn * self.s0) - dW * self.s0
+        y = v * sn + dd * (sn * self.c0 + cs * self.s0) - dW * self.c0
+        tu = self.tan_u[sel] if np.ndim(self.tan_u) else self.tan_u
+        return np.all((x > 0) & (np.abs(y) <= tu * x * (1 + 1e-12)), axis=1)
+
+    def best_a(self, c: float):
+        """Smallest feasible a for width c, its cost int |theta_g - theta_0| dt, and the sums."""
+        s0, s1, s2 = self.basis.sums(self.corr, c)
+        s0, s1, s2 = s0[:, 0], s1[:, 0], s2[:, 0]
+        lo_r, up_r = self.low - self.th0, self.up - self.th0
+        pos, neg = s0 > 1e-12, s0 < -1e-12
+        zero = ~(pos | neg)
+        if np.any(zero & ((lo_r > 1e-12) | (up_r < -1e-12))):
+            return math.inf, math.inf, None
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a_lo = max(0.0, float(np.max(np.concatenate([lo_r[pos] / s0[pos], up_r[neg] / s0[neg], [0.0]]))))
+            a_hi = float(np.min(np.concatenate([up_r[pos] / s0[pos], lo_r[neg] / s0[neg], [math.inf]])))
+        if not (a_lo <= a_hi) or not math.isfinite(a_lo):
+            return math.inf, math.inf, None
+        if not math.isfinite(a_hi):
+            a_hi = max(4.0 * a_lo, 1.0)
+        sums = (s0, s1, s2)
+        if self.fov_ok([a_lo], s0, s1)[0]:
+            a = a_lo
+        else:
+            u = np.concatenate([[0.0], np.geomspace(1e-3, 1.0, 15)])
+            cand = a_lo + (a_hi - a_lo) * u
+            ok = self.fov_ok(cand, s0, s1, self.sub)
+            k = np.flatnonzero(ok)
+            if k.size == 0:
+                return math.inf, math.inf, None
+            j = int(k[0])
+            lo, hi = float(cand[j - 1]), float(cand[j])  # infeasible, feasible (coarse)
+            while hi - lo > 1e-6 * hi:
+                mid = 0.5 * (lo + hi)
+                if self.fov_ok([mid], s0, s1, self.sub)[0]:
+                    hi = mid
+                else:
+                    lo = mid
+            # confirm on every sample, moving up towards a_hi if the coarse grid missed a peak
+            a = hi
+            if not self.fov_ok([a], s0, s1)[0]:
+                more = a + (a_hi - a) * np.geomspace(1e-4, 1.0, 24)
+                okf = self.fov_ok(more, s0, s1)
+                kk = np.flatnonzero(okf)
+                if kk.size == 0:
+                    return math.inf, math.inf, None
+                a = float(more[kk[0]])
+        cost = a * float(np.sum(np.abs(s0) * self.dt_w))
+        return a, cost, sums
+
+
+def _solve_angles(strategy, t, st, k, d, ddot, d_b, kb, angles, beta, target_radius, fov_margin, basis,
+                  names_angles):
+    """Run eq. 39-42 for every robot whose theta_0i leaves the Case 4 bounds; d, ddot (T, N) and the
+    scale at the centres d_b (M, N). Returns (angle_gauss tuple, info dict)."""
+    n = angles.size
+    usable = C.effective_fov(beta, target_radius, d, fov_margin)  # (T, N)
+    low, up, exists = C.theta_bounds(k[:, None] * d, angles, usable)
+    bad = ~exists.all(axis=0)
+    if np.any(bad):
+        fail_t = t[~exists[:, bad].all(axis=1)]
+        raise InfeasiblePlanError(
+            strategy, "Case 4 bounds do not exist (eq. 32 violated, or eq. 28 empty) for these robots",
+            robots=np.flatnonzero(bad), times=fail_t, formation_angles=names_angles,
+        )
+    tmin, tmax = C.constant_angle_range(low, up)
+    moved = np.flatnonzero((angles < tmin) | (angles > tmax))
+    gauss: list = [None] * n
+    info = {"moved_robots": [int(i) for i in moved], "a_i": [0.0] * n, "c_i": [None] * n,
+            "deviation_area": [0.0] * n, "theta_c_min": [float(x) for x in tmin],
+            "theta_c_max": [float(x) for x in tmax]}
+    if moved.size == 0:
+        return tuple(gauss), info, (low, up)
+    usable_b = C.effective_fov(beta, target_radius, d_b, fov_margin)
+    low_b, up_b, _ = C.theta_bounds(kb[:, None] * d_b, angles, usable_b)
+    corr_b = np.maximum(low_b - angles, 0.0) + np.minimum(up_b - angles, 0.0)  # eq. 41 sum, (M, N)
+    failed = []
+    for i in moved:
+        prob = _AngleProblem(t, st.v, st.omega, d[:, i], ddot[:, i], angles[i], usable[:, i], low[:, i],
+                             up[:, i], corr_b[:, i], basis)
+        lo, hi = basis.width_range()
+        c, negcost = _search_width(lambda c: -prob.best_a(c)[1], lo, hi)
+        a, cost, _ = prob.best_a(c)
+        if not math.isfinite(cost):
+            failed.append(int(i))
+            continue
+        gauss[i] = GaussianSum(basis.centers, a * corr_b[:, i], c)
+        info["a_i"][i], info["c_i"][i], info["deviation_area"][i] = float(a), float(c), float(cost)
+    if failed:
+        raise InfeasiblePlanError(
+            strategy, "no Gaussian-based theta_g (eq. 40) keeps these robots in view (eq. 42 has no feasible a, c)",
+            robots=failed, formation_angles=names_angles,
+        )
+    return tuple(gauss), info, (low, up)
+
+
+def _check_plan(plan: FormationPlan, strategy, t, st, radii, beta, target_radius, fov_margin,
+                robot_safety_radius, target_safety_radius, angles):
+    """Final independent-of-optimiser check on the plan's own evaluation: FOV (Proposition 1) and
+    collisions (eq. 46 for angle changes, d_i >= R_t + R_r). Raises InfeasiblePlanError."""
+    f = plan.formation(t)
+    b = C.projection_angles(st.v, st.omega, f.d, f.ddot, f.theta, f.thetadot, angles)
+    usable = C.effective_fov(beta, target_radius, f.d, fov_margin)
+    over = np.abs(b) > usable + 1e-9
+    if np.any(over):
+        raise InfeasiblePlanError(strategy, "the optimised plan leaves the usable FOV (numerical failure)",
+                                  robots=np.flatnonzero(over.any(axis=0)), times=t[over.any(axis=1)],
+                                  formation_angles=angles)
+    near = f.d < target_safety_radius + robot_safety_radius
+    if np.any(near):
+        raise InfeasiblePlanError(strategy, "robots come closer to the target than R_t + R_r",
+                                  robots=np.flatnonzero(near.any(axis=0)), times=t[near.any(axis=1)],
+                                  formation_angles=angles)
+    bad, pairs = C.angle_collision_pairs(f.theta, f.d, robot_safety_radius)
+    if pairs:
+        n = angles.size
+        raise InfeasiblePlanError(
+            strategy, "neighbouring robots come closer than 2 R_r (eq. 45/46)",
+            robots=sorted(set(pairs) | {(i + 1) % n for i in pairs}), times=t[bad.any(axis=1)],
+            formation_angles=angles)
+    return float(np.min(usable - np.abs(b)))
+
+
+def make_variable_angles(target, radii, angles, beta, *, kappa_max=None, target_radius=0.0,
+                         robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0,
+                         times=None, kappa_min=None, n_delta: int = N_DELTA) -> GaussianFormationPlan:
+    """Strategy D (Section IV-D): d_i = d_0i; theta_ri = theta_0i for robots that respect the Case 4
+    bounds at all times, theta_gi of eq. 40-41 otherwise, (a_i, c_i) per robot minimising eq. 42
+    under |beta_ri| <= beta evaluated with thetadot (eq. 26). Offline."""
+    strategy = "variable-angles"
+    lo_k, hi_k, (t, st, k) = _curvature_range(target, times, kappa_max, kappa_min, strategy)
+    meta = _base_meta(strategy, radii, angles, beta, fov_margin, target_radius, robot_safety_radius,
+                      target_safety_radius, float(np.max(np.abs(k))))
+    basis = _Basis(t, n_delta)
+    kb = C.signed_curvature(*_vw(target.evaluate(basis.centers)))
+    T = t.size
+    d = np.broadcast_to(radii, (T, radii.size))
+    d_b = np.broadcast_to(radii, (basis.centers.size, radii.size))
+    gauss, info, _ = _solve_angles(strategy, t, st, k, d, 0.0 * d, d_b, kb, angles, beta, target_radius,
+                                   fov_margin, basis, angles)
+    dmax = float(np.max(radii))
+    plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+                                 feasible=True, meta=meta, shape=radii / dmax, kappa_base=1.0 / dmax,
+                                 angle_gauss=gauss)
+    margin = _check_plan(plan, strategy, t, st, radii, beta, target_radius, fov_margin, robot_safety_radius,
+                         target_safety_radius, angles)
+    kL = C.kappa_limit(float(np.max(np.abs(k))), beta, target_radius, fov_margin)
+    meta.update(info, kappa_L=float(kL), d_c=(float(1 / kL) if kL > 0 else None),
+                theta_c=[float(x) for x in angles], a=info["a_i"], c=info["c_i"],
+                n_delta=int(basis.centers.size - 1), min_fov_margin=margin, feasible=True)
+    return plan
+
+
+def _vw(st):
+    return st.v, st.omega
+
+
+# ---------------------------------------------------------------------- combined (eq. 43)
+def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, target_radius=0.0,
+                  robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0, times=None,
+                  kappa_min=None, n_delta: int = N_DELTA, n_lambda: int = 6) -> GaussianFormationPlan:
+    """Scale and angles adapted together (eq. 43), in the reading documented in the README.
+
+    The family: kappa_lam(t) = (1 - lam) kappa_B(t) + lam / d_0 for lam in [0, 1] (strategy B's
+    scale at lam = 0, the prescribed scale at lam = 1), and at each lam the angles of strategy D's
+    construction (eq. 39-42) for that scale, checked with Proposition 1 (ddot and thetadot together).
+    lam = 0 is strategy B (no angle needs to move), lam = 1 is strategy D.
+
+    Eq. 43 is read with consistent signs: maximise alpha * (scale term) - (1 - alpha) * (deviation
+    term), where the scale term is how much of the prescribed scale is kept, normalised so B scores
+    0 and D scores 1 (it is eq. 36's area int (kappa_L - kappa) dt rescaled between the two), and the
+    deviation term is int sum_i |theta_0i - theta_gi| dt normalised by D's. So alpha = 0 gives B
+    (the deviation alone is minimised: zero), alpha = 1 gives D (the scale alone is maximised), as
+    the sentence after eq. 43 says. Ties go to the smaller lam.
+    """
+    strategy = "combined"
+    B = make_variable_scale(target, radii, angles, beta, kappa_max=kappa_max, target_radius=target_radius,
+                            robot_safety_radius=robot_safety_radius, target_safety_radius=target_safety_radius,
+                            fov_margin=fov_margin, times=times, kappa_min=kappa_min, n_delta=n_delta)
+    lo_k, hi_k, (t, st, k) = _curvature_range(target, times, kappa_max, kappa_min, strategy)
+    basis = _Basis(t, n_delta)
+    kb = C.signed_curvature(*_vw(target.evaluate(basis.centers)))
+    dmax = float(np.max(radii))
+    shape = radii / dmax
+    k0 = 1.0 / dmax
+    kB, kB1, kB2 = B.kappa(t)
+    kBb, _, _ = B.kappa(basis.centers)
+    dev_D = None
+
+    def build(lam: float):
+        kap = (1 - lam) * kB + lam * k0
+        kap1 = (1 - lam) * kB1
+        d = shape / kap[:, None]
+        ddot = -shape * (kap1 / kap**2)[:, None]
+        d_b = shape / ((1 - lam) * kBb + lam * k0)[:, None]
+        gauss, info, _ = _solve_angles(strategy, t, st, k, d, ddot, d_b, kb, angles, beta, target_radius,
+                                       fov_margin, basis, angles)
+        kg = None
+        if B.kappa_gauss is not None and lam < 1:
+            kg = GaussianSum(B.kappa_gauss.centers, (1 - lam) * B.kappa_gauss.weights, B.kappa_gauss.width)
+        plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+                                     feasible=True, meta={}, shape=shape,
+                                     kappa_base=float((1 - lam) * B.kappa_base + lam * k0),
+                                     kappa_gauss=kg, angle_gauss=gauss)
+        dev = float(sum(info["deviation_area"]))
+        return plan, info, dev
+
+    results = {}
+    for lam in np.linspace(0.0, 1.0, n_lambda):
+        try:
+            results[float(lam)] = build(float(lam))
+        except InfeasiblePlanError:
+            continue
+    if 1.0 not in results:
+        raise InfeasiblePlanError(strategy, "strategy D (lam = 1) is infeasible, so eq. 43 has no D end",
+                                  formation_angles=angles)
+    dev_D = results[1.0][2]
+    scores = {}
+    for lam, (_, _, dev) in results.items():
+        dev_n = dev / dev_D if dev_D > 0 else 0.0
+        scores[lam] = alpha * lam - (1 - alpha) * dev_n
+    best = max(scores.values())
+    lam_best = min(l for l, v in scores.items() if v >= best - 1e-12)
+    plan, info, dev = results[lam_best]
+    margin = _check_plan(plan, strategy, t, st, radii, beta, target_radius, fov_margin, robot_safety_radius,
+                         target_safety_radius, angles)
+    kap = (1 - lam_best) * kB + lam_best * k0
+    area = float(np.sum((B.meta["kappa_L"] - kap) * np.gradient(t)))
+    meta = dict(B.meta)
+    meta.update(info, strategy=strategy, online=False, alpha=float(alpha), lam=float(lam_best),
+                scores={f"{l:.3f}": float(v) for l, v in sorted(scores.items())},
+                area=area, deviation_total=dev, a_scale=B.meta["a"], c_scale=B.meta["c"],
+                a=info["a_i"], c=info["c_i"], theta_c=[float(x) for x in angles],
+                kappa_r_min=float(kap.min()), kappa_r_max=float(kap.max()), min_fov_margin=margin,
+                feasible=True)
+    object.__setattr__(plan, "meta", meta)
+    return plan
