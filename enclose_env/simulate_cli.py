@@ -17,6 +17,7 @@ import click
 import numpy as np
 
 from .config import TARGET_SOURCES, VELOCITY_SOURCES, EnvConfig
+from .geometry import wrap_angle
 from .metrics import EpisodeRecorder, format_intervals, summarize
 
 DEFAULT_DURATION = 200.0  #: s, the paper's scenario length (every built-in target)
@@ -33,7 +34,8 @@ def _default_horizon(target: str, target_csv: str | None, dt: float) -> int:
 
 
 def _is_infeasible(exc: BaseException) -> bool:
-    return type(exc).__name__ == "InfeasiblePlanError"
+    # by name: baselines.constraints is optional at import time and InfeasiblePlanError is a ValueError
+    return any(c.__name__ == "InfeasiblePlanError" for c in type(exc).__mro__)
 
 
 def _build_config(opts: dict[str, Any]) -> EnvConfig:
@@ -62,6 +64,18 @@ def _build_config(opts: dict[str, Any]) -> EnvConfig:
     )
 
 
+def _move_onto_plan(core, policy):
+    """Robots onto the policy's plan at t = 0 plus the perturbation the seeded reset drew."""
+    from baselines.expert import start_on_plan
+    from baselines.plan import rigid_plan
+
+    rigid = rigid_plan(core.radii, core.theta0, core.cfg.fov_half_angle)
+    nominal = rigid.references(core.target_motion(0), np.array([0.0])).pose  # (1, N, 3)
+    pert = core.robots - nominal
+    pert[..., 2] = wrap_angle(pert[..., 2])
+    return start_on_plan(core, policy, pert)
+
+
 def run_episode(
     cfg: EnvConfig,
     policy,
@@ -70,9 +84,15 @@ def run_episode(
     video_fps: float = 20.0,
     video_speed: float = 10.0,
     progress: bool | None = None,
+    start_on_plan: bool = True,
 ) -> dict[str, Any]:
     """One episode of ``policy`` on a B = 1 core; returns the metrics dict of :func:`summarize` plus
-    ``wall_time_s`` (the episode loop, policy included, rendering excluded) and ``video``."""
+    ``wall_time_s`` (the episode loop, policy included, rendering excluded) and ``video``.
+
+    ``start_on_plan``: a policy that follows a plan (it has ``plans`` after ``reset``, like the experts)
+    starts its robots on that plan's reference poses at t = 0, the paper's assumption, keeping the
+    seeded start perturbation; the core alone starts them on the rigid formation (the same thing for
+    the rigid policy)."""
     from tqdm import tqdm
 
     from .core import EncloseCore
@@ -81,6 +101,8 @@ def run_episode(
     obs, info = core.reset(seeds=[seed])
     if callable(getattr(policy, "reset", None)):
         policy.reset(core)
+        if start_on_plan and getattr(policy, "core", None) is core and getattr(policy, "plans", None):
+            obs, info = _move_onto_plan(core, policy)
     rec = EpisodeRecorder(1, core.N, core.dt)
     rec.record_reset(info, core.robots)
     renderer, frames, every = None, [], 1
@@ -194,6 +216,9 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 @click.option("--video-fps", type=click.FloatRange(0, 120, min_open=True), default=20.0, show_default=True)
 @click.option("--video-speed", type=click.FloatRange(0, 1000, min_open=True), default=10.0, show_default=True,
               help="Simulated seconds per video second.")
+@click.option("--start-on-plan/--start-on-rigid", default=True, show_default=True,
+              help="Start a plan-following policy's robots on its plan at t = 0 (the paper's assumption) "
+                   "or on the rigid formation.")
 @click.option("--json", "as_json", is_flag=True, help="Print one line of JSON instead of the table.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: only on a terminal].")
 def simulate(**opts: Any) -> None:
@@ -209,20 +234,18 @@ def simulate(**opts: Any) -> None:
 
     try:
         policy = make_policy(opts["policy"])
-    except ValueError as exc:
+    except (ValueError, FileNotFoundError) as exc:
         raise click.BadParameter(str(exc), param_hint="--policy") from None
     try:
         summary = run_episode(
             cfg, policy, opts["seed"], video=Path(video) if video else None, video_fps=opts["video_fps"],
-            video_speed=opts["video_speed"], progress=opts["progress"],
+            video_speed=opts["video_speed"], progress=opts["progress"], start_on_plan=opts["start_on_plan"],
         )
     except ValueError as exc:
-        raise click.UsageError(str(exc)) from None
-    except Exception as exc:
         if _is_infeasible(exc):  # the CLI's documented exit status for an infeasible plan
             click.echo(f"Error: infeasible plan: {exc}", err=True)
             raise SystemExit(3) from None
-        raise
+        raise click.UsageError(str(exc)) from None
     if opts["as_json"]:
         record = {"policy": opts["policy"], "seed": opts["seed"], "config": cfg.to_dict(), "metrics": summary}
         click.echo(json.dumps(record, allow_nan=False, separators=(",", ":")))

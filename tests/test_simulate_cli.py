@@ -118,3 +118,25 @@ def test_bad_arguments_exit_2(args, pattern):
     res = run(*args)
     assert res.exit_code == 2, res.output
     assert pattern in res.output
+
+
+def _metrics(*args):
+    res = run(*args, "--json")
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.stdout)["metrics"]
+    m.pop("wall_time_s"), m.pop("steps_per_s")
+    return m
+
+
+def test_start_on_plan_keeps_the_rigid_policy_and_its_seeded_perturbation():
+    common = ("--horizon", "60", "--init-noise", "0.3", "--init-heading-noise-deg", "5", "--seed", "4")
+    assert _metrics(*common, "--start-on-plan") == _metrics(*common, "--start-on-rigid")
+
+
+def test_an_expert_started_on_its_plan_sees_the_target_from_t0():
+    """The paper's assumption: robots that start on a feasible plan keep the FOV constraint from the
+    start; started on the rigid formation instead they must first reach the plan's formation."""
+    on_plan = _metrics("--policy", "expert:constant-scale", "--horizon", "50", "--start-on-plan")
+    assert on_plan["time_in_fov"] == [100.0] * 5
+    off_plan = _metrics("--policy", "expert:constant-scale", "--horizon", "50", "--start-on-rigid")
+    assert off_plan["scale_error_max_overall"] != on_plan["scale_error_max_overall"]
