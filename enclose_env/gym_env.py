@@ -6,7 +6,8 @@ observation table, the reward terms and the episode end) with the robots' spaces
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import gymnasium
 import numpy as np

@@ -6,7 +6,8 @@ The MDP contract is the class docstring (the README's table is generated from th
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import gymnasium
 import numpy as np

@@ -67,7 +67,7 @@ class Renderer:
 
     def __init__(
         self,
-        core: "EncloseCore",
+        core: EncloseCore,
         env_index: int = 0,
         world_bounds: Sequence[float] | None = None,
         size_px: int = 640,

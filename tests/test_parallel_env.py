@@ -122,7 +122,7 @@ def test_termination_on_collision_ends_every_agent():
 def test_info_fields_are_python_scalars():
     e = EncloseParallelEnv(**SHORT)
     _, infos = e.reset(seed=0)
-    obs, *_, infos = e.step({a: np.zeros(2) for a in e.agents})
+    _, *_, infos = e.step({a: np.zeros(2) for a in e.agents})
     for info in infos.values():
         assert set(info) == set(INFO_FIELDS)
         assert isinstance(info["in_fov"], bool) and isinstance(info["collision"], bool)
@@ -198,7 +198,7 @@ def test_expert_action_is_what_the_policy_commands():
         acts = {a: infos[a]["expert_action"] for a in e.agents}
         ref, _ = pol.predict(cobs.reshape(5, -1))
         assert np.array_equal(np.stack([acts[f"robot_{i}"] for i in range(5)]), ref)
-        obs, _, _, _, infos = e.step(acts)
+        _, _, _, _, infos = e.step(acts)
         cobs, *_ = core.step(ref.reshape(1, 5, 2))
         max_slot = max(max_slot, max(i["slot_distance"] for i in infos.values()))
     assert max_slot < 1e-2  # on the slots to < 1 cm over 30 s

@@ -140,3 +140,21 @@ def test_an_expert_started_on_its_plan_sees_the_target_from_t0():
     assert on_plan["time_in_fov"] == [100.0] * 5
     off_plan = _metrics("--policy", "expert:constant-scale", "--horizon", "50", "--start-on-rigid")
     assert off_plan["scale_error_max_overall"] != on_plan["scale_error_max_overall"]
+
+
+def test_infeasible_plan_exits_3(monkeypatch):
+    import baselines.policies
+
+    class InfeasiblePlanError(ValueError):
+        pass
+
+    class Refuses:
+        def reset(self, core, env_mask=None):
+            raise InfeasiblePlanError("no scale keeps every robot's FOV (test)")
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):  # pragma: no cover
+            raise AssertionError("never called")
+
+    monkeypatch.setattr(baselines.policies, "make_policy", lambda spec: Refuses())
+    res = run("--horizon", "10")
+    assert res.exit_code == 3 and "infeasible plan" in res.output
