@@ -99,7 +99,9 @@ class ExpertPolicy:
     ``strategy``: "rigid" or one of ``baselines.strategies.STRATEGIES``. ``fov_margin`` (rad, >= 0)
     is the planning margin on the FOV. ``gains``: :class:`~baselines.tracking.TrackingGains`.
     ``plan_factory(core, b) -> FormationPlan`` overrides how plans are made (tests, custom plans).
-    ``plan_kwargs`` go to ``make_plan`` (e.g. ``alpha``).
+    ``plan_kwargs`` go to ``make_plan`` (e.g. ``alpha``). ``feedback=False`` drops the tracking
+    feedback: pure feed-forward of (v_ri, omega_ri) from the observed target velocities (the paper's
+    kinematic simulations; used by the latency study).
     """
 
     def __init__(
@@ -110,6 +112,7 @@ class ExpertPolicy:
         gains: TrackingGains | None = None,
         plan_factory: Callable[[EncloseCore, int], FormationPlan] | None = None,
         plan_kwargs: dict[str, Any] | None = None,
+        feedback: bool = True,
     ):
         if plan_factory is None and strategy not in KNOWN_STRATEGIES:
             raise ValueError(f"strategy = {strategy!r} is not one of {list(KNOWN_STRATEGIES)}")
@@ -118,6 +121,7 @@ class ExpertPolicy:
         self.strategy = strategy
         self.fov_margin = float(fov_margin)
         self.gains = TrackingGains() if gains is None else gains
+        self.feedback = bool(feedback)
         self._plan_factory = plan_factory
         self._plan_kwargs = dict(plan_kwargs or {})
         self.core: EncloseCore | None = None
@@ -221,6 +225,8 @@ class ExpertPolicy:
         ex = fx + c * qx - s * qy
         ey = fy + s * qx + c * qy
         ephi = wrap_angle(psi + rel)
+        if not self.feedback:
+            ex, ey, ephi = np.zeros_like(ex), np.zeros_like(ey), np.zeros_like(ephi)
         return tracking_command(ex, ey, ephi, v_ff, w_ff, cfg.max_speed, cfg.max_turn_rate, self.gains)
 
 

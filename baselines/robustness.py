@@ -1,0 +1,548 @@
+"""The paper's robustness study (Section IV-E): noise on the target's velocities (Fig. 9) and latency
+of the velocity estimates (Fig. 10), on the paper's scenario (ellipse, N = 5, beta = 30 deg, d_0 = 5 m).
+
+What is computed (the paper prints no code; this is our reading of Section IV-E, stated so it can be
+checked):
+
+Fig. 9, noise. For sigma = 0..10 the target's velocity profile is perturbed at every knot by i.i.d.
+Gaussian noise, sigma_v = sigma / 1e3 m/s on v_t and sigma_omega = sigma / 1e4 rad/s on omega_t
+(``TargetMotion.with_noise``, pose re-integrated), 100 seeded repetitions per sigma, the same noise
+draw for every strategy (common random numbers). Two rows:
+
+* ``noisy-plan`` ("the target evolution estimation used in the proposed strategies" is noisy): each
+  strategy plans from the noisy data (A and C from its curvature range, B and D from its whole
+  profile) while the target moves on the ideal ellipse. Metrics: the minimum FOV margin
+  min_{t,i} (beta - |beta_ri|) (paper Fig. 9(a), (c)) and the change of the planned parameter with
+  respect to the noise-free plan: max_t (d(t; 0) - d(t; sigma)) of the farthest robot for the scale
+  strategies (Fig. 9(b)), max_{t,i} |theta_i(t; 0) - theta_i(t; sigma)| for the angle strategies
+  (Fig. 9(d)).
+* ``ideal-plan``: each strategy plans from the ideal data and the target moves with the noisy
+  profile (Fig. 9(e), (f)); metric: the minimum FOV margin.
+
+In Fig. 9 beta_ri is the projection of eq. 15 with the robot exactly on the reference it follows (as
+in the paper's planner figures), so the figure isolates the planner; the closed loop with tracking is
+what ``enclose simulate`` and the env's noise options do.
+
+Fig. 10, latency. tau = 0..10 s, simulation 200 s, dt = 0.1 s, in the env (:func:`delay_task`): each
+expert plans from the exact data, starts on its plan, and receives the target's velocities (v_t,
+omega_t and derivatives) as they were tau seconds earlier (t < tau: the first sample), while its
+camera's bearing, range and relative heading are current. Two modes: ``open-loop`` (feed-forward of
+eq. 12-13 only, a kinematic simulation as in the paper) and ``closed-loop`` (with the tracking
+feedback, which absorbs most of the latency). Box plots over every (t, i) sample of
+beta_ri(0) - beta_ri(tau), and the maximum |beta_ri(tau)|. (A camera delay on the positions too is the
+env's ``latency_steps`` option.)
+
+``fov_margin`` (rad) plans every
+strategy with beta - margin (the paper's safety margin); margins are always reported against the
+nominal beta.
+
+Work is split into tasks (strategy, sigma), each seeded from (seed, sigma index, repetition) only,
+so results are identical whatever the number of worker processes.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enclose_env.config import EnvConfig
+from enclose_env.geometry import wrap_angle
+from enclose_env.references import FormationState, compute_references
+from enclose_env.target import TargetMotion, TargetState, paper_ellipse
+
+from .constraints import InfeasiblePlanError
+from .plan import FormationPlan
+
+#: the four strategies of Fig. 9-10 (Sections IV-A to IV-D)
+PAPER_STRATEGIES = ("constant-scale", "variable-scale", "constant-angles", "variable-angles")
+SCALE_STRATEGIES = ("constant-scale", "variable-scale")
+SIGMAS = tuple(range(11))
+TAUS = tuple(float(x) for x in range(11))
+ROWS = ("noisy-plan", "ideal-plan")
+#: a reference-level margin above -1e-6 deg counts as in view (plans on the edge give -1e-15 by rounding)
+IN_VIEW_TOL_DEG = 1e-6
+NOISE_FIELDS = ("strategy", "row", "sigma", "rep", "feasible", "min_margin_deg", "change", "change_unit")
+DELAY_FIELDS = (
+    "mode", "strategy", "tau_s", "n_samples", "diff_min_deg", "diff_q1_deg", "diff_median_deg", "diff_q3_deg",
+    "diff_max_deg", "max_abs_beta_deg", "time_in_fov",
+)
+
+
+def paper_config() -> EnvConfig:
+    """The scenario of Section IV-E (the defaults of :class:`EnvConfig`)."""
+    return EnvConfig()
+
+
+def _check_margin(fov_margin: float, cfg: EnvConfig) -> float:
+    m = float(fov_margin)
+    if not (math.isfinite(m) and 0.0 <= m < cfg.fov_half_angle):
+        raise ValueError(
+            f"fov_margin = {fov_margin!r} rad is outside the allowed range [0, {cfg.fov_half_angle!r}) "
+            f"(as fov_margin_deg: [0, {math.degrees(cfg.fov_half_angle):g}))"
+        )
+    return m
+
+
+def signed_curvature_range(motion: TargetMotion) -> tuple[float, float]:
+    """(kappa_min, kappa_max) of a profile: the signed range an online strategy is given."""
+    moving = np.abs(motion.v) > 1e-12
+    k = np.where(moving, motion.omega / np.where(moving, motion.v, 1.0), 0.0)
+    kmax = float(motion.max_curvature)
+    return (min(float(np.min(k)), 0.0) if kmax > 0 else 0.0), kmax
+
+
+def plan_from_data(strategy: str, motion: TargetMotion, cfg: EnvConfig, fov_margin: float = 0.0) -> FormationPlan:
+    """A strategy's plan from a target profile: online ones (A, C) from its signed curvature range,
+    offline ones from the whole profile. Raises InfeasiblePlanError."""
+    from .strategies import ONLINE, make_plan
+
+    kw: dict[str, Any] = dict(
+        formation_radii=cfg.radii, formation_angles=cfg.angles, fov_half_angle=cfg.fov_half_angle,
+        target_radius=cfg.target_radius, robot_safety_radius=cfg.robot_safety_radius,
+        target_safety_radius=cfg.target_safety_radius, fov_margin=float(fov_margin),
+    )
+    online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE
+    if online:
+        kw["kappa_min"], kw["kappa_max"] = signed_curvature_range(motion)
+        return make_plan(strategy, None, **kw)
+    return make_plan(strategy, motion, times=motion.t, **kw)
+
+
+def _stack_state(states: Sequence[TargetState]) -> TargetState:
+    return TargetState(*(np.concatenate([np.asarray(getattr(s, f), float) for s in states]) for f in TargetState._fields))
+
+
+def _tile_formation(f: FormationState, reps: int) -> FormationState:
+    return FormationState(*(np.tile(np.asarray(x, float), (reps, 1)) for x in f))
+
+
+def _scale(f: FormationState) -> np.ndarray:
+    return np.max(f.d, axis=1)  # (T,) the farthest robot's distance: the formation's scale
+
+
+# ---------------------------------------------------------------------- Fig. 9: noise
+def noise_task(strategy: str, sigma_index: int, sigma: float, reps: int, seed: int, fov_margin: float,
+               cfg: EnvConfig | None = None) -> list[dict[str, Any]]:
+    """All repetitions of one (strategy, sigma) cell of Fig. 9, both rows. Returns CSV rows."""
+    cfg = paper_config() if cfg is None else cfg
+    tm0 = paper_ellipse(dt=cfg.dt, duration=cfg.duration)
+    t = tm0.t
+    K, theta0 = t.size, cfg.angles
+    beta = cfg.fov_half_angle
+    ideal = plan_from_data(strategy, tm0, cfg, fov_margin)
+    f0 = ideal.formation(t)
+    scale_strategy = strategy in SCALE_STRATEGIES
+    noisy_motions = []
+    for r in range(reps):
+        if sigma == 0:
+            noisy_motions.append(tm0)
+            continue
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(sigma_index), int(r)]))
+        noisy_motions.append(tm0.with_noise(rng, sigma / 1e3, sigma / 1e4))
+    rows: list[dict[str, Any]] = []
+    # row 1: plans from the noisy data, target on the ideal ellipse
+    forms, feasible = [], []
+    for m in noisy_motions:
+        try:
+            forms.append(plan_from_data(strategy, m, cfg, fov_margin).formation(t))
+            feasible.append(True)
+        except InfeasiblePlanError:
+            feasible.append(False)
+    if forms:
+        fs = FormationState(*(np.concatenate([getattr(f, n) for f in forms]) for n in FormationState._fields))
+        ref = compute_references(_stack_state([tm0.knots_state()] * len(forms)), fs, theta0)
+        margins = (beta - np.abs(ref.beta)).reshape(len(forms), K, -1).min(axis=(1, 2))
+        if scale_strategy:
+            change = (_scale(f0)[None] - fs.d.max(axis=1).reshape(len(forms), K)).max(axis=1)
+        else:
+            dth = np.abs(wrap_angle(fs.theta.reshape(len(forms), K, -1) - f0.theta[None]))
+            change = np.degrees(dth.max(axis=(1, 2)))
+    j = 0
+    for r in range(reps):
+        row = dict(strategy=strategy, row="noisy-plan", sigma=sigma, rep=r, feasible=int(feasible[r]),
+                   min_margin_deg="", change="", change_unit="m" if scale_strategy else "deg")
+        if feasible[r]:
+            row["min_margin_deg"] = float(np.degrees(margins[j]))
+            row["change"] = float(change[j])
+            j += 1
+        rows.append(row)
+    # row 2: ideal plan, target moving with the noise
+    ref = compute_references(_stack_state([m.knots_state() for m in noisy_motions]), _tile_formation(f0, reps), theta0)
+    margins2 = (beta - np.abs(ref.beta)).reshape(reps, K, -1).min(axis=(1, 2))
+    for r in range(reps):
+        rows.append(dict(strategy=strategy, row="ideal-plan", sigma=sigma, rep=r, feasible=1,
+                         min_margin_deg=float(np.degrees(margins2[r])), change=0.0,
+                         change_unit="m" if scale_strategy else "deg"))
+    return rows
+
+
+def _run_tasks(fn: Callable, tasks: list[tuple], workers: int | None, progress: Callable[[int], None] | None):
+    """Run ``fn(*task)`` for every task, in processes when workers > 1; results in task order."""
+    n = len(tasks)
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise ValueError(f"workers = {workers!r} is outside the allowed range [1, inf)")
+    results: list[Any] = [None] * n
+    if workers == 1 or n == 1:
+        for k, task in enumerate(tasks):
+            results[k] = fn(*task)
+            if progress:
+                progress(1)
+        return results
+    with ProcessPoolExecutor(max_workers=min(workers, n)) as ex:
+        futs = {ex.submit(fn, *task): k for k, task in enumerate(tasks)}
+        for fut in as_completed(futs):
+            results[futs[fut]] = fut.result()
+            if progress:
+                progress(1)
+    return results
+
+
+def noise_sweep(
+    strategies: Sequence[str] = PAPER_STRATEGIES,
+    sigmas: Sequence[float] = SIGMAS,
+    reps: int = 100,
+    seed: int = 0,
+    fov_margin: float = 0.0,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    cfg: EnvConfig | None = None,
+) -> list[dict[str, Any]]:
+    """Fig. 9: every (strategy, sigma, repetition, row); rows of :data:`NOISE_FIELDS`.
+
+    Tasks are ordered by cost (the offline strategies first) for load balance; the output order is
+    fixed (strategy, sigma, row, rep)."""
+    cfg = paper_config() if cfg is None else cfg
+    fov_margin = _check_margin(fov_margin, cfg)
+    if isinstance(reps, bool) or int(reps) != reps or reps < 1:
+        raise ValueError(f"reps = {reps!r} is outside the allowed range [1, inf) (an integer)")
+    for s in sigmas:
+        if not (math.isfinite(float(s)) and float(s) >= 0):
+            raise ValueError(f"sigma = {s!r} is outside the allowed range [0, inf)")
+    _check_strategies(strategies)
+    tasks = [(s, k, float(sig), int(reps), int(seed), fov_margin, cfg) for s in strategies for k, sig in enumerate(sigmas)]
+    order = sorted(range(len(tasks)), key=lambda k: (tasks[k][0] in ("constant-scale", "constant-angles"), k))
+    res = _run_tasks(noise_task, [tasks[k] for k in order], workers, progress)
+    by_task = {order[j]: res[j] for j in range(len(order))}
+    rows: list[dict[str, Any]] = []
+    for k in range(len(tasks)):
+        rows.extend(sorted(by_task[k], key=lambda r: (ROWS.index(r["row"]), r["rep"])))
+    return rows
+
+
+def _check_strategies(strategies: Iterable[str]) -> None:
+    from .strategies import STRATEGIES
+
+    for s in strategies:
+        if s not in STRATEGIES:
+            raise ValueError(f"strategy = {s!r} is not one of {list(STRATEGIES)}")
+
+
+# ---------------------------------------------------------------------- Fig. 10: latency
+DELAY_MODES = ("closed-loop", "open-loop")
+_VEL_COLS = slice(7, 11)  # target_v, target_omega, target_vdot, target_omegadot in OBS_FIELDS
+
+
+class DelayedVelocityPolicy:
+    """Wraps a policy so that env b sees the target-velocity fields of its observations as they were
+    ``lags[b]`` steps earlier (the first observation before that); everything else is current."""
+
+    def __init__(self, policy, lags: Sequence[int]):
+        self.policy = policy
+        self.lags = np.asarray(lags, dtype=np.int64)
+        self._hist: list[np.ndarray] = []
+
+    def reset(self, core, env_mask=None) -> None:
+        if self.lags.shape != (core.B,):
+            raise ValueError(f"lags must have {core.B} entries (one per env), got {self.lags.shape}")
+        self._hist = []
+        self._N = core.N
+        self.policy.reset(core, env_mask)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        obs = np.array(observation, dtype=np.float32).reshape(self.lags.size, self._N, -1)
+        self._hist.append(obs[..., _VEL_COLS].copy())
+        k = len(self._hist) - 1
+        for b, lag in enumerate(self.lags):
+            obs[b, :, _VEL_COLS] = self._hist[max(k - int(lag), 0)][b]
+        return self.policy.predict(obs.reshape(-1, obs.shape[-1]), state, episode_start, deterministic)
+
+
+def delay_task(strategy: str, taus: Sequence[float], fov_margin: float, cfg: EnvConfig | None = None,
+               mode: str = "closed-loop") -> dict[str, Any]:
+    """One strategy of Fig. 10, simulated in the env (one batched core, env b = tau_b).
+
+    The expert plans from the exact data and starts on its plan; its target-velocity inputs are
+    delayed by tau (bearing, range and relative heading are current). ``mode`` "closed-loop" tracks
+    with the Kanayama feedback, "open-loop" commands the feed-forward (v_ri, omega_ri) alone, as a
+    kinematic simulation of eq. 12-13 would. Returns per tau the samples beta_ri(0) - beta_ri(tau)
+    (deg, over every step and robot) and max |beta_ri(tau)| (deg)."""
+    from enclose_env.core import EncloseCore
+
+    from .expert import make_expert, start_on_plan
+
+    if mode not in DELAY_MODES:
+        raise ValueError(f"mode = {mode!r} is not one of {list(DELAY_MODES)}")
+    cfg = paper_config() if cfg is None else cfg
+    taus = [float(x) for x in taus]
+    lags = [int(round(tau / cfg.dt)) for tau in taus]
+    base = 0 in lags
+    all_lags = lags if base else [0] + lags  # tau = 0 is the reference run
+    core = EncloseCore(cfg, len(all_lags))
+    pol = DelayedVelocityPolicy(make_expert(strategy, fov_margin=fov_margin, feedback=(mode == "closed-loop")), all_lags)
+    core.reset(seeds=0)
+    pol.reset(core)
+    obs, info = start_on_plan(core, pol.policy)
+    betas = [info["beta"].copy()]
+    for _ in range(core.horizon):
+        act, _ = pol.predict(obs.reshape(core.B * core.N, -1))
+        obs, _, _, _, info = core.step(np.asarray(act, dtype=float).reshape(core.B, core.N, 2))
+        betas.append(info["beta"].copy())
+    beta = np.stack(betas)  # (T + 1, B, N)
+    ref = beta[:, all_lags.index(0)]
+    diffs, maxabs, in_fov = [], [], []
+    for lag in lags:
+        b = beta[:, all_lags.index(lag)]
+        diffs.append(np.degrees(wrap_angle(ref - b)).ravel())
+        maxabs.append(float(np.degrees(np.abs(b).max())))
+        in_fov.append(float(np.mean(np.abs(b) <= cfg.fov_half_angle)))
+    return {"strategy": strategy, "mode": mode, "taus": taus, "diffs": diffs, "max_abs_beta_deg": maxabs,
+            "time_in_fov": in_fov}
+
+
+def delay_sweep(
+    strategies: Sequence[str] = PAPER_STRATEGIES,
+    taus: Sequence[float] = TAUS,
+    fov_margin: float = 0.0,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    cfg: EnvConfig | None = None,
+    modes: Sequence[str] = DELAY_MODES,
+) -> list[dict[str, Any]]:
+    """Fig. 10 for every mode and strategy (see :func:`delay_task`), in that order."""
+    cfg = paper_config() if cfg is None else cfg
+    fov_margin = _check_margin(fov_margin, cfg)
+    for tau in taus:
+        if not (math.isfinite(float(tau)) and 0 <= float(tau) <= cfg.duration):
+            raise ValueError(f"tau = {tau!r} s is outside the allowed range [0, {cfg.duration}]")
+    _check_strategies(strategies)
+    for m in modes:
+        if m not in DELAY_MODES:
+            raise ValueError(f"mode = {m!r} is not one of {list(DELAY_MODES)}")
+    tasks = [(s, tuple(taus), fov_margin, cfg, m) for m in modes for s in strategies]
+    return _run_tasks(delay_task, tasks, workers, progress)
+
+
+def delay_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Summary rows (:data:`DELAY_FIELDS`) of a delay sweep."""
+    rows = []
+    for res in results:
+        for k, tau in enumerate(res["taus"]):
+            d = res["diffs"][k]
+            q = np.percentile(d, [0, 25, 50, 75, 100])
+            rows.append(dict(zip(DELAY_FIELDS, (res["mode"], res["strategy"], tau, d.size, *map(float, q),
+                                                res["max_abs_beta_deg"][k], res["time_in_fov"][k]))))
+    return rows
+
+
+# ---------------------------------------------------------------------- outputs
+def write_csv(path: str | Path, rows: list[dict[str, Any]], fields: Sequence[str]) -> Path:
+    """Write rows atomically (temporary file in the same folder, then os.replace)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(fields))
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in r.items()})
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+    return path
+
+
+def _save_fig(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110, format="png")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def _values(rows, strategy, row, sigma, key):
+    return np.array([r[key] for r in rows if r["strategy"] == strategy and r["row"] == row
+                     and r["sigma"] == sigma and r["feasible"] and r[key] != ""], dtype=float)
+
+
+def summarize_noise(rows: list[dict[str, Any]]) -> dict[tuple[str, str, float], dict[str, float]]:
+    """Per (strategy, row, sigma): median and minimum of the min margin (deg), median change,
+    fraction of repetitions that kept the target in view, feasible count."""
+    out: dict[tuple[str, str, float], dict[str, float]] = {}
+    keys = sorted({(r["strategy"], r["row"], r["sigma"]) for r in rows}, key=lambda k: (k[0], ROWS.index(k[1]), k[2]))
+    for s, row, sig in keys:
+        m = _values(rows, s, row, sig, "min_margin_deg")
+        c = _values(rows, s, row, sig, "change")
+        n = sum(1 for r in rows if r["strategy"] == s and r["row"] == row and r["sigma"] == sig)
+        out[(s, row, sig)] = dict(
+            median_margin_deg=float(np.median(m)) if m.size else float("nan"),
+            worst_margin_deg=float(m.min()) if m.size else float("nan"),
+            median_change=float(np.median(c)) if c.size else float("nan"),
+            in_view=float(np.mean(m >= -IN_VIEW_TOL_DEG)) if m.size else 0.0,
+            feasible=float(m.size) / n,
+        )
+    return out
+
+
+def margin_report(rows: list[dict[str, Any]], fov_margin_deg: float) -> str:
+    """Markdown: for each row, strategy and sigma, the worst FOV margin over the repetitions at the
+    planning margin used, whether every repetition kept the target in view, and the planning margin
+    that would (estimated as fov_margin - worst margin: the plans move with the margin to first order)."""
+    summ = summarize_noise(rows)
+    strategies = list(dict.fromkeys(r["strategy"] for r in rows))
+    sigmas = sorted({r["sigma"] for r in rows})
+    lines = [f"# Fig. 9 margin report (planning FOV margin {fov_margin_deg:g} deg)", ""]
+    lines.append("Worst min_t,i (beta - |beta_ri|) over the repetitions, deg; `ok` = every repetition kept the "
+                 "target in view; `need` = planning margin (deg) estimated to keep every repetition in view "
+                 "(fov margin - worst margin, 0 when already inside).")
+    for row in ROWS:
+        lines += ["", f"## {row}", "", "| sigma | " + " | ".join(strategies) + " |",
+                  "| --- | " + " | ".join("---" for _ in strategies) + " |"]
+        for sig in sigmas:
+            cells = []
+            for s in strategies:
+                d = summ.get((s, row, sig))
+                if d is None or not math.isfinite(d["worst_margin_deg"]):
+                    cells.append("infeasible")
+                    continue
+                need = max(0.0, fov_margin_deg - d["worst_margin_deg"]) if d["worst_margin_deg"] < 0 else 0.0
+                ok = "ok" if d["in_view"] == 1.0 else f"{100 * d['in_view']:.0f}% in view"
+                cells.append(f"{d['worst_margin_deg']:+.3f} ({ok}; need {need:.3f})")
+            lines.append(f"| {sig:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_noise(rows: list[dict[str, Any]], path: str | Path, fov_margin_deg: float = 0.0) -> Path:
+    """Fig. 9 as a 3 x S grid of box plots: margin (noisy-plan), parameter change (noisy-plan),
+    margin (ideal-plan)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    strategies = list(dict.fromkeys(r["strategy"] for r in rows))
+    sigmas = sorted({r["sigma"] for r in rows})
+    fig, axes = plt.subplots(3, len(strategies), figsize=(4.2 * len(strategies), 9.5), squeeze=False)
+    spec = [("noisy-plan", "min_margin_deg", "beta - |beta_ri| (deg)\nplanned with noisy data"),
+            ("noisy-plan", "change", None),
+            ("ideal-plan", "min_margin_deg", "beta - |beta_ri| (deg)\nideal plan, noisy target")]
+    for j, s in enumerate(strategies):
+        for i, (row, key, label) in enumerate(spec):
+            ax = axes[i, j]
+            data = [_values(rows, s, row, sig, key) for sig in sigmas]
+            ok = [k for k, d in enumerate(data) if d.size]
+            if ok:
+                ax.boxplot([data[k] for k in ok], positions=[sigmas[k] for k in ok], widths=0.6,
+                           flierprops=dict(marker="x", markersize=3))
+            ax.axhline(0.0, color="k", lw=0.6, ls="--")
+            if key == "change":
+                label = ("d_c(0) - d_c(sigma) (m)" if s in SCALE_STRATEGIES else "|theta_c(0) - theta_c(sigma)| (deg)")
+            ax.set_ylabel(label, fontsize=8)
+            ax.set_xlabel("sigma")
+            if i == 0:
+                ax.set_title(s)
+    fig.suptitle(f"Fig. 9: robustness to noise on v_t, omega_t (sigma_v = sigma/1e3 m/s, sigma_omega = sigma/1e4 rad/s); "
+                 f"planning margin {fov_margin_deg:g} deg", fontsize=9)
+    fig.tight_layout()
+    out = _save_fig(fig, Path(path))
+    plt.close(fig)
+    return out
+
+
+def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_deg: float = 30.0) -> Path:
+    """Fig. 10: per mode (row) and strategy (column), box plots of beta_ri(0) - beta_ri(tau) and the
+    max |beta_ri(tau)| line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    modes = list(dict.fromkeys(r["mode"] for r in results))
+    strategies = list(dict.fromkeys(r["strategy"] for r in results))
+    fig, axes = plt.subplots(len(modes), len(strategies), figsize=(4.2 * len(strategies), 3.6 * len(modes)), squeeze=False)
+    for res in results:
+        ax = axes[modes.index(res["mode"]), strategies.index(res["strategy"])]
+        taus = res["taus"]
+        ax.boxplot(res["diffs"], positions=taus, widths=0.6, flierprops=dict(marker="x", markersize=2))
+        ax.plot(taus, res["max_abs_beta_deg"], "o-", color="tab:red", ms=3, label="max |beta_ri(tau)|")
+        ax.axhline(fov_half_angle_deg, color="tab:red", lw=0.6, ls="--", label="beta")
+        ax.set_title(f"{res['strategy']} ({res['mode']})", fontsize=9)
+        ax.set_xlabel("tau (s)")
+        ax.set_ylabel("beta_ri(0) - beta_ri(tau) (deg)", fontsize=8)
+        ax.legend(fontsize=7, loc="center left")
+    fig.suptitle("Fig. 10: latency tau of the target velocity estimates (200 s, dt 0.1 s)", fontsize=9)
+    fig.tight_layout()
+    out = _save_fig(fig, Path(path))
+    plt.close(fig)
+    return out
+
+
+@dataclass(frozen=True)
+class NoiseOutputs:
+    csv: Path
+    png: Path
+    report: Path
+
+
+def run_noise(outdir: str | Path, *, reps: int = 100, seed: int = 0, fov_margin_deg: float = 0.0,
+              workers: int | None = None, strategies: Sequence[str] = PAPER_STRATEGIES,
+              sigmas: Sequence[float] = SIGMAS, progress: Callable[[int], None] | None = None) -> NoiseOutputs:
+    """Fig. 9 end to end: CSV (every repetition), PNG, markdown margin report in ``outdir``."""
+    if not (math.isfinite(fov_margin_deg) and fov_margin_deg >= 0):
+        raise ValueError(f"fov_margin_deg = {fov_margin_deg!r} is outside the allowed range [0, 30)")
+    rows = noise_sweep(strategies, sigmas, reps, seed, math.radians(fov_margin_deg), workers, progress)
+    out = Path(outdir)
+    return NoiseOutputs(
+        write_csv(out / "fig9_noise.csv", rows, NOISE_FIELDS),
+        plot_noise(rows, out / "fig9_noise.png", fov_margin_deg),
+        write_text(out / "fig9_margins.md", margin_report(rows, fov_margin_deg)),
+    )
+
+
+def run_delay(outdir: str | Path, *, fov_margin_deg: float = 0.0, workers: int | None = None,
+              strategies: Sequence[str] = PAPER_STRATEGIES, taus: Sequence[float] = TAUS,
+              progress: Callable[[int], None] | None = None) -> tuple[Path, Path]:
+    """Fig. 10 end to end: summary CSV and PNG in ``outdir``."""
+    if not (math.isfinite(fov_margin_deg) and fov_margin_deg >= 0):
+        raise ValueError(f"fov_margin_deg = {fov_margin_deg!r} is outside the allowed range [0, 30)")
+    res = delay_sweep(strategies, taus, math.radians(fov_margin_deg), workers, progress)
+    out = Path(outdir)
+    return (write_csv(out / "fig10_delay.csv", delay_rows(res), DELAY_FIELDS),
+            plot_delay(res, out / "fig10_delay.png", math.degrees(paper_config().fov_half_angle)))
