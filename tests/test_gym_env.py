@@ -106,3 +106,12 @@ def test_expert_action_in_info():
     assert info["expert_action"].shape == (10,) and info["expert_action"].dtype == np.float32
     _, _, _, _, info2 = env.step(info["expert_action"])
     assert np.max(info2["slot_distance"]) < 1e-3
+
+
+def test_docstring_example_runs():
+    import doctest
+
+    import enclose_env.gym_env as mod
+
+    res = doctest.testmod(mod)
+    assert res.attempted > 0 and res.failed == 0

@@ -229,3 +229,21 @@ def test_module_level_constructors():
     aec = env(n_robots=2, **SHORT)
     aec.reset(seed=0)
     assert aec.agent_selection == "robot_0"
+
+
+def test_returned_arrays_are_not_reused_between_steps():
+    e = EncloseParallelEnv(**SHORT)
+    obs0, _ = e.reset(seed=0)
+    keep = {a: o.copy() for a, o in obs0.items()}
+    obs1, *_ = e.step({a: np.ones(2) for a in e.agents})
+    e.step({a: -np.ones(2) for a in e.agents})
+    assert all(np.array_equal(obs0[a], keep[a]) for a in keep)
+    assert not any(np.shares_memory(obs0[a], obs1[a]) for a in keep)
+
+
+def test_docstring_example_runs():
+    import doctest
+
+    import enclose_env.parallel_env as mod
+
+    assert doctest.testmod(mod).failed == 0
