@@ -28,7 +28,6 @@ INFO_FIELDS = (
     "slot_distance",
     "collision",
 )
-_BOOL_INFO = ("in_fov", "collision")
 
 
 def resolve_config(config: EnvConfig | Mapping[str, Any] | None, overrides: Mapping[str, Any]) -> EnvConfig:
@@ -251,49 +250,50 @@ class EncloseParallelEnv(ParallelEnv):
             raise RuntimeError("the episode is over (env.agents is empty); call reset() before step()")
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict agent -> (2,) array, got {type(actions).__name__}")
-        unknown = sorted(set(actions) - set(self.agents))
-        if unknown:
-            raise ValueError(f"actions for unknown or finished agent(s) {unknown}; live agents: {self.agents}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
+        agents = self.agents  # every agent is live until the team's episode ends
+        if len(actions) != len(agents) or any(ag not in actions for ag in agents):
+            unknown = sorted(set(actions) - set(agents))
+            if unknown:
+                raise ValueError(f"actions for unknown or finished agent(s) {unknown}; live agents: {agents}")
+            missing = [ag for ag in agents if ag not in actions]
             raise ValueError(f"actions lack the live agent(s) {missing}; every live agent must act")
-        a = np.zeros((1, self.core.N, 2))
-        for agent in self.agents:
-            act = np.asarray(actions[agent], dtype=float)
-            if act.shape != (2,):
-                raise ValueError(f"actions[{agent!r}] must have shape (2,), got {act.shape}")
-            a[0, self._index[agent]] = act
-        obs, rewards, terminated, truncated, info = self.core.step(a)
+        try:
+            a = np.array([actions[ag] for ag in agents], dtype=float)  # (N, 2) in agent order
+        except ValueError:  # ragged: find the culprit below
+            a = None
+        if a is None or a.shape != (len(agents), 2):
+            for ag in agents:
+                shape = np.shape(actions[ag])
+                if shape != (2,):
+                    raise ValueError(f"actions[{ag!r}] must have shape (2,), got {shape}")
+        obs, rewards, terminated, truncated, info = self.core.step(a[None])
         self._obs = obs
         if self._renderer is not None:
             self._renderer.record()
-        agents = self.agents
-        rew = {ag: float(rewards[0, self._index[ag]]) for ag in agents}
-        term = {ag: bool(terminated[0]) for ag in agents}
-        trunc = {ag: bool(truncated[0]) for ag in agents}
+        rew = dict(zip(agents, rewards[0].tolist()))
+        done_t, done_tr = bool(terminated[0]), bool(truncated[0])
+        term = dict.fromkeys(agents, done_t)
+        trunc = dict.fromkeys(agents, done_tr)
         infos = self._infos(info, obs)
         obs_d = self._obs_dict(obs)
-        if terminated[0] or truncated[0]:
+        if done_t or done_tr:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs_d, rew, term, trunc, infos
 
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return {a: obs[0, self._index[a]] for a in self.agents}
+        return dict(zip(self.agents, obs[0]))  # row views of a fresh array
 
     def _infos(self, info: Mapping[str, np.ndarray], obs: np.ndarray) -> dict[str, dict[str, Any]]:
-        expert = None
+        # one tolist() per field gives python floats/bools for every robot at once
+        cols = [info[k][0].tolist() for k in INFO_FIELDS]
+        out = {ag: dict(zip(INFO_FIELDS, vals)) for ag, vals in zip(self.agents, zip(*cols))}
         if self.expert is not None:
             expert, _ = self.expert.predict(obs.reshape(self.core.N, -1), deterministic=True)
             expert = np.asarray(expert, dtype=np.float32).reshape(self.core.N, 2)
-        out = {}
-        for ag in self.agents:
-            i = self._index[ag]
-            d = {k: (bool(info[k][0, i]) if k in _BOOL_INFO else float(info[k][0, i])) for k in INFO_FIELDS}
-            if expert is not None:
-                d["expert_action"] = expert[i].copy()
-            out[ag] = d
+            for i, ag in enumerate(self.agents):
+                out[ag]["expert_action"] = expert[i].copy()
         return out
 
     def state(self) -> np.ndarray:
