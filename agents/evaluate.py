@@ -31,6 +31,7 @@ import numpy as np
 
 from enclose_env.config import EnvConfig
 from enclose_env.core import EncloseCore
+from enclose_env.geometry import wrap_angle
 from enclose_env.metrics import EpisodeRecorder
 
 #: the evaluation bank's random targets use seeds from here up (training seeds stay below 1e6)
@@ -354,13 +355,16 @@ def _plots(result: EvalResult, out: Path) -> list[str]:
     for j, name in enumerate(names):
         arr = result.paper[name]
         t = arr["times"]
+        theta0 = result.bank.config.angles
         for i in range(arr["d"].shape[1]):
             axes[0, j].plot(t, arr["d"][:, i], color=f"C{i}", lw=1.0)
-            axes[1, j].plot(t, np.degrees(arr["theta"][:, i]), color=f"C{i}", lw=1.0)
+            # theta_0i + wrap(theta - theta_0i): continuous through +-pi for the robot at theta_0 = pi
+            axes[1, j].plot(t, np.degrees(theta0[i] + wrap_angle(arr["theta"][:, i] - theta0[i])), color=f"C{i}", lw=1.0)
             for k, (strat, pl) in enumerate(result.plans.items()):
                 axes[0, j].plot(t, pl["d"][:, i], styles[k % 3], color=f"C{i}", lw=0.7,
                                 label=f"plan {strat}" if i == 0 else None)
-                axes[1, j].plot(t, np.degrees(pl["theta"][:, i]), styles[k % 3], color=f"C{i}", lw=0.7)
+                axes[1, j].plot(t, np.degrees(theta0[i] + wrap_angle(pl["theta"][:, i] - theta0[i])),
+                                styles[k % 3], color=f"C{i}", lw=0.7)
         axes[0, j].set_title(name, fontsize=9)
         axes[0, j].set_ylabel("d_i (m)")
         axes[1, j].set_ylabel("theta_i (deg)")

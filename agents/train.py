@@ -71,7 +71,7 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
     """Read a hyperparameter YAML (see ``agents/hyperparams/ppo.yml``) and check its keys."""
     with open(path) as fh:
         cfg = yaml.safe_load(fh) or {}
-    known = {"algo", "env", "n_envs", "policy", "policy_kwargs", "algo_kwargs", "bc", "dagger",
+    known = {"algo", "env", "n_envs", "policy", "policy_kwargs", "algo_kwargs", "bc", "dagger", "finetune",
              "checkpoint_freq", "time_masked"}
     unknown = sorted(set(cfg) - known)
     if unknown:
@@ -179,6 +179,48 @@ class TqdmCallback(BaseCallback):
             self.bar.close()
 
 
+class CriticWarmupCallback(BaseCallback):
+    """Freeze the actor for the first ``rollouts`` PPO updates after a warm start, so the critic
+    catches up with the cloned policy before policy gradients (whose advantages come from the critic)
+    may move it. Frozen parameters get no gradient, so Adam leaves them untouched."""
+
+    def __init__(self, rollouts: int):
+        super().__init__()
+        self.rollouts = int(rollouts)
+        self.seen = 0
+        self._frozen: list[torch.nn.Parameter] = []
+
+    def _actor_params(self) -> list[torch.nn.Parameter]:
+        pol = self.model.policy
+        params = list(pol.action_net.parameters()) + list(pol.mlp_extractor.policy_net.parameters())
+        if hasattr(pol, "log_std"):
+            params.append(pol.log_std)
+        return params
+
+    def _on_training_start(self) -> None:
+        if self.rollouts > 0:
+            self._frozen = self._actor_params()
+            for p in self._frozen:
+                p.requires_grad_(False)
+
+    def _on_rollout_start(self) -> None:
+        # called before each collection: the update of the previous rollout is done by now
+        self.seen += 1
+        if self._frozen and self.seen > self.rollouts:
+            self._unfreeze()
+
+    def _unfreeze(self) -> None:
+        for p in self._frozen:
+            p.requires_grad_(True)
+        self._frozen = []
+
+    def _on_training_end(self) -> None:
+        self._unfreeze()
+
+    def _on_step(self) -> bool:
+        return True
+
+
 # ---------------------------------------------------------------------------------------- warm start
 def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool) -> dict[str, Any]:
     """Behaviour-clone ``expert_spec`` into ``model.policy`` (then DAgger if asked); returns a log."""
@@ -202,7 +244,8 @@ def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed
     log["heldout_error_after_bc"] = action_error(model.policy, heldout)
     if use_dagger:
         dg = dict(cfg.get("dagger", {}) or {})
-        _, dlog = dagger(model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **dg, **bc)
+        loop = {k: dg.pop(k) for k in ("iterations", "steps", "beta0", "decay") if k in dg}
+        _, dlog = dagger(model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **loop, **{**bc, **dg})
         log["dagger"] = dlog
         log["heldout_error_after_dagger"] = action_error(model.policy, heldout)
     log["wall_s"] = time.perf_counter() - t0
@@ -245,6 +288,7 @@ def train(
     cls = ALGOS[algo]
     tb = str(out / "tb")
     warm_log = None
+    extra_callbacks: list[BaseCallback] = []
     if resume is not None:
         ck = latest_checkpoint(resume)
         if ck is None:
@@ -252,8 +296,15 @@ def train(
         model = cls.load(ck, env=env, tensorboard_log=tb, device="cpu")
         model.set_random_seed(seed + int(model.num_timesteps) % 100_000)
     else:
+        algo_kwargs = dict(cfg.get("algo_kwargs", {}) or {})
+        finetune = dict(cfg.get("finetune", {}) or {})
+        critic_warmup = int(finetune.pop("critic_warmup_rollouts", 0))
+        if warm_start_expert:
+            algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy (see the YAML)
         model = cls(cfg.get("policy", "MlpPolicy"), env, seed=seed, tensorboard_log=tb, device="cpu",
-                    policy_kwargs=_policy_kwargs(cfg), verbose=0, **(cfg.get("algo_kwargs", {}) or {}))
+                    policy_kwargs=_policy_kwargs(cfg), verbose=0, **algo_kwargs)
+        if warm_start_expert and algo == "ppo" and critic_warmup > 0:
+            extra_callbacks.append(CriticWarmupCallback(critic_warmup))
         if warm_start_expert:
             warm_log = warm_start(model, cfg, warm_start_expert, seed, use_dagger)
             atomic_write_text(out / "warm_start.json", json.dumps(warm_log, indent=2))
@@ -276,6 +327,7 @@ def train(
     callbacks = CallbackList([
         AtomicCheckpointCallback(ck_freq, out / "checkpoints"),
         TqdmCallback(int(timesteps), initial=start_steps, disable=not progress),
+        *extra_callbacks,
     ])
     env.env_time, env.env_steps = 0.0, 0
     t0 = time.perf_counter()

@@ -216,19 +216,20 @@ class EncloseVecEnv(VecEnv):
         return self.render_rgb(0)
 
     def render_rgb(self, env: int = 0) -> np.ndarray:
-        """Render env ``env``: enclose_env.rendering if it is installed, else a small matplotlib frame."""
+        """Render env ``env`` with :class:`enclose_env.rendering.Renderer` (a small matplotlib frame
+        if that module is missing)."""
+        if not 0 <= env < self.n_envs:
+            raise ValueError(f"env = {env!r} is outside the allowed range [0, {self.n_envs - 1}]")
         try:
-            from enclose_env import rendering  # type: ignore[attr-defined]
-
-            fn = getattr(rendering, "render_rgb", None) or getattr(rendering, "render_frame", None)
+            from enclose_env.rendering import Renderer
         except ImportError:
-            fn = None
-        if fn is not None:
-            try:
-                return np.asarray(fn(self.core, env))
-            except TypeError:
-                pass
-        return _matplotlib_frame(self.core, env)
+            return _matplotlib_frame(self.core, env)
+        renderer = Renderer(self.core, env_index=env)
+        try:
+            renderer.reset()
+            return np.asarray(renderer.rgb_array())
+        finally:
+            renderer.close()
 
 
 def _matplotlib_frame(core: EncloseCore, env: int) -> np.ndarray:

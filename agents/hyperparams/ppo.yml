@@ -26,15 +26,20 @@ algo_kwargs:
 checkpoint_freq: 200000
 bc:                       # behaviour cloning (used with --warm-start expert:<strategy>)
   n_envs: 16
-  steps: 500              # vector steps of demonstrations: 500 * 80 = 40k samples
-  heldout_steps: 100
+  steps: 1000             # vector steps of demonstrations: one full episode, 1000 * 80 = 80k samples
+  heldout_steps: 200
   epochs: 30
   batch_size: 512
   learning_rate: 1.0e-3
   log_std: -2.0           # start the fine-tuning close to the cloned behaviour
   value_pretrain: true
 dagger:                   # with --dagger
-  iterations: 3
-  steps: 200
+  iterations: 4
+  steps: 1000
   beta0: 0.5
   decay: 0.5
+  epochs: 10              # BC epochs per DAgger retraining on the aggregate
+finetune:                 # replaces algo_kwargs entries when warm-started (RL from a cloned policy)
+  learning_rate: 1.0e-4
+  target_kl: 0.02
+  critic_warmup_rollouts: 10   # actor frozen for the first 10 updates: the critic catches up first
