@@ -8,7 +8,7 @@ import pytest
 
 with warnings.catch_warnings():  # pettingzoo.test imports its deprecated classic envs
     warnings.simplefilter("ignore", DeprecationWarning)
-    from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+    from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, state_test
 
 from enclose_env import OBS_DIM, EncloseCore, EnvConfig
 from enclose_env.parallel_env import INFO_FIELDS, EncloseParallelEnv, env, parallel_env
@@ -60,6 +60,13 @@ def test_aec_api_test():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         api_test(env(init_position_noise=0.2, **SHORT), num_cycles=100)
+
+
+def test_render_and_state_tests():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        render_test(lambda render_mode=None: env(render_mode=render_mode, n_robots=3, horizon=20))
+        state_test(env(**SHORT), parallel_env(**SHORT))
 
 
 def test_whole_episode_determinism_and_seed_sensitivity():
