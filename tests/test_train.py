@@ -1,0 +1,120 @@
+"""Training smoke runs in a subprocess (model, checkpoint, logs, config and command written; --resume
+continues the step count), and save/load giving identical deterministic actions."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from stable_baselines3 import PPO
+
+from agents.evaluate import load_model_policy
+from agents.train import atomic_save_model, latest_checkpoint, load_config, train
+
+torch.set_num_threads(1)
+
+SMOKE = {
+    "algo": "ppo",
+    "env": {"target": "random", "horizon": 50},
+    "n_envs": 2,
+    "policy_kwargs": {"net_arch": [16, 16]},
+    "algo_kwargs": {"n_steps": 10, "batch_size": 50, "n_epochs": 1},
+    "checkpoint_freq": 100,
+    "bc": {"n_envs": 2, "steps": 20, "heldout_steps": 10, "epochs": 2, "batch_size": 64, "log_std": -2.0},
+    "dagger": {"iterations": 1, "steps": 10},
+    "finetune": {"learning_rate": 1.0e-4, "critic_warmup_rollouts": 1},
+}
+
+
+def _enclose(*args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    cmd = [sys.executable, "-c", "from enclose_env.cli import main; main()", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+
+
+@pytest.fixture
+def smoke_config(tmp_path: Path) -> Path:
+    p = tmp_path / "smoke.yml"
+    p.write_text(yaml.safe_dump(SMOKE))
+    return p
+
+
+def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
+    run = tmp_path / "run"
+    res = _enclose("train", "--algo", "ppo", "--config", str(smoke_config), "--timesteps", "300",
+                   "--out", str(run), "--seed", "3", "--warm-start", "expert:rigid", "--dagger")
+    assert res.returncode == 0, res.stderr
+    for name in ("model.zip", "config.yml", "command.json", "timing.json", "warm_start.json"):
+        assert (run / name).is_file(), name
+    cmd = json.loads((run / "command.json").read_text())
+    assert cmd["seed"] == 3 and cmd["argv"][:2] == ["enclose", "train"] and cmd["warm_start"] == "expert:rigid"
+    assert yaml.safe_load((run / "config.yml").read_text())["env"]["horizon"] == 50
+    events = list((run / "tb").rglob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
+    ck = latest_checkpoint(run)
+    assert ck is not None and ck.name == "model_300_steps.zip"  # 3 rollouts of 10 steps x 10 slots
+    timing = json.loads((run / "timing.json").read_text())
+    assert timing["total_timesteps"] == 300 and 0 < timing["env_fraction"] < 1
+    warm = json.loads((run / "warm_start.json").read_text())
+    assert warm["heldout_error_after_bc"] < warm["heldout_error_before"]
+    assert not list(run.glob(".*tmp*"))  # atomic writes leave no temporary files
+
+    res = _enclose("train", "--algo", "ppo", "--config", str(smoke_config), "--timesteps", "600",
+                   "--resume", str(run), "--seed", "3", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 600
+    assert latest_checkpoint(run).name == "model_600_steps.zip"
+    timing = json.loads((run / "timing.json").read_text())
+    assert timing["timesteps_this_run"] == 300 and timing["total_timesteps"] == 600
+    assert json.loads((run / "command.json").read_text())["resumed_from_steps"] == 300
+
+
+def test_train_sac_smoke(tmp_path: Path):
+    cfg = dict(SMOKE, algo="sac", algo_kwargs={"buffer_size": 2000, "learning_starts": 50, "batch_size": 32},
+               policy_kwargs={"net_arch": [16]})
+    p = tmp_path / "sac.yml"
+    p.write_text(yaml.safe_dump(cfg))
+    path = train("sac", p, 200, tmp_path / "sac", seed=0, progress=False)
+    assert path.is_file() and load_model_policy(path).model.num_timesteps >= 200
+
+
+def test_save_load_identical_deterministic_actions(tmp_path: Path, smoke_config: Path):
+    cfg = load_config(smoke_config)
+    path = train("ppo", smoke_config, 100, tmp_path / "r", seed=1, progress=False)
+    a = load_model_policy(path)
+    model = PPO.load(path, device="cpu")
+    obs = np.random.default_rng(0).uniform(-1, 1, (40, 19)).astype(np.float32)
+    atomic_save_model(model, tmp_path / "again.zip")
+    b = load_model_policy(tmp_path / "again.zip", algo="ppo")
+    act_a, _ = a.predict(obs)
+    act_b, _ = b.predict(obs)
+    np.testing.assert_array_equal(act_a, act_b)
+    np.testing.assert_array_equal(act_a, np.clip(model.predict(obs, deterministic=True)[0], -1, 1))
+    assert cfg["n_envs"] == 2
+
+
+def test_bad_training_arguments(tmp_path: Path, smoke_config: Path):
+    with pytest.raises(ValueError, match="algo"):
+        train("a2c", smoke_config, 10, tmp_path / "x")
+    with pytest.raises(ValueError, match="timesteps"):
+        train("ppo", smoke_config, 0, tmp_path / "x")
+    with pytest.raises(ValueError, match="seed"):
+        train("ppo", smoke_config, 10, tmp_path / "x", seed=10**7)
+    bad = tmp_path / "bad.yml"
+    bad.write_text(yaml.safe_dump({"env": {"no_such_field": 1}}))
+    with pytest.raises(ValueError, match="unknown config key"):
+        load_config(bad)
+    bad.write_text(yaml.safe_dump({"algo_kwarg": {}}))
+    with pytest.raises(ValueError, match="known keys"):
+        load_config(bad)
+    with pytest.raises(ValueError, match="resume"):
+        train("ppo", smoke_config, 10, tmp_path / "y", resume=tmp_path)
+    res = _enclose("train", "--algo", "ppo", "--config", str(smoke_config), "--timesteps", "10")
+    assert res.returncode == 2 and "--out" in res.stderr
