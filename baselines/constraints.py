@@ -296,8 +296,70 @@ def choose_constant_angles(formation_angles, theta_min, theta_max) -> np.ndarray
     """Eq. 37: the value of [theta_ci^min, theta_ci^max] closest to theta_0i (clip); (N,).
     Robots with an empty range are left at theta_0i (the caller reports them)."""
     th0 = np.asarray(formation_angles, dtype=float)
-    out = np.clip(th0, theta_min, np.maximum(theta_min, theta_max))
+    # a hair inside the range (1e-9 rad, when it is wider than that) so that rounding cannot put
+    # the chosen angle on the wrong side of the exact FOV limit it is meant to touch
+    eps = np.minimum(1e-9, 0.5 * np.maximum(theta_max - theta_min, 0.0))
+    out = np.clip(th0, theta_min + eps, np.maximum(theta_min, theta_max) - eps)
     return np.where(theta_min <= theta_max, out, th0)
+
+
+def constant_angle_feasible(theta, rho_values, formation_angle: float, usable_fov: float,
+                            tol: float = 1e-12) -> np.ndarray:
+    """Whether constant angles ``theta`` (K,) keep the target in view for every rho in ``rho_values``
+    (Case 4 checked directly: beta = wrap(atan2(sin th - rho, cos th) - theta_0), eq. 17 with
+    d_i = d_0, thdot = 0, divided by v_t); (K,) booleans."""
+    th = np.asarray(theta, dtype=float)[:, None]
+    rho = np.asarray(rho_values, dtype=float)[None, :]
+    b = wrap_angle(np.arctan2(np.sin(th) - rho, np.cos(th)) - formation_angle)
+    return np.all(np.abs(b) <= usable_fov + tol, axis=1)
+
+
+def exact_constant_angles(rho_lo, rho_hi, formation_angles, usable_fov) -> tuple[np.ndarray, np.ndarray]:
+    """The constant angle closest to theta_0i that keeps robot i's target in view for every
+    rho = d_0i kappa_t in [rho_lo_i, rho_hi_i] (strategy C, eq. 37, solved exactly); (theta_c, ok).
+
+    For a fixed theta, beta is monotone in rho (d beta / d rho has the sign of -cos theta) along an
+    arc shorter than pi, so for a usable half-angle below pi/2 a constant angle is feasible for the
+    whole range iff it is feasible at both ends. The closest feasible point to an infeasible
+    theta_0i is a boundary point, i.e. a root of eq. 27, sin(theta - gamma) = rho cos(gamma),
+    gamma = theta_0i +- beta, at rho_lo or rho_hi: both roots of each are candidates. Unlike the
+    asin-branch interval of :func:`theta_bounds` (the paper's eq. 28, with eq. 32 as its existence
+    condition), this also finds solutions when |rho| > 1, where one side of eq. 27 can have no
+    root while the robot still has a valid angle (no bound on that side). Returned angles are
+    unwrapped around theta_0i.
+    """
+    th0 = np.asarray(formation_angles, dtype=float)
+    n = th0.size
+    lo = np.broadcast_to(np.asarray(rho_lo, dtype=float), th0.shape)
+    hi = np.broadcast_to(np.asarray(rho_hi, dtype=float), th0.shape)
+    u = np.broadcast_to(np.asarray(usable_fov, dtype=float), th0.shape)
+    out = th0.copy()
+    ok = np.zeros(n, dtype=bool)
+    for i in range(n):
+        if u[i] < 0.5 * math.pi:
+            rhos = np.array([lo[i], hi[i]])
+        else:  # the two-end argument needs beta < pi/2; sample the range instead
+            rhos = np.linspace(lo[i], hi[i], 257)
+        cands = [th0[i]]
+        for r in rhos if rhos.size == 2 else rhos[::16]:
+            for g in (th0[i] - u[i], th0[i] + u[i]):
+                sv = r * math.cos(g)
+                if abs(sv) <= 1.0:
+                    a = math.asin(sv)
+                    cands += [g + a, g + math.pi - a]
+        cands = np.asarray(cands)
+        feas = constant_angle_feasible(cands, rhos, th0[i], u[i])
+        if not np.any(feas):
+            continue
+        dev = wrap_angle(cands - th0[i])
+        j = int(np.argmin(np.where(feas, np.abs(dev), np.inf)))
+        best = th0[i] + dev[j]
+        if j > 0:  # on a boundary: step a hair inside so rounding cannot leave the FOV
+            inner = best + 1e-9 * np.sign(dev[j])
+            if constant_angle_feasible([inner], rhos, th0[i], u[i], tol=0.0)[0]:
+                best = inner
+        out[i], ok[i] = best, True
+    return out, ok
 
 
 def angle_collision_pairs(theta, radii, robot_safety_radius: float) -> tuple[np.ndarray, list[int]]:

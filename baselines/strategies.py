@@ -218,22 +218,24 @@ def make_constant_angles(target, radii, angles, beta, *, kappa_max=None, target_
     lo, hi, _ = _curvature_range(target, times, kappa_max, kappa_min, strategy)
     meta = _base_meta(strategy, radii, angles, beta, fov_margin, target_radius, robot_safety_radius,
                       target_safety_radius, max(abs(lo), abs(hi)))
-    rho = np.array([[lo], [hi]]) * radii[None, :]  # (2, N)
-    low, up, exists = _angle_bounds(rho, radii, angles, beta, target_radius, fov_margin)
+    usable = C.effective_fov(beta, target_radius, radii, fov_margin)  # (N,)
+    # the paper's eq. 27-28, 38 (reported; they need eq. 32 to hold) ...
+    rho = np.array([[lo], [hi]]) * radii[None, :]  # (2, N): the bounds are monotone in rho
+    low, up, exists = C.theta_bounds(rho, angles, usable)
     tmin, tmax = C.constant_angle_range(low, up)
-    bad = ~exists.all(axis=0) | (tmin > tmax)
-    if np.any(bad):
+    # ... and the exact solution of eq. 37 (the same where eq. 32 holds, also valid where it fails)
+    thc, ok = C.exact_constant_angles(lo * radii, hi * radii, angles, usable)
+    if not np.all(ok):
         raise InfeasiblePlanError(
             strategy,
-            "Case 4 has no constant angle for these robots (eq. 28 empty or eq. 32 violated) "
-            f"at curvature range [{lo:.4g}, {hi:.4g}] 1/m",
-            robots=np.flatnonzero(bad), formation_angles=angles,
+            "no constant angle keeps these robots' target in view (Case 4, eq. 27-28; checked exactly) "
+            f"over the curvature range [{lo:.4g}, {hi:.4g}] 1/m",
+            robots=np.flatnonzero(~ok), formation_angles=angles,
         )
     if np.any(radii < target_safety_radius + robot_safety_radius):
         raise InfeasiblePlanError(strategy, "d_0i < R_t + R_r: robots collide with the target",
                                   robots=np.flatnonzero(radii < target_safety_radius + robot_safety_radius),
                                   formation_angles=angles)
-    thc = C.choose_constant_angles(angles, tmin, tmax)
     _, coll = C.angle_collision_pairs(thc[None, :], radii, robot_safety_radius)
     if coll:
         n = angles.size
@@ -241,11 +243,13 @@ def make_constant_angles(target, radii, angles, beta, *, kappa_max=None, target_
             strategy, "constant angles bring neighbouring robots closer than 2 R_r (eq. 46)",
             robots=sorted({i for i in coll} | {(i + 1) % n for i in coll}), formation_angles=angles,
         )
-    moved = np.flatnonzero(np.abs(thc - angles) > 0)
+    moved = np.flatnonzero(np.abs(thc - angles) > 1e-8)
     kL = C.kappa_limit(max(abs(lo), abs(hi)), beta, target_radius, fov_margin)
     meta.update(kappa_L=float(kL), d_c=(float(1 / kL) if kL > 0 else None),
-                theta_c=[float(x) for x in wrap_angle(thc)], theta_c_min=[float(x) for x in tmin],
-                theta_c_max=[float(x) for x in tmax], moved_robots=[int(i) for i in moved],
+                theta_c=[float(x) for x in wrap_angle(thc)],
+                theta_c_min=[float(x) if e else None for x, e in zip(tmin, exists.all(axis=0))],
+                theta_c_max=[float(x) if e else None for x, e in zip(tmax, exists.all(axis=0))],
+                moved_robots=[int(i) for i in moved],
                 a=0.0, c=None, feasible=True)
     return ConstantFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
                                  feasible=True, meta=meta, radii=radii.copy(), angles=thc)
@@ -266,13 +270,18 @@ class GaussianSum:
 
     def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.asarray(t, dtype=float)
-        dt = t[..., None] - self.centers  # (..., M)
+        mid = 0.5 * (self.centers[0] + self.centers[-1])  # centring keeps the expansion below exact
+        tt = t - mid
+        bb = self.centers - mid
+        dt = tt[..., None] - bb  # (..., M)
         inv = 1.0 / (self.width * self.width)
-        g = np.exp(-0.5 * dt * dt * inv) * self.weights
-        f0 = g.sum(axis=-1)
-        f1 = -inv * (dt * g).sum(axis=-1)
-        f2 = inv * inv * (dt * dt * g).sum(axis=-1) - inv * f0
-        return f0, f1, f2
+        e = np.exp(-0.5 * inv * dt * dt)
+        w = self.weights
+        p = e @ np.stack([w, bb * w, bb * bb * w], axis=1)  # (..., 3)
+        p0, p1, p2 = p[..., 0], p[..., 1], p[..., 2]
+        m1 = tt * p0 - p1  # sum (t - b) G w
+        m2 = tt * tt * p0 - 2.0 * tt * p1 + p2  # sum (t - b)^2 G w
+        return p0, -inv * m1, inv * inv * m2 - inv * p0
 
 
 @dataclass(frozen=True, eq=False)
@@ -448,7 +457,7 @@ class _Basis:
         return self.spacing, 0.5 * (self.t[-1] - self.t[0])
 
 
-def _search_width(objective, lo: float, hi: float, n_grid: int = 10, n_refine: int = 6):
+def _search_width(objective, lo: float, hi: float, n_grid: int = 9, n_refine: int = 5):
     """Maximise objective(c) over c in [lo, hi]: log grid, then golden section around the best."""
     cs = np.geomspace(lo, hi, n_grid)
     vals = [objective(float(c)) for c in cs]
@@ -474,7 +483,7 @@ def _search_width(objective, lo: float, hi: float, n_grid: int = 10, n_refine: i
     return best_c, best_v
 
 
-def _largest_feasible(ok, lo: float, hi: float, rtol: float = 1e-6) -> float:
+def _largest_feasible(ok, lo: float, hi: float, rtol: float = 1e-5) -> float:
     """Largest a in [lo, hi] with ok(a), given ok(lo); bisection (feasible set taken as an interval)."""
     if ok(hi):
         return hi
@@ -485,6 +494,18 @@ def _largest_feasible(ok, lo: float, hi: float, rtol: float = 1e-6) -> float:
         else:
             hi = mid
     return lo
+
+
+def _first_feasible(ok_many, lo: float, hi: float, k: int = 16, rtol: float = 1e-4) -> float:
+    """Smallest feasible a in (lo, hi], given ok(hi) and not ok(lo), by k-section: ok_many takes an
+    array of candidates and answers all of them in one vectorised call."""
+    while hi - lo > rtol * hi:
+        cand = lo + (hi - lo) * np.arange(1, k + 1) / k
+        ok = ok_many(cand)
+        j = int(np.argmax(ok))  # ok[-1] is hi's answer: True
+        hi = float(cand[j])
+        lo = float(cand[j - 1]) if j > 0 else lo
+    return hi
 
 
 def _largest_feasible_2level(ok_coarse, ok_full, lo: float, hi: float) -> float:
@@ -678,12 +699,7 @@ class _AngleProblem:
                 return math.inf, math.inf, None
             j = int(k[0])
             lo, hi = float(cand[j - 1]), float(cand[j])  # infeasible, feasible (coarse)
-            while hi - lo > 1e-6 * hi:
-                mid = 0.5 * (lo + hi)
-                if self.fov_ok([mid], s0, s1, self.sub)[0]:
-                    hi = mid
-                else:
-                    lo = mid
+            hi = _first_feasible(lambda x: self.fov_ok(x, s0, s1, self.sub), lo, hi)
             # confirm on every sample, moving up towards a_hi if the coarse grid missed a peak
             a = hi
             if not self.fov_ok([a], s0, s1)[0]:
