@@ -36,7 +36,7 @@ env's ``latency_steps`` option.)
 strategy with beta - margin (the paper's safety margin); margins are always reported against the
 nominal beta.
 
-Work is split into tasks (strategy, sigma), each seeded from (seed, sigma index, repetition) only,
+Work is split into tasks (one per sigma; per strategy for Fig. 10), seeded from (seed, sigma index, repetition) only,
 so results are identical whatever the number of worker processes.
 """
 
@@ -130,24 +130,39 @@ def _scale(f: FormationState) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- Fig. 9: noise
-def noise_task(strategy: str, sigma_index: int, sigma: float, reps: int, seed: int, fov_margin: float,
+def noisy_motions(tm0: TargetMotion, sigma_index: int, sigma: float, reps: int, seed: int) -> list[TargetMotion]:
+    """The repetitions' noisy profiles of one sigma: repetition r is seeded by (seed, sigma_index, r)
+    only (sigma = 0: the ideal profile itself)."""
+    if sigma == 0:
+        return [tm0] * reps
+    out = []
+    for r in range(reps):
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(sigma_index), int(r)]))
+        out.append(tm0.with_noise(rng, sigma / 1e3, sigma / 1e4))
+    return out
+
+
+def noise_task(strategies: Sequence[str], sigma_index: int, sigma: float, reps: int, seed: int, fov_margin: float,
                cfg: EnvConfig | None = None) -> list[dict[str, Any]]:
-    """All repetitions of one (strategy, sigma) cell of Fig. 9, both rows. Returns CSV rows."""
+    """All repetitions of one sigma of Fig. 9, every strategy, both rows (the noise is drawn once
+    and shared by the strategies). Returns CSV rows."""
     cfg = paper_config() if cfg is None else cfg
     tm0 = paper_ellipse(dt=cfg.dt, duration=cfg.duration)
+    motions = noisy_motions(tm0, sigma_index, sigma, reps, seed)
+    rows: list[dict[str, Any]] = []
+    for strategy in strategies:
+        rows.extend(_noise_cell(strategy, tm0, motions, sigma, cfg, fov_margin))
+    return rows
+
+
+def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
+    reps = len(noisy_motions)
     t = tm0.t
     K, theta0 = t.size, cfg.angles
     beta = cfg.fov_half_angle
     ideal = plan_from_data(strategy, tm0, cfg, fov_margin)
     f0 = ideal.formation(t)
     scale_strategy = strategy in SCALE_STRATEGIES
-    noisy_motions = []
-    for r in range(reps):
-        if sigma == 0:
-            noisy_motions.append(tm0)
-            continue
-        rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(sigma_index), int(r)]))
-        noisy_motions.append(tm0.with_noise(rng, sigma / 1e3, sigma / 1e4))
     rows: list[dict[str, Any]] = []
     # row 1: plans from the noisy data, target on the ideal ellipse
     forms, feasible = [], []
@@ -219,8 +234,8 @@ def noise_sweep(
 ) -> list[dict[str, Any]]:
     """Fig. 9: every (strategy, sigma, repetition, row); rows of :data:`NOISE_FIELDS`.
 
-    Tasks are ordered by cost (the offline strategies first) for load balance; the output order is
-    fixed (strategy, sigma, row, rep)."""
+    One task per sigma (all strategies, so each noise draw is made once); the output order is fixed
+    (strategy, sigma, row, rep)."""
     cfg = paper_config() if cfg is None else cfg
     fov_margin = _check_margin(fov_margin, cfg)
     if isinstance(reps, bool) or int(reps) != reps or reps < 1:
@@ -229,13 +244,11 @@ def noise_sweep(
         if not (math.isfinite(float(s)) and float(s) >= 0):
             raise ValueError(f"sigma = {s!r} is outside the allowed range [0, inf)")
     _check_strategies(strategies)
-    tasks = [(s, k, float(sig), int(reps), int(seed), fov_margin, cfg) for s in strategies for k, sig in enumerate(sigmas)]
-    order = sorted(range(len(tasks)), key=lambda k: (tasks[k][0] in ("constant-scale", "constant-angles"), k))
-    res = _run_tasks(noise_task, [tasks[k] for k in order], workers, progress)
-    by_task = {order[j]: res[j] for j in range(len(order))}
-    rows: list[dict[str, Any]] = []
-    for k in range(len(tasks)):
-        rows.extend(sorted(by_task[k], key=lambda r: (ROWS.index(r["row"]), r["rep"])))
+    tasks = [(tuple(strategies), k, float(sig), int(reps), int(seed), fov_margin, cfg) for k, sig in enumerate(sigmas)]
+    res = _run_tasks(noise_task, tasks, workers, progress)
+    rows = [r for task_rows in res for r in task_rows]
+    order = {s: j for j, s in enumerate(strategies)}
+    rows.sort(key=lambda r: (order[r["strategy"]], r["sigma"], ROWS.index(r["row"]), r["rep"]))
     return rows
 
 

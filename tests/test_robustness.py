@@ -1,0 +1,124 @@
+"""Robustness study (Fig. 9-10): determinism, worker independence, the paper's trends, CLI."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from baselines import robustness as R
+from baselines.robustness_cli import reproduce, robustness
+
+SCALE2 = ("constant-scale", "variable-scale")
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    return R.noise_sweep(("constant-scale", "variable-scale", "constant-angles"), sigmas=(0, 4, 8), reps=4, seed=3, workers=1)
+
+
+def test_noise_sweep_deterministic_and_worker_independent(sweep):
+    again = R.noise_sweep(("constant-scale", "variable-scale", "constant-angles"), sigmas=(0, 4, 8), reps=4, seed=3, workers=2)
+    assert again == sweep
+    other = R.noise_sweep(("constant-scale",), sigmas=(4,), reps=4, seed=4, workers=1)
+    mine = [r for r in sweep if r["strategy"] == "constant-scale" and r["sigma"] == 4]
+    assert [r["min_margin_deg"] for r in other] != [r["min_margin_deg"] for r in mine]  # the seed matters
+
+
+def test_noise_trends_match_the_paper(sweep):
+    summ = R.summarize_noise(sweep)
+    for s in ("constant-scale", "variable-scale", "constant-angles"):
+        ideal = [summ[(s, "ideal-plan", sig)] for sig in (0, 4, 8)]
+        # sigma = 0: on or inside the edge; ideal-data plans violate the FOV under noise, more with more noise
+        assert ideal[0]["worst_margin_deg"] > -1e-6
+        assert ideal[1]["in_view"] == 0.0 and ideal[2]["in_view"] == 0.0
+        assert ideal[0]["median_margin_deg"] > ideal[1]["median_margin_deg"] > ideal[2]["median_margin_deg"]
+        noisy = [summ[(s, "noisy-plan", sig)] for sig in (0, 4, 8)]
+        # planning with the noisy data is more conservative: the parameter moves more with more noise
+        assert noisy[0]["median_change"] == 0.0
+        assert 0 < noisy[1]["median_change"] < noisy[2]["median_change"]
+    # Fig. 9(a): the constant scale shrinks with noise (d_c(0) - d_c(sigma) > 0), so its margin grows
+    a = [summ[("constant-scale", "noisy-plan", sig)] for sig in (0, 4, 8)]
+    assert a[0]["median_margin_deg"] < a[1]["median_margin_deg"] < a[2]["median_margin_deg"]
+
+
+def test_noisy_data_change_is_checked_by_hand():
+    # independent check of one repetition: a robot at angle theta on a rigid formation of scale d around
+    # a target of curvature kappa heads along (1 - rho sin theta, rho cos theta), rho = d kappa, so the
+    # worst |beta| over theta is arcsin(rho): d_c = sin(beta) / kappa_t_max (eq. 22; 10/pi on the ellipse)
+    rows = R.noise_sweep(("constant-scale",), sigmas=(0, 10), reps=1, seed=0, workers=1)
+    cfg = R.paper_config()
+    tm0 = R.paper_ellipse()
+    rng = np.random.default_rng(np.random.SeedSequence([0, 1, 0]))
+    noisy = tm0.with_noise(rng, 10 / 1e3, 10 / 1e4)
+    d0 = math.sin(cfg.fov_half_angle) / tm0.max_curvature
+    dn = math.sin(cfg.fov_half_angle) / noisy.max_curvature
+    assert math.isclose(d0, 10 / math.pi, rel_tol=1e-6)
+    row = [r for r in rows if r["sigma"] == 10 and r["row"] == "noisy-plan"][0]
+    assert math.isclose(row["change"], d0 - dn, rel_tol=1e-6)
+
+
+def test_fov_margin_shifts_the_margins():
+    base = R.noise_sweep(("constant-angles",), sigmas=(0,), reps=1, workers=1)
+    safe = R.noise_sweep(("constant-angles",), sigmas=(0,), reps=1, workers=1, fov_margin=math.radians(2.0))
+    b = [r["min_margin_deg"] for r in base if r["row"] == "ideal-plan"][0]
+    s = [r["min_margin_deg"] for r in safe if r["row"] == "ideal-plan"][0]
+    assert math.isclose(s - b, 2.0, abs_tol=1e-6)
+    with pytest.raises(ValueError, match="fov_margin"):
+        R.noise_sweep(("constant-angles",), sigmas=(0,), reps=1, fov_margin=-0.1)
+
+
+def test_margin_report_says_what_keeps_the_target_in_view(sweep):
+    text = R.margin_report(sweep, 0.0)
+    assert "## ideal-plan" in text and "## noisy-plan" in text
+    assert "need 0.000" in text and "0% in view" in text
+
+
+def test_delay_trends_and_determinism():
+    res = R.delay_sweep(SCALE2, taus=(0.0, 5.0, 10.0), workers=1, modes=("closed-loop",))
+    again = R.delay_sweep(SCALE2, taus=(0.0, 5.0, 10.0), workers=2, modes=("closed-loop",))
+    for a, b in zip(res, again):
+        assert a["max_abs_beta_deg"] == b["max_abs_beta_deg"]
+        np.testing.assert_array_equal(a["diffs"][2], b["diffs"][2])
+    for r in res:
+        assert np.all(r["diffs"][0] == 0.0)  # tau = 0 is the reference
+        iqr = [np.subtract(*np.percentile(d, [75, 25])) for d in r["diffs"]]
+        assert iqr[0] < iqr[1] < iqr[2]  # beta_ri(tau) drifts further from beta_ri(0) as tau grows
+        m = r["max_abs_beta_deg"]
+        assert m[0] <= 30.01 and m[0] < m[1] < m[2] and m[2] > 30.0  # and the target leaves the FOV
+        assert r["time_in_fov"][2] < r["time_in_fov"][0]
+
+
+def test_csv_written_atomically(tmp_path, sweep):
+    p = R.write_csv(tmp_path / "x.csv", sweep, R.NOISE_FIELDS)
+    with open(p) as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(sweep) and rows[0].keys() == set(R.NOISE_FIELDS)
+    assert not [f for f in tmp_path.iterdir() if f.name.endswith(".tmp")]
+    assert all(v not in ("nan", "inf") for r in rows for v in r.values())
+
+
+def test_cli_noise_delay_and_bad_input(tmp_path):
+    run = CliRunner().invoke
+    res = run(robustness, ["noise", "--out", str(tmp_path), "--reps", "2", "--sigma-max", "1",
+                           "--strategy", "constant-scale", "--workers", "1", "--fov-margin-deg", "0.5"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "fig9_noise.png").stat().st_size > 0 and (tmp_path / "fig9_margins.md").exists()
+    res = run(robustness, ["delay", "--out", str(tmp_path), "--tau-max", "1", "--strategy", "constant-angles",
+                           "--workers", "1", "--mode", "closed-loop"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "fig10_delay.csv").exists()
+    res = run(robustness, ["noise", "--out", str(tmp_path), "--fov-margin-deg", "-1", "--reps", "1"])
+    assert res.exit_code == 2 and "fov_margin" in res.output
+    res = run(robustness, ["noise", "--out", str(tmp_path), "--reps", "0"])
+    assert res.exit_code == 2
+
+
+def test_reproduce_quick(tmp_path):
+    res = CliRunner().invoke(reproduce, [str(tmp_path), "--quick", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    index = (tmp_path / "index.md").read_text()
+    for name in ("fig3_rigid.png", "fig9_noise.png", "fig10_delay.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+        assert name in index
