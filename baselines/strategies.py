@@ -270,18 +270,30 @@ class GaussianSum:
 
     def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.asarray(t, dtype=float)
-        mid = 0.5 * (self.centers[0] + self.centers[-1])  # centring keeps the expansion below exact
-        tt = t - mid
-        bb = self.centers - mid
-        dt = tt[..., None] - bb  # (..., M)
-        inv = 1.0 / (self.width * self.width)
-        e = np.exp(-0.5 * inv * dt * dt)
-        w = self.weights
-        p = e @ np.stack([w, bb * w, bb * bb * w], axis=1)  # (..., 3)
-        p0, p1, p2 = p[..., 0], p[..., 1], p[..., 2]
-        m1 = tt * p0 - p1  # sum (t - b) G w
-        m2 = tt * tt * p0 - 2.0 * tt * p1 + p2  # sum (t - b)^2 G w
-        return p0, -inv * m1, inv * inv * m2 - inv * p0
+        shape = t.shape
+        t = t.ravel()
+        b, w, c = self.centers, self.weights, float(self.width)
+        inv = 1.0 / (c * c)
+        m = b.size
+        step = (b[-1] - b[0]) / (m - 1) if m > 1 else 0.0
+        uniform = m > 2 and np.allclose(np.diff(b), step, rtol=1e-9, atol=1e-12)
+        span = 10.0 * c  # exp(-50) ~ 2e-22: terms beyond are below rounding
+        if uniform and 2 * span / step + 2 < m:
+            # only the centres within 10 c of each time contribute: gather a band of them
+            width = int(math.ceil(2 * span / step)) + 2
+            j0 = np.floor((t - span - b[0]) / step).astype(np.int64)
+            idx = j0[:, None] + np.arange(width)  # (T, W)
+            valid = (idx >= 0) & (idx < m)
+            idx = np.clip(idx, 0, m - 1)
+            dt = t[:, None] - b[idx]
+            e = np.where(valid, np.exp(-0.5 * inv * dt * dt), 0.0) * w[idx]
+        else:
+            dt = t[:, None] - b[None, :]
+            e = np.exp(-0.5 * inv * dt * dt) * w
+        f0 = e.sum(axis=1)
+        m1 = np.einsum("ij,ij->i", e, dt)  # sum (t - b) G w
+        m2 = np.einsum("ij,ij,ij->i", e, dt, dt)  # sum (t - b)^2 G w
+        return f0.reshape(shape), (-inv * m1).reshape(shape), (inv * inv * m2 - inv * f0).reshape(shape)
 
 
 @dataclass(frozen=True, eq=False)
@@ -557,7 +569,9 @@ class _ScaleProblem:
             return bool(np.all((x > 0) & (np.abs(y) <= np.tan(usable) * x * (1 + 1e-12))))
         return bool(np.all(np.abs(np.arctan2(-y, x)) <= usable + 1e-12))
 
-    def best_a(self, c: float):
+    def best_a(self, c: float, full: bool = True):
+        """Largest feasible a for width c and its area (eq. 36); ``full=False`` checks every 4th
+        sample only (the width search), ``full=True`` every sample (the answer)."""
         s0, s1, _ = self.basis.sums(self.weights, c)
         s0, s1 = s0[:, 0], s1[:, 0]
         neg = s0 < -1e-15
@@ -569,8 +583,11 @@ class _ScaleProblem:
             return 0.0, 0.0, (s0, s1)
         sel = slice(None, None, 4)
         c0, c1 = s0[sel], s1[sel]
-        a = _largest_feasible_2level(lambda x: self.fov_ok(self.kL + x * c0, x * c1, sel),
-                                     lambda x: self.fov_ok(self.kL + x * s0, x * s1), 0.0, a_cap)
+        ok_coarse = lambda x: self.fov_ok(self.kL + x * c0, x * c1, sel)  # noqa: E731
+        if full:
+            a = _largest_feasible_2level(ok_coarse, lambda x: self.fov_ok(self.kL + x * s0, x * s1), 0.0, a_cap)
+        else:
+            a = _largest_feasible(ok_coarse, 0.0, a_cap)
         area = -a * float(np.sum(s0 * self.dt_w))
         return a, area, (s0, s1)
 
@@ -604,7 +621,7 @@ def make_variable_scale(target, radii, angles, beta, *, kappa_max=None, target_r
     basis = _Basis(t, n_delta)
     prob = _ScaleProblem(t, st, radii, angles, beta, target_radius, fov_margin, kL, 1e-3 * kL, basis, target)
     lo, hi = basis.width_range()
-    c, area = _search_width(lambda c: prob.best_a(c)[1], lo, hi)
+    c, area = _search_width(lambda c: prob.best_a(c, full=False)[1], lo, hi)
     a, area, (s0, _) = prob.best_a(c)
     kr = kL + a * s0
     gs = GaussianSum(basis.centers, a * prob.weights[:, 0], c) if a > 0 else None
@@ -671,8 +688,9 @@ class _AngleProblem:
         tu = self.tan_u[sel] if np.ndim(self.tan_u) else self.tan_u
         return np.all((x > 0) & (np.abs(y) <= tu * x * (1 + 1e-12)), axis=1)
 
-    def best_a(self, c: float):
-        """Smallest feasible a for width c, its cost int |theta_g - theta_0| dt, and the sums."""
+    def best_a(self, c: float, full: bool = True):
+        """Smallest feasible a for width c, its cost int |theta_g - theta_0| dt, and the sums;
+        ``full=False`` checks every 4th sample only (the width search)."""
         s0, s1, s2 = self.basis.sums(self.corr, c)
         s0, s1, s2 = s0[:, 0], s1[:, 0], s2[:, 0]
         lo_r, up_r = self.low - self.th0, self.up - self.th0
@@ -688,7 +706,7 @@ class _AngleProblem:
         if not math.isfinite(a_hi):
             a_hi = max(4.0 * a_lo, 1.0)
         sums = (s0, s1, s2)
-        if self.fov_ok([a_lo], s0, s1)[0]:
+        if self.fov_ok([a_lo], s0, s1, slice(None) if full else self.sub)[0]:
             a = a_lo
         else:
             u = np.concatenate([[0.0], np.geomspace(1e-3, 1.0, 15)])
@@ -702,7 +720,7 @@ class _AngleProblem:
             hi = _first_feasible(lambda x: self.fov_ok(x, s0, s1, self.sub), lo, hi)
             # confirm on every sample, moving up towards a_hi if the coarse grid missed a peak
             a = hi
-            if not self.fov_ok([a], s0, s1)[0]:
+            if full and not self.fov_ok([a], s0, s1)[0]:
                 more = a + (a_hi - a) * np.geomspace(1e-4, 1.0, 24)
                 okf = self.fov_ok(more, s0, s1)
                 kk = np.flatnonzero(okf)
@@ -713,56 +731,80 @@ class _AngleProblem:
         return a, cost, sums
 
 
+def _open_sides(rho, angles, usable, low, up):
+    """Where eq. 27 has no root on one side (|rho cos(theta_0 -+ beta)| > 1, so eq. 32 fails), that
+    side does not bound theta: set it to -+inf instead of treating the robot as infeasible. The
+    final exact FOV check of every plan guards this reading."""
+    lo_ok = np.abs(rho * np.cos(angles - usable)) <= 1.0
+    up_ok = np.abs(rho * np.cos(angles + usable)) <= 1.0
+    return np.where(lo_ok, low, -np.inf), np.where(up_ok, up, np.inf)
+
+
 def _solve_angles(strategy, t, st, k, d, ddot, d_b, kb, angles, beta, target_radius, fov_margin, basis,
-                  names_angles):
-    """Run eq. 39-42 for every robot whose theta_0i leaves the Case 4 bounds; d, ddot (T, N) and the
-    scale at the centres d_b (M, N). Returns (angle_gauss tuple, info dict)."""
+                  names_angles, search=(9, 5)):
+    """Run eq. 39-42 for every robot whose theta_0i leaves the FOV; d, ddot (T, N) and the scale at
+    the centres d_b (M, N). ``search`` = (grid, golden steps) of the width search. Returns
+    (angle_gauss tuple, info dict, (theta, thetadot) on the samples, each (T, N))."""
     n = angles.size
     usable = C.effective_fov(beta, target_radius, d, fov_margin)  # (T, N)
     low, up, exists = C.theta_bounds(k[:, None] * d, angles, usable)
-    bad = ~exists.all(axis=0)
-    if np.any(bad):
-        fail_t = t[~exists[:, bad].all(axis=1)]
-        raise InfeasiblePlanError(
-            strategy, "Case 4 bounds do not exist (eq. 32 violated, or eq. 28 empty) for these robots",
-            robots=np.flatnonzero(bad), times=fail_t, formation_angles=names_angles,
-        )
     tmin, tmax = C.constant_angle_range(low, up)
-    moved = np.flatnonzero((angles < tmin) | (angles > tmax))
+    # eq. 39: adapt only robots whose prescribed angle leaves the FOV at some sample (checked
+    # exactly with this scale profile; equivalent to theta_0i outside [theta_c^min, theta_c^max]
+    # where the Case 4 bounds exist)
+    b0 = C.projection_angles(st.v, st.omega, d, ddot, np.broadcast_to(angles, d.shape), 0.0, angles)
+    moved = np.flatnonzero(np.any(np.abs(b0) > usable, axis=0))
+    low, up = _open_sides(k[:, None] * d, angles, usable, low, up)
+    empty = low > up
+    bad = [int(i) for i in moved if np.any(empty[:, i])]
+    if bad:
+        fail_t = t[np.any(empty[:, bad], axis=1)]
+        raise InfeasiblePlanError(
+            strategy, "the Case 4 interval of angles (eq. 28) is empty at some times for these robots",
+            robots=bad, times=fail_t, formation_angles=names_angles,
+        )
     gauss: list = [None] * n
     info = {"moved_robots": [int(i) for i in moved], "a_i": [0.0] * n, "c_i": [None] * n,
-            "deviation_area": [0.0] * n, "theta_c_min": [float(x) for x in tmin],
-            "theta_c_max": [float(x) for x in tmax]}
+            "deviation_area": [0.0] * n,
+            "theta_c_min": [float(x) if e else None for x, e in zip(tmin, exists.all(axis=0))],
+            "theta_c_max": [float(x) if e else None for x, e in zip(tmax, exists.all(axis=0))]}
+    th = np.broadcast_to(angles, d.shape).copy()  # (T, N)
+    thd = np.zeros_like(th)
     if moved.size == 0:
-        return tuple(gauss), info, (low, up)
+        return tuple(gauss), info, (th, thd)
     usable_b = C.effective_fov(beta, target_radius, d_b, fov_margin)
     low_b, up_b, _ = C.theta_bounds(kb[:, None] * d_b, angles, usable_b)
+    low_b, up_b = _open_sides(kb[:, None] * d_b, angles, usable_b, low_b, up_b)
     corr_b = np.maximum(low_b - angles, 0.0) + np.minimum(up_b - angles, 0.0)  # eq. 41 sum, (M, N)
     failed = []
     for i in moved:
         prob = _AngleProblem(t, st.v, st.omega, d[:, i], ddot[:, i], angles[i], usable[:, i], low[:, i],
                              up[:, i], corr_b[:, i], basis)
         lo, hi = basis.width_range()
-        c, negcost = _search_width(lambda c: -prob.best_a(c)[1], lo, hi)
-        a, cost, _ = prob.best_a(c)
+        c, negcost = _search_width(lambda c: -prob.best_a(c, full=False)[1], lo, hi, *search)
+        a, cost, sums = prob.best_a(c)
         if not math.isfinite(cost):
             failed.append(int(i))
             continue
         gauss[i] = GaussianSum(basis.centers, a * corr_b[:, i], c)
+        th[:, i] += a * sums[0]
+        thd[:, i] = a * sums[1]
         info["a_i"][i], info["c_i"][i], info["deviation_area"][i] = float(a), float(c), float(cost)
     if failed:
         raise InfeasiblePlanError(
             strategy, "no Gaussian-based theta_g (eq. 40) keeps these robots in view (eq. 42 has no feasible a, c)",
             robots=failed, formation_angles=names_angles,
         )
-    return tuple(gauss), info, (low, up)
+    return tuple(gauss), info, (th, thd)
 
 
 def _check_plan(plan: FormationPlan, strategy, t, st, radii, beta, target_radius, fov_margin,
-                robot_safety_radius, target_safety_radius, angles):
-    """Final independent-of-optimiser check on the plan's own evaluation: FOV (Proposition 1) and
-    collisions (eq. 46 for angle changes, d_i >= R_t + R_r). Raises InfeasiblePlanError."""
-    f = plan.formation(t)
+                robot_safety_radius, target_safety_radius, angles, f: FormationState | None = None):
+    """Final check of the whole plan on every sample: FOV (Proposition 1, all robots together) and
+    collisions (eq. 46 for angle changes, d_i >= R_t + R_r). ``f`` is the plan's formation on the
+    samples when already computed (by the FFT sums, the same functions as the plan's Gaussian sums
+    to ~1e-14); otherwise the plan is evaluated. Raises InfeasiblePlanError."""
+    f = plan.formation(t) if f is None else f
     b = C.projection_angles(st.v, st.omega, f.d, f.ddot, f.theta, f.thetadot, angles)
     usable = C.effective_fov(beta, target_radius, f.d, fov_margin)
     over = np.abs(b) > usable + 1e-9
@@ -800,14 +842,15 @@ def make_variable_angles(target, radii, angles, beta, *, kappa_max=None, target_
     T = t.size
     d = np.broadcast_to(radii, (T, radii.size))
     d_b = np.broadcast_to(radii, (basis.centers.size, radii.size))
-    gauss, info, _ = _solve_angles(strategy, t, st, k, d, 0.0 * d, d_b, kb, angles, beta, target_radius,
-                                   fov_margin, basis, angles)
+    gauss, info, (th, thd) = _solve_angles(strategy, t, st, k, d, 0.0 * d, d_b, kb, angles, beta,
+                                           target_radius, fov_margin, basis, angles)
     dmax = float(np.max(radii))
     plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
                                  feasible=True, meta=meta, shape=radii / dmax, kappa_base=1.0 / dmax,
                                  angle_gauss=gauss)
+    z = np.zeros_like(th)
     margin = _check_plan(plan, strategy, t, st, radii, beta, target_radius, fov_margin, robot_safety_radius,
-                         target_safety_radius, angles)
+                         target_safety_radius, angles, FormationState(np.array(d), z, z, th, thd, z))
     kL = C.kappa_limit(float(np.max(np.abs(k))), beta, target_radius, fov_margin)
     meta.update(info, kappa_L=float(kL), d_c=(float(1 / kL) if kL > 0 else None),
                 theta_c=[float(x) for x in angles], a=info["a_i"], c=info["c_i"],
@@ -822,7 +865,7 @@ def _vw(st):
 # ---------------------------------------------------------------------- combined (eq. 43)
 def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, target_radius=0.0,
                   robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0, times=None,
-                  kappa_min=None, n_delta: int = N_DELTA, n_lambda: int = 6) -> GaussianFormationPlan:
+                  kappa_min=None, n_delta: int = N_DELTA, n_lambda: int = 5) -> GaussianFormationPlan:
     """Scale and angles adapted together (eq. 43), in the reading documented in the README.
 
     The family: kappa_lam(t) = (1 - lam) kappa_B(t) + lam / d_0 for lam in [0, 1] (strategy B's
@@ -851,14 +894,14 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
     kBb, _, _ = B.kappa(basis.centers)
     dev_D = None
 
-    def build(lam: float):
+    def build(lam: float, search=(9, 5)):
         kap = (1 - lam) * kB + lam * k0
         kap1 = (1 - lam) * kB1
         d = shape / kap[:, None]
         ddot = -shape * (kap1 / kap**2)[:, None]
         d_b = shape / ((1 - lam) * kBb + lam * k0)[:, None]
-        gauss, info, _ = _solve_angles(strategy, t, st, k, d, ddot, d_b, kb, angles, beta, target_radius,
-                                       fov_margin, basis, angles)
+        gauss, info, (th, thd) = _solve_angles(strategy, t, st, k, d, ddot, d_b, kb, angles, beta,
+                                               target_radius, fov_margin, basis, angles, search)
         kg = None
         if B.kappa_gauss is not None and lam < 1:
             kg = GaussianSum(B.kappa_gauss.centers, (1 - lam) * B.kappa_gauss.weights, B.kappa_gauss.width)
@@ -867,31 +910,41 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
                                      kappa_base=float((1 - lam) * B.kappa_base + lam * k0),
                                      kappa_gauss=kg, angle_gauss=gauss)
         dev = float(sum(info["deviation_area"]))
-        return plan, info, dev
+        z = np.zeros_like(th)
+        return plan, info, dev, FormationState(d, ddot, z, th, thd, z)
 
     results = {}
     for lam in np.linspace(0.0, 1.0, n_lambda):
+        lam = float(lam)
         try:
-            results[float(lam)] = build(float(lam))
+            # interior members use a coarser width search; the chosen one is re-solved fully
+            results[lam] = build(lam, (9, 5) if lam in (0.0, 1.0) else (5, 2))
         except InfeasiblePlanError:
             continue
-    if 1.0 not in results:
-        raise InfeasiblePlanError(strategy, "strategy D (lam = 1) is infeasible, so eq. 43 has no D end",
-                                  formation_angles=angles)
-    dev_D = results[1.0][2]
+    if not results:
+        raise InfeasiblePlanError(strategy, "no member of the B-to-D family is feasible", formation_angles=angles)
+    # the deviation is normalised by the far end of the feasible family (D itself when D is feasible)
+    lam_end = max(results)
+    dev_D = results[lam_end][2]
     scores = {}
-    for lam, (_, _, dev) in results.items():
+    for lam, (_, _, dev, _) in results.items():
         dev_n = dev / dev_D if dev_D > 0 else 0.0
-        scores[lam] = alpha * lam - (1 - alpha) * dev_n
+        scores[lam] = alpha * lam / lam_end - (1 - alpha) * dev_n if lam_end > 0 else 0.0
     best = max(scores.values())
     lam_best = min(l for l, v in scores.items() if v >= best - 1e-12)
-    plan, info, dev = results[lam_best]
+    if lam_best not in (0.0, 1.0):
+        try:
+            results[lam_best] = build(lam_best)
+        except InfeasiblePlanError:
+            pass
+    plan, info, dev, f = results[lam_best]
     margin = _check_plan(plan, strategy, t, st, radii, beta, target_radius, fov_margin, robot_safety_radius,
-                         target_safety_radius, angles)
+                         target_safety_radius, angles, f)
     kap = (1 - lam_best) * kB + lam_best * k0
     area = float(np.sum((B.meta["kappa_L"] - kap) * np.gradient(t)))
     meta = dict(B.meta)
     meta.update(info, strategy=strategy, online=False, alpha=float(alpha), lam=float(lam_best),
+                lam_max_feasible=float(lam_end),
                 scores={f"{l:.3f}": float(v) for l, v in sorted(scores.items())},
                 area=area, deviation_total=dev, a_scale=B.meta["a"], c_scale=B.meta["c"],
                 a=info["a_i"], c=info["c_i"], theta_c=[float(x) for x in angles],
