@@ -7,8 +7,8 @@ on its whole trajectory (dashed). The world frame is FIXED: it is computed once 
 target's whole trajectory plus the formation's size, so nothing jitters or zooms.
 
 matplotlib is imported lazily (Agg canvas, no pyplot, so it never touches the global backend) and the
-figure and every artist are created once: a frame only updates data, then draws (about 10-20 ms for
-640 x 640 px). ``human`` mode opens a pyplot window when a display exists; headless it logs once and
+figure and every artist are created once; the static picture (axes, grid, ticks, the target's path)
+is drawn once per episode and cached, and a frame only redraws the moving artists over it (blitting). ``human`` mode opens a pyplot window when a display exists; headless it logs once and
 keeps drawing off screen (logged once, no crash).
 """
 
@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .geometry import wrap_angle
+from .sensing import usable_half_angle
 
 if TYPE_CHECKING:  # pragma: no cover
     from .core import EncloseCore
@@ -62,7 +63,9 @@ class Renderer:
 
     Call :meth:`reset` after every reset of the core (fixes the frame, clears trails), :meth:`record`
     after every step (stores the trail point; cheap) and :meth:`rgb_array` / :meth:`show` to draw.
-    ``world_bounds`` = (xmin, xmax, ymin, ymax) in m overrides the automatic frame.
+    ``world_bounds`` = (xmin, xmax, ymin, ymax) in m overrides the automatic frame. ``inset`` adds a
+    panel in the target's frame (target at the origin heading +x, fixed limits +-1.6 max d_0i), where
+    the formation, the slots and the FOV wedges are large enough to read at any world scale.
     """
 
     def __init__(
@@ -73,6 +76,7 @@ class Renderer:
         size_px: int = 640,
         trail_length: int | None = None,
         fov_range: float | None = None,
+        inset: bool = True,
     ):
         if not (isinstance(env_index, (int, np.integer)) and 0 <= env_index < core.B):
             raise ValueError(f"env_index = {env_index!r} is outside the allowed range [0, {core.B - 1}]")
@@ -96,10 +100,12 @@ class Renderer:
         self.trail_length = trail_length
         self.user_bounds = world_bounds
         self.fov_range = float(fov_range) if fov_range is not None else 1.25 * float(np.max(core.radii))
+        self.inset = bool(inset)
         self.bounds: tuple[float, float, float, float] | None = None
         self._trail = np.zeros((core.horizon + 1, core.N, 2))  # (K + 1, N, 2)
         self._n_trail = 0
         self._fig = None
+        self._background = None
         self._window = None
         self._warned_headless = False
 
@@ -146,27 +152,68 @@ class Renderer:
         ax.grid(True, alpha=0.3)
         colors = [f"C{i % 10}" for i in range(c.N)]
         (self._path,) = ax.plot([], [], "k--", lw=0.8, alpha=0.4)
-        self._wedges = []
-        self._robots = []
         self._trails = []
         for i in range(c.N):
-            w = Wedge((0, 0), self.fov_range, 0, 1, facecolor="tab:green", edgecolor="none", alpha=0.18)
-            ax.add_patch(w)
-            self._wedges.append(w)
             (tr,) = ax.plot([], [], "-", color=colors[i], lw=1.0, alpha=0.8)
             self._trails.append(tr)
-            p = Polygon(np.zeros((3, 2)), closed=True, facecolor=colors[i], edgecolor="k", lw=0.6, zorder=4)
-            ax.add_patch(p)
-            self._robots.append(p)
-        self._slots = ax.scatter(
-            np.zeros(c.N), np.zeros(c.N), marker="x", c=colors, s=30, linewidths=1.2, zorder=3
-        )
-        self._target = Polygon(np.zeros((3, 2)), closed=True, facecolor="k", edgecolor="k", zorder=5)
-        ax.add_patch(self._target)
+        self._layers = [self._make_layer(ax, colors, Polygon, Wedge)]
+        if self.inset:
+            ins = fig.add_axes((0.68, 0.65, 0.27, 0.27))
+            ins.set_aspect("equal", adjustable="box")
+            ins.set_facecolor((1.0, 1.0, 1.0, 0.92))
+            ins.tick_params(labelsize=6, length=2, pad=1)
+            ins.text(0.03, 0.97, "target frame", transform=ins.transAxes, va="top", ha="left", fontsize=7)
+            ins.grid(True, alpha=0.3)
+            lim = 1.6 * float(np.max(c.radii))
+            ins.set_xlim(-lim, lim)
+            ins.set_ylim(-lim, lim)
+            self._layers.append(self._make_layer(ins, colors, Polygon, Wedge))
         self._text = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left", fontsize=9,
                              family="monospace")
         self._fig, self._canvas, self._ax = fig, canvas, ax
+        self._inset_ax = self._layers[1]["ax"] if self.inset else None
+        # blitting: moving artists are drawn by hand over a cached background of everything static
+        by_z = lambda arts: sorted(arts, key=lambda a: a.get_zorder())  # noqa: E731  (stable: keeps order)
+        self._dynamic_world = by_z([*self._trails, *self._layer_artists(self._layers[0]), self._text])
+        self._dynamic_inset = by_z(self._layer_artists(self._layers[1])) if self.inset else []
+        for a in self._dynamic_world + self._dynamic_inset:
+            a.set_animated(True)
         self._apply_static()
+
+    @staticmethod
+    def _layer_artists(layer) -> list:
+        return [*layer["wedges"], layer["slots"], *layer["robots"], layer["target"]]
+
+    def _make_layer(self, ax, colors, Polygon, Wedge) -> dict:
+        """Wedges, robot triangles, slots and the target on one axes (the world or the inset)."""
+        n = self.core.N
+        wedges, robots = [], []
+        for i in range(n):
+            w = Wedge((0, 0), self.fov_range, 0, 1, facecolor="tab:green", edgecolor="none", alpha=0.18)
+            ax.add_patch(w)
+            wedges.append(w)
+            p = Polygon(np.zeros((3, 2)), closed=True, facecolor=colors[i], edgecolor="k", lw=0.6, zorder=4)
+            ax.add_patch(p)
+            robots.append(p)
+        slots = ax.scatter(np.zeros(n), np.zeros(n), marker="x", c=colors, s=30, linewidths=1.2, zorder=3)
+        target = Polygon(np.zeros((3, 2)), closed=True, facecolor="k", edgecolor="k", zorder=5)
+        ax.add_patch(target)
+        return {"ax": ax, "wedges": wedges, "robots": robots, "slots": slots, "target": target}
+
+    def _draw_layer(self, layer, robots, tgt, slots, inside, size) -> None:
+        """Place one layer's artists: robots (N, 3), target (3,), slots (N, 2) in that layer's frame."""
+        c = self.core
+        beta_deg = np.degrees(c.cfg.fov_half_angle)
+        for i in range(c.N):
+            axis = np.degrees(robots[i, 2] + c.camera[i])  # camera axis, fixed in the robot's frame
+            w = layer["wedges"][i]
+            w.set_center((robots[i, 0], robots[i, 1]))
+            w.set_theta1(axis - beta_deg)
+            w.set_theta2(axis + beta_deg)
+            w.set_facecolor("tab:green" if inside[i] else "tab:red")
+            layer["robots"][i].set_xy(_triangle(robots[i, 0], robots[i, 1], robots[i, 2], size))
+        layer["slots"].set_offsets(slots)
+        layer["target"].set_xy(_triangle(tgt[0], tgt[1], tgt[2], 1.2 * size))
 
     def _apply_static(self) -> None:
         c, b = self.core, self.env_index
@@ -178,6 +225,7 @@ class Renderer:
         xy = c.target_table[c.target_index[b], :, :2]
         self._path.set_data(xy[:, 0], xy[:, 1])
         self._robot_size = 0.025 * (x1 - x0)
+        self._background = None  # the static picture changed: re-cache it at the next frame
 
     def _update(self) -> None:
         c, b = self.core, self.env_index
@@ -189,27 +237,22 @@ class Renderer:
         beta = c.cfg.fov_half_angle
         slots = c.slot_positions(tgt[None])[0]  # (N, 2)
         dx, dy = tgt[0] - robots[:, 0], tgt[1] - robots[:, 1]
-
-        from .sensing import usable_half_angle
-
         proj = wrap_angle(np.arctan2(dy, dx) - robots[:, 2] - c.camera)  # beta_ti, as the core measures
         usable = usable_half_angle(beta, c.cfg.target_radius, np.hypot(dx, dy))  # (N,) Section IV-F
+        inside = np.abs(proj) <= usable
         start = 0 if self.trail_length is None else max(0, self._n_trail - self.trail_length)
         trail = self._trail[start : self._n_trail]
-        n_in = 0
         for i in range(c.N):
-            axis = np.degrees(robots[i, 2] + c.camera[i])
-            w = self._wedges[i]
-            w.set_center((robots[i, 0], robots[i, 1]))
-            w.set_theta1(axis - np.degrees(beta))
-            w.set_theta2(axis + np.degrees(beta))
-            inside = abs(proj[i]) <= usable[i]
-            n_in += bool(inside)
-            w.set_facecolor("tab:green" if inside else "tab:red")
-            self._robots[i].set_xy(_triangle(robots[i, 0], robots[i, 1], robots[i, 2], size))
             self._trails[i].set_data(trail[:, i, 0], trail[:, i, 1])
-        self._slots.set_offsets(slots)
-        self._target.set_xy(_triangle(tgt[0], tgt[1], tgt[2], 1.2 * size))
+        self._draw_layer(self._layers[0], robots, tgt[:3], slots, inside, size)
+        if self.inset:
+            # target frame: translate to the target, rotate by -phi_t (slots are then fixed points)
+            cs, sn = np.cos(tgt[2]), np.sin(tgt[2])
+            rx, ry = robots[:, 0] - tgt[0], robots[:, 1] - tgt[1]
+            rel = np.stack([cs * rx + sn * ry, -sn * rx + cs * ry, wrap_angle(robots[:, 2] - tgt[2])], axis=-1)
+            slot_rel = np.stack([c.radii * np.cos(c.theta0), c.radii * np.sin(c.theta0)], axis=-1)
+            self._draw_layer(self._layers[1], rel, np.zeros(3), slot_rel, inside, 0.12 * float(np.max(c.radii)))
+        n_in = int(inside.sum())
         t = float(c.step_count[b] * c.dt)
         self._text.set_text(f"t = {t:6.1f} s   in FOV {n_in}/{c.N}")
 
@@ -218,8 +261,21 @@ class Renderer:
         if self._fig is None:
             self._build()
         self._update()
-        self._canvas.draw()
-        return np.asarray(self._canvas.buffer_rgba())[..., :3].copy()
+        canvas = self._canvas
+        if self._background is None:
+            canvas.draw()  # static artists only (the moving ones are animated)
+            self._background = canvas.copy_from_bbox(self._fig.bbox)
+            if self._inset_ax is not None:
+                box = self._inset_ax.get_tightbbox(canvas.get_renderer()).padded(2)
+                self._inset_background = canvas.copy_from_bbox(box)
+        canvas.restore_region(self._background)
+        for a in self._dynamic_world:
+            self._ax.draw_artist(a)
+        if self._inset_ax is not None:
+            canvas.restore_region(self._inset_background)  # the inset stays on top of the world
+            for a in self._dynamic_inset:
+                self._inset_ax.draw_artist(a)
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     def show(self) -> None:
         """Human mode: draw into a matplotlib window if a display exists; headless, warn once and only

@@ -90,3 +90,42 @@ def test_write_video_bad_input(tmp_path):
     with pytest.raises(ValueError, match="fps"):
         write_video([good], tmp_path / "x.gif", fps=0)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_new_episode_recomputes_the_frame_and_the_cached_background():
+    """A random target changes with the seed: the frame (and the blitted background holding the
+    target's path) must follow the new episode, then stay fixed within it."""
+    e = EncloseParallelEnv(render_mode="rgb_array", target="random", horizon=300)
+    e.reset(seed=1)
+    b1, f1 = e._renderer.bounds, e.render()
+    e.reset(seed=2)
+    b2, f2 = e._renderer.bounds, e.render()
+    assert b1 != b2 and not np.array_equal(f1, f2)
+    e.step({a: np.zeros(2) for a in e.agents})
+    assert e._renderer.bounds == b2
+
+
+def test_blitted_frames_equal_a_cold_render():
+    """Frames drawn over the cached background equal those of a renderer drawing from scratch."""
+    core = EncloseCore(EnvConfig(horizon=50, target="random", init_position_noise=0.5))
+    core.reset(seeds=[4])
+    warm = Renderer(core, trail_length=1)  # no trail: a cold renderer has no history to draw
+    warm.reset()
+    warm.rgb_array()
+    for _ in range(20):
+        core.step(np.full((1, 5, 2), 0.4))
+        warm.record()
+    cold = Renderer(core, trail_length=1, world_bounds=warm.bounds)
+    cold.reset()
+    assert np.array_equal(warm.rgb_array(), cold.rgb_array())
+
+
+def test_inset_can_be_switched_off():
+    core = EncloseCore(EnvConfig(horizon=5))
+    core.reset(seeds=[0])
+    with_inset, without = Renderer(core, size_px=200), Renderer(core, size_px=200, inset=False)
+    with_inset.reset()
+    without.reset()
+    a, b = with_inset.rgb_array(), without.rgb_array()
+    assert a.shape == b.shape and not np.array_equal(a, b)
+    assert len(with_inset._fig.axes) == 2 and len(without._fig.axes) == 1
