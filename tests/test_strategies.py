@@ -265,8 +265,8 @@ def test_fov_margin_and_polar_shape(ellipse):
 @given(seed=hst.integers(0, 2**31 - 1))
 def test_random_bounded_curvature_targets(seed):
     rng = np.random.default_rng(seed)
-    target = smooth_random(rng, duration=60.0, dt=0.1)
-    kw = dict(formation_radii=3.0, formation_angles=TH0, fov_half_angle=BETA)
+    target = smooth_random(rng, duration=60.0, dt=0.1, kappa_max=math.pi / 14)
+    kw = dict(formation_radii=6.0, formation_angles=TH0, fov_half_angle=BETA)
     # Remark 2: the scale strategies always have a solution
     for strategy in ("constant-scale", "variable-scale"):
         check_references(make_plan(strategy, target, **kw), target, substeps=5)
@@ -276,6 +276,15 @@ def test_random_bounded_curvature_targets(seed):
         except InfeasiblePlanError as exc:
             assert exc.robots  # names who fails
             continue
+        check_references(p, target, substeps=5)
+
+
+def test_random_target_that_needs_angle_changes():
+    target = smooth_random(np.random.default_rng(5), duration=60.0, dt=0.1)
+    kw = dict(formation_radii=6.0, formation_angles=TH0, fov_half_angle=BETA)
+    for strategy in ("constant-angles", "variable-angles", "combined"):
+        p = make_plan(strategy, target, **kw)
+        assert p.meta["moved_robots"] == [2, 4]
         check_references(p, target, substeps=5)
 
 
