@@ -1,0 +1,125 @@
+"""``enclose plan`` / ``enclose figures``: exit codes, the NPZ contract, atomic writes, Fig. 4 data."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from baselines.plan_cli import NPZ_KEYS, draw_planner_figures, figures, fov_time_fraction, plan
+from enclose_env.cli import main
+from enclose_env.geometry import camera_angles, default_formation_angles
+from enclose_env.references import projection_angle
+from enclose_env.target import paper_ellipse
+
+
+@pytest.fixture()
+def runner():
+    return CliRunner()
+
+
+def test_plan_json_paper_numbers(runner):
+    res = runner.invoke(main, ["plan", "--strategy", "constant-angles", "--json"])
+    assert res.exit_code == 0, res.output
+    info = json.loads(res.output.strip().splitlines()[-1])
+    assert info["strategy"] == "constant-angles" and info["feasible"] and info["online"]
+    assert info["kappa_L"] == pytest.approx(math.pi / 10)
+    assert info["d_c"] == pytest.approx(10 / math.pi)
+    assert info["theta_c_deg"] == pytest.approx([-108.00, -36.00, 57.36, 102.29, 167.14], abs=0.005)
+    assert info["min_fov_margin_deg"] >= 0
+    assert info["solve_time_s"] > 0
+    assert set(info) >= {"strategy", "feasible", "kappa_L", "d_c", "theta_c_deg", "min_fov_margin_deg",
+                         "solve_time_s"}
+
+
+def test_plan_npz_contract(runner, tmp_path):
+    out = tmp_path / "sub" / "plan.npz"
+    res = runner.invoke(plan, ["--strategy", "variable-angles", "--out", str(out), "--plot", str(tmp_path / "png")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "png" / "plan_variable-angles.png").stat().st_size > 10_000
+    assert [p.name for p in out.parent.iterdir()] == ["plan.npz"]  # no temporary left behind
+    with np.load(out) as z:
+        assert sorted(z.files) == sorted(NPZ_KEYS)
+        T, N = 2001, 5
+        shapes = {"t": (T,), "target": (T, 3), "target_vel": (T, 2), "ref_pose": (T, N, 3), "ref_vel": (T, N, 2),
+                  "d": (T, N), "theta": (T, N), "beta": (T, N)}
+        for k, s in shapes.items():
+            assert z[k].shape == s, k
+            assert np.all(np.isfinite(z[k])), k
+        meta = json.loads(str(z["meta"]))
+        for key in ("strategy", "beta", "d0", "n_robots", "theta0", "camera_angle", "d_c", "theta_c", "feasible"):
+            assert key in meta, key
+        assert meta["beta"] == pytest.approx(math.radians(30))
+        assert meta["d0"] == 5.0 and meta["n_robots"] == 5
+        # beta is the target's projection in each reference camera, recomputed from the arrays
+        tgt, pose = z["target"], z["ref_pose"]
+        b = projection_angle(tgt[:, None, 0] - pose[..., 0], tgt[:, None, 1] - pose[..., 1], pose[..., 2],
+                             camera_angles(np.asarray(meta["theta0"])))
+        assert np.allclose(np.angle(np.exp(1j * (b - z["beta"]))), 0, atol=1e-12)
+        assert np.max(np.abs(z["beta"])) <= math.radians(30) + 1e-9
+        assert np.all(np.abs(z["theta"]) <= math.pi)
+        # positions on eq. 9 geometry from the stored d, theta
+        xr = tgt[:, None, 0] + z["d"] * np.cos(tgt[:, None, 2] + z["theta"])
+        assert np.allclose(xr, pose[..., 0], atol=1e-9)
+
+
+def test_infeasible_exit_3_no_file(runner, tmp_path):
+    out = tmp_path / "plan.npz"
+    res = runner.invoke(plan, ["--strategy", "constant-angles", "--d0", "8", "--out", str(out)])
+    assert res.exit_code == 3
+    assert "robot 3" in res.output and "remedies" in res.output
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args", [
+    ["--fov-deg", "0"], ["--fov-deg", "190"], ["--d0", "-1"], ["--alpha", "2"], ["--n-robots", "0"],
+    ["--strategy", "bogus"], ["--target-radius", "-0.1"], ["--scenario", "circle", "--target-csv", "x.csv"],
+    ["--target-csv", "/nonexistent/file.csv"], ["--target-radius", "6"],
+])
+def test_bad_arguments_exit_2(runner, args):
+    res = runner.invoke(plan, args)
+    assert res.exit_code == 2, res.output
+
+
+def test_plan_from_csv(runner, tmp_path):
+    tm = paper_ellipse(dt=0.5)
+    csv = tmp_path / "target.csv"
+    csv.write_text("t,v,omega\n" + "\n".join(f"{a},{b},{c}" for a, b, c in zip(tm.t, tm.v, tm.omega)))
+    res = runner.invoke(plan, ["--target-csv", str(csv), "--strategy", "constant-scale", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["d_c"] == pytest.approx(10 / math.pi, rel=1e-6)
+
+
+def test_help_says_online_offline(runner):
+    res = runner.invoke(plan, ["--help"])
+    assert res.exit_code == 0
+    assert "constant-scale (online)" in res.output and "variable-angles (offline)" in res.output
+
+
+def test_fig4_rigid_formation_matches_paper_text():
+    """Fig. 4's text: the robot at -108 deg always keeps the target (100 %); the one at 36 deg is
+    the first to reach 0 % as d_0 grows; small d_0 keeps every robot at 100 %."""
+    tm = paper_ellipse()
+    th0 = default_formation_angles(5)
+    d0s = np.linspace(0.5, 80.0, 60)
+    frac = fov_time_fraction(tm, d0s, th0, math.radians(30))
+    assert np.all(frac[:, 0] == 100.0)
+    assert np.all(frac[0] == 100.0)
+    first_zero = [d0s[np.argmax(frac[:, i] == 0)] if np.any(frac[:, i] == 0) else np.inf for i in range(5)]
+    assert int(np.argmin(first_zero)) == 2
+    # monotone trend: larger formations keep the target less (up to sampling noise)
+    assert np.all(frac[-1] <= frac[0])
+
+
+def test_figures_command(runner, tmp_path):
+    res = runner.invoke(figures, [str(tmp_path), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["fig4_fov_time_vs_d0.png", "fig5_kappa.png", "fig6_theta_bounds.png",
+                     "fig7_scale_strategies.png", "fig8_angle_strategies.png"]
+    for p in tmp_path.iterdir():
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert callable(draw_planner_figures)
