@@ -51,7 +51,8 @@ def _build_config(opts: dict[str, Any]) -> EnvConfig:
         dt=opts["dt"],
         horizon=horizon,
         max_speed=opts["max_speed"],
-        max_turn_rate=math.radians(opts["max_turn_rate_deg"]),
+        max_turn_rate=(EnvConfig.max_turn_rate if opts["max_turn_rate_deg"] is None
+                       else math.radians(opts["max_turn_rate_deg"])),
         target=opts["target"],
         target_csv=opts["target_csv"],
         init_position_noise=opts["init_noise"],
@@ -200,8 +201,8 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 @click.option("--dt", type=click.FloatRange(0, min_open=True), default=0.1, show_default=True, help="Control period (s).")
 @click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps [default: the target's 200 s, or the CSV's length].")
 @click.option("--max-speed", type=click.FloatRange(0, min_open=True), default=1.5, show_default=True, help="Robot speed limit (m/s).")
-@click.option("--max-turn-rate-deg", type=click.FloatRange(0, min_open=True), default=math.degrees(1.0), show_default=True,
-              help="Robot turn-rate limit (deg/s).")
+@click.option("--max-turn-rate-deg", type=click.FloatRange(0, min_open=True), default=None,
+              help="Robot turn-rate limit (deg/s)  [default: 57.3, i.e. the config's 1 rad/s].")
 @click.option("--init-noise", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Start position noise std (m).")
 @click.option("--init-heading-noise-deg", type=click.FloatRange(0, 180), default=0.0, show_default=True,
               help="Start heading noise std (deg).")
