@@ -221,9 +221,67 @@ class CriticWarmupCallback(BaseCallback):
         return True
 
 
+class BCRegularizerCallback(BaseCallback):
+    """Keep RL fine-tuning anchored to the demonstrations (in the spirit of DAPG, Rajeswaran et al.
+    2018): after every PPO/SAC update, ``steps`` minibatch steps of the behaviour-cloning loss on the
+    expert data, with a learning rate that decays by ``decay`` per update. RL can then improve on the
+    expert where its reward says so, without the early noisy advantages undoing the cloned policy."""
+
+    def __init__(self, demos, steps: int = 10, batch_size: int = 512, learning_rate: float = 1e-4,
+                 decay: float = 0.97, seed: int = 0):
+        super().__init__()
+        if steps < 0:
+            raise ValueError(f"finetune.bc_steps = {steps!r} is outside the allowed range [0, inf)")
+        if not 0 < decay <= 1:
+            raise ValueError(f"finetune.bc_decay = {decay!r} is outside the allowed range (0, 1]")
+        self.demos, self.steps, self.batch_size = demos, int(steps), int(batch_size)
+        self.lr, self.decay = float(learning_rate), float(decay)
+        self.gen = torch.Generator().manual_seed(int(seed))
+        self.updates = 0
+        self.opt = None
+
+    def _on_training_start(self) -> None:
+        from .imitation import policy_actions
+
+        self._policy_actions = policy_actions
+        pol = self.model.policy
+        params = list(pol.actor.parameters()) if hasattr(pol, "actor") else [
+            p for n, p in pol.named_parameters() if not n.startswith(("value_net", "mlp_extractor.value_net", "log_std"))]
+        self.opt = torch.optim.Adam(params, lr=self.lr)
+        self.obs = torch.as_tensor(self.demos.obs)
+        self.act = torch.as_tensor(self.demos.actions)
+
+    def _bc_steps(self) -> None:
+        lr = self.lr * self.decay**self.updates
+        self.updates += 1
+        if self.steps == 0 or lr < 1e-7:
+            return
+        if not any(p.requires_grad for g in self.opt.param_groups for p in g["params"]):
+            return  # the actor is frozen (critic warm-up): nothing to regularise yet
+        for g in self.opt.param_groups:
+            g["lr"] = lr
+        pol = self.model.policy
+        pol.set_training_mode(True)
+        for _ in range(self.steps):
+            idx = torch.randint(0, self.obs.shape[0], (self.batch_size,), generator=self.gen)
+            loss = torch.mean((self._policy_actions(pol, self.obs[idx]) - self.act[idx]) ** 2)
+            self.opt.zero_grad()
+            loss.backward()
+            self.opt.step()
+        pol.set_training_mode(False)
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps > 0:  # the first call comes before any update
+            self._bc_steps()
+
+    def _on_step(self) -> bool:
+        return True
+
+
 # ---------------------------------------------------------------------------------------- warm start
-def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool) -> dict[str, Any]:
-    """Behaviour-clone ``expert_spec`` into ``model.policy`` (then DAgger if asked); returns a log."""
+def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool):
+    """Behaviour-clone ``expert_spec`` into ``model.policy`` (then DAgger if asked); returns the log and
+    the demonstrations (the DAgger aggregate when used)."""
     from baselines.policies import make_policy
 
     from .imitation import action_error, bc_train, collect_demonstrations, dagger
@@ -245,11 +303,11 @@ def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed
     if use_dagger:
         dg = dict(cfg.get("dagger", {}) or {})
         loop = {k: dg.pop(k) for k in ("iterations", "steps", "beta0", "decay") if k in dg}
-        _, dlog = dagger(model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **loop, **{**bc, **dg})
+        demos, dlog = dagger(model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **loop, **{**bc, **dg})
         log["dagger"] = dlog
         log["heldout_error_after_dagger"] = action_error(model.policy, heldout)
     log["wall_s"] = time.perf_counter() - t0
-    return log
+    return log, demos
 
 
 # ---------------------------------------------------------------------------------------- train
@@ -299,6 +357,8 @@ def train(
         algo_kwargs = dict(cfg.get("algo_kwargs", {}) or {})
         finetune = dict(cfg.get("finetune", {}) or {})
         critic_warmup = int(finetune.pop("critic_warmup_rollouts", 0))
+        bc_reg = {k: finetune.pop(f"bc_{k}") for k in ("steps", "batch_size", "learning_rate", "decay")
+                  if f"bc_{k}" in finetune}
         if warm_start_expert:
             algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy (see the YAML)
         model = cls(cfg.get("policy", "MlpPolicy"), env, seed=seed, tensorboard_log=tb, device="cpu",
@@ -306,8 +366,10 @@ def train(
         if warm_start_expert and algo == "ppo" and critic_warmup > 0:
             extra_callbacks.append(CriticWarmupCallback(critic_warmup))
         if warm_start_expert:
-            warm_log = warm_start(model, cfg, warm_start_expert, seed, use_dagger)
+            warm_log, demos = warm_start(model, cfg, warm_start_expert, seed, use_dagger)
             atomic_write_text(out / "warm_start.json", json.dumps(warm_log, indent=2))
+            if bc_reg.get("steps", 0) > 0:
+                extra_callbacks.append(BCRegularizerCallback(demos, seed=seed, **bc_reg))
     start_steps = int(model.num_timesteps)
     remaining = int(timesteps) - start_steps
     cmd = {

@@ -29,7 +29,7 @@ SMOKE = {
     "checkpoint_freq": 100,
     "bc": {"n_envs": 2, "steps": 20, "heldout_steps": 10, "epochs": 2, "batch_size": 64, "log_std": -2.0},
     "dagger": {"iterations": 1, "steps": 10},
-    "finetune": {"learning_rate": 1.0e-4, "critic_warmup_rollouts": 1},
+    "finetune": {"learning_rate": 1.0e-4, "critic_warmup_rollouts": 1, "bc_steps": 2, "bc_batch_size": 32},
 }
 
 

@@ -42,4 +42,8 @@ dagger:                   # with --dagger
 finetune:                 # replaces algo_kwargs entries when warm-started (RL from a cloned policy)
   learning_rate: 1.0e-4
   target_kl: 0.02
-  critic_warmup_rollouts: 10   # actor frozen for the first 10 updates: the critic catches up first
+  critic_warmup_rollouts: 30   # actor frozen for the first 30 updates: the critic catches up first
+  bc_steps: 20                 # after each update, 20 BC minibatch steps on the expert data ...
+  bc_batch_size: 512
+  bc_learning_rate: 3.0e-4     # ... at this learning rate, decaying by bc_decay per update
+  bc_decay: 0.99
