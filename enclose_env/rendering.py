@@ -8,8 +8,9 @@ target's whole trajectory plus the formation's size, so nothing jitters or zooms
 
 matplotlib is imported lazily (Agg canvas, no pyplot, so it never touches the global backend) and the
 figure and every artist are created once; the static picture (axes, grid, ticks, the target's path)
-is drawn once per episode and cached, and a frame only redraws the moving artists over it (blitting). ``human`` mode opens a pyplot window when a display exists; headless it logs once and
-keeps drawing off screen (logged once, no crash).
+is drawn once per episode and cached, and a frame only redraws the moving artists over it
+(blitting). An inset shows the scene in the target's frame. ``human`` mode opens a pyplot window
+when a display exists; headless it logs once and keeps drawing off screen (no crash).
 """
 
 from __future__ import annotations
