@@ -254,3 +254,37 @@ def test_docstring_example_runs():
     import enclose_env.parallel_env as mod
 
     assert doctest.testmod(mod).failed == 0
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=20, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(
+    n_robots=st.integers(1, 7),
+    fov=st.floats(0.05, 3.0),
+    d0=st.floats(0.5, 20.0),
+    target=st.sampled_from(["paper-ellipse", "line", "circle", "figure-eight", "random"]),
+    r_frac=st.floats(0.0, 0.9),
+    noise=st.floats(0.0, 0.2),
+    latency=st.integers(0, 3),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_any_config_and_any_actions_stay_finite_and_in_bounds(n_robots, fov, d0, target, r_frac, noise, latency, seed):
+    e = EncloseParallelEnv(
+        n_robots=n_robots, fov_half_angle=fov, formation_radius=d0, target=target, target_radius=r_frac * d0,
+        init_position_noise=noise * d0, bearing_noise_std=noise, range_noise_std=noise, latency_steps=latency,
+        horizon=25, robot_safety_radius=0.1,
+    )
+    obs, infos = e.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    while True:
+        for ag in e.possible_agents:
+            assert e.observation_space(ag).contains(obs[ag])
+            assert all(np.isfinite(v) for v in infos[ag].values())
+        if not e.agents:
+            break
+        obs, rew, _, _, infos = e.step({a: rng.uniform(-3, 3, 2) for a in e.agents})
+        assert all(np.isfinite(r) and r <= 0.0 for r in rew.values())
