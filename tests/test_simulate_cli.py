@@ -37,7 +37,8 @@ def test_paper_fig3_rigid_formation_behaviour(paper_run):
     for i in violators:
         ivs = m["fov_violation_intervals"][i]
         assert any(a < 50.0 < b for a, b in ivs) and any(a < 150.0 < b for a, b in ivs)
-        assert all(abs(0.5 * (a + b) - c) < 2.0 for (a, b), c in zip(ivs, (50.0, 150.0)))
+        assert len(ivs) == 2
+        assert all(abs(0.5 * (a + b) - c) < 2.0 for (a, b), c in zip(ivs, (50.0, 150.0), strict=True))
     # the rigid formation holds its shape: robots stay on their slots (< 1 cm)
     assert m["scale_error_max_overall"] < 1e-2
 
