@@ -412,28 +412,42 @@ class _Basis:
     ``sums(W, c)`` gives S0, S1, S2 (value and first two time derivatives) of
     sum_b W[b] exp(-((t - b) / (c sqrt 2))^2) at the samples, for every column of W at once; the
     plan's parameter a only scales these, so one width costs one evaluation and any number of a
-    values are then free. On a uniform grid the centres are every m-th sample (eq. 35 with
-    N_delta = (T - 1) / m) and the sums are convolutions done by FFT (kernel cut at 8 c, where it is
-    below 1e-13 of its peak); otherwise a dense (T, M) matrix is used.
+    values are then free.
+
+    Centres: eq. 35 spaces N_delta + 1 of them over [t_i, t_f]. A sum of Gaussians over that
+    interval alone is halved near its ends, which would make the plan move towards the nominal
+    formation at the start and the end for no reason (and add a spurious ddot there). So the
+    centres continue at the same spacing for half the horizon beyond each end, where the bound
+    terms take the target's end values (the target's motion held); widths are limited to a quarter
+    of the horizon, so the padding covers at least 2 c. On a uniform grid the centres are every
+    m-th sample and the sums are convolutions done by FFT (kernel cut at 8 c, below 1e-13 of its
+    peak); otherwise a dense matrix is used.
     """
 
     def __init__(self, t: np.ndarray, n_delta: int = N_DELTA):
         self.t = t
         T = t.size
         h = np.diff(t)
+        dur = float(t[-1] - t[0])
         self.uniform = bool(np.allclose(h, h[0], rtol=1e-9, atol=1e-12))
         if self.uniform:
-            self.h = float((t[-1] - t[0]) / (T - 1))
+            self.h = dur / (T - 1)
             m = max(1, int(round((T - 1) / max(1, min(n_delta, T - 1)))))
-            self.idx = np.arange(0, T, m)
-            self.centers = t[self.idx]
+            J = int(math.ceil(0.5 * (T - 1) / m))
+            self.pad = J * m  # samples of padding on each side
+            j = np.arange(-J, (T - 1) // m + J + 1)
+            self.idx = self.pad + j * m  # positions in the padded grid
+            self.centers = t[0] + self.h * (j * m)
             self.spacing = m * self.h
+            self.n_delta = (T - 1) // m
         else:
             n = int(max(2, min(n_delta, T - 1)))
-            self.centers = t[0] + (t[-1] - t[0]) * np.arange(n + 1) / n
-            self.spacing = (t[-1] - t[0]) / n
-            self.D2 = (t[:, None] - self.centers[None, :]) ** 2  # (T, M)
+            self.spacing = dur / n
+            self.n_delta = n
+            J = int(math.ceil(0.5 * n))
+            self.centers = t[0] + self.spacing * np.arange(-J, n + J + 1)
             self.mid = 0.5 * (t[0] + t[-1])
+            self.D2 = (t[:, None] - self.centers[None, :]) ** 2  # (T, M)
             self.tm = t - self.mid
             self.bm = self.centers - self.mid
 
@@ -442,31 +456,31 @@ class _Basis:
         inv = 1.0 / (c * c)
         if self.uniform:
             T = self.t.size
-            L = int(min(T - 1, math.ceil(8.0 * c / self.h)))
+            Tp = T + 2 * self.pad
+            L = int(min(Tp - 1, math.ceil(8.0 * c / self.h)))
             tau = self.h * np.arange(-L, L + 1)
             g = np.exp(-0.5 * inv * tau * tau)
             kern = np.stack([g, -inv * tau * g, (inv * inv * tau * tau - inv) * g])  # (3, 2L+1)
-            u = np.zeros((T, W.shape[1]))
+            u = np.zeros((Tp, W.shape[1]))
             u[self.idx] = W
-            n = T + 2 * L + 1
+            n = Tp + 2 * L + 1
             nfft = 1 << (n - 1).bit_length()
             U = np.fft.rfft(u, nfft, axis=0)  # (F, K)
             Kf = np.fft.rfft(kern, nfft, axis=1)  # (3, F)
             full = np.fft.irfft(U[None, :, :] * Kf[:, :, None], nfft, axis=1)  # (3, nfft, K)
-            out = full[:, L:L + T, :]
+            out = full[:, L + self.pad:L + self.pad + T, :]
             return out[0], out[1], out[2]
         g = np.exp(self.D2 * (-0.5 * inv))
-        b = self.bm[:, None]
-        P = g @ np.concatenate([W, b * W, b * b * W], axis=1)  # (T, 3K)
-        k = W.shape[1]
-        p0, p1, p2 = P[:, :k], P[:, k:2 * k], P[:, 2 * k:]
+        b = self.bm
         t = self.tm[:, None]
+        cols = [np.stack([g @ w, g @ (b * w), g @ (b * b * w)], axis=1) for w in W.T]  # matvecs: fast
+        p0, p1, p2 = (np.stack([c_[:, q] for c_ in cols], axis=1) for q in range(3))
         m1 = t * p0 - p1  # sum (t - b) G w
         m2 = t * t * p0 - 2.0 * t * p1 + p2  # sum (t - b)^2 G w
         return p0, -inv * m1, inv * inv * m2 - inv * p0
 
     def width_range(self) -> tuple[float, float]:
-        return self.spacing, 0.5 * (self.t[-1] - self.t[0])
+        return self.spacing, 0.25 * (self.t[-1] - self.t[0])
 
 
 def _search_width(objective, lo: float, hi: float, n_grid: int = 9, n_refine: int = 5):
@@ -627,7 +641,7 @@ def make_variable_scale(target, radii, angles, beta, *, kappa_max=None, target_r
     gs = GaussianSum(basis.centers, a * prob.weights[:, 0], c) if a > 0 else None
     # the paper's a multiplies unnormalised Gaussians; a_normalised = a c sqrt(2 pi) / spacing
     meta.update(a=float(a), c=float(c), a_normalised=float(a * c * math.sqrt(2 * math.pi) / basis.spacing),
-                n_delta=int(basis.centers.size - 1), area=float(area),
+                n_delta=int(basis.n_delta), area=float(area),
                 kappa_r_min=float(kr.min()), kappa_r_max=float(kr.max()),
                 d_r_max=float(1.0 / kr.min()), d_r_min=float(1.0 / kr.max()))
     return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
@@ -854,7 +868,7 @@ def make_variable_angles(target, radii, angles, beta, *, kappa_max=None, target_
     kL = C.kappa_limit(float(np.max(np.abs(k))), beta, target_radius, fov_margin)
     meta.update(info, kappa_L=float(kL), d_c=(float(1 / kL) if kL > 0 else None),
                 theta_c=[float(x) for x in angles], a=info["a_i"], c=info["c_i"],
-                n_delta=int(basis.centers.size - 1), min_fov_margin=margin, feasible=True)
+                n_delta=int(basis.n_delta), min_fov_margin=margin, feasible=True)
     return plan
 
 

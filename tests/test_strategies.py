@@ -284,7 +284,10 @@ def test_random_target_that_needs_angle_changes():
     kw = dict(formation_radii=6.0, formation_angles=TH0, fov_half_angle=BETA)
     for strategy in ("constant-angles", "variable-angles", "combined"):
         p = make_plan(strategy, target, **kw)
-        assert p.meta["moved_robots"] == [2, 4]
+        if strategy == "combined":  # may trade the angle changes for a scale change
+            assert set(p.meta["moved_robots"]) <= {2, 4}
+        else:
+            assert p.meta["moved_robots"] == [2, 4]
         check_references(p, target, substeps=5)
 
 
