@@ -546,6 +546,17 @@ def _largest_feasible_2level(ok_coarse, ok_full, lo: float, hi: float) -> float:
     return _largest_feasible(ok_full, lo, b)
 
 
+def _coarse(t, st, n: int = 400):
+    """Every q-th sample (about n of them) for the width searches; the answer is always re-solved
+    and checked on every sample."""
+    q = max(1, (t.size - 1) // n)
+    return t[::q], type(st)(*(np.asarray(x)[::q] for x in st))
+
+
+def _stride(t, n: int = 400) -> int:
+    return max(1, (t.size - 1) // n)
+
+
 # ---------------------------------------------------------------------- B: variable scale
 class _ScaleProblem:
     """Eq. 34-36 on a sample grid: kappa_r = kappa_L + a sum_b (kappa_wc(b) - kappa_L) G_c(t - b)."""
@@ -565,6 +576,7 @@ class _ScaleProblem:
         self.weights = (np.minimum(kwc_b, kappa_L) - kappa_L)[:, None]  # (M, 1), <= 0
         self.basis = basis
         self.dt_w = np.gradient(t)  # trapezoid-like weights for the area integral
+        self.stride = 4  # of the coarse checks in best_a(full=False)
 
     def fov_ok(self, kappa, kdot, sel=slice(None)) -> bool:
         """|beta_ri| <= usable beta at every sample (Case 1, eq. 18-19 with the plan's ddot);
@@ -595,7 +607,7 @@ class _ScaleProblem:
         a_cap = float(np.min((self.kL - self.kwc[neg]) / -s0[neg]))
         if not a_cap > 0:
             return 0.0, 0.0, (s0, s1)
-        sel = slice(None, None, 4)
+        sel = slice(None, None, 4 if full else self.stride)
         c0, c1 = s0[sel], s1[sel]
         ok_coarse = lambda x: self.fov_ok(self.kL + x * c0, x * c1, sel)  # noqa: E731
         if full:
@@ -634,8 +646,13 @@ def make_variable_scale(target, radii, angles, beta, *, kappa_max=None, target_r
                                      angle_gauss=(None,) * angles.size)
     basis = _Basis(t, n_delta)
     prob = _ScaleProblem(t, st, radii, angles, beta, target_radius, fov_margin, kL, 1e-3 * kL, basis, target)
+    # the width c is searched on a ~400-sample sub-grid; a is then solved for that c on every sample
+    tc, stc = _coarse(t, st)
+    coarse = _ScaleProblem(tc, stc, radii, angles, beta, target_radius, fov_margin, kL, 1e-3 * kL,
+                           _Basis(tc, n_delta), target) if tc.size < t.size else prob
+    coarse.stride = 1 if tc.size < t.size else 4
     lo, hi = basis.width_range()
-    c, area = _search_width(lambda c: prob.best_a(c, full=False)[1], lo, hi)
+    c, area = _search_width(lambda c: coarse.best_a(c, full=False)[1], lo, hi)
     a, area, (s0, _) = prob.best_a(c)
     kr = kL + a * s0
     gs = GaussianSum(basis.centers, a * prob.weights[:, 0], c) if a > 0 else None
@@ -754,8 +771,8 @@ def _open_sides(rho, angles, usable, low, up):
     return np.where(lo_ok, low, -np.inf), np.where(up_ok, up, np.inf)
 
 
-def _solve_angles(strategy, t, st, k, d, ddot, d_b, kb, angles, beta, target_radius, fov_margin, basis,
-                  names_angles, search=(9, 5)):
+def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, target_radius, fov_margin, basis,
+                  coarse_basis, names_angles, search=(9, 5)):
     """Run eq. 39-42 for every robot whose theta_0i leaves the FOV; d, ddot (T, N) and the scale at
     the centres d_b (M, N). ``search`` = (grid, golden steps) of the width search. Returns
     (angle_gauss tuple, info dict, (theta, thetadot) on the samples, each (T, N))."""
@@ -786,16 +803,31 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_b, kb, angles, beta, target_rad
     thd = np.zeros_like(th)
     if moved.size == 0:
         return tuple(gauss), info, (th, thd)
-    usable_b = C.effective_fov(beta, target_radius, d_b, fov_margin)
-    low_b, up_b, _ = C.theta_bounds(kb[:, None] * d_b, angles, usable_b)
-    low_b, up_b = _open_sides(kb[:, None] * d_b, angles, usable_b, low_b, up_b)
-    corr_b = np.maximum(low_b - angles, 0.0) + np.minimum(up_b - angles, 0.0)  # eq. 41 sum, (M, N)
+    def corr_at(centres):
+        """theta_x_up + theta_x_low of eq. 41 at the centres: the correction eq. 40 smooths; (M, N)."""
+        d_b = d_at(centres)
+        kb = C.signed_curvature(*_vw(target.evaluate(centres)))
+        usable_b = C.effective_fov(beta, target_radius, d_b, fov_margin)
+        low_b, up_b, _ = C.theta_bounds(kb[:, None] * d_b, angles, usable_b)
+        low_b, up_b = _open_sides(kb[:, None] * d_b, angles, usable_b, low_b, up_b)
+        return np.maximum(low_b - angles, 0.0) + np.minimum(up_b - angles, 0.0)
+
+    corr_b = corr_at(basis.centers)
+    q = _stride(t)
+    corr_c = corr_at(coarse_basis.centers) if q > 1 else corr_b
     failed = []
     for i in moved:
         prob = _AngleProblem(t, st.v, st.omega, d[:, i], ddot[:, i], angles[i], usable[:, i], low[:, i],
                              up[:, i], corr_b[:, i], basis)
+        if q > 1:  # the width is searched on every q-th sample, a then solved on all of them
+            sl = slice(None, None, q)
+            coarse = _AngleProblem(t[sl], st.v[sl], st.omega[sl], d[sl, i], ddot[sl, i], angles[i],
+                                   usable[sl, i], low[sl, i], up[sl, i], corr_c[:, i], coarse_basis)
+            coarse.sub = slice(None)
+        else:
+            coarse = prob
         lo, hi = basis.width_range()
-        c, negcost = _search_width(lambda c: -prob.best_a(c, full=False)[1], lo, hi, *search)
+        c, negcost = _search_width(lambda c: -coarse.best_a(c, full=False)[1], lo, hi, *search)
         a, cost, sums = prob.best_a(c)
         if not math.isfinite(cost):
             failed.append(int(i))
@@ -852,12 +884,12 @@ def make_variable_angles(target, radii, angles, beta, *, kappa_max=None, target_
     meta = _base_meta(strategy, radii, angles, beta, fov_margin, target_radius, robot_safety_radius,
                       target_safety_radius, float(np.max(np.abs(k))))
     basis = _Basis(t, n_delta)
-    kb = C.signed_curvature(*_vw(target.evaluate(basis.centers)))
+    coarse_basis = _Basis(t[::_stride(t)], n_delta)
     T = t.size
     d = np.broadcast_to(radii, (T, radii.size))
-    d_b = np.broadcast_to(radii, (basis.centers.size, radii.size))
-    gauss, info, (th, thd) = _solve_angles(strategy, t, st, k, d, 0.0 * d, d_b, kb, angles, beta,
-                                           target_radius, fov_margin, basis, angles)
+    gauss, info, (th, thd) = _solve_angles(
+        strategy, t, st, k, d, 0.0 * d, lambda tc: np.broadcast_to(radii, (np.size(tc), radii.size)), target,
+        angles, beta, target_radius, fov_margin, basis, coarse_basis, angles)
     dmax = float(np.max(radii))
     plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
                                  feasible=True, meta=meta, shape=radii / dmax, kappa_base=1.0 / dmax,
@@ -900,12 +932,11 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
                             fov_margin=fov_margin, times=times, kappa_min=kappa_min, n_delta=n_delta)
     lo_k, hi_k, (t, st, k) = _curvature_range(target, times, kappa_max, kappa_min, strategy)
     basis = _Basis(t, n_delta)
-    kb = C.signed_curvature(*_vw(target.evaluate(basis.centers)))
+    coarse_basis = _Basis(t[::_stride(t)], n_delta)
     dmax = float(np.max(radii))
     shape = radii / dmax
     k0 = 1.0 / dmax
     kB, kB1, kB2 = B.kappa(t)
-    kBb, _, _ = B.kappa(basis.centers)
     dev_D = None
 
     def build(lam: float, search=(9, 5)):
@@ -913,9 +944,11 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
         kap1 = (1 - lam) * kB1
         d = shape / kap[:, None]
         ddot = -shape * (kap1 / kap**2)[:, None]
-        d_b = shape / ((1 - lam) * kBb + lam * k0)[:, None]
-        gauss, info, (th, thd) = _solve_angles(strategy, t, st, k, d, ddot, d_b, kb, angles, beta,
-                                               target_radius, fov_margin, basis, angles, search)
+        def d_at(tc):
+            return shape / ((1 - lam) * B.kappa(tc)[0] + lam * k0)[:, None]
+
+        gauss, info, (th, thd) = _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta,
+                                               target_radius, fov_margin, basis, coarse_basis, angles, search)
         kg = None
         if B.kappa_gauss is not None and lam < 1:
             kg = GaussianSum(B.kappa_gauss.centers, (1 - lam) * B.kappa_gauss.weights, B.kappa_gauss.width)
@@ -931,7 +964,7 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
     for lam in np.linspace(0.0, 1.0, n_lambda):
         lam = float(lam)
         try:
-            # interior members use a coarser width search; the chosen one is re-solved fully
+            # interior members use a coarser width search (their a is still solved on every sample)
             results[lam] = build(lam, (9, 5) if lam in (0.0, 1.0) else (5, 2))
         except InfeasiblePlanError:
             continue
@@ -946,11 +979,6 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
         scores[lam] = alpha * lam / lam_end - (1 - alpha) * dev_n if lam_end > 0 else 0.0
     best = max(scores.values())
     lam_best = min(l for l, v in scores.items() if v >= best - 1e-12)
-    if lam_best not in (0.0, 1.0):
-        try:
-            results[lam_best] = build(lam_best)
-        except InfeasiblePlanError:
-            pass
     plan, info, dev, f = results[lam_best]
     margin = _check_plan(plan, strategy, t, st, radii, beta, target_radius, fov_margin, robot_safety_radius,
                          target_safety_radius, angles, f)
