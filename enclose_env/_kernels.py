@@ -22,6 +22,12 @@ TWO_PI = 2.0 * math.pi
 
 #: rows of the ``info`` block filled by :func:`step_observe`
 INFO_ROWS = ("beta", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance")
+#: entries of the ``par`` vector of :func:`step_observe`
+PAR = (
+    "max_speed", "max_turn_rate", "dt", "inv_observation_scale", "fov_half_angle", "target_radius",
+    "w_fov", "w_fov_excess", "w_formation", "w_control", "obs_clip", "horizon",
+    "inv_max_speed", "inv_max_turn_rate", "inv_max_speed_dot", "inv_max_turn_rate_dot",
+)
 
 
 @njit(cache=True, nogil=True)
@@ -30,42 +36,23 @@ def _wrap(a: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def validate_actions(actions: np.ndarray) -> bool:
-    """True when every action entry is finite (NaN/inf must raise in the caller)."""
-    flat = actions.ravel()
-    for k in range(flat.size):
-        if not math.isfinite(flat[k]):
-            return False
-    return True
-
-
-@njit(cache=True, nogil=True)
 def step_observe(
     do_step: bool,
     robots: np.ndarray,  # (B, N, 3) x, y, phi; advanced in place when do_step
-    actions: np.ndarray,  # (B, N, 2) normalised; clipped copy written to last_action
-    last_action: np.ndarray,  # (B, N, 2) out
-    speed: np.ndarray,  # (2,) max_speed, max_turn_rate
-    dt: float,
-    tgt: np.ndarray,  # (B, 7) x, y, phi, v, omega, vdot, omegadot at the new time
-    time_fraction: np.ndarray,  # (B,) k / horizon
-    cam_c: np.ndarray,  # (N,) cos, sin of the camera angles
-    cam_s: np.ndarray,
-    theta0: np.ndarray,  # (N,)
-    radii: np.ndarray,  # (N,)
-    slot_x: np.ndarray,  # (N,) d_0i cos theta_0i, d_0i sin theta_0i
-    slot_y: np.ndarray,
-    slot_obs: np.ndarray,  # (N, 3) cos theta_0i, sin theta_0i, d_0i / scale
-    vel_scale: np.ndarray,  # (4,) 1/max_speed, 1/max_turn_rate, 1/max_speed, 1/max_turn_rate
-    inv_scale: float,  # 1 / observation_scale
-    beta_max: float,  # FOV half-angle beta
-    target_radius: float,  # R (0: a point target)
-    weights: np.ndarray,  # (4,) fov, fov_excess, formation, control
-    clip: float,
+    actions: np.ndarray,  # (B, N, 2) normalised; the clipped values go to last_action
+    last_action: np.ndarray,  # (B, N, 2)
+    table: np.ndarray,  # (M, K + 1, 7) target x, y, phi, v, omega, vdot, omegadot at the step times
+    target_index: np.ndarray,  # (B,) row of the table each env follows
+    step_count: np.ndarray,  # (B,) each env's step; incremented here when do_step
+    needs_reset: np.ndarray,  # (B,) bool; stepping such an env is refused, truncation sets it
+    truncated: np.ndarray,  # (B,) bool out: the horizon is reached
+    robot_const: np.ndarray,  # (N, 9) cos, sin camera; theta_0i; d_0i; slot x, y; slot obs (3)
+    par: np.ndarray,  # (N_PAR,) see PAR below
     obs: np.ndarray,  # (B, N, OBS_DIM) float32 out
     info: np.ndarray,  # (len(INFO_ROWS), B, N) float64 out
+    in_fov: np.ndarray,  # (B, N) bool out
     rewards: np.ndarray,  # (B, N) out (without the collision term)
-) -> None:
+) -> int:
     """One step of every robot and its sensing.
 
     Step (eq. 2, exact for constant commands): with h = omega dt / 2 the robot moves along the chord
@@ -74,24 +61,44 @@ def step_observe(
     camera fixed at theta_0i + pi from the heading); the usable half-angle beta - asin(R / d)
     (Section IV-F); margin = usable - |beta_ti|. Formation coordinates actually achieved, in the
     target frame: d_i = |p_i - p_t| and theta_i = angle of p_i - p_t from phi_t.
+    Returns 0, or without touching anything 1 (a NaN or inf action) or 2 (an env needs a reset).
     Reward = -w_fov [out of view] - w_excess min(excess, clip) - w_form min(|slot - p_i| / d_0i, clip)
     - w_ctrl |a|^2, excess = -margin / usable when out of view.
     """
     B, N = robots.shape[0], robots.shape[1]
-    w_fov, w_exc, w_form, w_ctrl = weights[0], weights[1], weights[2], weights[3]
+    if do_step:  # validate before touching the state: a refused step leaves everything as it was
+        for b in range(B):
+            if needs_reset[b]:
+                return 2
+            for i in range(N):
+                if not (math.isfinite(actions[b, i, 0]) and math.isfinite(actions[b, i, 1])):
+                    return 1
+    speed0, speed1, dt = par[0], par[1], par[2]
+    inv_scale, beta_max, target_radius = par[3], par[4], par[5]
+    w_fov, w_exc, w_form, w_ctrl = par[6], par[7], par[8], par[9]
+    clip, horizon = par[10], par[11]
     inv_beta = 1.0 / beta_max
+    last = table.shape[1] - 1
     for b in range(B):
-        xt, yt, pt = tgt[b, 0], tgt[b, 1], tgt[b, 2]
+        if do_step:
+            step_count[b] += 1
+            truncated[b] = step_count[b] >= horizon
+            needs_reset[b] = truncated[b]
+        k = min(step_count[b], last)
+        tgt = table[target_index[b], k]
+        xt, yt, pt = tgt[0], tgt[1], tgt[2]
         ct, st = math.cos(pt), math.sin(pt)
-        tv0, tv1 = tgt[b, 3] * vel_scale[0], tgt[b, 4] * vel_scale[1]
-        tv2, tv3 = tgt[b, 5] * vel_scale[2], tgt[b, 6] * vel_scale[3]
-        tf = time_fraction[b]
+        tv0, tv1 = tgt[3] * par[12], tgt[4] * par[13]
+        tv2, tv3 = tgt[5] * par[14], tgt[6] * par[15]
+        tf = step_count[b] / horizon
         for i in range(N):
+            cam_c, cam_s, th0, rad = robot_const[i, 0], robot_const[i, 1], robot_const[i, 2], robot_const[i, 3]
+            slot_x, slot_y = robot_const[i, 4], robot_const[i, 5]
             x, y, phi = robots[b, i, 0], robots[b, i, 1], robots[b, i, 2]
             a0 = min(max(actions[b, i, 0], -1.0), 1.0)
             a1 = min(max(actions[b, i, 1], -1.0), 1.0)
             if do_step:
-                v, w = a0 * speed[0], a1 * speed[1]
+                v, w = a0 * speed0, a1 * speed1
                 half = 0.5 * dt * w
                 sh, chh = math.sin(half), math.cos(half)
                 factor = sh / half if half != 0.0 else 1.0
@@ -109,27 +116,28 @@ def step_observe(
             dx, dy = xt - x, yt - y
             rng = math.sqrt(dx * dx + dy * dy)
             fx, fy = ch * dx + s_h * dy, ch * dy - s_h * dx
-            beta = math.atan2(cam_c[i] * fy - cam_s[i] * fx, cam_c[i] * fx + cam_s[i] * fy)
+            beta = math.atan2(cam_c * fy - cam_s * fx, cam_c * fx + cam_s * fy)
             usable = beta_max
             if target_radius > 0.0:
                 usable -= math.asin(min(target_radius / max(rng, 1e-12), 1.0))
             margin = usable - abs(beta)
             theta = math.atan2(ct * -dy + st * dx, ct * -dx - st * dy)
-            aerr = theta - theta0[i]
+            aerr = theta - th0
             if aerr >= math.pi:
                 aerr -= TWO_PI
             elif aerr < -math.pi:
                 aerr += TWO_PI
-            sdx = xt + ct * slot_x[i] - st * slot_y[i] - x
-            sdy = yt + st * slot_x[i] + ct * slot_y[i] - y
+            sdx = xt + ct * slot_x - st * slot_y - x
+            sdy = yt + st * slot_x + ct * slot_y - y
             sdist = math.sqrt(sdx * sdx + sdy * sdy)
             info[0, b, i] = beta
             info[1, b, i] = margin
             info[2, b, i] = rng
             info[3, b, i] = theta
-            info[4, b, i] = rng - radii[i]
+            info[4, b, i] = rng - rad
             info[5, b, i] = aerr
             info[6, b, i] = sdist
+            in_fov[b, i] = margin >= 0.0
             la0, la1 = last_action[b, i, 0], last_action[b, i, 1]
             o = obs[b, i]
             o[0] = min(max(beta * (1.0 / math.pi), -clip), clip)
@@ -147,11 +155,12 @@ def step_observe(
             o[12] = la1
             o[13] = min(max((ch * sdx + s_h * sdy) * inv_scale, -clip), clip)
             o[14] = min(max((ch * sdy - s_h * sdx) * inv_scale, -clip), clip)
-            o[15] = slot_obs[i, 0]
-            o[16] = slot_obs[i, 1]
-            o[17] = min(slot_obs[i, 2], clip)
+            o[15] = robot_const[i, 6]
+            o[16] = robot_const[i, 7]
+            o[17] = min(robot_const[i, 8], clip)
             o[18] = min(tf, clip)
-            r = -w_form * min(sdist / radii[i], clip) - w_ctrl * (la0 * la0 + la1 * la1)
+            r = -w_form * min(sdist / rad, clip) - w_ctrl * (la0 * la0 + la1 * la1)
             if margin < 0.0:
                 r -= w_fov + w_exc * min(-margin / max(usable, 1e-6), clip)
             rewards[b, i] = r
+    return 0

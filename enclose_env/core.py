@@ -18,7 +18,7 @@ import numpy as np
 
 from . import target as target_mod
 from .config import EnvConfig
-from ._kernels import INFO_ROWS, step_observe, validate_actions
+from ._kernels import INFO_ROWS, step_observe
 from .geometry import camera_angles, wrap_angle
 from .references import FormationState, compute_references
 from .sensing import usable_half_angle
@@ -128,17 +128,22 @@ class EncloseCore:
             self._estimator = TargetVelocityEstimator(cfg, self.B)
         self._needs_reset = np.ones(self.B, dtype=bool)
         self._cam_c, self._cam_s = np.cos(self.camera), np.sin(self.camera)  # (N,)
-        self._inv_radii = 1.0 / self.radii  # (N,)
-        w = cfg.reward
-        self._weights = np.array([w.fov, w.fov_excess, w.formation, w.control])
         self._action_shape = (self.B, self.N, 2)
-        self._no_termination = np.zeros(self.B, dtype=bool)
         self._can_collide = cfg.robot_safety_radius > 0 or cfg.target_safety_radius > 0
         self._slot_x = self.radii * np.cos(self.theta0)  # (N,) slot offsets in the target frame
         self._slot_y = self.radii * np.sin(self.theta0)
         sc = cfg.observation_scale
         self._slot_obs = np.stack([np.cos(self.theta0), np.sin(self.theta0), self.radii / sc], axis=-1)  # (N, 3)
         self._vel_obs_scale = 1.0 / np.array([cfg.max_speed, cfg.max_turn_rate, cfg.max_speed, cfg.max_turn_rate])
+        w = cfg.reward
+        self._robot_const = np.column_stack(
+            [self._cam_c, self._cam_s, self.theta0, self.radii, self._slot_x, self._slot_y, self._slot_obs]
+        )  # (N, 9), the layout step_observe reads
+        self._par = np.array(
+            [cfg.max_speed, cfg.max_turn_rate, cfg.dt, 1.0 / cfg.observation_scale, cfg.fov_half_angle,
+             cfg.target_radius, w.fov, w.fov_excess, w.formation, w.control, OBS_CLIP, float(cfg.horizon),
+             *self._vel_obs_scale]
+        )  # the order of _kernels.PAR
 
     # ------------------------------------------------------------------ helpers
     def target_motion(self, env: int = 0) -> TargetMotion:
@@ -234,17 +239,12 @@ class EncloseCore:
         a = actions if type(actions) is np.ndarray and actions.dtype == np.float64 else np.asarray(actions, dtype=float)
         if a.shape != self._action_shape:
             raise ValueError(f"actions must have shape ({self.B}, {self.N}, 2), got {a.shape}")
-        if not validate_actions(a):
-            raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
-        if self._needs_reset.any():
-            raise RuntimeError(f"envs {np.flatnonzero(self._needs_reset).tolist()} must be reset before step")
-        self.step_count += 1
-        obs, info, rewards = self._run_kernel(True, a)
-        terminated = self._no_termination
+        obs, info, rewards, truncated = self._run_kernel(True, a)
+        terminated = np.zeros(self.B, dtype=bool)
         if self.cfg.terminate_on_collision:
             terminated = info["collision"].any(axis=1)
-        truncated = (self.step_count >= self.horizon) & ~terminated
-        self._needs_reset |= terminated | truncated
+            truncated &= ~terminated
+            self._needs_reset |= terminated
         return obs, rewards, terminated, truncated, info
 
     # ------------------------------------------------------------------ sensing, rewards
@@ -254,32 +254,36 @@ class EncloseCore:
         With measurement noise or latency this draws from the envs' generators and advances the
         measurement history, so it is part of the episode, not a side-effect-free query.
         """
-        obs, info, _ = self._run_kernel(False, self.last_action, mask_reset)
+        obs, info, _, _ = self._run_kernel(False, self.last_action, mask_reset)
         return obs, info
 
     def _run_kernel(self, do_step: bool, actions, mask_reset=None):
         """Step (if asked), sense, observe and reward every robot in one compiled loop."""
         cfg = self.cfg
-        tgt = self.target_state()  # (B, 7)
         obs = np.empty((self.B, self.N, OBS_DIM), dtype=np.float32)
         block = np.empty((len(INFO_ROWS), self.B, self.N))  # (7, B, N) info arrays
+        in_fov = np.empty((self.B, self.N), dtype=bool)
         rewards = np.empty((self.B, self.N))
-        step_observe(
-            do_step, self.robots, actions, self.last_action, self.speed_scale, self.dt, tgt,
-            self.step_count * (1.0 / self.horizon), self._cam_c, self._cam_s, self.theta0, self.radii,
-            self._slot_x, self._slot_y, self._slot_obs, self._vel_obs_scale, 1.0 / cfg.observation_scale,
-            cfg.fov_half_angle, cfg.target_radius, self._weights, OBS_CLIP, obs, block, rewards,
+        truncated = np.empty(self.B, dtype=bool)
+        code = step_observe(
+            do_step, self.robots, actions, self.last_action, self.target_table, self.target_index,
+            self.step_count, self._needs_reset, truncated, self._robot_const, self._par, obs, block,
+            in_fov, rewards,
         )
+        if code == 1:
+            raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
+        if code == 2:
+            raise RuntimeError(f"envs {np.flatnonzero(self._needs_reset).tolist()} must be reset before step")
         info = dict(zip(INFO_ROWS, block))
-        info["in_fov"] = info["fov_margin"] >= 0.0
+        info["in_fov"] = in_fov
         if self._can_collide:
             info["collision"] = self._collisions(info["d"])
             rewards -= cfg.reward.collision * info["collision"]
         else:
             info["collision"] = np.zeros((self.B, self.N), dtype=bool)
         if self._noise or cfg.latency_steps > 0 or self._estimator is not None:
-            self._observe_measured(obs, info, tgt, mask_reset)
-        return obs, info, rewards
+            self._observe_measured(obs, info, self.target_state(), mask_reset)
+        return obs, info, rewards, truncated
 
     def _observe_measured(self, obs, info, tgt, mask_reset):
         """Overwrite the sensed entries of ``obs`` with noisy, delayed or estimated measurements."""
