@@ -482,8 +482,9 @@ def plot_noise(rows: list[dict[str, Any]], path: str | Path, fov_margin_deg: flo
             data = [_values(rows, s, row, sig, key) for sig in sigmas]
             ok = [k for k, d in enumerate(data) if d.size]
             if ok:
-                ax.boxplot([data[k] for k in ok], positions=[sigmas[k] for k in ok], widths=0.6,
-                           flierprops=dict(marker="x", markersize=3))
+                pos = [sigmas[k] for k in ok]
+                ax.boxplot([data[k] for k in ok], positions=pos, widths=0.6, flierprops=dict(marker="x", markersize=3))
+                ax.set_xticks(pos, [f"{p:g}" for p in pos])
             ax.axhline(0.0, color="k", lw=0.6, ls="--")
             if key == "change":
                 label = ("d_c(0) - d_c(sigma) (m)" if s in SCALE_STRATEGIES else "|theta_c(0) - theta_c(sigma)| (deg)")
@@ -513,7 +514,8 @@ def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_d
     for res in results:
         ax = axes[modes.index(res["mode"]), strategies.index(res["strategy"])]
         taus = res["taus"]
-        ax.boxplot(res["diffs"], positions=taus, widths=0.6, flierprops=dict(marker="x", markersize=2))
+        ax.boxplot(res["diffs"], positions=taus, widths=0.6, flierprops=dict(marker="x", markersize=1, alpha=0.3))
+        ax.set_xticks(taus, [f"{x:g}" for x in taus])
         ax.plot(taus, res["max_abs_beta_deg"], "o-", color="tab:red", ms=3, label="max |beta_ri(tau)|")
         ax.axhline(fov_half_angle_deg, color="tab:red", lw=0.6, ls="--", label="beta")
         ax.set_title(f"{res['strategy']} ({res['mode']})", fontsize=9)

@@ -163,10 +163,11 @@ def draw_fig3(outdir: str | Path) -> Path:
 
 
 def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | None = None,
-                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                  progress: Callable[[str], None] | None = None, inner_bars: bool = False) -> dict[str, Any]:
     """Every paper figure the project can make (Fig. 3-10) into ``outdir`` plus ``index.md``.
 
-    ``quick`` uses 5 repetitions per sigma for Fig. 9 (instead of 100) and sigma, tau in {0, 5, 10}."""
+    ``quick`` uses 5 repetitions per sigma for Fig. 9 (instead of 100) and sigma, tau in {0, 5, 10}.
+    ``progress(name)`` is called after each figure group; ``inner_bars`` shows a bar per sweep."""
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     entries: list[tuple[str, str, str]] = []  # (figure, file, note)
@@ -184,7 +185,7 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     except ImportError:
         entries.append(("Fig. 4-8", "", "not made: baselines.plan_cli.draw_planner_figures is not available in this build"))
     else:
-        made = draw_planner_figures(out, progress=None)
+        made = draw_planner_figures(out, progress=inner_bars)
         for p in (made if isinstance(made, (list, tuple)) else list(dict(made).values()) if made else []):
             entries.append(("Fig. 4-8", Path(p).name, "planner (Section IV)"))
     timings["fig4_8"] = time.perf_counter() - t0
@@ -196,13 +197,24 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     sigmas = (0, 5, 10) if quick else R.SIGMAS
     taus = (0.0, 5.0, 10.0) if quick else R.TAUS
     t0 = time.perf_counter()
-    noise_out = R.run_noise(out, reps=5 if quick else 100, workers=workers, strategies=strategies, sigmas=sigmas)
+    bar = _progress_bar(len(sigmas), "Fig. 9 noise") if inner_bars else None
+    try:
+        noise_out = R.run_noise(out, reps=5 if quick else 100, workers=workers, strategies=strategies, sigmas=sigmas,
+                                progress=bar.update if bar else None)
+    finally:
+        if bar:
+            bar.close()
     timings["fig9"] = time.perf_counter() - t0
     entries += [("Fig. 9", noise_out.png.name, "noise"), ("Fig. 9", noise_out.csv.name, "every repetition"),
                 ("Fig. 9", noise_out.report.name, "margin report")]
     step("Fig. 9")
     t0 = time.perf_counter()
-    csv_path, png = _run_delay(out, 0.0, workers, strategies, taus, R.DELAY_MODES, None)
+    bar = _progress_bar(len(strategies) * len(R.DELAY_MODES), "Fig. 10 delay") if inner_bars else None
+    try:
+        csv_path, png = _run_delay(out, 0.0, workers, strategies, taus, R.DELAY_MODES, bar.update if bar else None)
+    finally:
+        if bar:
+            bar.close()
     timings["fig10"] = time.perf_counter() - t0
     entries += [("Fig. 10", png.name, "latency"), ("Fig. 10", csv_path.name, "summary")]
     step("Fig. 10")
@@ -253,7 +265,7 @@ def reproduce(outdir, quick, workers):
             bar.set_postfix_str(name)
             bar.update(1)
 
-        res = reproduce_all(outdir, quick=quick, workers=workers, progress=step)
+        res = reproduce_all(outdir, quick=quick, workers=workers, progress=step, inner_bars=True)
     click.echo(f"done in {time.perf_counter() - t0:.1f} s; index: {res['index']}")
     for fig, name, note in res["entries"]:
         click.echo(f"  {fig:8s} {name or '-':28s} {note}")

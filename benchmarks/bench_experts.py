@@ -1,0 +1,100 @@
+"""Expert and robustness benchmark (issue 4): ratios against a baseline run in the same process.
+
+* closed-loop expert episode on the paper scenario (2000 steps, N = 5, B = 1) per strategy, against
+  the rigid feed-forward policy's episode (``baselines.policies.rigid_formation_policy``) in the same
+  core: the ratio is the expert's cost over the simplest policy loop. Goal: <= 0.5 s per episode.
+* Fig. 9 (4 strategies x 11 sigma x 100 repetitions x 2 rows) and Fig. 10 (4 strategies x 11 tau x
+  2 modes, 200 s at dt 0.1 s) wall times with every core, each also as a ratio against one rigid
+  episode. Goals: Fig. 9 <= 180 s, Fig. 10 <= 60 s.
+
+Episodes interleave the contenders in rounds and keep each one's median (these machines are shared).
+Usage: ``python benchmarks/bench_experts.py [--quick] [--json out.json] [--workers N]``
+(``--quick``: 10 repetitions per sigma, 3 rounds; the Fig. 9 time is then scaled to 100 repetitions
+and marked as an estimate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+
+from baselines import robustness as R
+from baselines.expert import make_expert, rollout
+from baselines.policies import rigid_formation_policy
+from enclose_env.config import EnvConfig
+from enclose_env.core import EncloseCore
+
+STRATEGIES = ("rigid",) + R.PAPER_STRATEGIES + ("combined",)
+
+
+def _episode(core, policy, on_plan):
+    t0 = time.perf_counter()
+    rollout(core, policy, seed=0, on_plan=on_plan)
+    return time.perf_counter() - t0
+
+
+def bench_episodes(rounds: int) -> dict[str, dict[str, float]]:
+    core = EncloseCore(EnvConfig(), 1)
+    contenders = {"feed-forward (baseline)": (rigid_formation_policy(), False)}
+    for s in STRATEGIES:
+        try:
+            pol = make_expert(s)
+            core.reset(seeds=0)
+            pol.reset(core)
+        except Exception as exc:  # noqa: BLE001 - a strategy missing from this planner build
+            print(f"  {s}: skipped ({type(exc).__name__}: {exc})")
+            continue
+        contenders[f"expert:{s}"] = (pol, s != "rigid")
+    for pol, on_plan in contenders.values():  # warm-up (numba kernels, plan tables)
+        _episode(core, pol, on_plan)
+    times: dict[str, list[float]] = {k: [] for k in contenders}
+    for _ in range(rounds):
+        for name, (pol, on_plan) in contenders.items():
+            times[name].append(_episode(core, pol, on_plan))
+    base = statistics.median(times["feed-forward (baseline)"])
+    return {k: {"median_s": statistics.median(v), "ratio_vs_feed_forward": statistics.median(v) / base}
+            for k, v in times.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--workers", type=int, default=None)
+    args = ap.parse_args()
+    rounds = 3 if args.quick else 7
+    out: dict[str, object] = {"cpu_count": os.cpu_count(), "workers": args.workers or os.cpu_count()}
+    print("closed-loop episodes (paper scenario, 2000 steps, N = 5), median of", rounds, "rounds:")
+    ep = bench_episodes(rounds)
+    for k, v in ep.items():
+        print(f"  {k:28s} {v['median_s']:.3f} s  x{v['ratio_vs_feed_forward']:.2f} of feed-forward")
+    out["episodes"] = ep
+    base = ep["feed-forward (baseline)"]["median_s"]
+    strategies = tuple(s for s in R.PAPER_STRATEGIES if f"expert:{s}" in ep)
+    reps = 10 if args.quick else 100
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        R.run_noise(tmp, reps=reps, workers=args.workers, strategies=strategies)
+        t9 = (time.perf_counter() - t0) * (100 / reps)
+        t0 = time.perf_counter()
+        res = R.delay_sweep(strategies, workers=args.workers)
+        R.plot_delay(res, os.path.join(tmp, "fig10.png"))
+        t10 = time.perf_counter() - t0
+    est = " (estimated from 10 repetitions)" if args.quick else ""
+    print(f"Fig. 9  ({len(strategies)} strategies x 11 sigma x 100 reps x 2 rows): {t9:.1f} s{est}, "
+          f"goal 180 s, {t9 / base:.0f}x one feed-forward episode")
+    print(f"Fig. 10 ({len(strategies)} strategies x 11 tau x 2 modes): {t10:.1f} s, goal 60 s, "
+          f"{t10 / base:.0f}x one feed-forward episode")
+    out["fig9_s"] = t9
+    out["fig9_estimated"] = bool(args.quick)
+    out["fig10_s"] = t10
+    if args.json:
+        R.write_text(args.json, json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
