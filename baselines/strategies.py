@@ -369,6 +369,10 @@ def make_plan(
               target_safety_radius=float(target_safety_radius), fov_margin=float(fov_margin),
               times=times, kappa_min=kappa_min)
     t0 = _time.perf_counter()
+    if not ONLINE[strategy]:
+        # the offline plans are checked at every sample AND every midpoint, since controllers
+        # evaluate references between samples (e.g. at t + dt/2)
+        kw["times"] = _with_midpoints(target.t if times is None else np.asarray(times, dtype=float).ravel())
     if strategy == "constant-scale":
         plan = make_constant_scale(target, radii, angles, float(fov_half_angle), **kw)
     elif strategy == "constant-angles":
@@ -381,6 +385,13 @@ def make_plan(
         plan = make_combined(target, radii, angles, float(fov_half_angle), alpha=float(alpha), **kw)
     plan.meta["solve_time_s"] = _time.perf_counter() - t0
     return plan
+
+
+def _with_midpoints(t: np.ndarray) -> np.ndarray:
+    out = np.empty(2 * t.size - 1)
+    out[::2] = t
+    out[1::2] = 0.5 * (t[:-1] + t[1:])
+    return out
 
 
 def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, **kw: Any) -> FormationPlan:
@@ -403,6 +414,9 @@ def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, 
 # ---------------------------------------------------------------------- Gaussian machinery
 #: number of Gaussian centres N_delta of eq. 35 (at most; fewer on short grids)
 N_DELTA = 200
+#: rad kept free by the optimised plans (B, D, combined) beyond the samples and midpoints they are
+#: checked on, so that the continuous-time plan stays inside the FOV between them as well
+_SLACK = 1e-6
 _GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
 
 
@@ -588,9 +602,9 @@ class _ScaleProblem:
         x = self.v[sel, None] + ddot * self.c0 - dw * self.s0  # X' of eq. 19 (its denominator, negated)
         y = dw * self.c0 + ddot * self.s0  # -Y'
         if self.R > 0:
-            usable = C.effective_fov(self.beta, self.R, d, self.margin)
+            usable = C.effective_fov(self.beta, self.R, d, self.margin) - _SLACK
         else:
-            usable = self.beta - self.margin
+            usable = self.beta - self.margin - _SLACK
         if np.all(usable < 0.5 * math.pi):
             return bool(np.all((x > 0) & (np.abs(y) <= np.tan(usable) * x * (1 + 1e-12))))
         return bool(np.all(np.abs(np.arctan2(-y, x)) <= usable + 1e-12))
@@ -697,7 +711,7 @@ class _AngleProblem:
         self.th0 = float(theta0)
         self.c0, self.s0 = math.cos(theta0), math.sin(theta0)
         self.usable = usable  # (T,) or scalar
-        self.tan_u = np.tan(usable)
+        self.tan_u = np.tan(usable - _SLACK)
         self.low, self.up = low, up  # (T,)
         self.corr = corr_b[:, None]  # (M, 1)
         self.basis = basis

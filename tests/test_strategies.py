@@ -104,6 +104,12 @@ def test_paper_scenario_references(paper_plans, ellipse, strategy):
     full = plan.references(ellipse)
     assert np.max(np.abs(full.beta)) <= BETA + 1e-9
     assert np.max(np.abs(full.beta)) > BETA - math.radians(0.2)
+    # and between the samples (controllers evaluate at t + dt/2 and anywhere else)
+    tt = np.concatenate([ellipse.t[:-1] + 0.05, np.arange(0.0, 200.0, 0.013)])
+    st = ellipse.evaluate(tt)
+    r = plan.references(ellipse, tt)
+    b = projection_angle(st.x[:, None] - r.x, st.y[:, None] - r.y, r.phi, camera_angles(TH0))
+    assert np.max(np.abs(b)) <= BETA + 1e-9
 
 
 def test_online_strategies_from_curvature_bound_alone(ellipse):
