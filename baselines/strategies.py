@@ -786,7 +786,7 @@ def _open_sides(rho, angles, usable, low, up):
 
 
 def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, target_radius, fov_margin, basis,
-                  coarse_basis, names_angles, search=(9, 5)):
+                  coarse_basis, names_angles, search=(9, 5), widths=None):
     """Run eq. 39-42 for every robot whose theta_0i leaves the FOV; d, ddot (T, N) and the scale at
     the centres d_b (M, N). ``search`` = (grid, golden steps) of the width search. Returns
     (angle_gauss tuple, info dict, (theta, thetadot) on the samples, each (T, N))."""
@@ -841,7 +841,10 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, targe
         else:
             coarse = prob
         lo, hi = basis.width_range()
-        c, negcost = _search_width(lambda c: -coarse.best_a(c, full=False)[1], lo, hi, *search)
+        if widths is not None and widths[i] is not None:
+            c = float(widths[i])
+        else:
+            c, _ = _search_width(lambda c: -coarse.best_a(c, full=False)[1], lo, hi, *search)
         a, cost, sums = prob.best_a(c)
         if not math.isfinite(cost):
             failed.append(int(i))
@@ -953,7 +956,7 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
     kB, kB1, kB2 = B.kappa(t)
     dev_D = None
 
-    def build(lam: float, search=(9, 5)):
+    def build(lam: float, search=(9, 5), widths=None):
         kap = (1 - lam) * kB + lam * k0
         kap1 = (1 - lam) * kB1
         d = shape / kap[:, None]
@@ -962,7 +965,8 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
             return shape / ((1 - lam) * B.kappa(tc)[0] + lam * k0)[:, None]
 
         gauss, info, (th, thd) = _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta,
-                                               target_radius, fov_margin, basis, coarse_basis, angles, search)
+                                               target_radius, fov_margin, basis, coarse_basis, angles, search,
+                                               widths)
         kg = None
         if B.kappa_gauss is not None and lam < 1:
             kg = GaussianSum(B.kappa_gauss.centers, (1 - lam) * B.kappa_gauss.weights, B.kappa_gauss.width)
@@ -975,13 +979,17 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
         return plan, info, dev, FormationState(d, ddot, z, th, thd, z)
 
     results = {}
-    for lam in np.linspace(0.0, 1.0, n_lambda):
+    widths = None
+    for lam in np.linspace(1.0, 0.0, n_lambda):
         lam = float(lam)
         try:
-            # interior members use a coarser width search (their a is still solved on every sample)
-            results[lam] = build(lam, (9, 5) if lam in (0.0, 1.0) else (5, 2))
+            # interior members reuse D's widths c_i (a is still solved on every sample); robots
+            # that D leaves alone get a short width search
+            results[lam] = build(lam, (9, 5) if lam in (0.0, 1.0) else (5, 2), widths)
         except InfeasiblePlanError:
             continue
+        if lam == 1.0:
+            widths = results[lam][1]["c_i"]
     if not results:
         raise InfeasiblePlanError(strategy, "no member of the B-to-D family is feasible", formation_angles=angles)
     # the deviation is normalised by the far end of the feasible family (D itself when D is feasible)
