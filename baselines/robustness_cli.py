@@ -11,6 +11,11 @@ import click
 import numpy as np
 
 from . import robustness as R
+from .expert import DEFAULT_FOV_MARGIN
+
+#: Fig. 10 runs the experts closed loop, so it plans with their default margin (0.25 deg): with 0 the
+#: angle strategies graze the edge by a hair even without delay (see baselines.expert)
+DELAY_MARGIN_DEG = round(math.degrees(DEFAULT_FOV_MARGIN), 6)
 
 
 def _progress_bar(total: int, desc: str):
@@ -26,8 +31,8 @@ def _strategies_option(f):
     )(f)
 
 
-def _common_options(f):
-    f = click.option("--fov-margin-deg", type=float, default=0.0, show_default=True,
+def _common_options(f, margin_default: float = 0.0):
+    f = click.option("--fov-margin-deg", type=float, default=margin_default, show_default=True,
                      help="plan every strategy with the FOV half-angle reduced by this margin (deg)")(f)
     f = click.option("--workers", type=click.IntRange(min=1), default=None,
                      help="worker processes (default: every core); results do not depend on it")(f)
@@ -71,7 +76,7 @@ def noise(outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max):
 
 
 @robustness.command()
-@_common_options
+@(lambda f: _common_options(f, DELAY_MARGIN_DEG))
 @_strategies_option
 @click.option("--tau-max", type=click.IntRange(min=0), default=10, show_default=True, help="tau = 0..tau_max s")
 @click.option("--mode", "modes", multiple=True, type=click.Choice(R.DELAY_MODES), default=R.DELAY_MODES,
@@ -211,7 +216,8 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     t0 = time.perf_counter()
     bar = _progress_bar(len(strategies) * len(R.DELAY_MODES), "Fig. 10 delay") if inner_bars else None
     try:
-        csv_path, png = _run_delay(out, 0.0, workers, strategies, taus, R.DELAY_MODES, bar.update if bar else None)
+        csv_path, png = _run_delay(out, DELAY_MARGIN_DEG, workers, strategies, taus, R.DELAY_MODES,
+                                   bar.update if bar else None)
     finally:
         if bar:
             bar.close()
