@@ -75,7 +75,12 @@ def evaluate(policies, out_dir, n_random, seed, horizon):
         if name in named:
             raise click.UsageError(f"--policy {name!r} is given twice")
         try:
-            named[name] = make_policy(real)
+            if real.startswith("expert:"):  # infeasible plans fall back to the rigid formation, reported
+                from .imitation import make_demo_expert
+
+                named[name] = make_demo_expert(real)
+            else:
+                named[name] = make_policy(real)
         except (ValueError, FileNotFoundError) as exc:
             raise _usage(ValueError(str(exc))) from exc
     try:

@@ -160,6 +160,7 @@ class EvalResult:
     plans: dict[str, dict[str, np.ndarray]]  # strategy -> planned x, y, d, theta (T, N) on the paper scenario
     target_xy: np.ndarray | None = None  # (T, 2) paper scenario target path
     policy_plan: dict[str, str] = field(default_factory=dict)  # policy -> name of its own plan, if any
+    fallbacks: dict[str, int] = field(default_factory=dict)  # expert -> episodes planned by its fallback
 
     def summary(self) -> list[dict[str, Any]]:
         """Per policy: mean over the whole bank, over the random targets and on the paper scenario."""
@@ -257,7 +258,8 @@ def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None,
                         }
             bar.update(1)
     bar.close()
-    return EvalResult(bank, episodes, paper, plans, target_xy, policy_plan)
+    fallbacks = {n: int(p.fallbacks) for n, p in policies.items() if getattr(p, "fallbacks", 0)}
+    return EvalResult(bank, episodes, paper, plans, target_xy, policy_plan, fallbacks)
 
 
 # ---------------------------------------------------------------------------------------- report
@@ -445,6 +447,8 @@ def _markdown(result: EvalResult, summ: list[dict[str, Any]], files: list[str], 
     for d in summ:
         if d["scope"] == "bank":
             lines.append(f"| {d['policy']} | " + " | ".join(f"{x:.2f}" for x in d["time_in_fov"]) + " |")
+    for pol, n in result.fallbacks.items():
+        lines += ["", f"Note: {pol}'s own plan was infeasible in {n} episode(s); it followed the rigid formation there."]
     lines += ["", "Definitions: `enclose_env/metrics.py`. Scale error is |d_i - d_0i| / d_0i against the desired "
               "formation (a variable-scale strategy departs from it on purpose); min FOV margin < 0 means the "
               "target left some image. Files: `episodes.csv` (one row per policy and episode), `summary.csv`.", ""]

@@ -233,3 +233,56 @@ def dagger(
         log.append({"iteration": j, "beta": beta, "samples": len(data), "new_state_error": err_before,
                     "final_loss": res.train_loss[-1]})
     return data, log
+
+
+class FallbackExpert:
+    """An expert whose plan falls back to another strategy where its own is infeasible.
+
+    Random targets can make an offline strategy infeasible (e.g. variable-angles has no Gaussian
+    angle law for a long sharp turn, eq. 42), which would stop data collection or an evaluation.
+    Here env b then follows ``fallback``'s plan (default the rigid formation), and
+    :attr:`fallbacks` counts how often that happened (reported in warm_start.json / the report).
+    Same protocol as :class:`baselines.expert.ExpertPolicy` (it is one, with a plan factory).
+    """
+
+    def __init__(self, strategy: str, fallback: str = "rigid", **kwargs: Any):
+        from baselines.constraints import InfeasiblePlanError
+        from baselines.expert import DEFAULT_FOV_MARGIN, ExpertPolicy, plan_for_env
+
+        self.strategy, self.fallback = strategy, fallback
+        self.fallbacks = 0
+        self.plans_made = 0
+        margin = kwargs.pop("fov_margin", DEFAULT_FOV_MARGIN)
+
+        def factory(core, b):
+            self.plans_made += 1
+            try:
+                return plan_for_env(core, b, strategy, margin)
+            except InfeasiblePlanError:
+                self.fallbacks += 1
+                return plan_for_env(core, b, fallback, margin)
+
+        self._inner = ExpertPolicy(strategy, fov_margin=margin, plan_factory=factory, **kwargs)
+
+    @property
+    def plans(self):
+        return self._inner.plans
+
+    def reset(self, core, env_mask=None) -> None:
+        self._inner.reset(core, env_mask)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        return self._inner.predict(observation, state, episode_start, deterministic)
+
+
+def make_demo_expert(spec: str) -> FallbackExpert:
+    """``expert:<strategy>[/<fallback>]`` -> :class:`FallbackExpert` (fallback ``rigid`` by default)."""
+    if not spec.startswith("expert:"):
+        raise ValueError(f"expert = {spec!r} must be expert:<strategy>[/<fallback>]")
+    strategy, _, fallback = spec.split(":", 1)[1].partition("/")
+    from baselines.expert import KNOWN_STRATEGIES
+
+    for s in (strategy, fallback or "rigid"):
+        if s not in KNOWN_STRATEGIES:
+            raise ValueError(f"strategy = {s!r} is not one of {list(KNOWN_STRATEGIES)}")
+    return FallbackExpert(strategy, fallback or "rigid")

@@ -282,16 +282,15 @@ class BCRegularizerCallback(BaseCallback):
 def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool):
     """Behaviour-clone ``expert_spec`` into ``model.policy`` (then DAgger if asked); returns the log and
     the demonstrations (the DAgger aggregate when used)."""
-    from baselines.policies import make_policy
-
-    from .imitation import action_error, bc_train, collect_demonstrations, dagger
+    from .imitation import action_error, bc_train, collect_demonstrations, dagger, make_demo_expert
 
     bc = dict(cfg.get("bc", {}) or {})
     n_envs = int(bc.pop("n_envs", cfg.get("n_envs", 8)))
     steps = int(bc.pop("steps", 400))
     heldout_steps = int(bc.pop("heldout_steps", max(steps // 4, 1)))
     gamma = float(getattr(model, "gamma", 0.99))
-    venv = make_vec_env(cfg, expert=make_policy(expert_spec), n_envs=n_envs)
+    expert = make_demo_expert(expert_spec)  # infeasible plans (rare random targets) fall back to rigid
+    venv = make_vec_env(cfg, expert=expert, n_envs=n_envs)
     t0 = time.perf_counter()
     demos = collect_demonstrations(venv, steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET)
     heldout = collect_demonstrations(venv, heldout_steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET + n_envs)
@@ -306,6 +305,7 @@ def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed
         demos, dlog = dagger(model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **loop, **{**bc, **dg})
         log["dagger"] = dlog
         log["heldout_error_after_dagger"] = action_error(model.policy, heldout)
+    log["expert_plans"], log["expert_fallbacks"] = expert.plans_made, expert.fallbacks
     log["wall_s"] = time.perf_counter() - t0
     return log, demos
 
