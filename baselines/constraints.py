@@ -261,7 +261,7 @@ def case4_existence(rho, formation_angles, usable_fov) -> np.ndarray:
         )
 
 
-def theta_bounds(rho, formation_angles, usable_fov) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def theta_bounds(rho, formation_angles, usable_fov, sigma=0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Case 4 (eq. 27-28): the interval [theta_low_i(t), theta_up_i(t)] of constant angles keeping
     robot i's target in view, for rho = d_0i omega_t / v_t.
 
@@ -271,15 +271,18 @@ def theta_bounds(rho, formation_angles, usable_fov) -> tuple[np.ndarray, np.ndar
     kappa_t < 1/d) theta - phi_r(theta) is strictly increasing in theta, so that interval is exactly
     the feasible set. Bounds are returned unwrapped around theta_0i (theta_low < theta_0i + beta);
     where eq. 32 fails the asin argument is clipped and ``exists`` is False.
+    ``sigma`` = ddot / v_t generalises eq. 27 to a varying scale (Proposition 1 with thetadot = 0):
+    sin(theta - gamma) = rho cos(gamma) + sigma sin(gamma); 0 gives Case 4.
     Returns (low, up, exists), each (T, N).
     """
     th0 = np.asarray(formation_angles, dtype=float)
     rho = np.asarray(rho, dtype=float)
     beta = np.asarray(usable_fov, dtype=float)
     g_lo, g_hi = th0 - beta, th0 + beta
-    s_lo = rho * np.cos(g_lo)
-    s_hi = rho * np.cos(g_hi)
-    exists = case4_existence(rho, th0, beta)
+    sigma = np.asarray(sigma, dtype=float)
+    s_lo = rho * np.cos(g_lo) + sigma * np.sin(g_lo)
+    s_hi = rho * np.cos(g_hi) + sigma * np.sin(g_hi)
+    exists = (np.abs(np.nan_to_num(s_lo, nan=0.0)) <= 1.0) & (np.abs(np.nan_to_num(s_hi, nan=0.0)) <= 1.0)
     with np.errstate(invalid="ignore"):
         low = g_lo + np.arcsin(np.clip(np.nan_to_num(s_lo, nan=0.0), -1.0, 1.0))
         up = g_hi + np.arcsin(np.clip(np.nan_to_num(s_hi, nan=0.0), -1.0, 1.0))

@@ -560,14 +560,14 @@ def _largest_feasible_2level(ok_coarse, ok_full, lo: float, hi: float) -> float:
     return _largest_feasible(ok_full, lo, b)
 
 
-def _coarse(t, st, n: int = 400):
+def _coarse(t, st, n: int = 250):
     """Every q-th sample (about n of them) for the width searches; the answer is always re-solved
     and checked on every sample."""
     q = max(1, (t.size - 1) // n)
     return t[::q], type(st)(*(np.asarray(x)[::q] for x in st))
 
 
-def _stride(t, n: int = 400) -> int:
+def _stride(t, n: int = 250) -> int:
     return max(1, (t.size - 1) // n)
 
 
@@ -606,7 +606,7 @@ class _ScaleProblem:
         else:
             usable = self.beta - self.margin - _SLACK
         if np.all(usable < 0.5 * math.pi):
-            return bool(np.all((x > 0) & (np.abs(y) <= np.tan(usable) * x * (1 + 1e-12))))
+            return bool(np.max(np.abs(y) - np.tan(usable) * x * (1 + 1e-12)) <= 0 and np.min(x) > 0)
         return bool(np.all(np.abs(np.arctan2(-y, x)) <= usable + 1e-12))
 
     def best_a(self, c: float, full: bool = True):
@@ -731,7 +731,8 @@ class _AngleProblem:
         x = v * cs + dd * (cs * self.c0 - sn * self.s0) - dW * self.s0
         y = v * sn + dd * (sn * self.c0 + cs * self.s0) - dW * self.c0
         tu = self.tan_u[sel] if np.ndim(self.tan_u) else self.tan_u
-        return np.all((x > 0) & (np.abs(y) <= tu * x * (1 + 1e-12)), axis=1)
+        # float reductions: much faster than np.all over boolean temporaries
+        return (np.max(np.abs(y) - tu * x * (1 + 1e-12), axis=1) <= 0) & (np.min(x, axis=1) > 0)
 
     def best_a(self, c: float, full: bool = True):
         """Smallest feasible a for width c, its cost int |theta_g - theta_0| dt, and the sums;
@@ -776,12 +777,20 @@ class _AngleProblem:
         return a, cost, sums
 
 
-def _open_sides(rho, angles, usable, low, up):
+def _ratio(ddot, v):
+    """ddot / v_t per robot, 0 where the target is at rest; (T, N)."""
+    v = np.asarray(v, dtype=float)[:, None]
+    ddot = np.asarray(ddot, dtype=float)
+    return np.where(v > 0, ddot / np.where(v > 0, v, 1.0), 0.0) * np.ones_like(ddot)
+
+
+def _open_sides(rho, angles, usable, low, up, sigma=0.0):
     """Where eq. 27 has no root on one side (|rho cos(theta_0 -+ beta)| > 1, so eq. 32 fails), that
     side does not bound theta: set it to -+inf instead of treating the robot as infeasible. The
     final exact FOV check of every plan guards this reading."""
-    lo_ok = np.abs(rho * np.cos(angles - usable)) <= 1.0
-    up_ok = np.abs(rho * np.cos(angles + usable)) <= 1.0
+    g_lo, g_hi = angles - usable, angles + usable
+    lo_ok = np.abs(rho * np.cos(g_lo) + sigma * np.sin(g_lo)) <= 1.0
+    up_ok = np.abs(rho * np.cos(g_hi) + sigma * np.sin(g_hi)) <= 1.0
     return np.where(lo_ok, low, -np.inf), np.where(up_ok, up, np.inf)
 
 
@@ -792,14 +801,16 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, targe
     (angle_gauss tuple, info dict, (theta, thetadot) on the samples, each (T, N))."""
     n = angles.size
     usable = C.effective_fov(beta, target_radius, d, fov_margin)  # (T, N)
-    low, up, exists = C.theta_bounds(k[:, None] * d, angles, usable)
+    # with a varying scale (combined) the bounds of eq. 27 carry ddot / v_t as well
+    sigma = _ratio(ddot, st.v)
+    low, up, exists = C.theta_bounds(k[:, None] * d, angles, usable, sigma)
     tmin, tmax = C.constant_angle_range(low, up)
     # eq. 39: adapt only robots whose prescribed angle leaves the FOV at some sample (checked
     # exactly with this scale profile; equivalent to theta_0i outside [theta_c^min, theta_c^max]
     # where the Case 4 bounds exist)
     b0 = C.projection_angles(st.v, st.omega, d, ddot, np.broadcast_to(angles, d.shape), 0.0, angles)
     moved = np.flatnonzero(np.any(np.abs(b0) > usable, axis=0))
-    low, up = _open_sides(k[:, None] * d, angles, usable, low, up)
+    low, up = _open_sides(k[:, None] * d, angles, usable, low, up, sigma)
     empty = low > up
     bad = [int(i) for i in moved if np.any(empty[:, i])]
     if bad:
@@ -819,11 +830,13 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, targe
         return tuple(gauss), info, (th, thd)
     def corr_at(centres):
         """theta_x_up + theta_x_low of eq. 41 at the centres: the correction eq. 40 smooths; (M, N)."""
-        d_b = d_at(centres)
-        kb = C.signed_curvature(*_vw(target.evaluate(centres)))
+        d_b, ddot_b = d_at(centres)
+        st_b = target.evaluate(centres)
+        kb = C.signed_curvature(st_b.v, st_b.omega)
+        sig_b = _ratio(ddot_b, st_b.v)
         usable_b = C.effective_fov(beta, target_radius, d_b, fov_margin)
-        low_b, up_b, _ = C.theta_bounds(kb[:, None] * d_b, angles, usable_b)
-        low_b, up_b = _open_sides(kb[:, None] * d_b, angles, usable_b, low_b, up_b)
+        low_b, up_b, _ = C.theta_bounds(kb[:, None] * d_b, angles, usable_b, sig_b)
+        low_b, up_b = _open_sides(kb[:, None] * d_b, angles, usable_b, low_b, up_b, sig_b)
         return np.maximum(low_b - angles, 0.0) + np.minimum(up_b - angles, 0.0)
 
     corr_b = corr_at(basis.centers)
@@ -841,11 +854,13 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, targe
         else:
             coarse = prob
         lo, hi = basis.width_range()
+        a = cost = math.inf
         if widths is not None and widths[i] is not None:
             c = float(widths[i])
-        else:
+            a, cost, sums = prob.best_a(c)
+        if not math.isfinite(cost):  # no width given, or the given one admits no a: search
             c, _ = _search_width(lambda c: -coarse.best_a(c, full=False)[1], lo, hi, *search)
-        a, cost, sums = prob.best_a(c)
+            a, cost, sums = prob.best_a(c)
         if not math.isfinite(cost):
             failed.append(int(i))
             continue
@@ -905,7 +920,8 @@ def make_variable_angles(target, radii, angles, beta, *, kappa_max=None, target_
     T = t.size
     d = np.broadcast_to(radii, (T, radii.size))
     gauss, info, (th, thd) = _solve_angles(
-        strategy, t, st, k, d, 0.0 * d, lambda tc: np.broadcast_to(radii, (np.size(tc), radii.size)), target,
+        strategy, t, st, k, d, 0.0 * d,
+        lambda tc: (np.broadcast_to(radii, (np.size(tc), radii.size)), np.zeros((np.size(tc), radii.size))), target,
         angles, beta, target_radius, fov_margin, basis, coarse_basis, angles)
     dmax = float(np.max(radii))
     plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
@@ -962,7 +978,9 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
         d = shape / kap[:, None]
         ddot = -shape * (kap1 / kap**2)[:, None]
         def d_at(tc):
-            return shape / ((1 - lam) * B.kappa(tc)[0] + lam * k0)[:, None]
+            kk, kk1, _ = B.kappa(tc)
+            kl = (1 - lam) * kk + lam * k0
+            return shape / kl[:, None], -shape * ((1 - lam) * kk1 / kl**2)[:, None]
 
         gauss, info, (th, thd) = _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta,
                                                target_radius, fov_margin, basis, coarse_basis, angles, search,
