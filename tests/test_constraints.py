@@ -136,6 +136,25 @@ def test_case4_bounds_brute_force():
         assert grid[hi_j] == pytest.approx(up[0, 0], abs=2 * step)
 
 
+def test_bounds_with_varying_scale_brute_force():
+    """eq. 27 generalised to ddot != 0 (Proposition 1, thetadot = 0): sin(theta - gamma) =
+    rho cos gamma + sigma sin gamma with sigma = ddot / v bounds exactly the feasible interval."""
+    rng = np.random.default_rng(3)
+    grid = np.linspace(-2 * math.pi, 2 * math.pi, 200001)
+    for _ in range(15):
+        th0 = rng.uniform(-math.pi, math.pi)
+        beta = rng.uniform(0.2, 1.0)
+        rho, sigma = rng.uniform(-0.6, 0.6, 2)
+        low, up, ok = C.theta_bounds(np.array([[rho]]), np.array([th0]), beta, np.array([[sigma]]))
+        assert ok[0, 0]
+        feas = np.abs(geometric_beta(1.0, rho, 1.0, sigma, grid, 0.0, th0)) <= beta
+        step = grid[1] - grid[0]
+        for edge, inside in ((low[0, 0], +1), (up[0, 0], -1)):
+            j = int(np.argmin(np.abs(grid - edge)))
+            assert feas[j + 3 * inside] and not feas[j - 3 * inside]
+        assert np.all(feas[(grid > low[0, 0] + 2 * step) & (grid < up[0, 0] - 2 * step)])
+
+
 def test_paper_theta_c_and_eq32():
     tm = paper_ellipse()
     st = tm.knots_state()
