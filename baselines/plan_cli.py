@@ -400,7 +400,8 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
         click.echo(f"strategy        {info['strategy']} ({'online' if info['online'] else 'offline'})")
         click.echo(f"target          {target.name}, T = {target.t.size}, N = {n_robots}")
         if info["kappa_L"] is not None:
-            click.echo(f"kappa_L         {info['kappa_L']:.4f} 1/m   d_c = {info['d_c']:.4f} m")
+            d_c = "inf (straight target)" if info["d_c"] is None else f"{info['d_c']:.4f} m"
+            click.echo(f"kappa_L         {info['kappa_L']:.4f} 1/m   d_c = {d_c}")
         click.echo("theta_c (deg)   " + " ".join(f"{x:.2f}" for x in info["theta_c_deg"]))
         click.echo(f"min FOV margin  {info['min_fov_margin_deg']:.4f} deg")
         click.echo(f"solve time      {info['solve_time_s'] * 1e3:.1f} ms")

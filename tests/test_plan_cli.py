@@ -93,6 +93,13 @@ def test_plan_from_csv(runner, tmp_path):
     assert json.loads(res.output)["d_c"] == pytest.approx(10 / math.pi, rel=1e-6)
 
 
+@pytest.mark.parametrize("strategy", ["constant-scale", "constant-angles", "variable-angles", "combined"])
+def test_plan_straight_line(runner, strategy):
+    res = runner.invoke(plan, ["--scenario", "line", "--strategy", strategy])
+    assert res.exit_code == 0, res.output
+    assert "-108.00 -36.00 36.00 108.00 -180.00" in res.output  # nothing needs to change
+
+
 def test_help_says_online_offline(runner):
     res = runner.invoke(plan, ["--help"])
     assert res.exit_code == 0
