@@ -795,7 +795,7 @@ def _open_sides(rho, angles, usable, low, up, sigma=0.0):
 
 
 def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, target_radius, fov_margin, basis,
-                  coarse_basis, names_angles, search=(9, 5), widths=None):
+                  coarse_basis, names_angles, search=(9, 5), widths=None, estimate=False):
     """Run eq. 39-42 for every robot whose theta_0i leaves the FOV; d, ddot (T, N) and the scale at
     the centres d_b (M, N). ``search`` = (grid, golden steps) of the width search. Returns
     (angle_gauss tuple, info dict, (theta, thetadot) on the samples, each (T, N))."""
@@ -839,13 +839,13 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, targe
         low_b, up_b = _open_sides(kb[:, None] * d_b, angles, usable_b, low_b, up_b, sig_b)
         return np.maximum(low_b - angles, 0.0) + np.minimum(up_b - angles, 0.0)
 
-    corr_b = corr_at(basis.centers)
     q = _stride(t)
+    corr_b = None if (estimate and q > 1) else corr_at(basis.centers)
     corr_c = corr_at(coarse_basis.centers) if q > 1 else corr_b
     failed = []
     for i in moved:
-        prob = _AngleProblem(t, st.v, st.omega, d[:, i], ddot[:, i], angles[i], usable[:, i], low[:, i],
-                             up[:, i], corr_b[:, i], basis)
+        prob = None if corr_b is None else _AngleProblem(
+            t, st.v, st.omega, d[:, i], ddot[:, i], angles[i], usable[:, i], low[:, i], up[:, i], corr_b[:, i], basis)
         if q > 1:  # the width is searched on every q-th sample, a then solved on all of them
             sl = slice(None, None, q)
             coarse = _AngleProblem(t[sl], st.v[sl], st.omega[sl], d[sl, i], ddot[sl, i], angles[i],
@@ -854,15 +854,19 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, targe
         else:
             coarse = prob
         lo, hi = basis.width_range()
+        solve = (lambda c: coarse.best_a(c, full=False)) if estimate else prob.best_a
         a = cost = math.inf
         if widths is not None and widths[i] is not None:
             c = float(widths[i])
-            a, cost, sums = prob.best_a(c)
+            a, cost, sums = solve(c)
         if not math.isfinite(cost):  # no width given, or the given one admits no a: search
             c, _ = _search_width(lambda c: -coarse.best_a(c, full=False)[1], lo, hi, *search)
-            a, cost, sums = prob.best_a(c)
+            a, cost, sums = solve(c)
         if not math.isfinite(cost):
             failed.append(int(i))
+            continue
+        if estimate:
+            info["a_i"][i], info["c_i"][i], info["deviation_area"][i] = float(a), float(c), float(cost)
             continue
         gauss[i] = GaussianSum(basis.centers, a * corr_b[:, i], c)
         th[:, i] += a * sums[0]
@@ -972,7 +976,7 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
     kB, kB1, kB2 = B.kappa(t)
     dev_D = None
 
-    def build(lam: float, search=(9, 5), widths=None):
+    def build(lam: float, search=(9, 5), widths=None, estimate=False):
         kap = (1 - lam) * kB + lam * k0
         kap1 = (1 - lam) * kB1
         d = shape / kap[:, None]
@@ -984,7 +988,9 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
 
         gauss, info, (th, thd) = _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta,
                                                target_radius, fov_margin, basis, coarse_basis, angles, search,
-                                               widths)
+                                               widths, estimate)
+        if estimate:
+            return None, info, float(sum(info["deviation_area"])), None
         kg = None
         if B.kappa_gauss is not None and lam < 1:
             kg = GaussianSum(B.kappa_gauss.centers, (1 - lam) * B.kappa_gauss.weights, B.kappa_gauss.width)
@@ -1001,9 +1007,10 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
     for lam in np.linspace(1.0, 0.0, n_lambda):
         lam = float(lam)
         try:
-            # interior members reuse D's widths c_i (a is still solved on every sample); robots
-            # that D leaves alone get a short width search
-            results[lam] = build(lam, (9, 5) if lam in (0.0, 1.0) else (5, 2), widths)
+            # interior members reuse D's widths c_i and are only estimated on the sub-grid; the
+            # chosen one is then solved on every sample
+            interior = lam not in (0.0, 1.0)
+            results[lam] = build(lam, (5, 2) if interior else (9, 5), widths, estimate=interior)
         except InfeasiblePlanError:
             continue
         if lam == 1.0:
@@ -1019,6 +1026,14 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
         scores[lam] = alpha * lam / lam_end - (1 - alpha) * dev_n if lam_end > 0 else 0.0
     best = max(scores.values())
     lam_best = min(l for l, v in scores.items() if v >= best - 1e-12)
+    if results[lam_best][0] is None:
+        try:
+            results[lam_best] = build(lam_best, (5, 2), widths)
+        except InfeasiblePlanError:  # the estimate was optimistic: fall back to the best exact member
+            del results[lam_best], scores[lam_best]
+            exact = {lam: v for lam, v in scores.items() if results[lam][0] is not None}
+            best = max(exact.values())
+            lam_best = min(l for l, v in exact.items() if v >= best - 1e-12)
     plan, info, dev, f = results[lam_best]
     margin = _check_plan(plan, strategy, t, st, radii, beta, target_radius, fov_margin, robot_safety_radius,
                          target_safety_radius, angles, f)
