@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import time
 
@@ -27,13 +28,13 @@ GOALS_S = {"constant-scale": 0.010, "constant-angles": 0.010, "variable-scale": 
            "combined": 0.1}
 
 
-def _median_time(fn, repeats: int) -> float:
+def _median_time(fn, repeats: int, clock=time.perf_counter) -> float:
     fn()  # warm-up (imports, caches)
     ts = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     return statistics.median(ts)
 
 
@@ -44,11 +45,14 @@ def run(repeats: int = 7) -> dict:
     st = target.knots_state()
     f = FormationState.constant(5.0, th0, target.t.size)
     base = _median_time(lambda: compute_references(st, f, th0), max(repeats, 21))
-    rows = {}
+    rows, cpu = {}, {}
     for s in STRATEGIES:
         reps = repeats * 5 if ONLINE[s] else repeats
         rows[s] = _median_time(lambda s=s: make_plan(s, target, **kw), reps)
-    return {"T": int(target.t.size), "N": 5, "baseline_s": base, "strategies_s": rows}
+        # process CPU time: less sensitive than wall time to other jobs on a shared machine
+        cpu[s] = _median_time(lambda s=s: make_plan(s, target, **kw), reps, time.process_time)
+    return {"T": int(target.t.size), "N": 5, "baseline_s": base, "strategies_s": rows, "cpu_s": cpu,
+            "load_average_1min": os.getloadavg()[0], "cpu_count": os.cpu_count()}
 
 
 def main() -> None:
@@ -61,12 +65,13 @@ def main() -> None:
         print(json.dumps(res))
         return
     base = res["baseline_s"]
-    print(f"paper scenario: T = {res['T']}, N = {res['N']}; baseline compute_references = {base * 1e3:.2f} ms")
-    print(f"{'strategy':<17}{'online':<8}{'median ms':>10}{'x baseline':>12}{'goal ms':>9}  ok")
+    print(f"paper scenario: T = {res['T']}, N = {res['N']}; baseline compute_references = {base * 1e3:.2f} ms; "
+          f"load average {res['load_average_1min']:.2f} on {res['cpu_count']} CPUs")
+    print(f"{'strategy':<17}{'online':<8}{'median ms':>10}{'cpu ms':>8}{'x baseline':>12}{'goal ms':>9}  ok")
     for s, v in res["strategies_s"].items():
         goal = GOALS_S[s]
-        print(f"{s:<17}{'yes' if ONLINE[s] else 'no':<8}{v * 1e3:>10.1f}{v / base:>12.1f}{goal * 1e3:>9.0f}  "
-              f"{'yes' if v <= goal else 'NO'}")
+        print(f"{s:<17}{'yes' if ONLINE[s] else 'no':<8}{v * 1e3:>10.1f}{res['cpu_s'][s] * 1e3:>8.1f}"
+              f"{v / base:>12.1f}{goal * 1e3:>9.0f}  {'yes' if v <= goal else 'NO'}")
 
 
 if __name__ == "__main__":
