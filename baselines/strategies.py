@@ -475,14 +475,18 @@ class _Basis:
             tau = self.h * np.arange(-L, L + 1)
             g = np.exp(-0.5 * inv * tau * tau)
             kern = np.stack([g, -inv * tau * g, (inv * inv * tau * tau - inv) * g])  # (3, 2L+1)
-            u = np.zeros((Tp, W.shape[1]))
-            u[self.idx] = W
-            n = Tp + 2 * L + 1
+            # only the padded samples within L of the horizon can reach it
+            lo, hi = max(0, self.pad - L), min(Tp, self.pad + T + L)
+            u = np.zeros((hi - lo, W.shape[1]))
+            keep = (self.idx >= lo) & (self.idx < hi)
+            u[self.idx[keep] - lo] = W[keep]
+            n = (hi - lo) + 2 * L + 1
             nfft = 1 << (n - 1).bit_length()
             U = np.fft.rfft(u, nfft, axis=0)  # (F, K)
             Kf = np.fft.rfft(kern, nfft, axis=1)  # (3, F)
             full = np.fft.irfft(U[None, :, :] * Kf[:, :, None], nfft, axis=1)  # (3, nfft, K)
-            out = full[:, L + self.pad:L + self.pad + T, :]
+            start = L + self.pad - lo
+            out = full[:, start:start + T, :]
             return out[0], out[1], out[2]
         g = np.exp(self.D2 * (-0.5 * inv))
         b = self.bm

@@ -315,6 +315,25 @@ def test_bad_inputs_and_config(ellipse):
     assert np.degrees(p.meta["theta_c"]) == pytest.approx([-108.00, -36.00, 57.36, 102.29, 167.14], abs=0.005)
 
 
+def test_fft_sums_match_plan_gaussians():
+    """The optimiser's FFT convolutions (one per width) are the plan's own Gaussian sums."""
+    from baselines.strategies import GaussianSum, _Basis, _with_midpoints
+
+    t = _with_midpoints(paper_ellipse().t)
+    basis = _Basis(t)
+    W = np.random.default_rng(0).normal(size=(basis.centers.size, 1))
+    for c in (basis.spacing, 10.0, 50.0):
+        s = basis.sums(W, c)
+        g = GaussianSum(basis.centers, W[:, 0], c)(t)
+        # and the plan's derivatives are those of its value (finite differences)
+        h = 1e-4
+        gp, gm = GaussianSum(basis.centers, W[:, 0], c)(t + h), GaussianSum(basis.centers, W[:, 0], c)(t - h)
+        for k in range(3):
+            assert np.max(np.abs(s[k][:, 0] - g[k])) <= 1e-11 * np.max(np.abs(g[k]))
+        assert np.allclose((gp[0] - gm[0]) / (2 * h), g[1], atol=1e-6 * np.max(np.abs(g[1])))
+        assert np.allclose((gp[1] - gm[1]) / (2 * h), g[2], atol=1e-5 * np.max(np.abs(g[2])))
+
+
 def test_deterministic(ellipse):
     p1 = make_plan("variable-angles", ellipse, **PAPER)
     p2 = make_plan("variable-angles", ellipse, **PAPER)
