@@ -30,7 +30,8 @@ time-stepping can cross it by a hair. The expert therefore plans with a default 
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -73,15 +74,15 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
         return rigid_plan(core.radii, core.theta0, cfg.fov_half_angle)
     from .strategies import ONLINE, make_plan  # the planner (issue 3)
 
-    kw: dict[str, Any] = dict(
-        formation_radii=core.radii,
-        formation_angles=core.theta0,
-        fov_half_angle=cfg.fov_half_angle,
-        target_radius=cfg.target_radius,
-        robot_safety_radius=cfg.robot_safety_radius,
-        target_safety_radius=cfg.target_safety_radius,
-        fov_margin=fov_margin,
-    )
+    kw: dict[str, Any] = {
+        "formation_radii": core.radii,
+        "formation_angles": core.theta0,
+        "fov_half_angle": cfg.fov_half_angle,
+        "target_radius": cfg.target_radius,
+        "robot_safety_radius": cfg.robot_safety_radius,
+        "target_safety_radius": cfg.target_safety_radius,
+        "fov_margin": fov_margin,
+    }
     kw.update(plan_kw)
     online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE
     if online:
@@ -151,6 +152,9 @@ class ExpertPolicy:
             missing = [b for b, p in enumerate(self.plans) if p is None]
             raise RuntimeError(f"envs {missing} have no plan yet: reset(core) once with every env")
         self._tabulate()
+        if getattr(self, "_k_last", None) is not None and self._k_last.shape == (core.B,):
+            self._k_last[mask] = -10  # a reset env has no previous step
+            self._k_prev[mask] = -10
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """Actions (B * N, 2) float32 in [-1, 1] for observations (B * N, OBS_DIM)."""
@@ -192,6 +196,26 @@ class ExpertPolicy:
         k = np.clip(np.asarray(steps, dtype=np.int64), 0, self.core.horizon)
         return self._tables[self._table_index, :, :, k]
 
+    def _second_derivatives(self, k: np.ndarray, vdt: np.ndarray, wdt: np.ndarray):
+        """Backward differences of the observed vdot_t, omegadot_t over the last step (B, N) each;
+        zero where the previous step was not seen. The feed-forward needs omegadot_t at t + dt/2:
+        near a slow reference (small |p'|) omega_ri is about 50 times more sensitive to it than to
+        omega_t, so holding it at its value at t makes an open-loop run drift (a closed loop absorbs
+        it either way). Calling predict twice on the same step reuses the same difference."""
+        B = k.shape[0]
+        cur = np.stack([vdt, wdt])  # (2, B, N)
+        if getattr(self, "_k_last", None) is None or self._k_last.shape != (B,):
+            self._k_last = np.full(B, -10, dtype=np.int64)
+            self._k_prev = np.full(B, -10, dtype=np.int64)
+            self._d_last = np.zeros_like(cur)
+            self._d_prev = np.zeros_like(cur)
+        new = k != self._k_last
+        self._k_prev[new], self._d_prev[:, new] = self._k_last[new], self._d_last[:, new]
+        self._k_last[new], self._d_last[:, new] = k[new], cur[:, new]
+        ok = (self._k_prev == k - 1)[None, :, None]
+        d2 = np.where(ok, (cur - self._d_prev) / self.core.dt, 0.0)
+        return d2[0], d2[1]
+
     def commands(self, obs: np.ndarray) -> np.ndarray:
         """(v, omega) commands (B, N, 2) in SI units from observations (B, N, OBS_DIM)."""
         core = self.core
@@ -204,17 +228,19 @@ class ExpertPolicy:
         wt = obs[..., _COL["target_omega"]] * cfg.max_turn_rate
         vdt = obs[..., _COL["target_vdot"]] * cfg.max_speed
         wdt = obs[..., _COL["target_omegadot"]] * cfg.max_turn_rate
-        f = self.formation_at(step_from_observation(obs[:, 0], core.horizon))  # (B, 6, 2, N)
+        k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
+        f = self.formation_at(k)  # (B, 6, 2, N)
+        vdd, wdd = self._second_derivatives(k, vdt, wdt)
         # one "time row" per (sample, env, robot), one column: each robot has its own velocity estimate
-        half = np.stack([np.zeros_like(vt), np.full_like(vt, 0.5 * dt)])  # (2, B, N)
+        h = np.stack([np.zeros_like(vt), np.full_like(vt, 0.5 * dt)])  # (2, B, N)
         tgt = TargetState(
             np.zeros(2 * B * N),
             np.zeros(2 * B * N),
             np.zeros(2 * B * N),
-            (vt + half * vdt).ravel(),
-            (wt + half * wdt).ravel(),
-            np.broadcast_to(vdt, (2, B, N)).ravel(),
-            np.broadcast_to(wdt, (2, B, N)).ravel(),
+            (vt + h * vdt + 0.5 * h * h * vdd).ravel(),
+            (wt + h * wdt + 0.5 * h * h * wdd).ravel(),
+            (vdt + h * vdd).ravel(),
+            (wdt + h * wdd).ravel(),
         )
         fs = FormationState(*np.moveaxis(f, (1, 2), (0, 1)).reshape(6, 2 * B * N, 1))  # (2 B N, 1)
         theta0 = np.broadcast_to(core.theta0, (2, B, N)).reshape(-1, 1)

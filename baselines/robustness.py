@@ -105,11 +105,11 @@ def plan_from_data(strategy: str, motion: TargetMotion, cfg: EnvConfig, fov_marg
     offline ones from the whole profile. Raises InfeasiblePlanError."""
     from .strategies import ONLINE, make_plan
 
-    kw: dict[str, Any] = dict(
-        formation_radii=cfg.radii, formation_angles=cfg.angles, fov_half_angle=cfg.fov_half_angle,
-        target_radius=cfg.target_radius, robot_safety_radius=cfg.robot_safety_radius,
-        target_safety_radius=cfg.target_safety_radius, fov_margin=float(fov_margin),
-    )
+    kw: dict[str, Any] = {
+        "formation_radii": cfg.radii, "formation_angles": cfg.angles, "fov_half_angle": cfg.fov_half_angle,
+        "target_radius": cfg.target_radius, "robot_safety_radius": cfg.robot_safety_radius,
+        "target_safety_radius": cfg.target_safety_radius, "fov_margin": float(fov_margin),
+    }
     online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE
     if online:
         kw["kappa_min"], kw["kappa_max"] = signed_curvature_range(motion)
@@ -183,8 +183,8 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
             change = np.degrees(dth.max(axis=(1, 2)))
     j = 0
     for r in range(reps):
-        row = dict(strategy=strategy, row="noisy-plan", sigma=sigma, rep=r, feasible=int(feasible[r]),
-                   min_margin_deg="", change="", change_unit="m" if scale_strategy else "deg")
+        row = {"strategy": strategy, "row": "noisy-plan", "sigma": sigma, "rep": r, "feasible": int(feasible[r]),
+                   "min_margin_deg": "", "change": "", "change_unit": "m" if scale_strategy else "deg"}
         if feasible[r]:
             row["min_margin_deg"] = float(np.degrees(margins[j]))
             row["change"] = float(change[j])
@@ -194,9 +194,9 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
     ref = compute_references(_stack_state([m.knots_state() for m in noisy_motions]), _tile_formation(f0, reps), theta0)
     margins2 = (beta - np.abs(ref.beta)).reshape(reps, K, -1).min(axis=(1, 2))
     for r in range(reps):
-        rows.append(dict(strategy=strategy, row="ideal-plan", sigma=sigma, rep=r, feasible=1,
-                         min_margin_deg=float(np.degrees(margins2[r])), change=0.0,
-                         change_unit="m" if scale_strategy else "deg"))
+        rows.append({"strategy": strategy, "row": "ideal-plan", "sigma": sigma, "rep": r, "feasible": 1,
+                         "min_margin_deg": float(np.degrees(margins2[r])), "change": 0.0,
+                         "change_unit": "m" if scale_strategy else "deg"})
     return rows
 
 
@@ -307,7 +307,7 @@ def delay_task(strategy: str, taus: Sequence[float], fov_margin: float, cfg: Env
         raise ValueError(f"mode = {mode!r} is not one of {list(DELAY_MODES)}")
     cfg = paper_config() if cfg is None else cfg
     taus = [float(x) for x in taus]
-    lags = [int(round(tau / cfg.dt)) for tau in taus]
+    lags = [round(tau / cfg.dt) for tau in taus]
     base = 0 in lags
     all_lags = lags if base else [0] + lags  # tau = 0 is the reference run
     core = EncloseCore(cfg, len(all_lags))
@@ -424,13 +424,13 @@ def summarize_noise(rows: list[dict[str, Any]]) -> dict[tuple[str, str, float], 
         m = _values(rows, s, row, sig, "min_margin_deg")
         c = _values(rows, s, row, sig, "change")
         n = sum(1 for r in rows if r["strategy"] == s and r["row"] == row and r["sigma"] == sig)
-        out[(s, row, sig)] = dict(
-            median_margin_deg=float(np.median(m)) if m.size else float("nan"),
-            worst_margin_deg=float(m.min()) if m.size else float("nan"),
-            median_change=float(np.median(c)) if c.size else float("nan"),
-            in_view=float(np.mean(m >= -IN_VIEW_TOL_DEG)) if m.size else 0.0,
-            feasible=float(m.size) / n,
-        )
+        out[(s, row, sig)] = {
+            "median_margin_deg": float(np.median(m)) if m.size else float("nan"),
+            "worst_margin_deg": float(m.min()) if m.size else float("nan"),
+            "median_change": float(np.median(c)) if c.size else float("nan"),
+            "in_view": float(np.mean(m >= -IN_VIEW_TOL_DEG)) if m.size else 0.0,
+            "feasible": float(m.size) / n,
+        }
     return out
 
 
@@ -483,7 +483,7 @@ def plot_noise(rows: list[dict[str, Any]], path: str | Path, fov_margin_deg: flo
             ok = [k for k, d in enumerate(data) if d.size]
             if ok:
                 pos = [sigmas[k] for k in ok]
-                ax.boxplot([data[k] for k in ok], positions=pos, widths=0.6, flierprops=dict(marker="x", markersize=3))
+                ax.boxplot([data[k] for k in ok], positions=pos, widths=0.6, flierprops={"marker": "x", "markersize": 3})
                 ax.set_xticks(pos, [f"{p:g}" for p in pos])
             ax.axhline(0.0, color="k", lw=0.6, ls="--")
             if key == "change":
@@ -514,7 +514,7 @@ def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_d
     for res in results:
         ax = axes[modes.index(res["mode"]), strategies.index(res["strategy"])]
         taus = res["taus"]
-        ax.boxplot(res["diffs"], positions=taus, widths=0.6, flierprops=dict(marker="x", markersize=1, alpha=0.3))
+        ax.boxplot(res["diffs"], positions=taus, widths=0.6, flierprops={"marker": "x", "markersize": 1, "alpha": 0.3})
         ax.set_xticks(taus, [f"{x:g}" for x in taus])
         ax.plot(taus, res["max_abs_beta_deg"], "o-", color="tab:red", ms=3, label="max |beta_ri(tau)|")
         ax.axhline(fov_half_angle_deg, color="tab:red", lw=0.6, ls="--", label="beta")

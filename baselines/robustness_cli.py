@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import click
 import numpy as np
@@ -251,7 +252,7 @@ def _available_strategies() -> tuple[str, ...]:
             R.plan_from_data(s, probe, cfg)
         except NotImplementedError:
             continue
-        except Exception:  # noqa: BLE001 - infeasible on the short probe still means implemented
+        except Exception:  # noqa: BLE001, S110 - infeasible on the short probe still means implemented
             pass
         ok.append(s)
     return tuple(ok)

@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from baselines.constraints import InfeasiblePlanError
-from baselines.expert import DEFAULT_FOV_MARGIN, ExpertPolicy, expert_action, make_expert, rollout, start_on_plan
+from baselines.expert import (
+    DEFAULT_FOV_MARGIN,
+    ExpertPolicy,
+    expert_action,
+    make_expert,
+    rollout,
+    start_on_plan,
+)
 from baselines.policies import make_policy
 from baselines.strategies import STRATEGIES
 from enclose_env.config import EnvConfig
@@ -152,3 +159,11 @@ def test_bad_input():
     pol.reset(core)
     with pytest.raises(ValueError, match="observation"):
         pol.predict(np.zeros((4, OBS_DIM)))
+
+
+def test_open_loop_feed_forward_does_not_drift():
+    # without feedback the expert's feed-forward alone (mid-step references from the observed
+    # velocities and their derivatives) must hold the rigid formation: < 1 mm after 200 s
+    core = EncloseCore(EnvConfig(), 1)
+    rec = rollout(core, make_expert("rigid", feedback=False), seed=0)
+    assert rec["slot_distance"].max() < 1e-3

@@ -55,15 +55,15 @@ def test_noisy_data_change_is_checked_by_hand():
     d0 = math.sin(cfg.fov_half_angle) / tm0.max_curvature
     dn = math.sin(cfg.fov_half_angle) / noisy.max_curvature
     assert math.isclose(d0, 10 / math.pi, rel_tol=1e-6)
-    row = [r for r in rows if r["sigma"] == 10 and r["row"] == "noisy-plan"][0]
+    row = next(r for r in rows if r["sigma"] == 10 and r["row"] == "noisy-plan")
     assert math.isclose(row["change"], d0 - dn, rel_tol=1e-6)
 
 
 def test_fov_margin_shifts_the_margins():
     base = R.noise_sweep(("constant-angles",), sigmas=(0,), reps=1, workers=1)
     safe = R.noise_sweep(("constant-angles",), sigmas=(0,), reps=1, workers=1, fov_margin=math.radians(2.0))
-    b = [r["min_margin_deg"] for r in base if r["row"] == "ideal-plan"][0]
-    s = [r["min_margin_deg"] for r in safe if r["row"] == "ideal-plan"][0]
+    b = next(r["min_margin_deg"] for r in base if r["row"] == "ideal-plan")
+    s = next(r["min_margin_deg"] for r in safe if r["row"] == "ideal-plan")
     assert math.isclose(s - b, 2.0, abs_tol=1e-6)
     with pytest.raises(ValueError, match="fov_margin"):
         R.noise_sweep(("constant-angles",), sigmas=(0,), reps=1, fov_margin=-0.1)

@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from baselines.tracking import TrackingGains, pose_error_robot_frame, track, tracking_command
+from baselines.tracking import (
+    TrackingGains,
+    pose_error_robot_frame,
+    track,
+    tracking_command,
+)
 from enclose_env.dynamics import unicycle_step
 from enclose_env.geometry import wrap_angle
 from enclose_env.target import circle, paper_ellipse, straight_line
@@ -19,7 +24,7 @@ def _simulate(tm, start_offset, seconds, max_v=MAX_V, max_w=MAX_W):
     Returns position errors (T, B, N), heading errors (T, B, N), commands (T, B, N, 2)."""
     st0 = tm.evaluate(np.array([0.0]))
     pose = np.stack([st0.x[0], st0.y[0], st0.phi[0]]) + start_offset  # (B, N, 3)
-    steps = int(round(seconds / DT))
+    steps = round(seconds / DT)
     pe, he, cmds = [], [], []
     for k in range(steps):
         t = k * DT
@@ -62,7 +67,7 @@ def test_saturates_and_still_converges():
     # far start (up to 4 m) with tight limits: commands saturate but never exceed them; < 1 cm after 110 s
     tm = circle(speed=0.4, radius=10.0, duration=120.0)
     off = _offsets(2, pos=4.0, heading=1.0)
-    pe, he, cmds = _simulate(tm, off, 120.0, max_v=0.8, max_w=0.6)
+    pe, _he, cmds = _simulate(tm, off, 120.0, max_v=0.8, max_w=0.6)
     assert np.isclose(np.abs(cmds[..., 0]).max(), 0.8) or np.isclose(np.abs(cmds[..., 1]).max(), 0.6)
     assert np.abs(cmds[..., 0]).max() <= 0.8 and np.abs(cmds[..., 1]).max() <= 0.6
     assert pe[-100:].max() < 1e-2
