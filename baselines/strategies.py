@@ -20,6 +20,7 @@ worst case applies to all robots; angle strategies keep every d_0i.
 from __future__ import annotations
 
 import math
+import threading
 import time as _time
 from dataclasses import dataclass, field
 from typing import Any
@@ -96,11 +97,30 @@ def _check_inputs(strategy, target, radii, angles, beta, kappa_max, target_radiu
     return radii, angles
 
 
+#: target states memoised during one make_plan call (the combined strategy asks for the same
+#: samples and centres many times); per thread, and cleared when the call returns, so a target
+#: changed in place between calls is never served stale values
+_LOCAL = threading.local()
+
+
+def _evaluate(target: TargetMotion, times: np.ndarray):
+    """target.evaluate(times), memoised within one make_plan call."""
+    cache = getattr(_LOCAL, "cache", None)
+    if cache is None:
+        return target.evaluate(times)
+    times = np.ascontiguousarray(times, dtype=float)
+    key = (id(target), times.size, hash(times.tobytes()))
+    st = cache.get(key)
+    if st is None:
+        st = cache[key] = target.evaluate(times)
+    return st
+
+
 def _target_samples(target: TargetMotion, times):
     t = target.t if times is None else np.asarray(times, dtype=float).ravel()
     if t.size < 2 or np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
         raise ValueError("times must be a finite, strictly increasing array of at least 2 samples")
-    st = target.evaluate(t)
+    st = _evaluate(target, t)
     if np.any(st.v < 0):
         k = int(np.flatnonzero(st.v < 0)[0])
         raise ValueError(f"target speed v_t = {st.v[k]!r} < 0 at t = {t[k]!r}: the planner needs v_t >= 0")
@@ -369,22 +389,30 @@ def make_plan(
               target_safety_radius=float(target_safety_radius), fov_margin=float(fov_margin),
               times=times, kappa_min=kappa_min)
     t0 = _time.perf_counter()
+    outer = getattr(_LOCAL, "cache", None)
+    _LOCAL.cache = {} if outer is None else outer
+    try:
+        plan = _dispatch(strategy, target, radii, angles, float(fov_half_angle), float(alpha), times, kw)
+    finally:
+        _LOCAL.cache = outer
+    plan.meta["solve_time_s"] = _time.perf_counter() - t0
+    return plan
+
+
+def _dispatch(strategy, target, radii, angles, fov_half_angle, alpha, times, kw):
     if not ONLINE[strategy]:
         # the offline plans are checked at every sample AND every midpoint, since controllers
         # evaluate references between samples (e.g. at t + dt/2)
         kw["times"] = _with_midpoints(target.t if times is None else np.asarray(times, dtype=float).ravel())
     if strategy == "constant-scale":
-        plan = make_constant_scale(target, radii, angles, float(fov_half_angle), **kw)
-    elif strategy == "constant-angles":
-        plan = make_constant_angles(target, radii, angles, float(fov_half_angle), **kw)
-    elif strategy == "variable-scale":
-        plan = make_variable_scale(target, radii, angles, float(fov_half_angle), **kw)
-    elif strategy == "variable-angles":
-        plan = make_variable_angles(target, radii, angles, float(fov_half_angle), **kw)
-    else:
-        plan = make_combined(target, radii, angles, float(fov_half_angle), alpha=float(alpha), **kw)
-    plan.meta["solve_time_s"] = _time.perf_counter() - t0
-    return plan
+        return make_constant_scale(target, radii, angles, fov_half_angle, **kw)
+    if strategy == "constant-angles":
+        return make_constant_angles(target, radii, angles, fov_half_angle, **kw)
+    if strategy == "variable-scale":
+        return make_variable_scale(target, radii, angles, fov_half_angle, **kw)
+    if strategy == "variable-angles":
+        return make_variable_angles(target, radii, angles, fov_half_angle, **kw)
+    return make_combined(target, radii, angles, fov_half_angle, alpha=alpha, **kw)
 
 
 def _with_midpoints(t: np.ndarray) -> np.ndarray:
@@ -589,7 +617,7 @@ class _ScaleProblem:
         self.kL = kappa_L
         kw = dict(shape=self.shape, target_radius=target_radius, fov_margin=fov_margin)
         self.kwc = np.maximum(C.kappa_wc(st.v, st.omega, angles, beta, **kw), kappa_floor)
-        cst = target.evaluate(basis.centers)
+        cst = _evaluate(target, basis.centers)
         kwc_b = np.maximum(C.kappa_wc(cst.v, cst.omega, angles, beta, **kw), kappa_floor)
         self.weights = (np.minimum(kwc_b, kappa_L) - kappa_L)[:, None]  # (M, 1), <= 0
         self.basis = basis
@@ -835,7 +863,7 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, targe
     def corr_at(centres):
         """theta_x_up + theta_x_low of eq. 41 at the centres: the correction eq. 40 smooths; (M, N)."""
         d_b, ddot_b = d_at(centres)
-        st_b = target.evaluate(centres)
+        st_b = _evaluate(target, centres)
         kb = C.signed_curvature(st_b.v, st_b.omega)
         sig_b = _ratio(ddot_b, st_b.v)
         usable_b = C.effective_fov(beta, target_radius, d_b, fov_margin)
