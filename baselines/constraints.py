@@ -18,7 +18,7 @@ with this ``atan2`` form; the ``tan`` forms are kept only where a closed-form bo
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 

@@ -151,11 +151,10 @@ def _strategy_row(axes, plan, arrays, beta_deg, bounds=None):
     if plan.strategy in ("constant-scale", "variable-scale", "combined") and bounds is None:
         kap = 1.0 / np.max(arrays["d"], axis=1)
         ax.plot(t, kap, "b", label="kappa (plan)")
-        if "kappa_wc" in meta or True:
-            st = arrays["target_vel"]
-            kwc = C.kappa_wc(st[:, 0], st[:, 1], plan.formation_angles, plan.fov_half_angle,
-                             shape=arrays["d"][0] / np.max(arrays["d"][0]))
-            ax.plot(t, kwc, "r--", lw=0.8, label="kappa_wc (eq. 21)")
+        st = arrays["target_vel"]
+        kwc = C.kappa_wc(st[:, 0], st[:, 1], plan.formation_angles, plan.fov_half_angle,
+                         shape=arrays["d"][0] / np.max(arrays["d"][0]))
+        ax.plot(t, kwc, "r--", lw=0.8, label="kappa_wc (eq. 21)")
         if meta.get("kappa_L") is not None:
             ax.axhline(meta["kappa_L"], color="g", ls=":", lw=0.8, label="kappa_L (eq. 22)")
         ax.set_ylabel("kappa (1/m)")
@@ -166,7 +165,8 @@ def _strategy_row(axes, plan, arrays, beta_deg, bounds=None):
                 ax.plot(t, np.degrees(bounds[0][:, i]), ":", color=line.get_color(), lw=0.8)
                 ax.plot(t, np.degrees(bounds[1][:, i]), "--", color=line.get_color(), lw=0.8)
         ax.set_ylabel("theta_i (deg)")
-    ax.legend(fontsize=6) if plan.strategy in ("constant-scale", "variable-scale", "combined") and bounds is None else None
+    if plan.strategy in ("constant-scale", "variable-scale", "combined") and bounds is None:
+        ax.legend(fontsize=6)
     ax = axes[1]
     ax.plot(t, np.degrees(arrays["beta"]), lw=0.8)
     ax.axhline(beta_deg, color="k", ls="--", lw=0.8)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import threading
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -37,15 +37,15 @@ from .constraints import InfeasiblePlanError
 from .plan import ConstantFormationPlan, FormationPlan
 
 __all__ = [
-    "STRATEGIES",
     "ONLINE",
-    "InfeasiblePlanError",
-    "GaussianSum",
+    "STRATEGIES",
     "GaussianFormationPlan",
+    "GaussianSum",
+    "InfeasiblePlanError",
+    "make_constant_angles",
+    "make_constant_scale",
     "make_plan",
     "plan_for_config",
-    "make_constant_scale",
-    "make_constant_angles",
 ]
 
 STRATEGIES = ("constant-scale", "variable-scale", "constant-angles", "variable-angles", "combined")
@@ -655,7 +655,7 @@ class _ScaleProblem:
             return 0.0, 0.0, (s0, s1)
         sel = slice(None, None, 4 if full else self.stride)
         c0, c1 = s0[sel], s1[sel]
-        ok_coarse = lambda x: self.fov_ok(self.kL + x * c0, x * c1, sel)  # noqa: E731
+        ok_coarse = lambda x: self.fov_ok(self.kL + x * c0, x * c1, sel)
         if full:
             a = _largest_feasible_2level(ok_coarse, lambda x: self.fov_ok(self.kL + x * s0, x * s1), 0.0, a_cap)
         else:
@@ -886,13 +886,13 @@ def _solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta, targe
         else:
             coarse = prob
         lo, hi = basis.width_range()
-        solve = (lambda c: coarse.best_a(c, full=False)) if estimate else prob.best_a
+        solve = (lambda c, pr=coarse: pr.best_a(c, full=False)) if estimate else prob.best_a
         a = cost = math.inf
         if widths is not None and widths[i] is not None:
             c = float(widths[i])
             a, cost, sums = solve(c)
         if not math.isfinite(cost):  # no width given, or the given one admits no a: search
-            c, _ = _search_width(lambda c: -coarse.best_a(c, full=False)[1], lo, hi, *search)
+            c, _ = _search_width(lambda c, pr=coarse: -pr.best_a(c, full=False)[1], lo, hi, *search)
             a, cost, sums = solve(c)
         if not math.isfinite(cost):
             failed.append(int(i))
@@ -948,7 +948,7 @@ def make_variable_angles(target, radii, angles, beta, *, kappa_max=None, target_
     bounds at all times, theta_gi of eq. 40-41 otherwise, (a_i, c_i) per robot minimising eq. 42
     under |beta_ri| <= beta evaluated with thetadot (eq. 26). Offline."""
     strategy = "variable-angles"
-    lo_k, hi_k, (t, st, k) = _curvature_range(target, times, kappa_max, kappa_min, strategy)
+    _, _, (t, st, k) = _curvature_range(target, times, kappa_max, kappa_min, strategy)
     meta = _base_meta(strategy, radii, angles, beta, fov_margin, target_radius, robot_safety_radius,
                       target_safety_radius, float(np.max(np.abs(k))))
     basis = _Basis(t, n_delta)
@@ -999,13 +999,13 @@ def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, tar
     B = make_variable_scale(target, radii, angles, beta, kappa_max=kappa_max, target_radius=target_radius,
                             robot_safety_radius=robot_safety_radius, target_safety_radius=target_safety_radius,
                             fov_margin=fov_margin, times=times, kappa_min=kappa_min, n_delta=n_delta)
-    lo_k, hi_k, (t, st, k) = _curvature_range(target, times, kappa_max, kappa_min, strategy)
+    _, _, (t, st, k) = _curvature_range(target, times, kappa_max, kappa_min, strategy)
     basis = _Basis(t, n_delta)
     coarse_basis = _Basis(t[::_stride(t)], n_delta)
     dmax = float(np.max(radii))
     shape = radii / dmax
     k0 = 1.0 / dmax
-    kB, kB1, kB2 = B.kappa(t)
+    kB, kB1, _ = B.kappa(t)
     dev_D = None
 
     def build(lam: float, search=(9, 5), widths=None, estimate=False):

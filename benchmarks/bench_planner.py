@@ -17,8 +17,6 @@ import os
 import statistics
 import time
 
-import numpy as np
-
 from baselines.strategies import ONLINE, STRATEGIES, make_plan
 from enclose_env.geometry import default_formation_angles
 from enclose_env.references import FormationState, compute_references

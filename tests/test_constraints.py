@@ -225,7 +225,7 @@ def test_collision_limits():
     lim = 2 * math.asin(2 * rr / (2 * d0))
     th = np.array([[0.0, lim * 0.99, 2.0, 4.0]])
     bad, pairs = C.angle_collision_pairs(th, d0, rr)
-    assert pairs == [0]
+    assert pairs == [0] and bad[0, 0] and not bad[0, 1:].any()
     th_ok = np.array([[0.0, lim * 1.01, 2.0, 4.0]])
     assert C.angle_collision_pairs(th_ok, d0, rr)[1] == []
 

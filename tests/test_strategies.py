@@ -132,7 +132,7 @@ def test_online_strategies_from_curvature_bound_alone(ellipse):
 def test_variable_scale_between_bounds(paper_plans, ellipse):
     B = paper_plans["variable-scale"]
     st = ellipse.knots_state()
-    k, kd, _ = B.kappa(ellipse.t)
+    k, _, _ = B.kappa(ellipse.t)
     kwc = C.kappa_wc(st.v, st.omega, TH0, BETA)
     assert np.all(k <= B.meta["kappa_L"] + 1e-12)
     assert np.all(k >= kwc - 1e-12)
