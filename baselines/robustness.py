@@ -160,9 +160,12 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
     t = tm0.t
     K, theta0 = t.size, cfg.angles
     beta = cfg.fov_half_angle
-    ideal = plan_from_data(strategy, tm0, cfg, fov_margin)
-    f0 = ideal.formation(t)
+    try:
+        f0 = plan_from_data(strategy, tm0, cfg, fov_margin).formation(t)
+    except InfeasiblePlanError:  # e.g. too large a planning margin: report it, do not stop the sweep
+        f0 = None
     scale_strategy = strategy in SCALE_STRATEGIES
+    unit = "m" if scale_strategy else "deg"
     rows: list[dict[str, Any]] = []
     # row 1: plans from the noisy data, target on the ideal ellipse
     forms, feasible = [], []
@@ -176,28 +179,112 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
         fs = FormationState(*(np.concatenate([getattr(f, n) for f in forms]) for n in FormationState._fields))
         ref = compute_references(_stack_state([tm0.knots_state()] * len(forms)), fs, theta0)
         margins = (beta - np.abs(ref.beta)).reshape(len(forms), K, -1).min(axis=(1, 2))
-        if scale_strategy:
+        change = None
+        if f0 is not None and scale_strategy:
             change = (_scale(f0)[None] - fs.d.max(axis=1).reshape(len(forms), K)).max(axis=1)
-        else:
+        elif f0 is not None:
             dth = np.abs(wrap_angle(fs.theta.reshape(len(forms), K, -1) - f0.theta[None]))
             change = np.degrees(dth.max(axis=(1, 2)))
     j = 0
     for r in range(reps):
         row = {"strategy": strategy, "row": "noisy-plan", "sigma": sigma, "rep": r, "feasible": int(feasible[r]),
-                   "min_margin_deg": "", "change": "", "change_unit": "m" if scale_strategy else "deg"}
+               "min_margin_deg": "", "change": "", "change_unit": unit}
         if feasible[r]:
             row["min_margin_deg"] = float(np.degrees(margins[j]))
-            row["change"] = float(change[j])
+            row["change"] = "" if change is None else float(change[j])
             j += 1
         rows.append(row)
     # row 2: ideal plan, target moving with the noise
+    if f0 is None:
+        rows.extend({"strategy": strategy, "row": "ideal-plan", "sigma": sigma, "rep": r, "feasible": 0,
+                     "min_margin_deg": "", "change": "", "change_unit": unit} for r in range(reps))
+        return rows
     ref = compute_references(_stack_state([m.knots_state() for m in noisy_motions]), _tile_formation(f0, reps), theta0)
     margins2 = (beta - np.abs(ref.beta)).reshape(reps, K, -1).min(axis=(1, 2))
     for r in range(reps):
         rows.append({"strategy": strategy, "row": "ideal-plan", "sigma": sigma, "rep": r, "feasible": 1,
-                         "min_margin_deg": float(np.degrees(margins2[r])), "change": 0.0,
-                         "change_unit": "m" if scale_strategy else "deg"})
+                     "min_margin_deg": float(np.degrees(margins2[r])), "change": 0.0, "change_unit": unit})
     return rows
+
+
+#: planning margins (deg) the margin search tries, for the ideal-plan row
+MARGIN_GRID_DEG = (0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 16.0, 20.0)
+MARGIN_FIELDS = ("strategy", "sigma", "fov_margin_deg", "feasible", "worst_margin_deg", "in_view")
+
+
+def _ideal_formation(strategy: str, fov_margin: float, cfg: EnvConfig):
+    """(strategy, margin, formation arrays (6, K, N) or None when infeasible) of the ideal plan."""
+    tm0 = paper_ellipse(dt=cfg.dt, duration=cfg.duration)
+    try:
+        f = plan_from_data(strategy, tm0, cfg, fov_margin).formation(tm0.t)
+    except InfeasiblePlanError:
+        return strategy, fov_margin, None
+    return strategy, fov_margin, np.stack([np.asarray(x, float) for x in f])
+
+
+def margin_task(plans: list[tuple[str, float, np.ndarray | None]], sigma_index: int, sigma: float, reps: int,
+                seed: int, cfg: EnvConfig) -> list[dict[str, Any]]:
+    """The ideal-plan row of one sigma for every (strategy, margin) plan: worst margin over the
+    repetitions (same noise draws as :func:`noise_task`)."""
+    tm0 = paper_ellipse(dt=cfg.dt, duration=cfg.duration)
+    motions = noisy_motions(tm0, sigma_index, sigma, reps, seed)
+    st = _stack_state([m.knots_state() for m in motions])
+    K = tm0.t.size
+    rows = []
+    for strategy, margin, f in plans:
+        row = {"strategy": strategy, "sigma": sigma, "fov_margin_deg": round(math.degrees(margin), 9),
+               "feasible": int(f is not None), "worst_margin_deg": "", "in_view": ""}
+        if f is not None:
+            ref = compute_references(st, _tile_formation(FormationState(*f), reps), cfg.angles)
+            worst = (cfg.fov_half_angle - np.abs(ref.beta)).reshape(reps, K, -1).min(axis=(1, 2))
+            row["worst_margin_deg"] = float(np.degrees(worst.min()))
+            row["in_view"] = float(np.mean(np.degrees(worst) >= -IN_VIEW_TOL_DEG))
+        rows.append(row)
+    return rows
+
+
+def margin_search(
+    strategies: Sequence[str] = PAPER_STRATEGIES,
+    sigmas: Sequence[float] = SIGMAS,
+    reps: int = 100,
+    seed: int = 0,
+    grid_deg: Sequence[float] = MARGIN_GRID_DEG,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    cfg: EnvConfig | None = None,
+) -> list[dict[str, Any]]:
+    """Which planning margin keeps the target in view at each noise level: the ideal-plan row of
+    Fig. 9 re-run with every margin of ``grid_deg`` (rows of :data:`MARGIN_FIELDS`)."""
+    cfg = paper_config() if cfg is None else cfg
+    _check_strategies(strategies)
+    margins = [_check_margin(math.radians(m), cfg) for m in grid_deg]
+    plans = _run_tasks(_ideal_formation, [(s, m, cfg) for s in strategies for m in margins], workers, None)
+    tasks = [(plans, k, float(sig), int(reps), int(seed), cfg) for k, sig in enumerate(sigmas)]
+    res = _run_tasks(margin_task, tasks, workers, progress)
+    return [r for task_rows in res for r in task_rows]
+
+
+def required_margin_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table: per sigma and strategy, the smallest searched margin (deg) with every
+    repetition in view (and the worst margin it leaves), or why none did."""
+    strategies = list(dict.fromkeys(r["strategy"] for r in rows))
+    sigmas = sorted({r["sigma"] for r in rows})
+    grid = sorted({r["fov_margin_deg"] for r in rows})
+    lines = ["| sigma | " + " | ".join(strategies) + " |", "| --- | " + " | ".join("---" for _ in strategies) + " |"]
+    for sig in sigmas:
+        cells = []
+        for s in strategies:
+            cand = sorted((r for r in rows if r["strategy"] == s and r["sigma"] == sig), key=lambda r: r["fov_margin_deg"])
+            ok = [r for r in cand if r["feasible"] and r["in_view"] == 1.0]
+            if ok:
+                cells.append(f"{ok[0]['fov_margin_deg']:g} ({ok[0]['worst_margin_deg']:+.2f})")
+            else:
+                feas = [r for r in cand if r["feasible"]]
+                top = max(r["fov_margin_deg"] for r in feas) if feas else None
+                cells.append("none: infeasible" if top is None else f"> {top:g} (infeasible above)"
+                             if top < grid[-1] else f"> {top:g}")
+        lines.append(f"| {sig:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _run_tasks(fn: Callable, tasks: list[tuple], workers: int | None, progress: Callable[[int], None] | None):
@@ -434,17 +521,23 @@ def summarize_noise(rows: list[dict[str, Any]]) -> dict[tuple[str, str, float], 
     return out
 
 
-def margin_report(rows: list[dict[str, Any]], fov_margin_deg: float) -> str:
+def margin_report(rows: list[dict[str, Any]], fov_margin_deg: float,
+                  search_rows: list[dict[str, Any]] | None = None) -> str:
     """Markdown: for each row, strategy and sigma, the worst FOV margin over the repetitions at the
-    planning margin used, whether every repetition kept the target in view, and the planning margin
-    that would (estimated as fov_margin - worst margin: the plans move with the margin to first order)."""
+    planning margin used and whether every repetition kept the target in view; with ``search_rows``
+    (:func:`margin_search`) also the smallest planning margin that keeps every repetition in view."""
     summ = summarize_noise(rows)
     strategies = list(dict.fromkeys(r["strategy"] for r in rows))
     sigmas = sorted({r["sigma"] for r in rows})
     lines = [f"# Fig. 9 margin report (planning FOV margin {fov_margin_deg:g} deg)", ""]
-    lines.append("Worst min_t,i (beta - |beta_ri|) over the repetitions, deg; `ok` = every repetition kept the "
-                 "target in view; `need` = planning margin (deg) estimated to keep every repetition in view "
-                 "(fov margin - worst margin, 0 when already inside).")
+    if search_rows:
+        grid = ", ".join(f"{g:g}" for g in sorted({r["fov_margin_deg"] for r in search_rows}))
+        lines += ["## Planning margin that keeps the target in view (ideal-plan row)", "",
+                  f"Smallest margin (deg) of the searched grid ({grid}) with every repetition in view, and "
+                  "the worst beta - |beta_ri| (deg) it leaves; `>` when none of the grid did.", "",
+                  required_margin_table(search_rows).rstrip("\n"), ""]
+    lines.append("Worst min_t,i (beta - |beta_ri|) over the repetitions, deg, at the planning margin above; "
+                 "`ok` = every repetition kept the target in view.")
     for row in ROWS:
         lines += ["", f"## {row}", "", "| sigma | " + " | ".join(strategies) + " |",
                   "| --- | " + " | ".join("---" for _ in strategies) + " |"]
@@ -455,9 +548,8 @@ def margin_report(rows: list[dict[str, Any]], fov_margin_deg: float) -> str:
                 if d is None or not math.isfinite(d["worst_margin_deg"]):
                     cells.append("infeasible")
                     continue
-                need = max(0.0, fov_margin_deg - d["worst_margin_deg"]) if d["worst_margin_deg"] < 0 else 0.0
                 ok = "ok" if d["in_view"] == 1.0 else f"{100 * d['in_view']:.0f}% in view"
-                cells.append(f"{d['worst_margin_deg']:+.3f} ({ok}; need {need:.3f})")
+                cells.append(f"{d['worst_margin_deg']:+.3f} ({ok})")
             lines.append(f"| {sig:g} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -534,20 +626,27 @@ class NoiseOutputs:
     csv: Path
     png: Path
     report: Path
+    margins_csv: Path | None = None
 
 
 def run_noise(outdir: str | Path, *, reps: int = 100, seed: int = 0, fov_margin_deg: float = 0.0,
               workers: int | None = None, strategies: Sequence[str] = PAPER_STRATEGIES,
-              sigmas: Sequence[float] = SIGMAS, progress: Callable[[int], None] | None = None) -> NoiseOutputs:
-    """Fig. 9 end to end: CSV (every repetition), PNG, markdown margin report in ``outdir``."""
+              sigmas: Sequence[float] = SIGMAS, progress: Callable[[int], None] | None = None,
+              margin_grid_deg: Sequence[float] | None = MARGIN_GRID_DEG) -> NoiseOutputs:
+    """Fig. 9 end to end: CSV (every repetition), PNG, markdown margin report in ``outdir``; with
+    ``margin_grid_deg`` (None: skip) also the margin search (``fig9_margin_search.csv``)."""
     if not (math.isfinite(fov_margin_deg) and fov_margin_deg >= 0):
         raise ValueError(f"fov_margin_deg = {fov_margin_deg!r} is outside the allowed range [0, 30)")
     rows = noise_sweep(strategies, sigmas, reps, seed, math.radians(fov_margin_deg), workers, progress)
+    search = None
+    if margin_grid_deg:
+        search = margin_search(strategies, sigmas, reps, seed, margin_grid_deg, workers)
     out = Path(outdir)
     return NoiseOutputs(
         write_csv(out / "fig9_noise.csv", rows, NOISE_FIELDS),
         plot_noise(rows, out / "fig9_noise.png", fov_margin_deg),
-        write_text(out / "fig9_margins.md", margin_report(rows, fov_margin_deg)),
+        write_text(out / "fig9_margins.md", margin_report(rows, fov_margin_deg, search)),
+        write_csv(out / "fig9_margin_search.csv", search, MARGIN_FIELDS) if search else None,
     )
 
 

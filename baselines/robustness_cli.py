@@ -46,6 +46,16 @@ def _bad(exc: ValueError):
     raise click.BadParameter(str(exc))
 
 
+def _parse_grid(text: str) -> tuple[float, ...] | None:
+    if text.strip().lower() in ("", "none"):
+        return None
+    try:
+        grid = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise click.BadParameter(f"margin_grid = {text!r} must be comma-separated degrees, e.g. 0,0.5,1") from None
+    return grid
+
+
 @click.group()
 def robustness():
     """The paper's robustness study (Section IV-E): noise (Fig. 9) and latency (Fig. 10)."""
@@ -57,17 +67,21 @@ def robustness():
 @click.option("--reps", type=click.IntRange(min=1), default=100, show_default=True, help="repetitions per sigma")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--sigma-max", type=click.IntRange(min=0), default=10, show_default=True, help="sigma = 0..sigma_max")
-def noise(outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max):
+@click.option("--margin-grid", default=",".join(f"{g:g}" for g in R.MARGIN_GRID_DEG), show_default=True,
+              help="planning margins (deg, comma-separated) searched for the one that keeps the target in view; "
+                   "'none' skips the search")
+def noise(outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max, margin_grid):
     """Fig. 9: noise sigma_v = sigma/1e3 m/s, sigma_omega = sigma/1e4 rad/s on the target's velocities.
 
-    Writes fig9_noise.csv (every repetition), fig9_noise.png and fig9_margins.md (which planning margin
-    keeps the target in view at each noise level)."""
+    Writes fig9_noise.csv (every repetition), fig9_noise.png, fig9_margin_search.csv and
+    fig9_margins.md (which planning margin keeps the target in view at each noise level)."""
     sigmas = tuple(range(sigma_max + 1))
+    grid = _parse_grid(margin_grid)
     t0 = time.perf_counter()
     bar = _progress_bar(len(sigmas), "Fig. 9 noise")
     try:
         out = R.run_noise(outdir, reps=reps, seed=seed, fov_margin_deg=fov_margin_deg, workers=workers,
-                          strategies=strategies, sigmas=sigmas, progress=bar.update)
+                          strategies=strategies, sigmas=sigmas, progress=bar.update, margin_grid_deg=grid)
     except ValueError as exc:
         _bad(exc)
     finally:
@@ -206,13 +220,16 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     bar = _progress_bar(len(sigmas), "Fig. 9 noise") if inner_bars else None
     try:
         noise_out = R.run_noise(out, reps=5 if quick else 100, workers=workers, strategies=strategies, sigmas=sigmas,
-                                progress=bar.update if bar else None)
+                                progress=bar.update if bar else None,
+                                margin_grid_deg=(0.0, 1.0, 2.0) if quick else R.MARGIN_GRID_DEG)
     finally:
         if bar:
             bar.close()
     timings["fig9"] = time.perf_counter() - t0
     entries += [("Fig. 9", noise_out.png.name, "noise"), ("Fig. 9", noise_out.csv.name, "every repetition"),
-                ("Fig. 9", noise_out.report.name, "margin report")]
+                ("Fig. 9", noise_out.report.name, "margin report: which planning margin keeps the target in view")]
+    if noise_out.margins_csv is not None:
+        entries.append(("Fig. 9", noise_out.margins_csv.name, "margin search (ideal-plan row)"))
     step("Fig. 9")
     t0 = time.perf_counter()
     bar = _progress_bar(len(strategies) * len(R.DELAY_MODES), "Fig. 10 delay") if inner_bars else None

@@ -3,9 +3,10 @@
 * closed-loop expert episode on the paper scenario (2000 steps, N = 5, B = 1) per strategy, against
   the rigid feed-forward policy's episode (``baselines.policies.rigid_formation_policy``) in the same
   core: the ratio is the expert's cost over the simplest policy loop. Goal: <= 0.5 s per episode.
-* Fig. 9 (4 strategies x 11 sigma x 100 repetitions x 2 rows) and Fig. 10 (4 strategies x 11 tau x
-  2 modes, 200 s at dt 0.1 s) wall times with every core, each also as a ratio against one rigid
-  episode. Goals: Fig. 9 <= 180 s, Fig. 10 <= 60 s.
+* Fig. 9 (4 strategies x 11 sigma x 100 repetitions x 2 rows, plus its box-plot figure), the
+  margin search of its report (ideal-plan row re-run for every margin of MARGIN_GRID_DEG) and
+  Fig. 10 (4 strategies x 11 tau x 2 modes, 200 s at dt 0.1 s) wall times with every core, each
+  also as a ratio against one feed-forward episode. Goals: Fig. 9 <= 180 s, Fig. 10 <= 60 s.
 
 Episodes interleave the contenders in rounds and keep each one's median (these machines are shared).
 Usage: ``python benchmarks/bench_experts.py [--quick] [--json out.json] [--workers N]``
@@ -78,8 +79,12 @@ def main() -> None:
     reps = 10 if args.quick else 100
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        R.run_noise(tmp, reps=reps, workers=args.workers, strategies=strategies)
+        rows = R.noise_sweep(strategies, reps=reps, workers=args.workers)
+        R.plot_noise(rows, os.path.join(tmp, "fig9.png"))
         t9 = (time.perf_counter() - t0) * (100 / reps)
+        t0 = time.perf_counter()
+        R.margin_search(strategies, reps=reps, workers=args.workers)
+        tsearch = (time.perf_counter() - t0) * (100 / reps)
         t0 = time.perf_counter()
         res = R.delay_sweep(strategies, workers=args.workers)
         R.plot_delay(res, os.path.join(tmp, "fig10.png"))
@@ -87,10 +92,12 @@ def main() -> None:
     est = " (estimated from 10 repetitions)" if args.quick else ""
     print(f"Fig. 9  ({len(strategies)} strategies x 11 sigma x 100 reps x 2 rows): {t9:.1f} s{est}, "
           f"goal 180 s, {t9 / base:.0f}x one feed-forward episode")
+    print(f"margin search ({len(R.MARGIN_GRID_DEG)} margins x 11 sigma x 100 reps, ideal-plan row): {tsearch:.1f} s{est}")
     print(f"Fig. 10 ({len(strategies)} strategies x 11 tau x 2 modes): {t10:.1f} s, goal 60 s, "
           f"{t10 / base:.0f}x one feed-forward episode")
     out["fig9_s"] = t9
     out["fig9_estimated"] = bool(args.quick)
+    out["margin_search_s"] = tsearch
     out["fig10_s"] = t10
     if args.json:
         R.write_text(args.json, json.dumps(out, indent=2))

@@ -69,10 +69,18 @@ def test_fov_margin_shifts_the_margins():
         R.noise_sweep(("constant-angles",), sigmas=(0,), reps=1, fov_margin=-0.1)
 
 
-def test_margin_report_says_what_keeps_the_target_in_view(sweep):
-    text = R.margin_report(sweep, 0.0)
-    assert "## ideal-plan" in text and "## noisy-plan" in text
-    assert "need 0.000" in text and "0% in view" in text
+def test_margin_search_finds_the_margin_that_keeps_the_target_in_view(sweep):
+    search = R.margin_search(("constant-scale",), sigmas=(0, 4), reps=4, seed=3, grid_deg=(0.0, 0.5, 1.0, 2.0, 4.0), workers=1)
+    table = R.required_margin_table(search)
+    need = {r["sigma"]: r for r in search if r["in_view"] == 1.0}
+    first = {sig: min(r["fov_margin_deg"] for r in search if r["sigma"] == sig and r["in_view"] == 1.0) for sig in (0, 4)}
+    assert first[0] == 0.0 and first[4] > 0.0 and need
+    # confirm through the other code path: the Fig. 9 sweep planned with that margin keeps every repetition in view
+    again = R.noise_sweep(("constant-scale",), sigmas=(0, 4), reps=4, seed=3, workers=1, fov_margin=math.radians(first[4]))
+    assert R.summarize_noise(again)[("constant-scale", "ideal-plan", 4.0)]["in_view"] == 1.0
+    text = R.margin_report(sweep, 0.0, search)
+    assert "## ideal-plan" in text and "## noisy-plan" in text and "0% in view" in text
+    assert f"| 4 | {first[4]:g} (" in text and table in text
 
 
 def test_delay_trends_and_determinism():
