@@ -21,6 +21,7 @@ import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from enclose_env.geometry import wrap_angle
 
@@ -83,7 +84,7 @@ def _time_ranges(times: np.ndarray, max_ranges: int = 4) -> str:
 
 
 # ---------------------------------------------------------------------- basic quantities
-def signed_curvature(v, omega) -> np.ndarray:
+def signed_curvature(v: ArrayLike, omega: ArrayLike) -> np.ndarray:
     """kappa_t = omega_t / v_t (Assumption 1), 0 for a target at rest, +-inf turning on the spot."""
     v = np.asarray(v, dtype=float)
     omega = np.asarray(omega, dtype=float)
@@ -95,7 +96,7 @@ def signed_curvature(v, omega) -> np.ndarray:
     return np.where(omega == 0.0, 0.0, k)
 
 
-def target_size_angle(target_radius: float, d) -> np.ndarray:
+def target_size_angle(target_radius: float, d: ArrayLike) -> np.ndarray:
     """beta_R (Section IV-F): tan(beta_R) = R / sqrt(d^2 - R^2), i.e. sin(beta_R) = R / d."""
     d = np.asarray(d, dtype=float)
     if target_radius <= 0:
@@ -103,12 +104,13 @@ def target_size_angle(target_radius: float, d) -> np.ndarray:
     return np.arcsin(np.clip(target_radius / d, 0.0, 1.0))
 
 
-def effective_fov(fov_half_angle: float, target_radius: float, d, fov_margin: float = 0.0) -> np.ndarray:
+def effective_fov(fov_half_angle: float, target_radius: float, d: ArrayLike, fov_margin: float = 0.0) -> np.ndarray:
     """The usable half-angle beta - beta_R(d) - margin (Section IV-F, eq. 44; margin of Section IV-E)."""
     return fov_half_angle - fov_margin - target_size_angle(target_radius, d)
 
 
-def projection_angles(v, omega, d, ddot, theta, thetadot, formation_angles) -> np.ndarray:
+def projection_angles(v: ArrayLike, omega: ArrayLike, d: ArrayLike, ddot: ArrayLike, theta: ArrayLike, thetadot: ArrayLike,
+                      formation_angles: ArrayLike) -> np.ndarray:
     """beta_ri of Proposition 1 (eq. 15-17) in atan2 form; v, omega (T,), the rest (T, N) -> (T, N)."""
     v = np.asarray(v, dtype=float)[..., None]
     w = np.asarray(omega, dtype=float)[..., None]
@@ -117,13 +119,13 @@ def projection_angles(v, omega, d, ddot, theta, thetadot, formation_angles) -> n
     return wrap_angle(np.arctan2(y, x) - np.asarray(formation_angles, dtype=float))
 
 
-def proposition1_satisfied(beta_r, usable_fov) -> np.ndarray:
+def proposition1_satisfied(beta_r: ArrayLike, usable_fov: ArrayLike) -> np.ndarray:
     """Eq. 16: |beta_ri| <= beta (or the usable beta - beta_R), element-wise."""
     return np.abs(beta_r) <= usable_fov
 
 
 # ---------------------------------------------------------------------- Cases 1 and 2 (scale)
-def case1_projection(v, omega, d, ddot, formation_angles) -> np.ndarray:
+def case1_projection(v: ArrayLike, omega: ArrayLike, d: ArrayLike, ddot: ArrayLike, formation_angles: ArrayLike) -> np.ndarray:
     """Case 1 (eq. 18-19): beta_ri with theta_i = theta_0i and variable d_r(t); (T, N).
 
     tan(beta_ri) = (d omega cos th0 + ddot sin th0) / (d omega sin th0 - ddot cos th0 - v)  (eq. 19)
@@ -137,7 +139,7 @@ def case1_projection(v, omega, d, ddot, formation_angles) -> np.ndarray:
     return np.arctan2(-num, den)
 
 
-def kappa_robots(v, omega, formation_angles, fov_half_angle: float) -> np.ndarray:
+def kappa_robots(v: ArrayLike, omega: ArrayLike, formation_angles: ArrayLike, fov_half_angle: float) -> np.ndarray:
     """Case 2, eq. 20 per robot with the sign of omega_t kept: the least 1/d_i keeping robot i in FOV.
 
     From |beta_ri| <= beta with ddot = 0: kappa >= omega cos(th0 - beta) / (v sin beta) and
@@ -152,7 +154,7 @@ def kappa_robots(v, omega, formation_angles, fov_half_angle: float) -> np.ndarra
     return np.maximum(0.0, np.maximum(a, b))
 
 
-def kappa_for_curvature(kappa_t, fov_half_angle: float, target_radius: float = 0.0,
+def kappa_for_curvature(kappa_t: ArrayLike, fov_half_angle: float, target_radius: float = 0.0,
                         fov_margin: float = 0.0) -> np.ndarray:
     """Worst-case inverse scale for a curvature |kappa_t| (eq. 21 with eq. 23; eq. 44 with a size R).
 
@@ -178,13 +180,14 @@ def kappa_for_curvature(kappa_t, fov_half_angle: float, target_radius: float = 0
     return np.where(k == 0, 0.0, out)
 
 
-def kappa_worst_case(v, omega, fov_half_angle: float, target_radius: float = 0.0,
+def kappa_worst_case(v: ArrayLike, omega: ArrayLike, fov_half_angle: float, target_radius: float = 0.0,
                      fov_margin: float = 0.0) -> np.ndarray:
     """kappa_wc(t) (eq. 21 in the worst case of eq. 23, as plotted in Fig. 5; eq. 44 with a size); (T,)."""
     return kappa_for_curvature(signed_curvature(v, omega), fov_half_angle, target_radius, fov_margin)
 
 
-def kappa_wc(v, omega, formation_angles, fov_half_angle: float, *, shape=None, target_radius: float = 0.0,
+def kappa_wc(v: ArrayLike, omega: ArrayLike, formation_angles: ArrayLike, fov_half_angle: float, *, shape: ArrayLike | None = None,
+             target_radius: float = 0.0,
              fov_margin: float = 0.0) -> np.ndarray:
     """kappa_wc(t) = max_i kappa_i(t) (eq. 21) for the actual formation angles; (T,).
 
@@ -212,7 +215,7 @@ def kappa_upper(fov_half_angle: float, target_radius: float) -> float:
     return math.inf if target_radius <= 0 else math.sin(fov_half_angle) / target_radius
 
 
-def scale_collision_limit(formation_radii, formation_angles, robot_safety_radius: float,
+def scale_collision_limit(formation_radii: ArrayLike, formation_angles: ArrayLike, robot_safety_radius: float,
                           target_safety_radius: float) -> tuple[float, list[tuple[int, int]]]:
     """The least shape factor lambda (d_i = lambda d_0i) that avoids collisions (eq. 45, A/B).
 
@@ -243,12 +246,13 @@ def scale_collision_limit(formation_radii, formation_angles, robot_safety_radius
 
 
 # ---------------------------------------------------------------------- Cases 3 and 4 (angles)
-def case3_projection(v, omega, d0, theta, thetadot, formation_angles) -> np.ndarray:
+def case3_projection(v: ArrayLike, omega: ArrayLike, d0: ArrayLike, theta: ArrayLike, thetadot: ArrayLike,
+                     formation_angles: ArrayLike) -> np.ndarray:
     """Case 3 (eq. 25-26): beta_ri with constant d_0i and variable theta_ri(t); (T, N)."""
     return projection_angles(v, omega, d0, 0.0, theta, thetadot, formation_angles)
 
 
-def case4_existence(rho, formation_angles, usable_fov) -> np.ndarray:
+def case4_existence(rho: ArrayLike, formation_angles: ArrayLike, usable_fov: ArrayLike) -> np.ndarray:
     """Remark 2, eq. 32: v^2 >= d0^2 omega^2 cos^2(th0 +- beta), i.e. |rho cos(th0 +- beta)| <= 1
     with rho = d_0 omega_t / v_t. ``rho`` (T, N) or (T, 1); returns a (T, N) boolean mask."""
     th0 = np.asarray(formation_angles, dtype=float)
@@ -261,7 +265,8 @@ def case4_existence(rho, formation_angles, usable_fov) -> np.ndarray:
         )
 
 
-def theta_bounds(rho, formation_angles, usable_fov, sigma=0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def theta_bounds(rho: ArrayLike, formation_angles: ArrayLike, usable_fov: ArrayLike,
+                 sigma: ArrayLike = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Case 4 (eq. 27-28): the interval [theta_low_i(t), theta_up_i(t)] of constant angles keeping
     robot i's target in view, for rho = d_0i omega_t / v_t.
 
@@ -290,12 +295,12 @@ def theta_bounds(rho, formation_angles, usable_fov, sigma=0.0) -> tuple[np.ndarr
     return low, up, exists
 
 
-def constant_angle_range(low, up) -> tuple[np.ndarray, np.ndarray]:
+def constant_angle_range(low: ArrayLike, up: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 38: theta_ci^min = max_t theta_low_i, theta_ci^max = min_t theta_up_i; each (N,)."""
     return np.max(low, axis=0), np.min(up, axis=0)
 
 
-def choose_constant_angles(formation_angles, theta_min, theta_max) -> np.ndarray:
+def choose_constant_angles(formation_angles: ArrayLike, theta_min: ArrayLike, theta_max: ArrayLike) -> np.ndarray:
     """Eq. 37: the value of [theta_ci^min, theta_ci^max] closest to theta_0i (clip); (N,).
     Robots with an empty range are left at theta_0i (the caller reports them)."""
     th0 = np.asarray(formation_angles, dtype=float)
@@ -306,7 +311,7 @@ def choose_constant_angles(formation_angles, theta_min, theta_max) -> np.ndarray
     return np.where(theta_min <= theta_max, out, th0)
 
 
-def constant_angle_feasible(theta, rho_values, formation_angle: float, usable_fov: float,
+def constant_angle_feasible(theta: ArrayLike, rho_values: ArrayLike, formation_angle: float, usable_fov: float,
                             tol: float = 1e-12) -> np.ndarray:
     """Whether constant angles ``theta`` (K,) keep the target in view for every rho in ``rho_values``
     (Case 4 checked directly: beta = wrap(atan2(sin th - rho, cos th) - theta_0), eq. 17 with
@@ -317,7 +322,8 @@ def constant_angle_feasible(theta, rho_values, formation_angle: float, usable_fo
     return np.all(np.abs(b) <= usable_fov + tol, axis=1)
 
 
-def exact_constant_angles(rho_lo, rho_hi, formation_angles, usable_fov) -> tuple[np.ndarray, np.ndarray]:
+def exact_constant_angles(rho_lo: ArrayLike, rho_hi: ArrayLike, formation_angles: ArrayLike,
+                          usable_fov: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """The constant angle closest to theta_0i that keeps robot i's target in view for every
     rho = d_0i kappa_t in [rho_lo_i, rho_hi_i] (strategy C, eq. 37, solved exactly); (theta_c, ok).
 
@@ -365,7 +371,7 @@ def exact_constant_angles(rho_lo, rho_hi, formation_angles, usable_fov) -> tuple
     return out, ok
 
 
-def angle_collision_pairs(theta, radii, robot_safety_radius: float) -> tuple[np.ndarray, list[int]]:
+def angle_collision_pairs(theta: ArrayLike, radii: ArrayLike, robot_safety_radius: float) -> tuple[np.ndarray, list[int]]:
     """Eq. 46 generalised to per-robot radii: neighbours (i, i+1 mod N) must stay 2 R_r apart.
 
     For equal radii d_0 this is |theta_i - theta_j| >= 2 asin(2 R_r / (2 d_0)). ``theta`` (T, N);

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from enclose_env.config import EnvConfig
 from enclose_env.geometry import wrap_angle
@@ -173,9 +174,10 @@ def _curvature_range(target, times, kappa_max, kappa_min, strategy):
 
 
 # ---------------------------------------------------------------------- A: constant scale
-def make_constant_scale(target, radii, angles, beta, *, kappa_max=None, target_radius=0.0,
-                        robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0,
-                        times=None, kappa_min=None) -> ConstantFormationPlan:
+def make_constant_scale(target: TargetMotion | None, radii: np.ndarray, angles: np.ndarray, beta: float, *,
+        kappa_max: float | None = None, target_radius: float = 0.0, robot_safety_radius: float = 0.0,
+        target_safety_radius: float = 0.0, fov_margin: float = 0.0, times: np.ndarray | None = None,
+        kappa_min: float | None = None) -> ConstantFormationPlan:
     """Strategy A (Section IV-A): d_c = 1/kappa_L (eq. 33) with kappa_L of eq. 22 (eq. 44 with a size).
 
     Online: only the curvature bound kappa_t_max is needed. Collision avoidance (eq. 45) and the
@@ -224,9 +226,10 @@ def _angle_bounds(rho, radii, angles, beta, target_radius, fov_margin):
     return C.theta_bounds(rho, angles, usable)
 
 
-def make_constant_angles(target, radii, angles, beta, *, kappa_max=None, target_radius=0.0,
-                         robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0,
-                         times=None, kappa_min=None) -> ConstantFormationPlan:
+def make_constant_angles(target: TargetMotion | None, radii: np.ndarray, angles: np.ndarray, beta: float, *,
+        kappa_max: float | None = None, target_radius: float = 0.0, robot_safety_radius: float = 0.0,
+        target_safety_radius: float = 0.0, fov_margin: float = 0.0, times: np.ndarray | None = None,
+        kappa_min: float | None = None) -> ConstantFormationPlan:
     """Strategy C (Section IV-C): theta_ci closest to theta_0i inside [max_t theta_low, min_t theta_up]
     (eq. 37-38), d_i = d_0i.
 
@@ -288,7 +291,7 @@ class GaussianSum:
     weights: np.ndarray
     width: float
 
-    def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def __call__(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.asarray(t, dtype=float)
         shape = t.shape
         t = t.ravel()
@@ -326,7 +329,7 @@ class GaussianFormationPlan(FormationPlan):
     kappa_gauss: GaussianSum | None = None
     angle_gauss: tuple = ()  # N entries, GaussianSum or None
 
-    def kappa(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def kappa(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if self.kappa_gauss is None:
             z = np.zeros_like(t)
@@ -334,7 +337,7 @@ class GaussianFormationPlan(FormationPlan):
         k0, k1, k2 = self.kappa_gauss(t)
         return self.kappa_base + k0, k1, k2
 
-    def formation(self, t) -> FormationState:
+    def formation(self, t: ArrayLike) -> FormationState:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         k, k1, k2 = self.kappa(t)
         k, k1, k2 = k[:, None], k1[:, None], k2[:, None]
@@ -360,8 +363,8 @@ def make_plan(
     strategy: str,
     target: TargetMotion | None,
     *,
-    formation_radii,
-    formation_angles,
+    formation_radii: ArrayLike,
+    formation_angles: ArrayLike,
     fov_half_angle: float,
     kappa_max: float | None = None,
     target_radius: float = 0.0,
@@ -664,9 +667,10 @@ class _ScaleProblem:
         return a, area, (s0, s1)
 
 
-def make_variable_scale(target, radii, angles, beta, *, kappa_max=None, target_radius=0.0,
-                        robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0,
-                        times=None, kappa_min=None, n_delta: int = N_DELTA) -> GaussianFormationPlan:
+def make_variable_scale(target: TargetMotion, radii: np.ndarray, angles: np.ndarray, beta: float, *,
+        kappa_max: float | None = None, target_radius: float = 0.0, robot_safety_radius: float = 0.0,
+        target_safety_radius: float = 0.0, fov_margin: float = 0.0, times: np.ndarray | None = None,
+        kappa_min: float | None = None, n_delta: int = N_DELTA) -> GaussianFormationPlan:
     """Strategy B (Section IV-B): kappa_r(t) of eq. 34 with (a, c) maximising eq. 36,
     area = int (kappa_L - kappa_r) dt, subject to |beta_ri| <= beta at every sample, where beta_ri
     is Case 1 (eq. 19) evaluated with the plan's own ddot_r, and kappa_wc <= kappa_r <= kappa_L.
@@ -712,8 +716,8 @@ def make_variable_scale(target, radii, angles, beta, *, kappa_max=None, target_r
                                  kappa_gauss=gs, angle_gauss=(None,) * angles.size)
 
 
-def variable_scale_plan(target: TargetMotion, *, formation_radii, formation_angles, fov_half_angle: float,
-                        a: float, c: float, times=None, target_radius: float = 0.0, fov_margin: float = 0.0,
+def variable_scale_plan(target: TargetMotion, *, formation_radii: ArrayLike, formation_angles: ArrayLike,
+                        fov_half_angle: float, a: float, c: float, times: np.ndarray | None = None, target_radius: float = 0.0, fov_margin: float = 0.0,
                         n_delta: int = N_DELTA) -> GaussianFormationPlan:
     """The eq. 34 plan for given (a, c), unchecked: for brute-force studies of eq. 36."""
     radii, angles = _check_inputs("variable-scale", target, formation_radii, formation_angles,
@@ -941,9 +945,10 @@ def _check_plan(plan: FormationPlan, strategy, t, st, radii, beta, target_radius
     return float(np.min(usable - np.abs(b)))
 
 
-def make_variable_angles(target, radii, angles, beta, *, kappa_max=None, target_radius=0.0,
-                         robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0,
-                         times=None, kappa_min=None, n_delta: int = N_DELTA) -> GaussianFormationPlan:
+def make_variable_angles(target: TargetMotion, radii: np.ndarray, angles: np.ndarray, beta: float, *,
+        kappa_max: float | None = None, target_radius: float = 0.0, robot_safety_radius: float = 0.0,
+        target_safety_radius: float = 0.0, fov_margin: float = 0.0, times: np.ndarray | None = None,
+        kappa_min: float | None = None, n_delta: int = N_DELTA) -> GaussianFormationPlan:
     """Strategy D (Section IV-D): d_i = d_0i; theta_ri = theta_0i for robots that respect the Case 4
     bounds at all times, theta_gi of eq. 40-41 otherwise, (a_i, c_i) per robot minimising eq. 42
     under |beta_ri| <= beta evaluated with thetadot (eq. 26). Offline."""
@@ -978,9 +983,11 @@ def _vw(st):
 
 
 # ---------------------------------------------------------------------- combined (eq. 43)
-def make_combined(target, radii, angles, beta, *, alpha=0.5, kappa_max=None, target_radius=0.0,
-                  robot_safety_radius=0.0, target_safety_radius=0.0, fov_margin=0.0, times=None,
-                  kappa_min=None, n_delta: int = N_DELTA, n_lambda: int = 5) -> GaussianFormationPlan:
+def make_combined(target: TargetMotion, radii: np.ndarray, angles: np.ndarray, beta: float, *, alpha: float = 0.5,
+        kappa_max: float | None = None, target_radius: float = 0.0, robot_safety_radius: float = 0.0,
+        target_safety_radius: float = 0.0, fov_margin: float = 0.0, times: np.ndarray | None = None,
+        kappa_min: float | None = None, n_delta: int = N_DELTA,
+        n_lambda: int = 5) -> GaussianFormationPlan:
     """Scale and angles adapted together (eq. 43), in the reading documented in the README.
 
     The family: kappa_lam(t) = (1 - lam) kappa_B(t) + lam / d_0 for lam in [0, 1] (strategy B's
