@@ -717,7 +717,8 @@ def make_variable_scale(target: TargetMotion, radii: np.ndarray, angles: np.ndar
 
 
 def variable_scale_plan(target: TargetMotion, *, formation_radii: ArrayLike, formation_angles: ArrayLike,
-                        fov_half_angle: float, a: float, c: float, times: np.ndarray | None = None, target_radius: float = 0.0, fov_margin: float = 0.0,
+                        fov_half_angle: float, a: float, c: float, times: np.ndarray | None = None,
+                        target_radius: float = 0.0, fov_margin: float = 0.0,
                         n_delta: int = N_DELTA) -> GaussianFormationPlan:
     """The eq. 34 plan for given (a, c), unchecked: for brute-force studies of eq. 36."""
     radii, angles = _check_inputs("variable-scale", target, formation_radii, formation_angles,
