@@ -533,8 +533,8 @@ def margin_report(rows: list[dict[str, Any]], fov_margin_deg: float,
     if search_rows:
         grid = ", ".join(f"{g:g}" for g in sorted({r["fov_margin_deg"] for r in search_rows}))
         lines += ["## Planning margin that keeps the target in view (ideal-plan row)", "",
-                  f"Smallest margin (deg) of the searched grid ({grid}) with every repetition in view, and "
-                  "the worst beta - |beta_ri| (deg) it leaves; `>` when none of the grid did.", "",
+                  (f"Smallest margin (deg) of the searched grid ({grid}) with every repetition in view, and "
+                   "the worst beta - |beta_ri| (deg) it leaves; `>` when none of the grid did."), "",
                   required_margin_table(search_rows).rstrip("\n"), ""]
     lines.append("Worst min_t,i (beta - |beta_ri|) over the repetitions, deg, at the planning margin above; "
                  "`ok` = every repetition kept the target in view.")
