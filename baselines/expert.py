@@ -171,25 +171,27 @@ class ExpertPolicy:
 
     # ------------------------------------------------------------------ the law
     def _tabulate(self) -> None:
-        """Each distinct plan on the control grid: d, ddot, ..., thetaddot at k dt and (k + 1/2) dt,
-        k = 0..horizon, so that predict() is a lookup (the observation's time is always k dt)."""
+        """Each plan on the control grid: d, ddot, ..., thetaddot at k dt and (k + 1/2) dt,
+        k = 0..horizon, so that predict() is a lookup (the observation's time is always k dt).
+        One table when every env shares a plan, else one per env; only new plans are tabulated, so
+        a partial reset costs one plan's table per reset env."""
         core = self.core
         k = np.arange(core.horizon + 1) * core.dt
         times = np.concatenate([k, k + 0.5 * core.dt])
-        index: dict[int, int] = {}
-        tables: list[np.ndarray] = []
-        self._table_index = np.zeros(core.B, dtype=np.int64)
-        for b in range(core.B):
-            plan = self.plans[b]
-            if plan is None:
-                continue
-            if id(plan) not in index:
+        shared = all(p is self.plans[0] for p in self.plans)
+        rows = 1 if shared else core.B
+        tables = getattr(self, "_tables", None)
+        if tables is None or tables.shape != (rows, 6, 2, k.size, core.N):
+            self._tables = np.empty((rows, 6, 2, k.size, core.N))  # (P, 6, 2, K + 1, N)
+            self._table_plans: list[FormationPlan | None] = [None] * rows
+        for r in range(rows):
+            plan = self.plans[r]
+            if self._table_plans[r] is not plan:
                 f = plan.formation(times)
                 arr = np.stack([np.broadcast_to(np.asarray(x, float), (times.size, core.N)) for x in f])
-                tables.append(arr.reshape(6, 2, k.size, core.N))  # (6, 2, K + 1, N)
-                index[id(plan)] = len(tables) - 1
-            self._table_index[b] = index[id(plan)]
-        self._tables = np.stack(tables)  # (P, 6, 2, K + 1, N)
+                self._tables[r] = arr.reshape(6, 2, k.size, core.N)
+                self._table_plans[r] = plan
+        self._table_index = np.zeros(core.B, dtype=np.int64) if shared else np.arange(core.B)
 
     def formation_at(self, steps: np.ndarray) -> np.ndarray:
         """Each env's plan at its step k_b: (B, 6, 2, N) fields of FormationState at (k dt, (k + 1/2) dt)."""

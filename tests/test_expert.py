@@ -168,3 +168,24 @@ def test_open_loop_feed_forward_does_not_drift():
     core = EncloseCore(EnvConfig(), 1)
     rec = rollout(core, make_expert("rigid", feedback=False), seed=0)
     assert rec["slot_distance"].max() < 1e-3
+
+
+def test_partial_reset_rebuilds_only_that_env():
+    cfg = EnvConfig(target="random", horizon=60, random_kappa_max=0.1)
+    core = EncloseCore(cfg, 2)
+    pol = make_expert("variable-scale")
+    obs, _ = core.reset(seeds=[1, 2])
+    pol.reset(core)
+    for _ in range(30):
+        act, _ = pol.predict(obs.reshape(10, -1))
+        obs, *_ = core.step(act.reshape(2, 5, 2))
+    mask = np.array([False, True])
+    obs, _ = core.reset(seeds=[None, 7], env_mask=mask)
+    pol.reset(core, mask)
+    got = []
+    for _ in range(30):
+        act, _ = pol.predict(obs.reshape(10, -1))
+        obs, *_ = core.step(act.reshape(2, 5, 2))
+        got.append(core.robots[1].copy())
+    ref = rollout(EncloseCore(cfg, 1), make_expert("variable-scale"), seed=7, steps=30)["robots"][1:, 0]
+    np.testing.assert_array_equal(np.array(got), ref)
