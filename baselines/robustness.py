@@ -32,6 +32,10 @@ feedback, which absorbs most of the latency). Box plots over every (t, i) sample
 beta_ri(0) - beta_ri(tau), and the maximum |beta_ri(tau)|. (A camera delay on the positions too is the
 env's ``latency_steps`` option.)
 
+Margin search (:func:`margin_search`): the ideal-plan row re-run with each planning margin of a grid
+(:data:`MARGIN_GRID_DEG`), same noise draws, to report the smallest margin that keeps every
+repetition in view at each sigma (the safety margin the paper recommends, Section IV-E).
+
 ``fov_margin`` (rad) plans every
 strategy with beta - margin (the paper's safety margin); margins are always reported against the
 nominal beta.
