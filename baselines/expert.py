@@ -37,7 +37,11 @@ import numpy as np
 
 from enclose_env.core import OBS_DIM, OBS_FIELDS, EncloseCore
 from enclose_env.geometry import wrap_angle
-from enclose_env.references import FormationState, compute_references
+from enclose_env.references import (
+    V_EPS,
+    FormationState,
+    reference_velocity_target_frame,
+)
 from enclose_env.target import TargetState
 
 from .plan import FormationPlan, rigid_plan
@@ -222,7 +226,7 @@ class ExpertPolicy:
         """(v, omega) commands (B, N, 2) in SI units from observations (B, N, OBS_DIM)."""
         core = self.core
         cfg = core.cfg
-        B, N, dt = core.B, core.N, core.dt
+        _B, _N, dt = core.B, core.N, core.dt
         sc = cfg.observation_scale
         fx, fy = obs[..., _COL["target_fx"]] * sc, obs[..., _COL["target_fy"]] * sc  # (B, N)
         rel = np.arctan2(obs[..., _COL["target_sin_heading"]], obs[..., _COL["target_cos_heading"]])
@@ -233,22 +237,23 @@ class ExpertPolicy:
         k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
         f = self.formation_at(k)  # (B, 6, 2, N)
         vdd, wdd = self._second_derivatives(k, vdt, wdt)
-        # one "time row" per (sample, env, robot), one column: each robot has its own velocity estimate
-        h = np.stack([np.zeros_like(vt), np.full_like(vt, 0.5 * dt)])  # (2, B, N)
-        tgt = TargetState(
-            np.zeros(2 * B * N),
-            np.zeros(2 * B * N),
-            np.zeros(2 * B * N),
-            (vt + h * vdt + 0.5 * h * h * vdd).ravel(),
-            (wt + h * wdt + 0.5 * h * h * wdd).ravel(),
-            (vdt + h * vdd).ravel(),
-            (wdt + h * wdd).ravel(),
-        )
-        fs = FormationState(*np.moveaxis(f, (1, 2), (0, 1)).reshape(6, 2 * B * N, 1))  # (2 B N, 1)
-        theta0 = np.broadcast_to(core.theta0, (2, B, N)).reshape(-1, 1)
-        ref = compute_references(tgt, fs, theta0)
-        qx, qy, psi = (a.reshape(2, B, N)[0] for a in (ref.x, ref.y, ref.phi))  # target frame, at t
-        v_ff, w_ff = ref.v.reshape(2, B, N)[1], ref.omega.reshape(2, B, N)[1]
+        # eq. 10 and its derivative in the target's frame at (t, t + dt/2), per robot (each has its own
+        # velocity estimate): target fields (2, B, N), formation fields (2, B, N, 1)
+        h = np.array([0.0, 0.5 * dt])[:, None, None]  # (2, 1, 1)
+        w_s = wt + h * wdt + 0.5 * h * h * wdd  # (2, B, N)
+        tgt = TargetState(None, None, None, vt + h * vdt + 0.5 * h * h * vdd, w_s, vdt + h * vdd, wdt + h * wdd)
+        fs = FormationState(*np.moveaxis(f, (1, 2), (0, 1))[..., None])  # fields (2, B, N, 1)
+        px, py, pxd, pyd = (x[..., 0] for x in reference_velocity_target_frame(tgt, fs))  # (2, B, N)
+        d0, th0 = fs.d[0, ..., 0], fs.theta[0, ..., 0]  # (B, N) at t
+        qx, qy = d0 * np.cos(th0), d0 * np.sin(th0)  # reference position, target frame (eq. 9)
+        # heading (eq. 11) at t; Remark 1 (v_ri = 0): the heading that centres the target, as in references.py
+        moving0 = np.hypot(px[0], py[0]) > V_EPS
+        psi = np.where(moving0, np.arctan2(py[0], px[0]), th0 - core.theta0)
+        # feed-forward (eq. 12-13) at t + dt/2
+        v2 = px[1] * px[1] + py[1] * py[1]
+        v_ff = np.sqrt(v2)
+        moving1 = v_ff > V_EPS
+        w_ff = np.where(moving1, w_s[1] + (px[1] * pyd[1] - py[1] * pxd[1]) / np.where(moving1, v2, 1.0), w_s[1])
         c, s = np.cos(rel), np.sin(rel)
         ex = fx + c * qx - s * qy
         ey = fy + s * qx + c * qy

@@ -99,14 +99,14 @@ def test_random_bounded_curvature_targets(strategy):
 
 def test_fov_edge_margin():
     # constant-angles sits on the FOV edge at the curvature peak: planned on the edge (margin 0) the
-    # closed loop crosses it by a hair (measured -3e-5 deg, stated tolerance 1e-3 deg); the default
-    # 0.25 deg margin keeps it inside with room for start-up transients.
+    # closed loop ends within the stated tolerance of 1e-3 deg of it, on either side (measured -3e-5
+    # deg: time-stepping can cross by a hair); the default 0.25 deg margin keeps it well inside.
     core = EncloseCore(EnvConfig(horizon=SHORT), 1)
     edge = rollout(core, make_expert("constant-angles", fov_margin=0.0), seed=0, on_plan=True)
     m0 = math.degrees(edge["fov_margin"].min())
-    assert -1e-3 < m0 < 0.0
+    assert abs(m0) < 1e-3
     safe = rollout(core, make_expert("constant-angles"), seed=0, on_plan=True)
-    assert safe["fov_margin"].min() > 0.0
+    assert math.degrees(safe["fov_margin"].min()) > 0.2
     assert math.isclose(DEFAULT_FOV_MARGIN, math.radians(0.25))
 
 
