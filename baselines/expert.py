@@ -226,7 +226,7 @@ class ExpertPolicy:
         """(v, omega) commands (B, N, 2) in SI units from observations (B, N, OBS_DIM)."""
         core = self.core
         cfg = core.cfg
-        _B, _N, dt = core.B, core.N, core.dt
+        dt = core.dt
         sc = cfg.observation_scale
         fx, fy = obs[..., _COL["target_fx"]] * sc, obs[..., _COL["target_fy"]] * sc  # (B, N)
         rel = np.arctan2(obs[..., _COL["target_sin_heading"]], obs[..., _COL["target_cos_heading"]])
