@@ -4,6 +4,8 @@ behaviour cloning (and DAgger) of an expert, TensorBoard logs, atomic periodic c
 A run directory holds::
 
     model.zip              the final model (atomic write)
+    best_model.zip         the best on the validation episodes (with a ``validation`` section)
+    validation.json        validation return and time-in-FOV over training
     config.yml             the resolved configuration (env, algo, policy, bc/dagger settings)
     command.json           argv, the seed, the package versions, start time
     checkpoints/           model_<steps>_steps.zip every ``checkpoint_freq`` slot-steps
@@ -45,7 +47,9 @@ from .vec_env import EncloseVecEnv
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 #: seeds used by training envs must stay below this; the evaluation bank starts at EVAL_SEED_BASE
 TRAIN_SEED_LIMIT = 1_000_000
-DEMO_SEED_OFFSET = 500_000
+DEMO_SEED_OFFSET = 400_000
+#: validation episodes (best-model selection) use seeds from here up, below TRAIN_SEED_LIMIT
+VALIDATION_SEED_BASE = 900_000
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 TIME_COL = OBS_FIELDS.index("time_fraction")
 ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}
@@ -72,7 +76,7 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
     with open(path) as fh:
         cfg = yaml.safe_load(fh) or {}
     known = {"algo", "env", "n_envs", "policy", "policy_kwargs", "algo_kwargs", "bc", "dagger", "finetune",
-             "checkpoint_freq", "time_masked"}
+             "checkpoint_freq", "time_masked", "validation"}
     unknown = sorted(set(cfg) - known)
     if unknown:
         raise ValueError(f"unknown key(s) {unknown} in {path}; known keys: {sorted(known)}")
@@ -278,6 +282,59 @@ class BCRegularizerCallback(BaseCallback):
         return True
 
 
+class ValidationCallback(BaseCallback):
+    """Every ``freq`` time steps, roll the deterministic policy out on fixed validation episodes of
+    the training distribution (seeds from VALIDATION_SEED_BASE, disjoint from training, demonstration
+    and evaluation seeds), log the mean return and time-in-FOV to TensorBoard and validation.json, and
+    keep the best one as ``best_model.zip`` (rl-zoo's convention). The evaluation bank is never used
+    for this selection."""
+
+    def __init__(self, env_cfg: EnvConfig, n_envs: int, freq: int, out: Path):
+        super().__init__()
+        if n_envs < 1 or freq < 1:
+            raise ValueError(f"validation n_envs = {n_envs!r} and freq = {freq!r} must be integers in [1, inf)")
+        self.env_cfg, self.n_envs, self.freq, self.out = env_cfg, int(n_envs), int(freq), Path(out)
+        self.best = -np.inf
+        self.history: list[dict[str, float]] = []
+        self._next = None
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.freq + 1) * self.freq
+        log = self.out / "validation.json"
+        if log.exists():  # resumed run: keep the best so far
+            old = json.loads(log.read_text())
+            self.history = old.get("history", [])
+            self.best = max([h["return"] for h in self.history], default=-np.inf)
+
+    def validate(self) -> dict[str, float]:
+        from enclose_env.core import EncloseCore
+
+        core = EncloseCore(self.env_cfg, self.n_envs)
+        obs, _ = core.reset(seeds=[VALIDATION_SEED_BASE + j for j in range(self.n_envs)])
+        B, N = core.B, core.N
+        ret, fov = 0.0, 0.0
+        for _ in range(core.horizon):
+            act, _ = self.model.predict(obs.reshape(B * N, -1), deterministic=True)
+            obs, rew, _, _, info = core.step(np.asarray(act, dtype=np.float64).reshape(B, N, 2))
+            ret += float(rew.mean())
+            fov += float(info["in_fov"].mean())
+        return {"timesteps": int(self.num_timesteps), "return": ret, "time_in_fov": 100.0 * fov / core.horizon}
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next = (self.num_timesteps // self.freq + 1) * self.freq
+            res = self.validate()
+            self.history.append(res)
+            self.logger.record("validation/return", res["return"])
+            self.logger.record("validation/time_in_fov", res["time_in_fov"])
+            if res["return"] > self.best:
+                self.best = res["return"]
+                atomic_save_model(self.model, self.out / "best_model.zip")
+            best = max(self.history, key=lambda h: h["return"])
+            atomic_write_text(self.out / "validation.json", json.dumps({"best": best, "history": self.history}, indent=2))
+        return True
+
+
 # ---------------------------------------------------------------------------------------- warm start
 def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool):
     """Behaviour-clone ``expert_spec`` into ``model.policy`` (then DAgger if asked); returns the log and
@@ -335,9 +392,9 @@ def train(
         raise ValueError(f"timesteps = {timesteps!r} is outside the allowed range [1, inf)")
     cfg = load_config(config)
     n_envs = int(cfg.get("n_envs", 8))
-    if not 0 <= seed < TRAIN_SEED_LIMIT - n_envs - DEMO_SEED_OFFSET:
-        raise ValueError(f"seed = {seed!r} is outside the allowed range [0, {TRAIN_SEED_LIMIT - n_envs - DEMO_SEED_OFFSET})"
-                         " (higher seeds are reserved for the evaluation bank)")
+    if not 0 <= seed < DEMO_SEED_OFFSET:
+        raise ValueError(f"seed = {seed!r} is outside the allowed range [0, {DEMO_SEED_OFFSET})"
+                         " (higher seeds are reserved for demonstrations, validation and the evaluation bank)")
     if cfg.get("algo", algo) != algo:
         raise ValueError(f"config {config} is for algo {cfg['algo']!r}, not {algo!r}")
     out = Path(out)
@@ -386,6 +443,10 @@ def train(
     atomic_write_text(out / "config.yml", yaml.safe_dump({"algo": algo, **cfg}, sort_keys=False))
     atomic_write_text(out / "command.json", json.dumps(cmd, indent=2))
     ck_freq = int(cfg.get("checkpoint_freq", max(int(timesteps) // 5, 1)))
+    val = dict(cfg.get("validation", {}) or {})
+    if val.get("freq"):
+        extra_callbacks.append(ValidationCallback(EnvConfig.from_dict(cfg.get("env", {})), int(val.get("n_envs", 8)),
+                                                  int(val["freq"]), out))
     callbacks = CallbackList([
         AtomicCheckpointCallback(ck_freq, out / "checkpoints"),
         TqdmCallback(int(timesteps), initial=start_steps, disable=not progress),

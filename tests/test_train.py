@@ -27,6 +27,7 @@ SMOKE = {
     "policy_kwargs": {"net_arch": [16, 16]},
     "algo_kwargs": {"n_steps": 10, "batch_size": 50, "n_epochs": 1},
     "checkpoint_freq": 100,
+    "validation": {"n_envs": 2, "freq": 150},
     "bc": {"n_envs": 2, "steps": 20, "heldout_steps": 10, "epochs": 2, "batch_size": 64, "log_std": -2.0},
     "dagger": {"iterations": 1, "steps": 10},
     "finetune": {"learning_rate": 1.0e-4, "critic_warmup_rollouts": 1, "bc_steps": 2, "bc_batch_size": 32},
@@ -51,7 +52,8 @@ def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
     res = _enclose("train", "--algo", "ppo", "--config", str(smoke_config), "--timesteps", "300",
                    "--out", str(run), "--seed", "3", "--warm-start", "expert:rigid", "--dagger")
     assert res.returncode == 0, res.stderr
-    for name in ("model.zip", "config.yml", "command.json", "timing.json", "warm_start.json"):
+    for name in ("model.zip", "best_model.zip", "validation.json", "config.yml", "command.json", "timing.json",
+                 "warm_start.json"):
         assert (run / name).is_file(), name
     cmd = json.loads((run / "command.json").read_text())
     assert cmd["seed"] == 3 and cmd["argv"][:2] == ["enclose", "train"] and cmd["warm_start"] == "expert:rigid"

@@ -43,7 +43,10 @@ finetune:                 # replaces algo_kwargs entries when warm-started (RL f
   learning_rate: 1.0e-4
   target_kl: 0.02
   critic_warmup_rollouts: 30   # actor frozen for the first 30 updates: the critic catches up first
-  bc_steps: 20                 # after each update, 20 BC minibatch steps on the expert data ...
+  bc_steps: 10                 # after each update, 10 BC minibatch steps on the expert data ...
   bc_batch_size: 512
-  bc_learning_rate: 3.0e-4     # ... at this learning rate, decaying by bc_decay per update
-  bc_decay: 0.99
+  bc_learning_rate: 3.0e-4     # ... at this learning rate, times bc_decay^update
+  bc_decay: 1.0                # a constant anchor (with decay < 1 the 10M-step run drifted away, see README)
+validation:               # best_model.zip by the mean return on 8 fixed validation episodes (not the bank)
+  n_envs: 8
+  freq: 500000
