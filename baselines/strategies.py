@@ -147,6 +147,66 @@ def _base_meta(strategy, radii, angles, beta, margin, target_radius, rr, rt, kap
     }
 
 
+def target_velocities(target: TargetMotion, times: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(v_t, omega_t) at ``times``: the cubic Hermite interpolation TargetMotion.evaluate uses, without
+    its pose quadrature (which the curvature does not need)."""
+    tk = target.t
+    times = np.clip(np.asarray(times, dtype=float), tk[0], tk[-1])
+    j = np.clip(np.searchsorted(tk, times, side="right") - 1, 0, tk.size - 2)
+    h = tk[j + 1] - tk[j]
+    u = (times - tk[j]) / h
+    u2, u3 = u * u, u * u * u
+    h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
+    v = h00 * target.v[j] + h10 * h * target.vdot[j] + h01 * target.v[j + 1] + h11 * h * target.vdot[j + 1]
+    w = (h00 * target.omega[j] + h10 * h * target.omegadot[j] + h01 * target.omega[j + 1]
+         + h11 * h * target.omegadot[j + 1])
+    return v, w
+
+
+def _curvature_between(target: TargetMotion, t: np.ndarray) -> np.ndarray:
+    """The extreme signed curvatures of the target inside every interval of ``t`` (its C1
+    interpolation can turn more sharply between samples than at them): 5 points per interval, then a
+    vectorised golden-section refinement around the best one, in the intervals that can hold the
+    global maximum or minimum. Returns candidate extremes (their max and min are the range).""" 
+    h = np.diff(t)  # (T-1,)
+    f = np.linspace(0.0, 1.0, 5)
+    tt = t[:-1, None] + f * h[:, None]  # (T-1, 5)
+
+    def kap(x):
+        v, w = target_velocities(target, x)
+        spin = (v <= 0) & (w != 0)
+        if np.any(spin):
+            raise InfeasiblePlanError("planner", "the target turns on the spot (v_t = 0, omega_t != 0) "
+                                      "between samples: unbounded curvature", times=x[spin])
+        return C.signed_curvature(np.maximum(v, 0.0), w)
+
+    k = kap(tt)
+    out = []
+    for sign in (1.0, -1.0):
+        best = np.max(sign * k, axis=1)  # (T-1,)
+        top = float(np.max(best))
+        # only the global extremes matter: refine the intervals whose samples come within 1 % of it
+        rows = np.flatnonzero(best >= top - 0.01 * abs(top) - 1e-12)
+        kr, tr = k[rows], tt[rows]
+        j = np.argmax(sign * kr, axis=1)
+        r = np.arange(rows.size)
+        a = tr[r, np.maximum(j - 1, 0)]
+        b = tr[r, np.minimum(j + 1, 4)]
+        x1, x2 = b - _GOLDEN * (b - a), a + _GOLDEN * (b - a)
+        f1, f2 = sign * kap(x1), sign * kap(x2)
+        for _ in range(12):
+            left = f1 >= f2  # the maximum lies in [a, x2]
+            b = np.where(left, x2, b)
+            a = np.where(left, a, x1)
+            x1n = np.where(left, b - _GOLDEN * (b - a), x2)
+            x2n = np.where(left, x1, a + _GOLDEN * (b - a))
+            fn = sign * kap(np.where(left, x1n, x2n))
+            f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+            x1, x2 = x1n, x2n
+        out.append(sign * np.maximum(np.maximum(f1, f2), sign * kr[r, j]))
+    return np.concatenate(out)
+
+
 def _curvature_range(target, times, kappa_max, kappa_min, strategy):
     """Signed curvature bounds (lo, hi) and the sampled curvature (or None when offline data absent)."""
     if target is not None:
@@ -157,14 +217,20 @@ def _curvature_range(target, times, kappa_max, kappa_min, strategy):
                 times=t[spin],
             )
         k = C.signed_curvature(st.v, st.omega)
-        lo, hi = float(np.min(k)), float(np.max(k))
+        # the range also covers the curvature between the samples (3 more points per interval),
+        # where the target's C1 interpolation can turn slightly more sharply than at the samples
+        kd = _curvature_between(target, t)
+        lo, hi = float(min(np.min(k), np.min(kd))), float(max(np.max(k), np.max(kd)))
         if kappa_max is not None:
             kmax = float(kappa_max)
-            if max(abs(lo), abs(hi)) > kmax * (1 + 1e-9):
+            ks = float(np.max(np.abs(k)))
+            if ks > kmax * (1 + 1e-9):
                 raise ValueError(
-                    f"target curvature {max(abs(lo), abs(hi)):.6g} 1/m exceeds kappa_max = {kmax:.6g} 1/m (Assumption 1)"
+                    f"target curvature {ks:.6g} 1/m exceeds kappa_max = {kmax:.6g} 1/m (Assumption 1)"
                 )
-            lo, hi = -kmax if kappa_min is None else float(kappa_min), kmax
+            # the bound, widened only by what the interpolation adds between the samples
+            lo = min(-kmax if kappa_min is None else float(kappa_min), lo)
+            hi = max(kmax, hi)
         return lo, hi, (t, st, k)
     kmax = float(kappa_max)
     lo = -kmax if kappa_min is None else float(kappa_min)
@@ -247,7 +313,11 @@ def make_constant_angles(target: TargetMotion | None, radii: np.ndarray, angles:
     low, up, exists = C.theta_bounds(rho, angles, usable)
     tmin, tmax = C.constant_angle_range(low, up)
     # ... and the exact solution of eq. 37 (the same where eq. 32 holds, also valid where it fails)
-    thc, ok = C.exact_constant_angles(lo * radii, hi * radii, angles, usable)
+    # (_SLACK_C of slack; robots that have no solution with it are solved without it)
+    thc, ok = C.exact_constant_angles(lo * radii, hi * radii, angles, usable - _SLACK_C)
+    if not np.all(ok):
+        thc2, ok2 = C.exact_constant_angles(lo * radii, hi * radii, angles, usable)
+        thc, ok = np.where(ok, thc, thc2), ok | ok2
     if not np.all(ok):
         raise InfeasiblePlanError(
             strategy,
@@ -447,7 +517,10 @@ def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, 
 N_DELTA = 200
 #: rad kept free by the optimised plans (B, D, combined) beyond the samples and midpoints they are
 #: checked on, so that the continuous-time plan stays inside the FOV between them as well
-_SLACK = 1e-6
+_SLACK = 5e-5
+#: the same for strategy C's constant angles: none, since C is exact for the target's whole curvature
+#: range, including between the samples (the paper's theta_ci sit exactly on the FOV limit)
+_SLACK_C = 0.0
 _GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
 
 

@@ -76,9 +76,12 @@ def check_references(plan, target, *, target_radius=0.0, fov_margin=0.0, window=
     knots = slice(None, None, substeps)
     assert np.max(np.abs(np.angle(np.exp(1j * (phi[knots] - r.phi))))) < 1e-4
     assert np.max(np.hypot(x[knots] - r.x, y[knots] - r.y)) < 2e-3
-    # FOV: the target's angle in each reference camera, from the geometry itself
-    beta = projection_angle(st.x[:, None] - r.x, st.y[:, None] - r.y, r.phi, camera_angles(plan.formation_angles))
-    usable = plan.fov_half_angle - fov_margin - (np.arcsin(target_radius / f.d) if target_radius > 0 else 0.0)
+    # FOV: the target's angle in each reference camera, from the geometry itself, at the samples
+    # and at 3 points between each pair of them
+    tq = np.concatenate([t, (t[:-1, None] + np.array([0.23, 0.5, 0.81]) * np.diff(t)[:, None]).ravel()])
+    sq, rq, fq = target.evaluate(tq), plan.references(target, tq), plan.formation(tq)
+    beta = projection_angle(sq.x[:, None] - rq.x, sq.y[:, None] - rq.y, rq.phi, camera_angles(plan.formation_angles))
+    usable = plan.fov_half_angle - fov_margin - (np.arcsin(target_radius / fq.d) if target_radius > 0 else 0.0)
     assert np.all(np.abs(beta) <= usable + 1e-9), np.degrees(np.max(np.abs(beta) - usable))
     return float(np.min(usable - np.abs(beta)))
 
@@ -332,6 +335,16 @@ def test_fft_sums_match_plan_gaussians():
             assert np.max(np.abs(s[k][:, 0] - g[k])) <= 1e-11 * np.max(np.abs(g[k]))
         assert np.allclose((gp[0] - gm[0]) / (2 * h), g[1], atol=1e-6 * np.max(np.abs(g[1])))
         assert np.allclose((gp[1] - gm[1]) / (2 * h), g[2], atol=1e-5 * np.max(np.abs(g[2])))
+
+
+def test_target_velocities_match_evaluate():
+    from baselines.strategies import target_velocities
+
+    target = smooth_random(np.random.default_rng(11), duration=50.0)
+    tt = np.random.default_rng(12).uniform(-1.0, 51.0, 500)
+    v, w = target_velocities(target, tt)
+    st = target.evaluate(tt)
+    assert np.allclose(v, st.v, atol=1e-13) and np.allclose(w, st.omega, atol=1e-13)
 
 
 def test_deterministic(ellipse):
