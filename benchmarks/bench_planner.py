@@ -6,6 +6,12 @@ Ratios to that baseline are what to compare between machines; the goals are abso
 (A and C <= 10 ms, B, D and combined <= 0.1 s).
 
     python benchmarks/bench_planner.py [--repeats 7] [--json]
+    python benchmarks/bench_planner.py --validate   # FOV sweep between samples (a few minutes)
+
+``--validate`` plans every strategy on 9 targets (paper ellipse, figure-eight, circle, 6 seeded
+random ones) x N in {3, 5, 7} x d_0 in {3, 5, 7} m x (beta, R) in {(20 deg, 0), (30 deg, 0.3 m),
+(45 deg, 0)} and checks each feasible plan's references on a grid 4 times finer than the samples
+(not aligned with them) with the camera geometry: it prints how many plans exceed the usable FOV.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ import math
 import os
 import statistics
 import time
+
+import numpy as np
 
 from baselines.strategies import ONLINE, STRATEGIES, make_plan
 from enclose_env.geometry import default_formation_angles
@@ -53,11 +61,58 @@ def run(repeats: int = 7) -> dict:
             "load_average_1min": os.getloadavg()[0], "cpu_count": os.cpu_count()}
 
 
+def validate() -> dict:
+    """The FOV sweep of ``--validate``; returns counts per (strategy, outcome) and the worst excess (rad)."""
+    import collections
+
+    from baselines.strategies import InfeasiblePlanError
+    from enclose_env.geometry import camera_angles
+    from enclose_env.references import projection_angle
+    from enclose_env.target import circle, figure_eight, smooth_random
+
+    targets = [("ellipse", paper_ellipse()), ("figure-eight", figure_eight()), ("circle", circle(radius=8.0))]
+    targets += [(f"random{s}", smooth_random(np.random.default_rng(s), duration=100.0, kappa_max=math.pi / 12))
+                for s in range(6)]
+    counts: collections.Counter = collections.Counter()
+    worst = -math.inf
+    for _, tg in targets:
+        tt = np.linspace(tg.t[0], tg.t[-1], 4 * tg.t.size + 7)
+        st = tg.evaluate(tt)
+        for n in (3, 5, 7):
+            th0 = default_formation_angles(n)
+            for d0 in (3.0, 5.0, 7.0):
+                for beta_deg, R in ((20.0, 0.0), (30.0, 0.3), (45.0, 0.0)):
+                    for s in STRATEGIES:
+                        try:
+                            p = make_plan(s, tg, formation_radii=d0, formation_angles=th0,
+                                          fov_half_angle=math.radians(beta_deg), target_radius=R)
+                        except InfeasiblePlanError:
+                            counts[(s, "infeasible")] += 1
+                            continue
+                        r, f = p.references(tg, tt), p.formation(tt)
+                        b = projection_angle(st.x[:, None] - r.x, st.y[:, None] - r.y, r.phi, camera_angles(th0))
+                        usable = math.radians(beta_deg) - (np.arcsin(R / f.d) if R > 0 else 0.0)
+                        excess = float(np.max(np.abs(b) - usable))
+                        worst = max(worst, excess)
+                        counts[(s, "inside" if excess <= 1e-9 else "OUTSIDE")] += 1
+    return {"counts": {f"{k[0]}:{k[1]}": v for k, v in sorted(counts.items())}, "worst_excess_rad": worst}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", action="store_true", help="print the raw figures as one JSON line")
+    ap.add_argument("--validate", action="store_true", help="run the FOV sweep between samples instead")
     args = ap.parse_args()
+    if args.validate:
+        res = validate()
+        if args.json:
+            print(json.dumps(res))
+            return
+        for k, v in res["counts"].items():
+            print(f"{k:<30}{v:>6}")
+        print(f"largest |beta| - usable beta over all feasible plans: {res['worst_excess_rad']:.3g} rad")
+        return
     res = run(args.repeats)
     if args.json:
         print(json.dumps(res))
