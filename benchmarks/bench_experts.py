@@ -2,7 +2,8 @@
 
 * closed-loop expert episode on the paper scenario (2000 steps, N = 5, B = 1) per strategy, against
   the rigid feed-forward policy's episode (``baselines.policies.rigid_formation_policy``) in the same
-  core: the ratio is the expert's cost over the simplest policy loop. Goal: <= 0.5 s per episode.
+  core: the ratio is the expert's cost over the simplest policy loop. Goal: <= 0.5 s per episode
+  (the 2000-step loop; the reset and planning time is printed beside it).
 * Fig. 9 (4 strategies x 11 sigma x 100 repetitions x 2 rows, plus its box-plot figure), the
   margin search of its report (ideal-plan row re-run for every margin of MARGIN_GRID_DEG) and
   Fig. 10 (4 strategies x 11 tau x 2 modes, 200 s at dt 0.1 s) wall times with every core, each
@@ -23,8 +24,10 @@ import statistics
 import tempfile
 import time
 
+import numpy as np
+
 from baselines import robustness as R
-from baselines.expert import make_expert, rollout
+from baselines.expert import make_expert, start_on_plan
 from baselines.policies import rigid_formation_policy
 from enclose_env.config import EnvConfig
 from enclose_env.core import EncloseCore
@@ -33,9 +36,17 @@ STRATEGIES = ("rigid",) + R.PAPER_STRATEGIES + ("combined",)
 
 
 def _episode(core, policy, on_plan):
+    """(plan time, loop time): reset + plan, then the 2000-step closed loop (predict + step)."""
     t0 = time.perf_counter()
-    rollout(core, policy, seed=0, on_plan=on_plan)
-    return time.perf_counter() - t0
+    obs, _ = core.reset(seeds=0)
+    policy.reset(core)
+    if on_plan:
+        obs, _ = start_on_plan(core, policy)
+    t1 = time.perf_counter()
+    for _ in range(core.horizon):
+        act, _ = policy.predict(obs.reshape(core.B * core.N, -1))
+        obs, *_ = core.step(np.asarray(act, dtype=float).reshape(core.B, core.N, 2))
+    return t1 - t0, time.perf_counter() - t1
 
 
 def bench_episodes(rounds: int) -> dict[str, dict[str, float]]:
@@ -50,15 +61,18 @@ def bench_episodes(rounds: int) -> dict[str, dict[str, float]]:
             print(f"  {s}: skipped ({type(exc).__name__}: {exc})")
             continue
         contenders[f"expert:{s}"] = (pol, s != "rigid")
-    for pol, on_plan in contenders.values():  # warm-up (numba kernels, plan tables)
+    for pol, on_plan in contenders.values():  # warm-up (numba kernels)
         _episode(core, pol, on_plan)
-    times: dict[str, list[float]] = {k: [] for k in contenders}
+    plan: dict[str, list[float]] = {k: [] for k in contenders}
+    loop: dict[str, list[float]] = {k: [] for k in contenders}
     for _ in range(rounds):
         for name, (pol, on_plan) in contenders.items():
-            times[name].append(_episode(core, pol, on_plan))
-    base = statistics.median(times["feed-forward (baseline)"])
-    return {k: {"median_s": statistics.median(v), "ratio_vs_feed_forward": statistics.median(v) / base}
-            for k, v in times.items()}
+            p, lo = _episode(core, pol, on_plan)
+            plan[name].append(p)
+            loop[name].append(lo)
+    base = statistics.median(loop["feed-forward (baseline)"])
+    return {k: {"loop_s": statistics.median(loop[k]), "plan_s": statistics.median(plan[k]),
+                "ratio_vs_feed_forward": statistics.median(loop[k]) / base} for k in contenders}
 
 
 def main() -> None:
@@ -72,9 +86,10 @@ def main() -> None:
     print("closed-loop episodes (paper scenario, 2000 steps, N = 5), median of", rounds, "rounds:")
     ep = bench_episodes(rounds)
     for k, v in ep.items():
-        print(f"  {k:28s} {v['median_s']:.3f} s  x{v['ratio_vs_feed_forward']:.2f} of feed-forward")
+        print(f"  {k:28s} loop {v['loop_s']:.3f} s  x{v['ratio_vs_feed_forward']:.2f} of feed-forward"
+              f"   (+ reset and plan {v['plan_s']:.3f} s)")
     out["episodes"] = ep
-    base = ep["feed-forward (baseline)"]["median_s"]
+    base = ep["feed-forward (baseline)"]["loop_s"]
     strategies = tuple(s for s in R.PAPER_STRATEGIES if f"expert:{s}" in ep)
     reps = 10 if args.quick else 100
     with tempfile.TemporaryDirectory() as tmp:
