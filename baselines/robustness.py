@@ -47,6 +47,7 @@ so results are identical whatever the number of worker processes.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import os
 import tempfile
@@ -134,28 +135,33 @@ def _scale(f: FormationState) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- Fig. 9: noise
-def noisy_motions(tm0: TargetMotion, sigma_index: int, sigma: float, reps: int, seed: int) -> list[TargetMotion]:
-    """The repetitions' noisy profiles of one sigma: repetition r is seeded by (seed, sigma_index, r)
-    only (sigma = 0: the ideal profile itself)."""
+def noisy_motions(tm0: TargetMotion, sigma_index: int, sigma: float, reps: int | range, seed: int) -> list[TargetMotion]:
+    """The repetitions' noisy profiles of one sigma (``reps``: a count or a range of repetition
+    indices): repetition r is seeded by (seed, sigma_index, r) only (sigma = 0: the ideal profile)."""
+    reps = range(reps) if isinstance(reps, int) else reps
     if sigma == 0:
-        return [tm0] * reps
+        return [tm0] * len(reps)
     out = []
-    for r in range(reps):
+    for r in reps:
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(sigma_index), int(r)]))
         out.append(tm0.with_noise(rng, sigma / 1e3, sigma / 1e4))
     return out
 
 
-def noise_task(strategies: Sequence[str], sigma_index: int, sigma: float, reps: int, seed: int, fov_margin: float,
-               cfg: EnvConfig | None = None) -> list[dict[str, Any]]:
-    """All repetitions of one sigma of Fig. 9, every strategy, both rows (the noise is drawn once
-    and shared by the strategies). Returns CSV rows."""
+def noise_task(strategies: Sequence[str], sigma_index: int, sigma: float, reps: int | range, seed: int,
+               fov_margin: float, cfg: EnvConfig | None = None) -> list[dict[str, Any]]:
+    """Repetitions ``reps`` (a count or a range) of one sigma of Fig. 9, every strategy, both rows
+    (the noise is drawn once and shared by the strategies). Returns CSV rows."""
     cfg = paper_config() if cfg is None else cfg
+    reps = range(reps) if isinstance(reps, int) else reps
     tm0 = paper_ellipse(dt=cfg.dt, duration=cfg.duration)
     motions = noisy_motions(tm0, sigma_index, sigma, reps, seed)
     rows: list[dict[str, Any]] = []
     for strategy in strategies:
-        rows.extend(_noise_cell(strategy, tm0, motions, sigma, cfg, fov_margin))
+        cell = _noise_cell(strategy, tm0, motions, sigma, cfg, fov_margin)
+        for row in cell:  # local index -> repetition index
+            row["rep"] = reps[row["rep"]]
+        rows.extend(cell)
     return rows
 
 
@@ -173,12 +179,16 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
     rows: list[dict[str, Any]] = []
     # row 1: plans from the noisy data, target on the ideal ellipse
     forms, feasible = [], []
+    done: dict[int, Any] = {}  # sigma = 0 repeats one motion: plan it once
     for m in noisy_motions:
-        try:
-            forms.append(plan_from_data(strategy, m, cfg, fov_margin).formation(t))
-            feasible.append(True)
-        except InfeasiblePlanError:
-            feasible.append(False)
+        if id(m) not in done:
+            try:
+                done[id(m)] = plan_from_data(strategy, m, cfg, fov_margin).formation(t)
+            except InfeasiblePlanError:
+                done[id(m)] = None
+        if done[id(m)] is not None:
+            forms.append(done[id(m)])
+        feasible.append(done[id(m)] is not None)
     if forms:
         fs = FormationState(*(np.concatenate([getattr(f, n) for f in forms]) for n in FormationState._fields))
         ref = compute_references(_stack_state([tm0.knots_state()] * len(forms)), fs, theta0)
@@ -210,6 +220,14 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
                      "min_margin_deg": float(np.degrees(margins2[r])), "change": 0.0, "change_unit": unit})
     return rows
 
+
+#: repetitions of one sigma are split into this many tasks (load balance over the workers)
+NOISE_CHUNKS = 4
+
+
+def noise_task_count(sigmas: Sequence[float], reps: int) -> int:
+    """How many tasks (progress-bar steps) :func:`noise_sweep` runs."""
+    return sum(1 if float(s) == 0 else min(NOISE_CHUNKS, int(reps)) for s in sigmas)
 
 #: planning margins (deg) the margin search tries, for the ideal-plan row
 MARGIN_GRID_DEG = (0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 16.0, 20.0)
@@ -335,7 +353,14 @@ def noise_sweep(
         if not (math.isfinite(float(s)) and float(s) >= 0):
             raise ValueError(f"sigma = {s!r} is outside the allowed range [0, inf)")
     _check_strategies(strategies)
-    tasks = [(tuple(strategies), k, float(sig), int(reps), int(seed), fov_margin, cfg) for k, sig in enumerate(sigmas)]
+    # chunks of repetitions (noise is seeded per repetition, so chunking changes nothing) balance
+    # the load: sigma = 0 is cheap (one plan), every other sigma is split in NOISE_CHUNKS tasks
+    tasks = []
+    for k, sig in enumerate(sigmas):
+        n_chunks = 1 if float(sig) == 0 else min(NOISE_CHUNKS, int(reps))
+        bounds = np.linspace(0, int(reps), n_chunks + 1).round().astype(int)
+        tasks += [(tuple(strategies), k, float(sig), range(int(a), int(b)), int(seed), fov_margin, cfg)
+                  for a, b in itertools.pairwise(bounds)]
     res = _run_tasks(noise_task, tasks, workers, progress)
     rows = [r for task_rows in res for r in task_rows]
     order = {s: j for j, s in enumerate(strategies)}

@@ -78,7 +78,7 @@ def noise(outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max, ma
     sigmas = tuple(range(sigma_max + 1))
     grid = _parse_grid(margin_grid)
     t0 = time.perf_counter()
-    bar = _progress_bar(len(sigmas), "Fig. 9 noise")
+    bar = _progress_bar(R.noise_task_count(sigmas, reps), "Fig. 9 noise")
     try:
         out = R.run_noise(outdir, reps=reps, seed=seed, fov_margin_deg=fov_margin_deg, workers=workers,
                           strategies=strategies, sigmas=sigmas, progress=bar.update, margin_grid_deg=grid)
@@ -216,10 +216,11 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     strategies = _available_strategies()
     sigmas = (0, 5, 10) if quick else R.SIGMAS
     taus = (0.0, 5.0, 10.0) if quick else R.TAUS
+    n_reps = 5 if quick else 100
     t0 = time.perf_counter()
-    bar = _progress_bar(len(sigmas), "Fig. 9 noise") if inner_bars else None
+    bar = _progress_bar(R.noise_task_count(sigmas, n_reps), "Fig. 9 noise") if inner_bars else None
     try:
-        noise_out = R.run_noise(out, reps=5 if quick else 100, workers=workers, strategies=strategies, sigmas=sigmas,
+        noise_out = R.run_noise(out, reps=n_reps, workers=workers, strategies=strategies, sigmas=sigmas,
                                 progress=bar.update if bar else None,
                                 margin_grid_deg=(0.0, 1.0, 2.0) if quick else R.MARGIN_GRID_DEG)
     finally:
