@@ -642,7 +642,7 @@ def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_d
         ax.set_title(f"{res['strategy']} ({res['mode']})", fontsize=9)
         ax.set_xlabel("tau (s)")
         ax.set_ylabel("beta_ri(0) - beta_ri(tau) (deg)", fontsize=8)
-        ax.legend(fontsize=7, loc="center left")
+        ax.legend(fontsize=6, loc="lower left", framealpha=0.6)
     fig.suptitle("Fig. 10: latency tau of the target velocity estimates (200 s, dt 0.1 s)", fontsize=9)
     fig.tight_layout()
     out = _save_fig(fig, Path(path))
