@@ -822,6 +822,7 @@ class _AngleProblem:
         self.c0, self.s0 = math.cos(theta0), math.sin(theta0)
         self.usable = usable  # (T,) or scalar
         self.tan_u = np.tan(usable - _SLACK)
+        self.wide = bool(np.any(np.asarray(usable) - _SLACK >= 0.5 * math.pi))  # tan form needs < pi/2
         self.low, self.up = low, up  # (T,)
         self.corr = corr_b[:, None]  # (M, 1)
         self.basis = basis
@@ -837,9 +838,14 @@ class _AngleProblem:
         dd = self.ddot[sel] if np.ndim(self.ddot) else self.ddot
         v = self.v[sel]
         cs, sn = np.cos(dth), np.sin(dth)
-        # X = ddot + v cos th, Y = v sin th - d W, rotated by -theta_0 (eq. 17 in the camera frame)
-        x = v * cs + dd * (cs * self.c0 - sn * self.s0) - dW * self.s0
-        y = v * sn + dd * (sn * self.c0 + cs * self.s0) - dW * self.c0
+        # eq. 17: beta = atan2(Y, X) - theta_0 with X = ddot + v cos th, Y = v sin th - d W; rotated
+        # by -theta_0: X' = ddot cos th0 + v cos(th - th0) - d W sin th0,
+        #              Y' = -ddot sin th0 + v sin(th - th0) - d W cos th0, and beta = atan2(Y', X')
+        x = v * cs + dd * self.c0 - dW * self.s0
+        y = v * sn - dd * self.s0 - dW * self.c0
+        if self.wide:
+            u = self.usable[sel] if np.ndim(self.usable) else self.usable
+            return np.all(np.abs(np.arctan2(y, x)) <= u - _SLACK, axis=1)
         tu = self.tan_u[sel] if np.ndim(self.tan_u) else self.tan_u
         # float reductions: much faster than np.all over boolean temporaries
         return (np.max(np.abs(y) - tu * x * (1 + 1e-12), axis=1) <= 0) & (np.min(x, axis=1) > 0)

@@ -337,6 +337,34 @@ def test_fft_sums_match_plan_gaussians():
         assert np.allclose((gp[1] - gm[1]) / (2 * h), g[2], atol=1e-5 * np.max(np.abs(g[2])))
 
 
+def test_optimiser_fov_checks_match_proposition1():
+    """The optimisers' fast FOV tests (tan form, rotated frame) agree with eq. 17 evaluated directly,
+    with ddot and thetadot both non-zero (the combined strategy's case)."""
+    from baselines.strategies import _AngleProblem, _Basis
+
+    rng = np.random.default_rng(4)
+    T = 400
+    t = np.linspace(0.0, 40.0, T)
+    v, w = 0.6 + 0.1 * np.sin(0.3 * t), 0.05 * np.sin(0.2 * t)
+    d, ddot = 4.0 + 0.5 * np.sin(0.1 * t), 0.05 * np.cos(0.1 * t)
+    basis = _Basis(t, 40)
+    outcomes = set()
+    for th0 in TH0:
+        u = np.full(T, BETA)
+        prob = _AngleProblem(t, v, w, d, ddot, th0, u, u * 0 - 9, u * 0 + 9, np.zeros(basis.centers.size), basis)
+        s0, s1 = 0.2 * np.sin(0.15 * t + th0), 0.03 * np.cos(0.15 * t + th0)
+        a = np.linspace(0.0, 3.0, 13)
+        ok = prob.fov_ok(a, s0, s1)
+        for k, ak in enumerate(a):
+            b = C.projection_angles(v, w, d[:, None], ddot[:, None], (th0 + ak * s0)[:, None], (ak * s1)[:, None],
+                                    np.array([th0]))[:, 0]
+            margin = float(np.min(BETA - np.abs(b)))
+            if abs(margin) > 1e-4:  # away from the slack band
+                assert ok[k] == (margin > 0), (th0, ak, margin)
+                outcomes.add(bool(ok[k]))
+    assert outcomes == {True, False}
+
+
 def test_target_velocities_match_evaluate():
     from baselines.strategies import target_velocities
 
