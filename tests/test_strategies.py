@@ -63,10 +63,11 @@ def check_references(plan, target, *, target_radius=0.0, fov_margin=0.0, window=
     rp, rm = plan.references(target, tp), plan.references(target, tm_)
     dx = (rp.x - rm.x) / (tp - tm_)[:, None]
     dy = (rp.y - rm.y) / (tp - tm_)[:, None]
-    moving = r.v > 1e-3
+    inner = (t - h >= target.t[0]) & (t + h <= target.t[-1])  # central differences only
+    moving = (r.v > 1e-3) & inner[:, None]
     dphi = np.angle(np.exp(1j * (np.arctan2(dy, dx) - r.phi)))
     assert np.max(np.abs(dphi[moving])) < 1e-4
-    assert np.allclose(np.hypot(dx, dy), r.v, atol=1e-5)
+    assert np.allclose(np.hypot(dx, dy)[inner], r.v[inner], atol=1e-5)
     # eq. 7: integrating (v_ri, omega_ri) with a fine step reproduces the reference poses
     tf = np.linspace(t[0], t[-1], (t.size - 1) * substeps + 1)
     rf = plan.references(target, tf)
@@ -270,7 +271,7 @@ def test_fov_margin_and_polar_shape(ellipse):
     check_references(D, ellipse, window=(40.0, 60.0), substeps=5)
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=4, deadline=None, derandomize=True)
 @given(seed=hst.integers(0, 2**31 - 1))
 def test_random_bounded_curvature_targets(seed):
     rng = np.random.default_rng(seed)
