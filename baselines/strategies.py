@@ -43,10 +43,15 @@ __all__ = [
     "GaussianFormationPlan",
     "GaussianSum",
     "InfeasiblePlanError",
+    "make_combined",
     "make_constant_angles",
     "make_constant_scale",
     "make_plan",
+    "make_variable_angles",
+    "make_variable_scale",
     "plan_for_config",
+    "target_velocities",
+    "variable_scale_plan",
 ]
 
 STRATEGIES = ("constant-scale", "variable-scale", "constant-angles", "variable-angles", "combined")
