@@ -130,3 +130,15 @@ def test_reproduce_quick(tmp_path):
     for name in ("fig3_rigid.png", "fig9_noise.png", "fig10_delay.png"):
         assert (tmp_path / name).stat().st_size > 10_000
         assert name in index
+
+
+def test_infeasible_margin_is_reported_not_fatal(tmp_path):
+    rows = R.noise_sweep(("constant-angles",), sigmas=(0, 2), reps=2, workers=1, fov_margin=math.radians(10.0))
+    assert rows and all(r["feasible"] == 0 and r["min_margin_deg"] == "" for r in rows)
+    assert "infeasible" in R.margin_report(rows, 10.0)
+    res = CliRunner().invoke(robustness, ["noise", "--out", str(tmp_path), "--reps", "1", "--sigma-max", "0",
+                                          "--strategy", "constant-scale", "--workers", "1", "--margin-grid", "none"])
+    assert res.exit_code == 0, res.output
+    assert not (tmp_path / "fig9_margin_search.csv").exists()
+    res = CliRunner().invoke(robustness, ["noise", "--out", str(tmp_path), "--margin-grid", "a,b"])
+    assert res.exit_code == 2 and "margin_grid" in res.output
