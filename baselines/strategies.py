@@ -153,19 +153,8 @@ def _base_meta(strategy, radii, angles, beta, margin, target_radius, rr, rt, kap
 
 
 def target_velocities(target: TargetMotion, times: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """(v_t, omega_t) at ``times``: the cubic Hermite interpolation TargetMotion.evaluate uses, without
-    its pose quadrature (which the curvature does not need)."""
-    tk = target.t
-    times = np.clip(np.asarray(times, dtype=float), tk[0], tk[-1])
-    j = np.clip(np.searchsorted(tk, times, side="right") - 1, 0, tk.size - 2)
-    h = tk[j + 1] - tk[j]
-    u = (times - tk[j]) / h
-    u2, u3 = u * u, u * u * u
-    h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
-    v = h00 * target.v[j] + h10 * h * target.vdot[j] + h01 * target.v[j + 1] + h11 * h * target.vdot[j + 1]
-    w = (h00 * target.omega[j] + h10 * h * target.omegadot[j] + h01 * target.omega[j + 1]
-         + h11 * h * target.omegadot[j + 1])
-    return v, w
+    """(v_t, omega_t) at ``times``, without the pose quadrature the curvature does not need."""
+    return target.velocities(times)
 
 
 def _curvature_between(target: TargetMotion, t: np.ndarray) -> np.ndarray:

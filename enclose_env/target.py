@@ -173,6 +173,18 @@ class TargetMotion:
                 f"kappa_max = {kappa_max:.6g} 1/m (Assumption 1); {bad.size} knots violate it"
             )
 
+    def velocities(self, times) -> tuple[np.ndarray, np.ndarray]:
+        """(v_t, omega_t) at arbitrary ``times`` (clipped to the knots' span): the interpolation of
+        :meth:`evaluate` without its pose quadrature, for callers that need only the velocities
+        (the planner's curvature search)."""
+        times = np.clip(np.asarray(times, dtype=float), self.t[0], self.t[-1])
+        j = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, self.t.size - 2)
+        h = self.t[j + 1] - self.t[j]
+        s = times - self.t[j]
+        v, _ = _hermite(s, h, self.v[j], self.vdot[j], self.v[j + 1], self.vdot[j + 1])
+        w, _ = _hermite(s, h, self.omega[j], self.omegadot[j], self.omega[j + 1], self.omegadot[j + 1])
+        return v, w
+
     def evaluate(self, times) -> TargetState:
         """Pose and velocities at arbitrary ``times`` within [t0, tK] (clipped to it)."""
         times = np.clip(np.asarray(times, dtype=float), self.t[0], self.t[-1])
