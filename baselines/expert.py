@@ -160,7 +160,8 @@ class ExpertPolicy:
             self._k_last[mask] = -10  # a reset env has no previous step
             self._k_prev[mask] = -10
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Actions (B * N, 2) float32 in [-1, 1] for observations (B * N, OBS_DIM)."""
         core = self.core
         if core is None:
@@ -202,7 +203,7 @@ class ExpertPolicy:
         k = np.clip(np.asarray(steps, dtype=np.int64), 0, self.core.horizon)
         return self._tables[self._table_index, :, :, k]
 
-    def _second_derivatives(self, k: np.ndarray, vdt: np.ndarray, wdt: np.ndarray):
+    def _second_derivatives(self, k: np.ndarray, vdt: np.ndarray, wdt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Backward differences of the observed vdot_t, omegadot_t over the last step (B, N) each;
         zero where the previous step was not seen. The feed-forward needs omegadot_t at t + dt/2:
         near a slow reference (small |p'|) omega_ri is about 50 times more sensitive to it than to
@@ -280,7 +281,8 @@ def expert_action(core: EncloseCore, policy, obs) -> np.ndarray:
     return np.asarray(act, dtype=np.float64).reshape(core.B, core.N, 2)
 
 
-def start_on_plan(core: EncloseCore, policy: ExpertPolicy, perturbation: np.ndarray | None = None):
+def start_on_plan(core: EncloseCore, policy: ExpertPolicy,
+                  perturbation: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Move every env's robots onto their plan's reference poses at t = 0 (the paper's assumption
     that the robots start on the formation; ``EncloseCore.reset`` starts them on the rigid d_0i,
     theta_0i instead), optionally plus a perturbation (B, N, 3). Call right after ``core.reset`` and

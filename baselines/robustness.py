@@ -385,19 +385,20 @@ class DelayedVelocityPolicy:
     """Wraps a policy so that env b sees the target-velocity fields of its observations as they were
     ``lags[b]`` steps earlier (the first observation before that); everything else is current."""
 
-    def __init__(self, policy, lags: Sequence[int]):
+    def __init__(self, policy: Any, lags: Sequence[int]) -> None:
         self.policy = policy
         self.lags = np.asarray(lags, dtype=np.int64)
         self._hist: list[np.ndarray] = []
 
-    def reset(self, core, env_mask=None) -> None:
+    def reset(self, core: Any, env_mask: np.ndarray | None = None) -> None:
         if self.lags.shape != (core.B,):
             raise ValueError(f"lags must have {core.B} entries (one per env), got {self.lags.shape}")
         self._hist = []
         self._N = core.N
         self.policy.reset(core, env_mask)
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
         obs = np.array(observation, dtype=np.float32).reshape(self.lags.size, self._N, -1)
         self._hist.append(obs[..., _VEL_COLS].copy())
         k = len(self._hist) - 1

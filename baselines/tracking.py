@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from enclose_env.geometry import rotate_to_frame, wrap_angle
 
@@ -46,14 +47,14 @@ class TrackingGains:
     k_y: float = 1.0  #: 1/m^2, lateral error gain (multiplied by v_r)
     k_phi: float = 2.0  #: 1/s, heading error gain
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("k_x", "k_y", "k_phi"):
             val = float(getattr(self, name))
             if not (np.isfinite(val) and val > 0):
                 raise ValueError(f"{name} = {val!r} is outside the allowed range (0, inf)")
 
 
-def pose_error_robot_frame(pose, ref_pose):
+def pose_error_robot_frame(pose: ArrayLike, ref_pose: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(e_x, e_y, e_phi) of a reference pose w.r.t. the robot, in the robot's frame.
 
     ``pose``, ``ref_pose``: (..., 3) arrays x, y, phi. Returns three (...) arrays.
@@ -65,11 +66,11 @@ def pose_error_robot_frame(pose, ref_pose):
 
 
 def tracking_command(
-    ex,
-    ey,
-    ephi,
-    v_ref,
-    omega_ref,
+    ex: ArrayLike,
+    ey: ArrayLike,
+    ephi: ArrayLike,
+    v_ref: ArrayLike,
+    omega_ref: ArrayLike,
     max_speed: float,
     max_turn_rate: float,
     gains: TrackingGains | None = None,
@@ -89,7 +90,8 @@ def tracking_command(
     return np.where(np.isfinite(out), out, 0.0)
 
 
-def track(pose, ref_pose, v_ref, omega_ref, max_speed: float, max_turn_rate: float, gains: TrackingGains | None = None) -> np.ndarray:
+def track(pose: ArrayLike, ref_pose: ArrayLike, v_ref: ArrayLike, omega_ref: ArrayLike, max_speed: float,
+          max_turn_rate: float, gains: TrackingGains | None = None) -> np.ndarray:
     """Tracking command (..., 2) for robot poses (..., 3) and reference poses (..., 3)."""
     ex, ey, ephi = pose_error_robot_frame(pose, ref_pose)
     return tracking_command(ex, ey, ephi, v_ref, omega_ref, max_speed, max_turn_rate, gains)

@@ -63,7 +63,7 @@ class TargetVelocityEstimator:
     measurement columns (beta, range, rel_heading, ...) as :meth:`EncloseCore._measure` builds them.
     """
 
-    def __init__(self, cfg: EnvConfig, batch_size: int, q_position: float = 1e-3, q_heading: float = 1e-5):
+    def __init__(self, cfg: EnvConfig, batch_size: int, q_position: float = 1e-3, q_heading: float = 1e-5) -> None:
         if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise ValueError(f"batch_size = {batch_size!r} is outside the allowed range [1, inf)")
         for name, q in (("q_position", q_position), ("q_heading", q_heading)):
@@ -83,7 +83,7 @@ class TargetVelocityEstimator:
         self.P = np.zeros((3, self.B, self.N, 3, 3))  # covariances
         self._fresh = np.ones(self.B, dtype=bool)
 
-    def reset(self, mask=None) -> None:
+    def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the envs in ``mask`` (B,) bool; their next update starts from its measurement."""
         mask = np.ones(self.B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         if mask.shape != (self.B,):
@@ -107,7 +107,7 @@ class TargetVelocityEstimator:
         P = 0.5 * (P + np.swapaxes(P, -1, -2))  # keep it symmetric against rounding
         return x, P
 
-    def update(self, meas, own_vel, mask_reset=None) -> np.ndarray:
+    def update(self, meas: np.ndarray, own_vel: np.ndarray, mask_reset: np.ndarray | None = None) -> np.ndarray:
         """One filter step; returns the estimates (B, N, 4): v_t, omega_t, vdot_t, omegadot_t."""
         meas = np.asarray(meas, dtype=float)
         own_vel = np.asarray(own_vel, dtype=float)
