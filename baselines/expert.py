@@ -286,16 +286,16 @@ def start_on_plan(core: EncloseCore, policy: ExpertPolicy,
     """Move every env's robots onto their plan's reference poses at t = 0 (the paper's assumption
     that the robots start on the formation; ``EncloseCore.reset`` starts them on the rigid d_0i,
     theta_0i instead), optionally plus a perturbation (B, N, 3). Call right after ``core.reset`` and
-    ``policy.reset(core)``; returns the fresh (observations, info). Uses the core's ``_observe``."""
+    ``policy.reset(core)``; returns the fresh (observations, info) from ``core.set_poses``."""
     if policy.core is not core:
         raise ValueError("policy must be reset on this core first: policy.reset(core)")
+    poses = core.robots.copy()
     for b in range(core.B):
         ref = policy.plans[b].references(core.target_motion(b), np.array([0.0]))
-        core.robots[b] = ref.pose[0]
+        poses[b] = ref.pose[0]
     if perturbation is not None:
-        core.robots += np.asarray(perturbation, dtype=float)
-        core.robots[..., 2] = wrap_angle(core.robots[..., 2])
-    return core._observe(mask_reset=np.ones(core.B, dtype=bool))
+        poses += np.asarray(perturbation, dtype=float)
+    return core.set_poses(poses)
 
 
 def rollout(

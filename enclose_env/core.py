@@ -223,6 +223,27 @@ class EncloseCore:
         obs, info = self._observe(mask_reset=mask)
         return obs, info
 
+    def set_poses(self, poses, env_mask=None):
+        """Place the robots of the envs in ``env_mask`` (all by default) at ``poses`` (B, N, 3) x, y, phi
+        (only the masked rows are read) and observe again, as a fresh start: e.g. on a strategy's own
+        reference poses at t = 0 instead of the rigid formation's. Returns (observations, info).
+        The measurement history (latency) and the estimator of those envs restart from here."""
+        mask = np.ones(self.B, dtype=bool) if env_mask is None else np.asarray(env_mask, dtype=bool)
+        if mask.shape != (self.B,):
+            raise ValueError(f"env_mask must have shape ({self.B},), got {mask.shape}")
+        p = np.asarray(poses, dtype=float)
+        if p.shape != (self.B, self.N, 3):
+            raise ValueError(f"poses must have shape ({self.B}, {self.N}, 3), got {p.shape}")
+        if not np.all(np.isfinite(p[mask])):
+            raise ValueError("poses contain NaN or inf; every pose must be finite")
+        if np.any(self._needs_reset[mask]):
+            raise RuntimeError("reset the envs before placing their robots")
+        self.robots[mask] = p[mask]
+        self.robots[mask, :, 2] = wrap_angle(self.robots[mask, :, 2])
+        if self._estimator is not None:
+            self._estimator.reset(mask)
+        return self._observe(mask_reset=mask)
+
     # ------------------------------------------------------------------ step
     def scale_actions(self, actions: np.ndarray) -> np.ndarray:
         """Clip normalised actions to [-1, 1] and scale to (v, omega) within the limits."""

@@ -189,3 +189,23 @@ def test_compiled_step_matches_numpy_transcription(radius):
             if k in ("beta", "theta"):
                 diff = (diff + np.pi) % (2 * np.pi) - np.pi
             assert np.max(np.abs(diff)) < 1e-10, k
+
+
+def test_set_poses_places_masked_envs_and_validates():
+    cfg = EnvConfig(horizon=10)
+    core = EncloseCore(cfg, 2)
+    core.reset(seeds=0)
+    poses = core.robots.copy()
+    poses[1, :, :2] += 1.0
+    poses[1, :, 2] += 2 * np.pi  # wrapped back
+    before0 = core.robots[0].copy()
+    obs, info = core.set_poses(poses, env_mask=[False, True])
+    np.testing.assert_array_equal(core.robots[0], before0)
+    np.testing.assert_allclose(core.robots[1, :, :2], poses[1, :, :2])
+    np.testing.assert_allclose(np.cos(core.robots[1, :, 2]), np.cos(poses[1, :, 2]), atol=1e-12)
+    assert np.all(info["slot_distance"][1] > 1.0) and np.all(info["slot_distance"][0] < 1e-9)
+    with pytest.raises(ValueError, match=r"poses must have shape \(2, 5, 3\)"):
+        core.set_poses(poses[:1])
+    poses[1, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN or inf"):
+        core.set_poses(poses)
