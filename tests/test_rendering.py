@@ -72,8 +72,19 @@ def test_write_video_round_trip(tmp_path, suffix):
         core.step(np.zeros((1, 5, 2)))
         r.record()
         frames.append(r.rgb_array())
-    path = write_video(frames, tmp_path / f"episode{suffix}", fps=5)
-    assert path == tmp_path / f"episode{suffix}" and path.stat().st_size > 0
+    want = tmp_path / f"episode{suffix}"
+    try:
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError:  # documented fallback: a GIF beside the asked-for name, with a warning
+        if suffix == ".mp4":
+            with pytest.warns(UserWarning, match="imageio-ffmpeg is not installed"):
+                path = write_video(frames, want, fps=5)
+            want = want.with_suffix(".gif")
+        else:
+            path = write_video(frames, want, fps=5)
+    else:
+        path = write_video(frames, want, fps=5)
+    assert path == want and path.stat().st_size > 0
     back = iio.imread(path)  # (frames, H, W, C)
     assert back.shape[0] == len(frames) and back.shape[1:3] == (160, 160)
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary file left behind
