@@ -34,3 +34,6 @@ dagger:
   steps: 200
   beta0: 0.5
   decay: 0.5
+validation:
+  n_envs: 8
+  freq: 100000
