@@ -13,26 +13,49 @@ def _usage(exc: ValueError) -> click.UsageError:
 
 @click.command("train")
 @click.option("--algo", type=click.Choice(["ppo", "sac"]), required=True, help="RL algorithm.")
-@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="Hyperparameter YAML (default: agents/hyperparams/<algo>.yml).")
-@click.option("--timesteps", type=click.IntRange(min=1), required=True,
-              help="Total time steps, counted per robot slot (one vector step = n_envs * N).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="Run directory (model.zip, config.yml, command.json, checkpoints/, tb/). "
-                   "Defaults to the --resume directory.")
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="Hyperparameter YAML (default: agents/hyperparams/<algo>.yml).",
+)
+@click.option(
+    "--timesteps",
+    type=click.IntRange(min=1),
+    required=True,
+    help="Total time steps, counted per robot slot (one vector step = n_envs * N).",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Run directory (model.zip, config.yml, command.json, checkpoints/, tb/). Defaults to the --resume directory.",
+)
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Training seed.")
-@click.option("--warm-start", "warm", default=None, metavar="expert:<strategy>",
-              help="Behaviour-clone this expert into the policy before RL (e.g. expert:constant-scale).")
+@click.option(
+    "--warm-start",
+    "warm",
+    default=None,
+    metavar="expert:<strategy>",
+    help="Behaviour-clone this expert into the policy before RL (e.g. expert:constant-scale).",
+)
 @click.option("--dagger", is_flag=True, help="After BC, run DAgger iterations (settings in the YAML).")
-@click.option("--resume", type=click.Path(exists=True, file_okay=False), default=None,
-              help="Continue the step count from the latest checkpoint of this run directory.")
+@click.option(
+    "--resume",
+    type=click.Path(exists=True, file_okay=False),
+    default=None,
+    help="Continue the step count from the latest checkpoint of this run directory.",
+)
 @click.option("--no-progress", is_flag=True, help="Hide the progress bar.")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="torch CPU threads.")
 def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_progress, threads):
     """Train a parameter-sharing SB3 agent on randomised targets."""
     import torch
 
-    from .train import HYPERPARAMS_DIR, train as run_train
+    from .train import HYPERPARAMS_DIR
+    from .train import train as run_train
 
     torch.set_num_threads(threads)
     if warm is not None and not warm.startswith("expert:"):
@@ -43,24 +66,52 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_
         raise click.UsageError("give --out RUNDIR (or --resume RUNDIR)")
     config_path = config_path or str(HYPERPARAMS_DIR / f"{algo}.yml")
     try:
-        path = run_train(algo, config_path, timesteps, out_dir or resume, seed=seed, warm_start_expert=warm,
-                         use_dagger=dagger, resume=resume, progress=not no_progress,
-                         argv=["enclose", *sys.argv[1:]])
+        path = run_train(
+            algo,
+            config_path,
+            timesteps,
+            out_dir or resume,
+            seed=seed,
+            warm_start_expert=warm,
+            use_dagger=dagger,
+            resume=resume,
+            progress=not no_progress,
+            argv=["enclose", *sys.argv[1:]],
+        )
     except ValueError as exc:
         raise _usage(exc) from exc
     click.echo(f"model: {path}")
 
 
 @click.command("evaluate")
-@click.option("--policy", "policies", multiple=True, required=True,
-              help="A policy: RUNDIR/model.zip, expert:<strategy> or rigid; repeat to compare. "
-                   "NAME=SPEC names it in the report.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
-              help="Report directory (report.md, episodes.csv, summary.csv, PNGs).")
-@click.option("--n-random", type=click.IntRange(min=0), default=20, show_default=True,
-              help="Held-out seeded random targets in the bank (besides the paper scenario).")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Bank seed: random target j gets seed EVAL_SEED_BASE + 10000 * seed + j.")
+@click.option(
+    "--policy",
+    "policies",
+    multiple=True,
+    required=True,
+    help="A policy: RUNDIR/model.zip, expert:<strategy> or rigid; repeat to compare. NAME=SPEC names it in the report.",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    required=True,
+    help="Report directory (report.md, episodes.csv, summary.csv, PNGs).",
+)
+@click.option(
+    "--n-random",
+    type=click.IntRange(min=0),
+    default=20,
+    show_default=True,
+    help="Held-out seeded random targets in the bank (besides the paper scenario).",
+)
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Bank seed: random target j gets seed EVAL_SEED_BASE + 10000 * seed + j.",
+)
 @click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps per episode (default 2000).")
 def evaluate(policies, out_dir, n_random, seed, horizon):
     """Roll every policy out on one fixed bank of episodes and write a comparison report."""

@@ -23,9 +23,10 @@ import math
 import os
 import tempfile
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -62,7 +63,7 @@ class ModelPolicy:
         self.model = model
         self.deterministic = deterministic
 
-    def reset(self, core: EncloseCore, env_mask=None) -> None:  # noqa: D401 - protocol
+    def reset(self, core: EncloseCore, env_mask=None) -> None:
         return None
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool | None = None):
@@ -86,8 +87,9 @@ def _algo_of_zip(path: Path) -> str:
     return "sac" if "SACPolicy" in cls or "sac" in cls.lower() else "ppo"
 
 
-def load_model_policy(path: str | os.PathLike, algo: str | None = None, device: str = "cpu",
-                      deterministic: bool = True, **_: Any) -> ModelPolicy:
+def load_model_policy(
+    path: str | os.PathLike, algo: str | None = None, device: str = "cpu", deterministic: bool = True, **_: Any
+) -> ModelPolicy:
     """Load an SB3 model zip (PPO or SAC, guessed from the run's config.yml) as a protocol policy."""
     p = Path(path)
     if p.is_dir():
@@ -144,9 +146,12 @@ class EvalBank:
 
     def describe(self) -> dict[str, Any]:
         return {
-            "n_random": self.n_random, "seed": self.seed, "include_paper": self.include_paper,
-            "random_seeds": [g[2] for g in self.groups() if g[0] == "random"][0] if self.n_random else [],
-            "horizon": self.groups()[0][1].horizon, "dt": self.config.dt,
+            "n_random": self.n_random,
+            "seed": self.seed,
+            "include_paper": self.include_paper,
+            "random_seeds": next((g[2] for g in self.groups() if g[0] == "random"), []),
+            "horizon": self.groups()[0][1].horizon,
+            "dt": self.config.dt,
         }
 
 
@@ -167,15 +172,22 @@ class EvalResult:
         out = []
         for pol in dict.fromkeys(r["policy"] for r in self.episodes):
             rows = [r for r in self.episodes if r["policy"] == pol]
-            for scope, sel in (("bank", rows), ("random", [r for r in rows if r["group"] == "random"]),
-                               ("paper", [r for r in rows if r["group"] == "paper"])):
+            for scope, sel in (
+                ("bank", rows),
+                ("random", [r for r in rows if r["group"] == "random"]),
+                ("paper", [r for r in rows if r["group"] == "paper"]),
+            ):
                 if not sel:
                     continue
                 d: dict[str, Any] = {"policy": pol, "scope": scope, "episodes": len(sel)}
                 for c in METRIC_COLUMNS:
                     vals = np.array([r[c] for r in sel], dtype=float)
-                    agg = {"min_fov_margin_deg_overall": np.min, "peak_v_overall": np.max,
-                           "peak_omega_deg_overall": np.max, "collision_steps_overall": np.sum}.get(c, np.mean)
+                    agg = {
+                        "min_fov_margin_deg_overall": np.min,
+                        "peak_v_overall": np.max,
+                        "peak_omega_deg_overall": np.max,
+                        "collision_steps_overall": np.sum,
+                    }.get(c, np.mean)
                     d[c] = float(agg(vals))
                 d["worst_time_in_fov"] = float(min(r["time_in_fov_mean"] for r in sel))
                 n = len(sel[0]["time_in_fov"])
@@ -184,7 +196,9 @@ class EvalResult:
         return out
 
 
-def _rollout(policy: Any, cfg: EnvConfig, seeds: list[int]) -> tuple[list[dict[str, Any]], dict[str, np.ndarray], EncloseCore]:
+def _rollout(
+    policy: Any, cfg: EnvConfig, seeds: list[int]
+) -> tuple[list[dict[str, Any]], dict[str, np.ndarray], EncloseCore]:
     core = EncloseCore(cfg, len(seeds))
     obs, info = core.reset(seeds=list(seeds))
     if callable(getattr(policy, "reset", None)):
@@ -252,7 +266,8 @@ def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None,
                         f = pl[0].formation(t)
                         N = core.N
                         plans[strategy] = {
-                            "x": np.asarray(ref.x), "y": np.asarray(ref.y),
+                            "x": np.asarray(ref.x),
+                            "y": np.asarray(ref.y),
                             "d": np.broadcast_to(np.asarray(f.d, float), (t.size, N)).copy(),
                             "theta": np.broadcast_to(np.asarray(f.theta, float), (t.size, N)).copy(),
                         }
@@ -311,7 +326,7 @@ def _plots(result: EvalResult, out: Path) -> list[str]:
     styles = ["--", ":", "-."]
     # 1. trajectories against the planned references
     fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 4.2), squeeze=False)
-    for ax, name in zip(axes[0], names):
+    for ax, name in zip(axes[0], names, strict=True):
         arr = result.paper[name]
         poses = arr["poses"]  # (T, N, 3)
         ax.plot(result.target_xy[:, 0], result.target_xy[:, 1], "k-", lw=1.2, label="target")
@@ -320,11 +335,16 @@ def _plots(result: EvalResult, out: Path) -> list[str]:
         for j, strat in enumerate(show):
             pl = result.plans[strat]
             for i in range(poses.shape[1]):
-                ax.plot(pl["x"][:, i], pl["y"][:, i], styles[j % 3], color=f"C{i}", lw=0.8,
-                        label=f"plan {strat}" if i == 0 else None)
+                ax.plot(
+                    pl["x"][:, i],
+                    pl["y"][:, i],
+                    styles[j % 3],
+                    color=f"C{i}",
+                    lw=0.8,
+                    label=f"plan {strat}" if i == 0 else None,
+                )
         for i in range(poses.shape[1]):
-            ax.plot(poses[:, i, 0], poses[:, i, 1], "-", color=f"C{i}", lw=1.0, alpha=0.7,
-                    label=f"robot {i + 1}")
+            ax.plot(poses[:, i, 0], poses[:, i, 1], "-", color=f"C{i}", lw=1.0, alpha=0.7, label=f"robot {i + 1}")
         ax.set_title(name, fontsize=9)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
@@ -337,7 +357,7 @@ def _plots(result: EvalResult, out: Path) -> list[str]:
     files.append("trajectories.png")
     # 2. beta_ti over time
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n), squeeze=False, sharex=True)
-    for ax, name in zip(axes[:, 0], names):
+    for ax, name in zip(axes[:, 0], names, strict=True):
         arr = result.paper[name]
         t = arr["times"]
         for i in range(arr["beta"].shape[1]):
@@ -361,12 +381,20 @@ def _plots(result: EvalResult, out: Path) -> list[str]:
         for i in range(arr["d"].shape[1]):
             axes[0, j].plot(t, arr["d"][:, i], color=f"C{i}", lw=1.0)
             # theta_0i + wrap(theta - theta_0i): continuous through +-pi for the robot at theta_0 = pi
-            axes[1, j].plot(t, np.degrees(theta0[i] + wrap_angle(arr["theta"][:, i] - theta0[i])), color=f"C{i}", lw=1.0)
+            axes[1, j].plot(
+                t, np.degrees(theta0[i] + wrap_angle(arr["theta"][:, i] - theta0[i])), color=f"C{i}", lw=1.0
+            )
             for k, (strat, pl) in enumerate(result.plans.items()):
-                axes[0, j].plot(t, pl["d"][:, i], styles[k % 3], color=f"C{i}", lw=0.7,
-                                label=f"plan {strat}" if i == 0 else None)
-                axes[1, j].plot(t, np.degrees(theta0[i] + wrap_angle(pl["theta"][:, i] - theta0[i])),
-                                styles[k % 3], color=f"C{i}", lw=0.7)
+                axes[0, j].plot(
+                    t, pl["d"][:, i], styles[k % 3], color=f"C{i}", lw=0.7, label=f"plan {strat}" if i == 0 else None
+                )
+                axes[1, j].plot(
+                    t,
+                    np.degrees(theta0[i] + wrap_angle(pl["theta"][:, i] - theta0[i])),
+                    styles[k % 3],
+                    color=f"C{i}",
+                    lw=0.7,
+                )
         axes[0, j].set_title(name, fontsize=9)
         axes[0, j].set_ylabel("d_i (m)")
         axes[1, j].set_ylabel("theta_i (deg)")
@@ -379,8 +407,10 @@ def _plots(result: EvalResult, out: Path) -> list[str]:
     plt.close(fig)
     files.append("formation.png")
     # 4. time-in-FOV over the random bank
-    rand = {p: [r["time_in_fov_mean"] for r in result.episodes if r["policy"] == p and r["group"] == "random"]
-            for p in names}
+    rand = {
+        p: [r["time_in_fov_mean"] for r in result.episodes if r["policy"] == p and r["group"] == "random"]
+        for p in names
+    }
     if any(rand.values()):
         fig, ax = plt.subplots(figsize=(max(4, 1.5 * n), 3.5))
         ax.boxplot([rand[p] for p in names], tick_labels=names, showmeans=True)
@@ -408,7 +438,9 @@ def write_report(result: EvalResult, out_dir: str | os.PathLike, plots: bool = T
         ep_rows.append(row)
     _atomic_bytes(out / "episodes.csv", _csv_bytes(ep_rows, ep_cols))
     summ = result.summary()
-    s_cols = ["policy", "scope", "episodes", *METRIC_COLUMNS, "worst_time_in_fov"] + [f"time_in_fov_{i + 1}" for i in range(N)]
+    s_cols = ["policy", "scope", "episodes", *METRIC_COLUMNS, "worst_time_in_fov"] + [
+        f"time_in_fov_{i + 1}" for i in range(N)
+    ]
     s_rows = []
     for d in summ:
         row = dict(d)
@@ -416,7 +448,9 @@ def write_report(result: EvalResult, out_dir: str | os.PathLike, plots: bool = T
             row[f"time_in_fov_{i + 1}"] = d["time_in_fov"][i]
         s_rows.append(row)
     _atomic_bytes(out / "summary.csv", _csv_bytes(s_rows, s_cols))
-    _atomic_bytes(out / "summary.json", json.dumps({"bank": result.bank.describe(), "summary": summ}, indent=2).encode())
+    _atomic_bytes(
+        out / "summary.json", json.dumps({"bank": result.bank.describe(), "summary": summ}, indent=2).encode()
+    )
     files = _plots(result, out) if plots else []
     _atomic_bytes(out / "report.md", _markdown(result, summ, files, N).encode())
     return out / "report.md"
@@ -431,8 +465,10 @@ def _markdown(result: EvalResult, summ: list[dict[str, Any]], files: list[str], 
         f"{b['horizon']} steps of {b['dt']} s each, identical initial conditions for every policy."
     )
     lines.append("")
-    hdr = ("| policy | scope | episodes | time in FOV % | worst episode % | all robots in FOV % | min FOV margin (deg) | "
-           "scale error / d_0 | angle error (deg) | effort | smoothness (1/s) | peak v (m/s) | peak omega (deg/s) | collision steps | return |")
+    hdr = (
+        "| policy | scope | episodes | time in FOV % | worst episode % | all robots in FOV % | min FOV margin (deg) | "
+        "scale error / d_0 | angle error (deg) | effort | smoothness (1/s) | peak v (m/s) | peak omega (deg/s) | collision steps | return |"
+    )
     lines += [hdr, "|" + "---|" * (hdr.count("|") - 1)]
     for d in summ:
         lines.append(
@@ -448,10 +484,19 @@ def _markdown(result: EvalResult, summ: list[dict[str, Any]], files: list[str], 
         if d["scope"] == "bank":
             lines.append(f"| {d['policy']} | " + " | ".join(f"{x:.2f}" for x in d["time_in_fov"]) + " |")
     for pol, n in result.fallbacks.items():
-        lines += ["", f"Note: {pol}'s own plan was infeasible in {n} episode(s); it followed the rigid formation there."]
-    lines += ["", "Definitions: `enclose_env/metrics.py`. Scale error is |d_i - d_0i| / d_0i against the desired "
-              "formation (a variable-scale strategy departs from it on purpose); min FOV margin < 0 means the "
-              "target left some image. Files: `episodes.csv` (one row per policy and episode), `summary.csv`.", ""]
+        lines += [
+            "",
+            f"Note: {pol}'s own plan was infeasible in {n} episode(s); it followed the rigid formation there.",
+        ]
+    lines += [
+        "",
+        (
+            "Definitions: `enclose_env/metrics.py`. Scale error is |d_i - d_0i| / d_0i against the desired "
+            "formation (a variable-scale strategy departs from it on purpose); min FOV margin < 0 means the "
+            "target left some image. Files: `episodes.csv` (one row per policy and episode), `summary.csv`."
+        ),
+        "",
+    ]
     for f in files:
         lines += [f"![{f}]({f})", ""]
     return "\n".join(lines)

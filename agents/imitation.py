@@ -38,7 +38,7 @@ class Demonstrations:
     def __len__(self) -> int:
         return int(self.obs.shape[0])
 
-    def concat(self, other: "Demonstrations") -> "Demonstrations":
+    def concat(self, other: Demonstrations) -> Demonstrations:
         return Demonstrations(
             np.concatenate([self.obs, other.obs]),
             np.concatenate([self.actions, other.actions]),
@@ -230,8 +230,15 @@ def dagger(
         err_before = action_error(policy, new)
         data = data.concat(new)
         res = bc_train(policy, data, seed=seed + j + 1, **bc_kwargs)
-        log.append({"iteration": j, "beta": beta, "samples": len(data), "new_state_error": err_before,
-                    "final_loss": res.train_loss[-1]})
+        log.append(
+            {
+                "iteration": j,
+                "beta": beta,
+                "samples": len(data),
+                "new_state_error": err_before,
+                "final_loss": res.train_loss[-1],
+            }
+        )
     return data, log
 
 

@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 import torch
 import yaml
+from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from gymnasium import spaces
 
 from enclose_env.config import EnvConfig
 from enclose_env.core import OBS_FIELDS
@@ -75,8 +75,20 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
     """Read a hyperparameter YAML (see ``agents/hyperparams/ppo.yml``) and check its keys."""
     with open(path) as fh:
         cfg = yaml.safe_load(fh) or {}
-    known = {"algo", "env", "n_envs", "policy", "policy_kwargs", "algo_kwargs", "bc", "dagger", "finetune",
-             "checkpoint_freq", "time_masked", "validation"}
+    known = {
+        "algo",
+        "env",
+        "n_envs",
+        "policy",
+        "policy_kwargs",
+        "algo_kwargs",
+        "bc",
+        "dagger",
+        "finetune",
+        "checkpoint_freq",
+        "time_masked",
+        "validation",
+    }
     unknown = sorted(set(cfg) - known)
     if unknown:
         raise ValueError(f"unknown key(s) {unknown} in {path}; known keys: {sorted(known)}")
@@ -169,8 +181,9 @@ class TqdmCallback(BaseCallback):
     def _on_training_start(self) -> None:
         from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=self.total, initial=self.initial, unit="step", disable=self.disable,
-                        dynamic_ncols=True, desc="train")
+        self.bar = tqdm(
+            total=self.total, initial=self.initial, unit="step", disable=self.disable, dynamic_ncols=True, desc="train"
+        )
 
     def _on_step(self) -> bool:
         self.bar.n = min(self.num_timesteps, self.total)
@@ -231,8 +244,15 @@ class BCRegularizerCallback(BaseCallback):
     expert data, with a learning rate that decays by ``decay`` per update. RL can then improve on the
     expert where its reward says so, without the early noisy advantages undoing the cloned policy."""
 
-    def __init__(self, demos, steps: int = 10, batch_size: int = 512, learning_rate: float = 1e-4,
-                 decay: float = 0.97, seed: int = 0):
+    def __init__(
+        self,
+        demos,
+        steps: int = 10,
+        batch_size: int = 512,
+        learning_rate: float = 1e-4,
+        decay: float = 0.97,
+        seed: int = 0,
+    ):
         super().__init__()
         if steps < 0:
             raise ValueError(f"finetune.bc_steps = {steps!r} is outside the allowed range [0, inf)")
@@ -249,8 +269,15 @@ class BCRegularizerCallback(BaseCallback):
 
         self._policy_actions = policy_actions
         pol = self.model.policy
-        params = list(pol.actor.parameters()) if hasattr(pol, "actor") else [
-            p for n, p in pol.named_parameters() if not n.startswith(("value_net", "mlp_extractor.value_net", "log_std"))]
+        params = (
+            list(pol.actor.parameters())
+            if hasattr(pol, "actor")
+            else [
+                p
+                for n, p in pol.named_parameters()
+                if not n.startswith(("value_net", "mlp_extractor.value_net", "log_std"))
+            ]
+        )
         self.opt = torch.optim.Adam(params, lr=self.lr)
         self.obs = torch.as_tensor(self.demos.obs)
         self.act = torch.as_tensor(self.demos.actions)
@@ -331,7 +358,9 @@ class ValidationCallback(BaseCallback):
                 self.best = res["return"]
                 atomic_save_model(self.model, self.out / "best_model.zip")
             best = max(self.history, key=lambda h: h["return"])
-            atomic_write_text(self.out / "validation.json", json.dumps({"best": best, "history": self.history}, indent=2))
+            atomic_write_text(
+                self.out / "validation.json", json.dumps({"best": best, "history": self.history}, indent=2)
+            )
         return True
 
 
@@ -339,7 +368,13 @@ class ValidationCallback(BaseCallback):
 def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool):
     """Behaviour-clone ``expert_spec`` into ``model.policy`` (then DAgger if asked); returns the log and
     the demonstrations (the DAgger aggregate when used)."""
-    from .imitation import action_error, bc_train, collect_demonstrations, dagger, make_demo_expert
+    from .imitation import (
+        action_error,
+        bc_train,
+        collect_demonstrations,
+        dagger,
+        make_demo_expert,
+    )
 
     bc = dict(cfg.get("bc", {}) or {})
     n_envs = int(bc.pop("n_envs", cfg.get("n_envs", 8)))
@@ -359,7 +394,9 @@ def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed
     if use_dagger:
         dg = dict(cfg.get("dagger", {}) or {})
         loop = {k: dg.pop(k) for k in ("iterations", "steps", "beta0", "decay") if k in dg}
-        demos, dlog = dagger(model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **loop, **{**bc, **dg})
+        demos, dlog = dagger(
+            model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **loop, **{**bc, **dg}
+        )
         log["dagger"] = dlog
         log["heldout_error_after_dagger"] = action_error(model.policy, heldout)
     log["expert_plans"], log["expert_fallbacks"] = expert.plans_made, expert.fallbacks
@@ -393,8 +430,10 @@ def train(
     cfg = load_config(config)
     n_envs = int(cfg.get("n_envs", 8))
     if not 0 <= seed < DEMO_SEED_OFFSET:
-        raise ValueError(f"seed = {seed!r} is outside the allowed range [0, {DEMO_SEED_OFFSET})"
-                         " (higher seeds are reserved for demonstrations, validation and the evaluation bank)")
+        raise ValueError(
+            f"seed = {seed!r} is outside the allowed range [0, {DEMO_SEED_OFFSET})"
+            " (higher seeds are reserved for demonstrations, validation and the evaluation bank)"
+        )
     if cfg.get("algo", algo) != algo:
         raise ValueError(f"config {config} is for algo {cfg['algo']!r}, not {algo!r}")
     out = Path(out)
@@ -414,12 +453,23 @@ def train(
         algo_kwargs = dict(cfg.get("algo_kwargs", {}) or {})
         finetune = dict(cfg.get("finetune", {}) or {})
         critic_warmup = int(finetune.pop("critic_warmup_rollouts", 0))
-        bc_reg = {k: finetune.pop(f"bc_{k}") for k in ("steps", "batch_size", "learning_rate", "decay")
-                  if f"bc_{k}" in finetune}
+        bc_reg = {
+            k: finetune.pop(f"bc_{k}")
+            for k in ("steps", "batch_size", "learning_rate", "decay")
+            if f"bc_{k}" in finetune
+        }
         if warm_start_expert:
             algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy (see the YAML)
-        model = cls(cfg.get("policy", "MlpPolicy"), env, seed=seed, tensorboard_log=tb, device="cpu",
-                    policy_kwargs=_policy_kwargs(cfg), verbose=0, **algo_kwargs)
+        model = cls(
+            cfg.get("policy", "MlpPolicy"),
+            env,
+            seed=seed,
+            tensorboard_log=tb,
+            device="cpu",
+            policy_kwargs=_policy_kwargs(cfg),
+            verbose=0,
+            **algo_kwargs,
+        )
         if warm_start_expert and algo == "ppo" and critic_warmup > 0:
             extra_callbacks.append(CriticWarmupCallback(critic_warmup))
         if warm_start_expert:
@@ -431,10 +481,16 @@ def train(
     remaining = int(timesteps) - start_steps
     cmd = {
         "argv": argv if argv is not None else sys.argv,
-        "algo": algo, "config": str(config), "timesteps": int(timesteps), "seed": int(seed),
-        "warm_start": warm_start_expert, "dagger": bool(use_dagger),
-        "resume": str(resume) if resume else None, "resumed_from_steps": start_steps,
-        "python": platform.python_version(), "torch": torch.__version__,
+        "algo": algo,
+        "config": str(config),
+        "timesteps": int(timesteps),
+        "seed": int(seed),
+        "warm_start": warm_start_expert,
+        "dagger": bool(use_dagger),
+        "resume": str(resume) if resume else None,
+        "resumed_from_steps": start_steps,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     import stable_baselines3
@@ -445,13 +501,18 @@ def train(
     ck_freq = int(cfg.get("checkpoint_freq", max(int(timesteps) // 5, 1)))
     val = dict(cfg.get("validation", {}) or {})
     if val.get("freq"):
-        extra_callbacks.append(ValidationCallback(EnvConfig.from_dict(cfg.get("env", {})), int(val.get("n_envs", 8)),
-                                                  int(val["freq"]), out))
-    callbacks = CallbackList([
-        AtomicCheckpointCallback(ck_freq, out / "checkpoints"),
-        TqdmCallback(int(timesteps), initial=start_steps, disable=not progress),
-        *extra_callbacks,
-    ])
+        extra_callbacks.append(
+            ValidationCallback(
+                EnvConfig.from_dict(cfg.get("env", {})), int(val.get("n_envs", 8)), int(val["freq"]), out
+            )
+        )
+    callbacks = CallbackList(
+        [
+            AtomicCheckpointCallback(ck_freq, out / "checkpoints"),
+            TqdmCallback(int(timesteps), initial=start_steps, disable=not progress),
+            *extra_callbacks,
+        ]
+    )
     env.env_time, env.env_steps = 0.0, 0
     t0 = time.perf_counter()
     if remaining > 0:
@@ -467,7 +528,9 @@ def train(
         "total_timesteps": int(model.num_timesteps),
         "timesteps_per_s": (int(model.num_timesteps) - start_steps) / wall if wall > 0 else 0.0,
         "warm_start_s": warm_log["wall_s"] if warm_log else 0.0,
-        "n_envs": n_envs, "n_robots": env.n_robots, "torch_threads": torch.get_num_threads(),
+        "n_envs": n_envs,
+        "n_robots": env.n_robots,
+        "torch_threads": torch.get_num_threads(),
     }
     atomic_write_text(out / "timing.json", json.dumps(timing, indent=2))
     env.close()

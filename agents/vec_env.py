@@ -39,7 +39,11 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnvIndices,
+    VecEnvObs,
+    VecEnvStepReturn,
+)
 
 from enclose_env.config import EnvConfig
 from enclose_env.core import OBS_CLIP, OBS_DIM, EncloseCore
@@ -58,7 +62,7 @@ class EncloseVecEnv(VecEnv):
         render_mode: None or ``"rgb_array"`` (an image of env 0).
     """
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"]}  # noqa: RUF012 - SB3's VecEnv convention
 
     def __init__(
         self,

@@ -66,13 +66,25 @@ def supersuit_env(cfg: EnvConfig, n_envs: int):
 def run(kind: str, cfg: EnvConfig, algo_kwargs: dict, policy_kwargs: dict, n_envs: int, timesteps: int, seed: int):
     venv = EncloseVecEnv(cfg, n_envs=n_envs) if kind == "ours" else supersuit_env(cfg, n_envs)
     timed = TimedVecEnv(venv)
-    model = PPO("MlpPolicy", timed, seed=seed if kind == "ours" else None, device="cpu",
-                policy_kwargs=policy_kwargs, **algo_kwargs)
+    model = PPO(
+        "MlpPolicy",
+        timed,
+        seed=seed if kind == "ours" else None,
+        device="cpu",
+        policy_kwargs=policy_kwargs,
+        **algo_kwargs,
+    )
     t0 = time.perf_counter()
     model.learn(timesteps)
     wall = time.perf_counter() - t0
-    return {"kind": kind, "wall_s": wall, "env_s": timed.env_s, "env_fraction": timed.env_s / wall,
-            "timesteps": int(model.num_timesteps), "steps_per_s": model.num_timesteps / wall}
+    return {
+        "kind": kind,
+        "wall_s": wall,
+        "env_s": timed.env_s,
+        "env_fraction": timed.env_s / wall,
+        "timesteps": int(model.num_timesteps),
+        "steps_per_s": model.num_timesteps / wall,
+    }
 
 
 def main() -> None:
@@ -98,12 +110,20 @@ def main() -> None:
             print(f"{kind:10s} {res['steps_per_s']:9.0f} steps/s  env {100 * res['env_fraction']:5.1f}% of wall")
     best = {k: max(x["steps_per_s"] for x in results if x["kind"] == k) for k in ("ours", "supersuit")}
     frac = {k: float(np.median([x["env_fraction"] for x in results if x["kind"] == k])) for k in ("ours", "supersuit")}
-    summary = {"timesteps": args.timesteps, "n_envs": args.n_envs, "n_robots": cfg.n_robots,
-               "throughput_ratio_ours_over_supersuit": best["ours"] / best["supersuit"],
-               "best_steps_per_s": best, "median_env_fraction": frac, "runs": results}
-    print(f"throughput ratio ours / SuperSuit: {summary['throughput_ratio_ours_over_supersuit']:.2f}x "
-          f"(best of {args.repeats}); env share of wall time: ours {100 * frac['ours']:.1f}%, "
-          f"SuperSuit {100 * frac['supersuit']:.1f}%")
+    summary = {
+        "timesteps": args.timesteps,
+        "n_envs": args.n_envs,
+        "n_robots": cfg.n_robots,
+        "throughput_ratio_ours_over_supersuit": best["ours"] / best["supersuit"],
+        "best_steps_per_s": best,
+        "median_env_fraction": frac,
+        "runs": results,
+    }
+    print(
+        f"throughput ratio ours / SuperSuit: {summary['throughput_ratio_ours_over_supersuit']:.2f}x "
+        f"(best of {args.repeats}); env share of wall time: ours {100 * frac['ours']:.1f}%, "
+        f"SuperSuit {100 * frac['supersuit']:.1f}%"
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(summary, fh, indent=2)

@@ -13,7 +13,13 @@ from click.testing import CliRunner
 from stable_baselines3 import PPO
 
 from agents.cli import evaluate as evaluate_cmd
-from agents.evaluate import EVAL_SEED_BASE, EvalBank, ModelPolicy, evaluate_policies, write_report
+from agents.evaluate import (
+    EVAL_SEED_BASE,
+    EvalBank,
+    ModelPolicy,
+    evaluate_policies,
+    write_report,
+)
 from agents.train import TRAIN_SEED_LIMIT
 from agents.vec_env import EncloseVecEnv
 from baselines.policies import make_policy
@@ -56,7 +62,15 @@ def test_evaluation_is_deterministic_and_policies_share_initial_conditions(tmp_p
     write_report(r1, tmp_path / "a")
     write_report(r2, tmp_path / "b", plots=False)
     assert (tmp_path / "a" / "episodes.csv").read_text() == (tmp_path / "b" / "episodes.csv").read_text()
-    for f in ("report.md", "summary.csv", "summary.json", "trajectories.png", "beta.png", "formation.png", "fov_bank.png"):
+    for f in (
+        "report.md",
+        "summary.csv",
+        "summary.json",
+        "trajectories.png",
+        "beta.png",
+        "formation.png",
+        "fov_bank.png",
+    ):
         assert (tmp_path / "a" / f).is_file(), f
     rows = list(csv.DictReader((tmp_path / "a" / "episodes.csv").open()))
     for row in rows:
@@ -70,8 +84,9 @@ def test_evaluation_is_deterministic_and_policies_share_initial_conditions(tmp_p
 
 
 def test_expert_scores_100_percent_in_fov_on_the_paper_scenario():
-    res = evaluate_policies({"ca": make_policy("expert:constant-angles"), "rigid": make_policy("rigid")},
-                            EvalBank(n_random=0))
+    res = evaluate_policies(
+        {"ca": make_policy("expert:constant-angles"), "rigid": make_policy("rigid")}, EvalBank(n_random=0)
+    )
     by = {r["policy"]: r for r in res.episodes}
     assert by["ca"]["time_in_fov_mean"] == 100.0 and by["ca"]["min_fov_margin_deg_overall"] >= 0.0
     # the rigid formation loses the target around the curvature peaks (paper Fig. 3), so the
@@ -84,8 +99,21 @@ def test_cli_evaluate_writes_report(tmp_path):
     model = _model()
     model.save(tmp_path / "model.zip")
     out = tmp_path / "rep"
-    res = CliRunner().invoke(evaluate_cmd, ["--policy", f"mine={tmp_path / 'model.zip'}", "--policy", "expert:rigid",
-                                            "--out", str(out), "--n-random", "2", "--horizon", "50"])
+    res = CliRunner().invoke(
+        evaluate_cmd,
+        [
+            "--policy",
+            f"mine={tmp_path / 'model.zip'}",
+            "--policy",
+            "expert:rigid",
+            "--out",
+            str(out),
+            "--n-random",
+            "2",
+            "--horizon",
+            "50",
+        ],
+    )
     assert res.exit_code == 0, res.output
     text = (out / "report.md").read_text()
     assert "| mine | bank | 3 |" in text and "| expert:rigid | paper | 1 |" in text

@@ -90,8 +90,9 @@ def test_dagger_mixture_and_aggregation():
     venv = _venv()
     demos = collect_demonstrations(venv, 30, seed=0)
     model = PPO("MlpPolicy", venv, seed=0, device="cpu", policy_kwargs={"net_arch": [32]})
-    data, log = dagger(model.policy, venv, demos, iterations=2, steps=20, beta0=0.5, decay=0.5, seed=1,
-                       epochs=5, batch_size=128)
+    data, log = dagger(
+        model.policy, venv, demos, iterations=2, steps=20, beta0=0.5, decay=0.5, seed=1, epochs=5, batch_size=128
+    )
     assert len(data) == len(demos) + 2 * 20 * 10
     assert [e["beta"] for e in log] == [0.5, 0.25]
     with pytest.raises(ValueError, match="beta"):
@@ -111,4 +112,4 @@ def test_bc_is_reproducible():
         bc_train(m.policy, demos, epochs=2, batch_size=64, seed=4)
         return [p.detach().clone() for p in m.policy.parameters()]
 
-    assert all(torch.equal(a, b) for a, b in zip(fit(), fit()))
+    assert all(torch.equal(a, b) for a, b in zip(fit(), fit(), strict=True))

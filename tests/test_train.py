@@ -37,7 +37,7 @@ SMOKE = {
 def _enclose(*args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     cmd = [sys.executable, "-c", "from enclose_env.cli import main; main()", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300, check=False)
 
 
 @pytest.fixture
@@ -49,11 +49,32 @@ def smoke_config(tmp_path: Path) -> Path:
 
 def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
     run = tmp_path / "run"
-    res = _enclose("train", "--algo", "ppo", "--config", str(smoke_config), "--timesteps", "300",
-                   "--out", str(run), "--seed", "3", "--warm-start", "expert:rigid", "--dagger")
+    res = _enclose(
+        "train",
+        "--algo",
+        "ppo",
+        "--config",
+        str(smoke_config),
+        "--timesteps",
+        "300",
+        "--out",
+        str(run),
+        "--seed",
+        "3",
+        "--warm-start",
+        "expert:rigid",
+        "--dagger",
+    )
     assert res.returncode == 0, res.stderr
-    for name in ("model.zip", "best_model.zip", "validation.json", "config.yml", "command.json", "timing.json",
-                 "warm_start.json"):
+    for name in (
+        "model.zip",
+        "best_model.zip",
+        "validation.json",
+        "config.yml",
+        "command.json",
+        "timing.json",
+        "warm_start.json",
+    ):
         assert (run / name).is_file(), name
     cmd = json.loads((run / "command.json").read_text())
     assert cmd["seed"] == 3 and cmd["argv"][:2] == ["enclose", "train"] and cmd["warm_start"] == "expert:rigid"
@@ -68,8 +89,20 @@ def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
     assert warm["heldout_error_after_bc"] < warm["heldout_error_before"]
     assert not list(run.glob(".*tmp*"))  # atomic writes leave no temporary files
 
-    res = _enclose("train", "--algo", "ppo", "--config", str(smoke_config), "--timesteps", "600",
-                   "--resume", str(run), "--seed", "3", "--no-progress")
+    res = _enclose(
+        "train",
+        "--algo",
+        "ppo",
+        "--config",
+        str(smoke_config),
+        "--timesteps",
+        "600",
+        "--resume",
+        str(run),
+        "--seed",
+        "3",
+        "--no-progress",
+    )
     assert res.returncode == 0, res.stderr
     assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 600
     assert latest_checkpoint(run).name == "model_600_steps.zip"
@@ -79,8 +112,12 @@ def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
 
 
 def test_train_sac_smoke(tmp_path: Path):
-    cfg = dict(SMOKE, algo="sac", algo_kwargs={"buffer_size": 2000, "learning_starts": 50, "batch_size": 32},
-               policy_kwargs={"net_arch": [16]})
+    cfg = dict(
+        SMOKE,
+        algo="sac",
+        algo_kwargs={"buffer_size": 2000, "learning_starts": 50, "batch_size": 32},
+        policy_kwargs={"net_arch": [16]},
+    )
     p = tmp_path / "sac.yml"
     p.write_text(yaml.safe_dump(cfg))
     path = train("sac", p, 200, tmp_path / "sac", seed=0, progress=False)

@@ -69,7 +69,7 @@ def test_same_trajectories_as_pettingzoo_env():
         act = _actions(rng, B * 5)
         obs, rew, dones, _ = venv.step(act)
         for b in range(B):
-            pz_obs[b], r, te, tr, _ = pz[b].step({a: act[b * 5 + i] for i, a in enumerate(agents)})
+            pz_obs[b], r, _, _, _ = pz[b].step({a: act[b * 5 + i] for i, a in enumerate(agents)})
             np.testing.assert_array_equal(rew[b * 5 : (b + 1) * 5], np.array([r[a] for a in agents], np.float32))
         assert not dones.any()
 
@@ -82,7 +82,7 @@ def test_auto_reset_terminal_observation_and_truncation():
     core = EncloseCore(cfg, 1)  # the reference: env 1 of the VecEnv is a B = 1 core seeded 4
     core.reset(seeds=[4])
     rng = np.random.default_rng(1)
-    for k in range(5):
+    for _ in range(5):
         act = _actions(rng, 10)
         obs, _, dones, infos = venv.step(act)
         ref_obs, *_ = core.step(act[5:].reshape(1, 5, 2))
@@ -103,8 +103,9 @@ def test_auto_reset_terminal_observation_and_truncation():
 
 def test_partial_auto_reset_only_resets_finished_envs():
     """With termination on collision, the envs that end are reset and the others keep running."""
-    cfg = EnvConfig(target="random", horizon=50, init_position_noise=1.5, target_safety_radius=4.2,
-                    terminate_on_collision=True)
+    cfg = EnvConfig(
+        target="random", horizon=50, init_position_noise=1.5, target_safety_radius=4.2, terminate_on_collision=True
+    )
     mixed = None
     for seed in range(40):
         venv = EncloseVecEnv(cfg, n_envs=4)
@@ -128,15 +129,23 @@ def test_partial_auto_reset_only_resets_finished_envs():
 def test_ppo_seeding_reproduces_bit_for_bit():
     def run():
         env = EncloseVecEnv(RANDOM_CFG, n_envs=2)
-        model = PPO("MlpPolicy", env, seed=5, n_steps=16, batch_size=80, n_epochs=1, device="cpu",
-                    policy_kwargs={"net_arch": [16]})
+        model = PPO(
+            "MlpPolicy",
+            env,
+            seed=5,
+            n_steps=16,
+            batch_size=80,
+            n_epochs=1,
+            device="cpu",
+            policy_kwargs={"net_arch": [16]},
+        )
         model.learn(2 * 16 * 10)
         return env, [p.detach().clone() for p in model.policy.parameters()]
 
     env_a, pa = run()
     env_b, pb = run()
     assert env_a.core.seeds == [5, 6]  # SB3 called seed(5) then reset: env b got 5 + b
-    assert all(torch.equal(a, b) for a, b in zip(pa, pb))
+    assert all(torch.equal(a, b) for a, b in zip(pa, pb, strict=True))
     np.testing.assert_array_equal(env_a.core.robots, env_b.core.robots)
 
 
