@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import click
 
@@ -18,7 +19,7 @@ def _usage(exc: ValueError) -> click.UsageError:
     "config_path",
     type=click.Path(exists=True, dir_okay=False),
     default=None,
-    help="Hyperparameter YAML (default: agents/hyperparams/<algo>.yml).",
+    help="Hyperparameter YAML (default: RUNDIR/config.yml with --resume, else agents/hyperparams/<algo>.yml).",
 )
 @click.option(
     "--timesteps",
@@ -64,6 +65,8 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_
         raise click.UsageError("--dagger needs --warm-start expert:<strategy>")
     if out_dir is None and resume is None:
         raise click.UsageError("give --out RUNDIR (or --resume RUNDIR)")
+    if config_path is None and resume is not None and (Path(resume) / "config.yml").is_file():
+        config_path = str(Path(resume) / "config.yml")  # a resumed run keeps its own settings
     config_path = config_path or str(HYPERPARAMS_DIR / f"{algo}.yml")
     try:
         path = run_train(

@@ -89,12 +89,11 @@ def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
     assert warm["heldout_error_after_bc"] < warm["heldout_error_before"]
     assert not list(run.glob(".*tmp*"))  # atomic writes leave no temporary files
 
+    # no --config: a resumed run reads its own config.yml
     res = _enclose(
         "train",
         "--algo",
         "ppo",
-        "--config",
-        str(smoke_config),
         "--timesteps",
         "600",
         "--resume",
@@ -108,7 +107,8 @@ def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
     assert latest_checkpoint(run).name == "model_600_steps.zip"
     timing = json.loads((run / "timing.json").read_text())
     assert timing["timesteps_this_run"] == 300 and timing["total_timesteps"] == 600
-    assert json.loads((run / "command.json").read_text())["resumed_from_steps"] == 300
+    cmd = json.loads((run / "command.json").read_text())
+    assert cmd["resumed_from_steps"] == 300 and cmd["config"] == str(run / "config.yml")
 
 
 def test_train_sac_smoke(tmp_path: Path):
