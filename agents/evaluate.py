@@ -325,8 +325,12 @@ def _plots(result: EvalResult, out: Path) -> list[str]:
     beta_deg = math.degrees(result.bank.config.fov_half_angle)
     styles = ["--", ":", "-."]
     # 1. trajectories against the planned references
-    fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 4.2), squeeze=False)
-    for ax, name in zip(axes[0], names, strict=True):
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 4.2 * rows), squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.set_visible(False)
+    for ax, name in zip(axes.ravel()[:n], names, strict=True):
         arr = result.paper[name]
         poses = arr["poses"]  # (T, N, 3)
         ax.plot(result.target_xy[:, 0], result.target_xy[:, 1], "k-", lw=1.2, label="target")
