@@ -50,7 +50,6 @@ import csv
 import itertools
 import math
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -59,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from enclose_env.atomic import atomic_path, save_figure_atomic, write_text_atomic
 from enclose_env.config import EnvConfig
 from enclose_env.geometry import wrap_angle
 from enclose_env.references import FormationState, compute_references
@@ -487,44 +487,21 @@ def delay_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
 # ---------------------------------------------------------------------- outputs
 def write_csv(path: str | Path, rows: list[dict[str, Any]], fields: Sequence[str]) -> Path:
     """Write rows atomically (temporary file in the same folder, then os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
+    with atomic_path(path, suffix=".csv") as tmp:
+        with open(tmp, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(fields))
             w.writeheader()
             for r in rows:
                 w.writerow({k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in r.items()})
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return Path(path)
 
 
 def write_text(path: str | Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-    return path
+    return write_text_atomic(path, text)
 
 
 def _save_fig(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110, format="png")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return save_figure_atomic(fig, path, dpi=110)
 
 
 def _values(rows, strategy, row, sigma, key):

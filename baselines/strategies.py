@@ -161,7 +161,7 @@ def _curvature_between(target: TargetMotion, t: np.ndarray) -> np.ndarray:
     """The extreme signed curvatures of the target inside every interval of ``t`` (its C1
     interpolation can turn more sharply between samples than at them): 5 points per interval, then a
     vectorised golden-section refinement around the best one, in the intervals that can hold the
-    global maximum or minimum. Returns candidate extremes (their max and min are the range).""" 
+    global maximum or minimum. Returns candidate extremes (their max and min are the range)."""
     h = np.diff(t)  # (T-1,)
     f = np.linspace(0.0, 1.0, 5)
     tt = t[:-1, None] + f * h[:, None]  # (T-1, 5)

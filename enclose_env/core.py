@@ -211,7 +211,7 @@ class EncloseCore:
         ref = compute_references(st, f, self.theta0)
         self.robots[idx] = ref.pose
         if cfg.init_position_noise > 0 or cfg.init_heading_noise > 0:
-            for j, b in enumerate(idx):
+            for b in idx:
                 rng = self.rngs[b]
                 self.robots[b, :, :2] += rng.normal(0.0, cfg.init_position_noise, (self.N, 2))
                 self.robots[b, :, 2] = wrap_angle(

@@ -18,7 +18,6 @@ from __future__ import annotations
 import logging
 import os
 import sys
-import tempfile
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .atomic import atomic_path
 from .geometry import wrap_angle
 from .sensing import usable_half_angle
 
@@ -353,13 +353,7 @@ def write_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: floa
             warnings.warn("imageio-ffmpeg is not installed (pip install imageio-ffmpeg); writing a GIF instead",
                           UserWarning, stacklevel=2)
             path, suffix = path.with_suffix(".gif"), ".gif"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a video is an ordinary file
-    try:
+    with atomic_path(path, suffix=suffix) as tmp:
         if suffix == ".mp4":
             # macro_block_size=1: keep the frame size as is (no resize warning for odd sizes)
             with iio.get_writer(tmp, format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
@@ -370,9 +364,4 @@ def write_video(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: floa
             import imageio.v3 as iio3
 
             iio3.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path

@@ -140,3 +140,21 @@ def test_inset_can_be_switched_off():
     a, b = with_inset.rgb_array(), without.rgb_array()
     assert a.shape == b.shape and not np.array_equal(a, b)
     assert len(with_inset._fig.axes) == 2 and len(without._fig.axes) == 1
+
+
+def test_atomic_path_leaves_nothing_on_failure_and_normal_permissions(tmp_path):
+    import os
+
+    from enclose_env.atomic import atomic_path, write_text_atomic
+
+    target = tmp_path / "out.txt"
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+    write_text_atomic(target, "whole")
+    assert target.read_text() == "whole" and [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (target.stat().st_mode & 0o777) == (0o666 & ~umask)

@@ -343,7 +343,6 @@ def test_optimiser_fov_checks_match_proposition1():
     with ddot and thetadot both non-zero (the combined strategy's case)."""
     from baselines.strategies import _AngleProblem, _Basis
 
-    rng = np.random.default_rng(4)
     T = 400
     t = np.linspace(0.0, 40.0, T)
     v, w = 0.6 + 0.1 * np.sin(0.3 * t), 0.05 * np.sin(0.2 * t)
