@@ -50,6 +50,8 @@ OBS_DIM = len(OBS_FIELDS)
 #: every observation entry is clipped to [-OBS_CLIP, OBS_CLIP] (documented bound).
 OBS_CLIP = 10.0
 TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
+#: the keys of the info dict that reset and step return, each a (B, N) array
+INFO_KEYS = ("beta", "in_fov", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance", "collision")
 
 
 def make_target(cfg: EnvConfig, rng: np.random.Generator | None = None) -> TargetMotion:

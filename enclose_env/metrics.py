@@ -33,18 +33,7 @@ from typing import Any
 
 import numpy as np
 
-#: info keys the recorder keeps (every one is (B, N) per sample)
-INFO_KEYS = (
-    "beta",
-    "in_fov",
-    "fov_margin",
-    "d",
-    "theta",
-    "scale_error",
-    "angle_error",
-    "slot_distance",
-    "collision",
-)
+from .core import INFO_KEYS  # the info keys the recorder keeps (every one (B, N) per sample)
 
 
 class EpisodeRecorder:

@@ -14,20 +14,10 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from .config import EnvConfig
-from .core import OBS_CLIP, OBS_DIM, EncloseCore
+from .core import INFO_KEYS, OBS_CLIP, OBS_DIM, EncloseCore
 
 #: info entries returned per agent (python scalars), all from the core's info arrays
-INFO_FIELDS = (
-    "beta",
-    "in_fov",
-    "fov_margin",
-    "d",
-    "theta",
-    "scale_error",
-    "angle_error",
-    "slot_distance",
-    "collision",
-)
+INFO_FIELDS = INFO_KEYS
 
 
 def resolve_config(config: EnvConfig | Mapping[str, Any] | None, overrides: Mapping[str, Any]) -> EnvConfig:
