@@ -21,7 +21,6 @@ import io
 import json
 import math
 import os
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -30,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from enclose_env.atomic import atomic_path
 from enclose_env.config import EnvConfig
 from enclose_env.core import EncloseCore
 from enclose_env.geometry import wrap_angle
@@ -279,15 +279,8 @@ def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None,
 
 # ---------------------------------------------------------------------------------------- report
 def _atomic_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def _csv_bytes(rows: list[dict[str, Any]], columns: list[str]) -> bytes:

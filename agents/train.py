@@ -25,7 +25,6 @@ import os
 import platform
 import re
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -39,6 +38,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+from enclose_env.atomic import atomic_path, write_text_atomic
 from enclose_env.config import EnvConfig
 from enclose_env.core import OBS_FIELDS
 
@@ -116,25 +116,14 @@ def make_vec_env(cfg: dict[str, Any], expert: Any | None = None, n_envs: int | N
 
 # ---------------------------------------------------------------------------------------- io
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_text_atomic(path, text)
 
 
 def atomic_save_model(model: BaseAlgorithm, path: str | os.PathLike) -> Path:
     """``model.save`` to a temporary zip in the same folder, then ``os.replace`` onto ``path``."""
-    path = Path(path)
-    tmp = path.parent / f".{path.stem}.{os.getpid()}.tmp.zip"
-    model.save(tmp)
-    os.replace(tmp, path)
-    return path
+    with atomic_path(path, suffix=".zip") as tmp:
+        model.save(tmp)
+    return Path(path)
 
 
 def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
