@@ -213,7 +213,13 @@ def _curvature_range(target, times, kappa_max, kappa_min, strategy):
         k = C.signed_curvature(st.v, st.omega)
         # the range also covers the curvature between the samples (3 more points per interval),
         # where the target's C1 interpolation can turn slightly more sharply than at the samples
-        kd = _curvature_between(target, t)
+        cache = getattr(_LOCAL, "cache", None)
+        key = ("between", id(target), t.size, hash(np.ascontiguousarray(t).tobytes()))
+        kd = None if cache is None else cache.get(key)
+        if kd is None:
+            kd = _curvature_between(target, t)
+            if cache is not None:
+                cache[key] = kd
         lo, hi = float(min(np.min(k), np.min(kd))), float(max(np.max(k), np.max(kd)))
         if kappa_max is not None:
             kmax = float(kappa_max)
