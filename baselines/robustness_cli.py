@@ -200,20 +200,14 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     step("Fig. 3")
 
     t0 = time.perf_counter()
-    try:
-        from .plan_cli import draw_planner_figures
-    except ImportError:
-        entries.append(("Fig. 4-8", "", "not made: baselines.plan_cli.draw_planner_figures is not available in this build"))
-    else:
-        made = draw_planner_figures(out, progress=inner_bars)
-        for p in (made if isinstance(made, (list, tuple)) else list(dict(made).values()) if made else []):
-            entries.append(("Fig. 4-8", Path(p).name, "planner (Section IV)"))
+    from .plan_cli import draw_planner_figures
+
+    for p in draw_planner_figures(out, progress=inner_bars):
+        entries.append(("Fig. 4-8", Path(p).name, "planner (Section IV)"))
     timings["fig4_8"] = time.perf_counter() - t0
     step("Fig. 4-8")
 
-    from .strategies import STRATEGIES  # noqa: F401  (the planner must exist for Fig. 9-10)
-
-    strategies = _available_strategies()
+    strategies = R.PAPER_STRATEGIES
     sigmas = (0, 5, 10) if quick else R.SIGMAS
     taus = (0.0, 5.0, 10.0) if quick else R.TAUS
     n_reps = 5 if quick else 100
@@ -256,24 +250,6 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
         lines += ["", f"Strategies not available in this build (left out of Fig. 9-10): {', '.join(missing)}"]
     R.write_text(out / "index.md", "\n".join(lines) + "\n")
     return {"entries": entries, "timings": timings, "index": out / "index.md"}
-
-
-def _available_strategies() -> tuple[str, ...]:
-    """The paper strategies the planner implements (a first planner build may lack some)."""
-    from enclose_env.target import paper_ellipse
-
-    probe = paper_ellipse(duration=20.0)
-    cfg = R.paper_config()
-    ok = []
-    for s in R.PAPER_STRATEGIES:
-        try:
-            R.plan_from_data(s, probe, cfg)
-        except NotImplementedError:
-            continue
-        except Exception:  # noqa: BLE001, S110 - infeasible on the short probe still means implemented
-            pass
-        ok.append(s)
-    return tuple(ok)
 
 
 @click.command()

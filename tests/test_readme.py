@@ -24,7 +24,7 @@ def test_readme_is_up_to_date_with_its_sections():
 
 def test_ci_runs_the_readme_test_command():
     text = (ROOT / "README.md").read_text()
-    m = re.search(r"<!-- test-command -->\n(.+)\n<!-- /test-command -->", text)
+    m = re.search(r"<!-- test-command -->\n```bash\n(.+)\n```\n<!-- /test-command -->", text)
     assert m and "pip install -e \".[dev]\"" in m.group(1) and "pytest" in m.group(1)
     ci = (ROOT / ".ci" / "run").read_text()
     assert "test-command" in ci
