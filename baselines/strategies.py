@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 
 from enclose_env.config import EnvConfig
 from enclose_env.geometry import wrap_angle
-from enclose_env.references import FormationState
+from enclose_env.references import FormationState, compute_references
 from enclose_env.target import TargetMotion
 
 from . import constraints as C
@@ -304,7 +304,7 @@ def make_constant_angles(target: TargetMotion | None, radii: np.ndarray, angles:
     that range is measured, without one it is [-kappa_max, kappa_max] (or [kappa_min, kappa_max]).
     """
     strategy = "constant-angles"
-    lo, hi, _ = _curvature_range(target, times, kappa_max, kappa_min, strategy)
+    lo, hi, samples = _curvature_range(target, times, kappa_max, kappa_min, strategy)
     meta = _base_meta(strategy, radii, angles, beta, fov_margin, target_radius, robot_safety_radius,
                       target_safety_radius, max(abs(lo), abs(hi)))
     usable = C.effective_fov(beta, target_radius, radii, fov_margin)  # (N,)
@@ -319,11 +319,19 @@ def make_constant_angles(target: TargetMotion | None, radii: np.ndarray, angles:
         thc2, ok2 = C.exact_constant_angles(lo * radii, hi * radii, angles, usable)
         thc, ok = np.where(ok, thc, thc2), ok | ok2
     if not np.all(ok):
+        bad = np.flatnonzero(~ok)
+        when = ()
+        if samples is not None:  # the times at which those robots' unadapted slots lose the target
+            t_s, st_s, _ = samples
+            rigid = compute_references(st_s, FormationState.constant(radii, angles, t_s.size), angles)
+            out = np.abs(rigid.beta[:, bad]) > usable[bad]
+            when = t_s[np.any(out, axis=1)]
         raise InfeasiblePlanError(
             strategy,
             "no constant angle keeps these robots' target in view (Case 4, eq. 27-28; checked exactly) "
-            f"over the curvature range [{lo:.4g}, {hi:.4g}] 1/m",
-            robots=np.flatnonzero(~ok), formation_angles=angles,
+            f"over the curvature range [{lo:.4g}, {hi:.4g}] 1/m; the times are those at which they lose "
+            "it on their unadapted slots",
+            robots=bad, times=when, formation_angles=angles,
         )
     if np.any(radii < target_safety_radius + robot_safety_radius):
         raise InfeasiblePlanError(strategy, "d_0i < R_t + R_r: robots collide with the target",

@@ -230,6 +230,11 @@ def test_constant_angles_d0_8_infeasible_names_robots(ellipse):
         make_plan("constant-angles", ellipse, formation_radii=8.0, formation_angles=TH0, fov_half_angle=BETA)
     assert exc.value.robots == [2, 3, 4]
     assert "robot 3" in str(exc.value) and "robot 1 " not in str(exc.value)
+    # the times: where those robots lose the target on their unadapted slots, around the curvature
+    # peaks at t = 50 and 150 s (Fig. 3-4)
+    t = exc.value.times
+    assert t.size > 0 and np.all((np.abs(t - 50) < 25) | (np.abs(t - 150) < 25))
+    assert np.any(np.abs(t - 50) < 1) and np.any(np.abs(t - 150) < 1)
     with pytest.raises(InfeasiblePlanError) as exc_d:
         make_plan("variable-angles", ellipse, formation_radii=8.0, formation_angles=TH0, fov_half_angle=BETA)
     assert set(exc_d.value.robots) <= {2, 3, 4} and exc_d.value.robots
