@@ -209,3 +209,18 @@ def test_set_poses_places_masked_envs_and_validates():
     poses[1, 0, 0] = np.nan
     with pytest.raises(ValueError, match="NaN or inf"):
         core.set_poses(poses)
+
+
+def test_refused_step_leaves_the_state_as_it_was():
+    core = EncloseCore(EnvConfig(horizon=5), 3)
+    core.reset(seeds=0)
+    core.step(np.zeros((3, 5, 2)))
+    before = (core.robots.copy(), core.step_count.copy(), core.last_action.copy())
+    bad = np.full((3, 5, 2), 0.5)
+    bad[2, 4, 1] = np.inf  # the last robot of the last env: every earlier one would be stepped first
+    with pytest.raises(ValueError, match="NaN or inf"):
+        core.step(bad)
+    for a, b in zip(before, (core.robots, core.step_count, core.last_action)):
+        np.testing.assert_array_equal(a, b)
+    obs, *_ = core.step(np.zeros((3, 5, 2)))  # and the env goes on
+    assert list(core.step_count) == [2, 2, 2]
