@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 from enclose_env.config import EnvConfig
@@ -818,6 +819,29 @@ def variable_scale_plan(target: TargetMotion, *, formation_radii: ArrayLike, for
 
 
 # ---------------------------------------------------------------------- D: variable angles
+@njit(cache=True, nogil=True)
+def _angle_fov_ok(a, s0, s1, v, w, d, ddot, tan_u, c0, sn0, step, out):
+    """Compiled :meth:`_AngleProblem.fov_ok` for usable half-angles below pi/2 (eq. 17 rotated by
+    -theta_0, in the tan form): out[k] = every sample j (every ``step``-th) keeps |beta| in view with
+    theta - theta_0 = a[k] s0[j]; a candidate stops at its first violation."""
+    T = v.shape[0]
+    for k in range(a.shape[0]):
+        ak = a[k]
+        ok = True
+        for j in range(0, T, step):
+            dth = ak * s0[j]
+            dw = d[j] * (w[j] + ak * s1[j])
+            x = v[j] * math.cos(dth) + ddot[j] * c0 - dw * sn0
+            if not x > 0.0:
+                ok = False
+                break
+            y = v[j] * math.sin(dth) - ddot[j] * sn0 - dw * c0
+            if abs(y) - tan_u[j] * x * (1 + 1e-12) > 0.0:
+                ok = False
+                break
+        out[k] = ok
+
+
 class _AngleProblem:
     """Eq. 39-42 for one robot: theta_g = theta_0 + a sum_b (theta_x_up + theta_x_low)(b) G_c(t - b)
     with (a, c) minimising int |theta_0 - theta_g| dt under |beta_ri| <= beta (Proposition 1: eq. 26
@@ -836,9 +860,19 @@ class _AngleProblem:
         self.basis = basis
         self.dt_w = np.gradient(t)
         self.sub = slice(None, None, 4)
+        T = np.shape(t)[0]
+        self._d_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(d, dtype=float), (T,)))
+        self._ddot_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(ddot, dtype=float), (T,)))
+        self._tan_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(self.tan_u, dtype=float), (T,)))
 
     def fov_ok(self, a, s0, s1, sel=slice(None)) -> np.ndarray:
         """a (K,) -> (K,) booleans: |beta| <= usable at every sample of ``sel``."""
+        if not self.wide:  # the common case: a compiled loop that stops at a candidate's first violation
+            a = np.ascontiguousarray(a, dtype=float).ravel()
+            out = np.empty(a.size, dtype=np.bool_)
+            _angle_fov_ok(a, s0, s1, self.v, self.w, self._d_arr, self._ddot_arr, self._tan_arr,
+                          self.c0, self.s0, sel.step or 1, out)
+            return out
         a = np.asarray(a, dtype=float)[:, None]
         dth = a * s0[sel]  # theta - theta_0, (K, T)
         om = self.w[sel] + a * s1[sel]
