@@ -47,7 +47,7 @@ def step_observe(
     needs_reset: np.ndarray,  # (B,) bool; stepping such an env is refused, truncation sets it
     truncated: np.ndarray,  # (B,) bool out: the horizon is reached
     robot_const: np.ndarray,  # (N, 9) cos, sin camera; theta_0i; d_0i; slot x, y; slot obs (3)
-    par: np.ndarray,  # (N_PAR,) see PAR below
+    par: np.ndarray,  # (len(PAR),) the scalars named in PAR
     obs: np.ndarray,  # (B, N, OBS_DIM) float32 out
     info: np.ndarray,  # (len(INFO_ROWS), B, N) float64 out
     in_fov: np.ndarray,  # (B, N) bool out
