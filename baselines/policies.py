@@ -42,26 +42,29 @@ class FeedForwardPolicy:
         self._plan_factory = plan_factory
         self.core: EncloseCore | None = None
         self.plans: list[FormationPlan | None] = []
+        self._table: np.ndarray | None = None  # (B, horizon, N, 2) normalised commands per step
 
     def reset(self, core: EncloseCore, env_mask=None) -> None:
+        """Build the plans of the envs in ``env_mask`` and tabulate their commands for every step, so
+        that ``predict`` is one lookup for the whole batch."""
         if self.core is not core:
             self.core = core
             self.plans = [None] * core.B
+            self._table = np.zeros((core.B, core.horizon, core.N, 2))
         mask = np.ones(core.B, dtype=bool) if env_mask is None else np.asarray(env_mask, dtype=bool)
+        mid = (np.arange(core.horizon) + 0.5) * core.dt  # the middle of every step
         for b in np.flatnonzero(mask):
             self.plans[b] = self._plan_factory(core, int(b))
+            ref = self.plans[b].references(core.target_motion(int(b)), mid)
+            self._table[b] = np.stack([ref.v, ref.omega], axis=-1) / core.speed_scale
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         core = self.core
         if core is None:
             raise RuntimeError("call reset(core) before predict()")
         obs = np.asarray(observation).reshape(core.B, core.N, -1)
-        k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
-        actions = np.zeros((core.B, core.N, 2))
-        for b in range(core.B):  # one plan per env; vectorised over robots
-            tm = core.target_motion(b)
-            ref = self.plans[b].references(tm, np.array([(k[b] + 0.5) * core.dt]))
-            actions[b] = np.stack([ref.v[0], ref.omega[0]], axis=-1) / core.speed_scale
+        k = np.clip(step_from_observation(obs[:, 0], core.horizon), 0, core.horizon - 1)  # (B,)
+        actions = self._table[np.arange(core.B), k]  # (B, N, 2)
         return np.clip(actions, -1.0, 1.0).reshape(core.B * core.N, 2).astype(np.float32), state
 
 

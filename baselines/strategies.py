@@ -51,7 +51,6 @@ __all__ = [
     "make_variable_angles",
     "make_variable_scale",
     "plan_for_config",
-    "target_velocities",
     "variable_scale_plan",
 ]
 
@@ -153,11 +152,6 @@ def _base_meta(strategy, radii, angles, beta, margin, target_radius, rr, rt, kap
     }
 
 
-def target_velocities(target: TargetMotion, times: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """(v_t, omega_t) at ``times``, without the pose quadrature the curvature does not need."""
-    return target.velocities(times)
-
-
 def _curvature_between(target: TargetMotion, t: np.ndarray) -> np.ndarray:
     """The extreme signed curvatures of the target inside every interval of ``t`` (its C1
     interpolation can turn more sharply between samples than at them): 5 points per interval, then a
@@ -168,7 +162,7 @@ def _curvature_between(target: TargetMotion, t: np.ndarray) -> np.ndarray:
     tt = t[:-1, None] + f * h[:, None]  # (T-1, 5)
 
     def kap(x):
-        v, w = target_velocities(target, x)
+        v, w = target.velocities(x)
         spin = (v <= 0) & (w != 0)
         if np.any(spin):
             raise InfeasiblePlanError("planner", "the target turns on the spot (v_t = 0, omega_t != 0) "

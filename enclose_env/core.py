@@ -247,10 +247,6 @@ class EncloseCore:
         return self._observe(mask_reset=mask)
 
     # ------------------------------------------------------------------ step
-    def scale_actions(self, actions: np.ndarray) -> np.ndarray:
-        """Clip normalised actions to [-1, 1] and scale to (v, omega) within the limits."""
-        return np.clip(actions, -1.0, 1.0) * self.speed_scale
-
     def step(self, actions):
         """Advance every env by dt.
 

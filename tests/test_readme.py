@@ -27,7 +27,9 @@ def test_ci_runs_the_readme_test_command():
     m = re.search(r"<!-- test-command -->\n```bash\n(.+)\n```\n<!-- /test-command -->", text)
     assert m and "pip install -e \".[dev]\"" in m.group(1) and "pytest" in m.group(1)
     ci = (ROOT / ".ci" / "run").read_text()
-    assert "test-command" in ci
+    # .ci/run states the command and runs it verbatim, on a line of its own
+    assert f"TEST_COMMAND='{m.group(1)}'" in ci
+    assert any(line.startswith(m.group(1) + " ") for line in ci.splitlines())
 
 
 def test_every_subcommand_in_the_readme_table_loads():

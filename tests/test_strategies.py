@@ -370,16 +370,6 @@ def test_optimiser_fov_checks_match_proposition1():
     assert outcomes == {True, False}
 
 
-def test_target_velocities_match_evaluate():
-    from baselines.strategies import target_velocities
-
-    target = smooth_random(np.random.default_rng(11), duration=50.0)
-    tt = np.random.default_rng(12).uniform(-1.0, 51.0, 500)
-    v, w = target_velocities(target, tt)
-    st = target.evaluate(tt)
-    assert np.allclose(v, st.v, atol=1e-13) and np.allclose(w, st.omega, atol=1e-13)
-
-
 def test_deterministic(ellipse):
     p1 = make_plan("variable-angles", ellipse, **PAPER)
     p2 = make_plan("variable-angles", ellipse, **PAPER)

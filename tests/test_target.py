@@ -134,3 +134,11 @@ def test_profile_validation():
         tg.TargetMotion.from_velocity_profile([0, 1, 1], [1, 1, 1], [0, 0, 0])
     with pytest.raises(ValueError, match=r"omega\[1\] must be finite"):
         tg.TargetMotion.from_velocity_profile([0, 1, 2], [1, 1, 1], [0, np.inf, 0])
+
+
+def test_velocities_match_evaluate_between_knots():
+    target = tg.smooth_random(np.random.default_rng(11), duration=50.0)
+    tt = np.random.default_rng(12).uniform(-1.0, 51.0, 500)  # some outside the span: clipped
+    v, w = target.velocities(tt)
+    st = target.evaluate(tt)
+    assert np.allclose(v, st.v, atol=1e-13) and np.allclose(w, st.omega, atol=1e-13)
