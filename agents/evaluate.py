@@ -357,8 +357,8 @@ def _plots(result: EvalResult, out: Path) -> list[str]:
     for ax, name in zip(axes[:, 0], names, strict=True):
         arr = result.paper[name]
         t = arr["times"]
-        for i in range(arr["beta"].shape[1]):
-            ax.plot(t, np.degrees(arr["beta"][:, i]), color=f"C{i}", lw=0.9, label=f"robot {i + 1}")
+        for i in range(arr["bearing"].shape[1]):
+            ax.plot(t, np.degrees(arr["bearing"][:, i]), color=f"C{i}", lw=0.9, label=f"robot {i + 1}")
         for s in (-1, 1):
             ax.axhline(s * beta_deg, color="r", ls="--", lw=0.8)
         ax.set_ylabel("beta_ti (deg)")

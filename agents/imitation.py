@@ -3,7 +3,7 @@ installed beside our SB3 / gymnasium versions).
 
 * :func:`collect_demonstrations` rolls a :class:`~agents.vec_env.EncloseVecEnv` that carries an
   expert and records (observation, expert action) on the states visited. With a learner and
-  ``beta < 1`` it is DAgger's mixture policy: each env follows the expert with probability ``beta``
+  ``expert_probability < 1`` it is DAgger's mixture policy: each env follows the expert with probability ``expert_probability``
   for the whole chunk and the learner otherwise, and the expert labels every visited state.
 * :func:`bc_train` fits the policy's deterministic action (PPO: the Gaussian mean; SAC: the
   tanh-squashed actor mean) to the expert's by mean squared error, and optionally the PPO value head
@@ -50,26 +50,26 @@ def collect_demonstrations(
     venv: EncloseVecEnv,
     n_steps: int,
     learner: BasePolicy | None = None,
-    beta: float = 1.0,
+    expert_probability: float = 1.0,
     rng: np.random.Generator | None = None,
     gamma: float = 0.99,
     seed: int | None = None,
 ) -> Demonstrations:
     """Roll ``venv`` for ``n_steps`` vector steps and label every visited state with its expert.
 
-    ``venv`` must carry an expert (``EncloseVecEnv(..., expert=...)``). ``beta`` in [0, 1] is the
+    ``venv`` must carry an expert (``EncloseVecEnv(..., expert=...)``). ``expert_probability`` in [0, 1] is the
     probability that an env is driven by the expert (1: plain BC); otherwise the learner's
     deterministic action drives it. ``seed`` (optional) reseeds the venv before its reset.
     Returns n_steps * B * N samples.
     """
     if venv.expert is None:
-        raise ValueError("venv has no expert: build EncloseVecEnv(..., expert=make_policy('expert:<strategy>'))")
-    if not 0.0 <= beta <= 1.0:
-        raise ValueError(f"beta = {beta!r} is outside the allowed range [0, 1]")
+        raise ValueError("venv has no expert: build EncloseVecEnv(..., expert=make_expert('<strategy>'))")
+    if not 0.0 <= expert_probability <= 1.0:
+        raise ValueError(f"expert_probability = {expert_probability!r} is outside the allowed range [0, 1]")
     if n_steps < 1:
         raise ValueError(f"n_steps = {n_steps!r} is outside the allowed range [1, inf)")
-    if beta < 1.0 and learner is None:
-        raise ValueError("beta < 1 (DAgger) needs a learner policy")
+    if expert_probability < 1.0 and learner is None:
+        raise ValueError("expert_probability < 1 (DAgger) needs a learner policy")
     rng = rng if rng is not None else np.random.default_rng(0)
     if seed is not None:
         venv.seed(seed)
@@ -79,7 +79,7 @@ def collect_demonstrations(
     act_buf = np.empty((n_steps, M, 2), dtype=np.float32)  # (T, M, 2)
     rew_buf = np.empty((n_steps, M), dtype=np.float64)
     done_buf = np.empty((n_steps, M), dtype=bool)
-    use_expert = np.repeat(rng.random(venv.n_envs) < beta, N)  # (M,) one choice per world
+    use_expert = np.repeat(rng.random(venv.n_envs) < expert_probability, N)  # (M,) one choice per world
     for k in range(n_steps):
         expert_act = venv.expert_actions
         obs_buf[k], act_buf[k] = obs, expert_act
@@ -211,13 +211,13 @@ def dagger(
     initial: Demonstrations,
     iterations: int = 3,
     steps: int = 200,
-    beta0: float = 0.5,
+    expert_probability0: float = 0.5,
     decay: float = 0.5,
     seed: int = 0,
     **bc_kwargs: Any,
 ) -> tuple[Demonstrations, list[dict[str, Any]]]:
     """DAgger (Ross et al. 2011): iteration j collects ``steps`` vector steps with the mixture policy
-    (beta_j = beta0 * decay^j), labels them with the expert, aggregates and retrains with
+    (expert_probability_j = expert_probability0 * decay^j), labels them with the expert, aggregates and retrains with
     :func:`bc_train`. Returns the aggregate data set and a log per iteration."""
     if iterations < 0:
         raise ValueError(f"iterations = {iterations!r} is outside the allowed range [0, inf)")
@@ -225,15 +225,15 @@ def dagger(
     data = initial
     log = []
     for j in range(iterations):
-        beta = float(beta0 * decay**j)
-        new = collect_demonstrations(venv, steps, learner=policy, beta=beta, rng=rng, seed=seed + 1000 * (j + 1))
+        expert_probability = float(expert_probability0 * decay**j)
+        new = collect_demonstrations(venv, steps, learner=policy, expert_probability=expert_probability, rng=rng, seed=seed + 1000 * (j + 1))
         err_before = action_error(policy, new)
         data = data.concat(new)
         res = bc_train(policy, data, seed=seed + j + 1, **bc_kwargs)
         log.append(
             {
                 "iteration": j,
-                "beta": beta,
+                "expert_probability": expert_probability,
                 "samples": len(data),
                 "new_state_error": err_before,
                 "final_loss": res.train_loss[-1],

@@ -382,7 +382,7 @@ def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed
     log["heldout_error_after_bc"] = action_error(model.policy, heldout)
     if use_dagger:
         dg = dict(cfg.get("dagger", {}) or {})
-        loop = {k: dg.pop(k) for k in ("iterations", "steps", "beta0", "decay") if k in dg}
+        loop = {k: dg.pop(k) for k in ("iterations", "steps", "expert_probability0", "decay") if k in dg}
         demos, dlog = dagger(
             model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **loop, **{**bc, **dg}
         )

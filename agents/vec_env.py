@@ -18,7 +18,7 @@ SB3 conventions, as ``DummyVecEnv`` has them:
   which is built cheaply (see :meth:`EncloseVecEnv.step_wait`).
 
 An optional ``expert`` (any object with ``reset(core, env_mask)`` and ``predict(obs)``, e.g.
-``baselines.policies.make_policy("expert:constant-scale")``) is kept in sync with the core's resets and
+``baselines.expert.make_expert("constant-scale")``) is kept in sync with the core's resets and
 its actions on the current observations are exposed as :attr:`EncloseVecEnv.expert_actions` (B * N, 2)
 for behaviour cloning and DAgger.
 

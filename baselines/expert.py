@@ -312,7 +312,7 @@ def rollout(
     if on_plan:
         obs, info = start_on_plan(core, policy, perturbation)
     steps = core.horizon if steps is None else int(steps)
-    keys = ("beta", "in_fov", "fov_margin", "scale_error", "angle_error", "slot_distance")
+    keys = ("bearing", "in_fov", "fov_margin", "scale_error", "angle_error", "slot_distance")
     rec: dict[str, list] = {k: [info[k].copy()] for k in keys}
     robots = [core.robots.copy()]
     target = [core.target_state().copy()]

@@ -1,4 +1,4 @@
-"""Analytic policies with an SB3-style ``predict()``, and the registry the CLI resolves names with.
+"""Analytic policies with an SB3-style ``predict()`` (names are resolved to them by :mod:`enclose_cli.policies`).
 
 Protocol (shared with SB3 models so one evaluator serves both):
 
@@ -14,7 +14,7 @@ no clock of its own.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
@@ -71,21 +71,3 @@ class FeedForwardPolicy:
 def rigid_formation_policy() -> FeedForwardPolicy:
     """Feed-forward of the rigid formation (d_0i, theta_0i): no FOV handling (paper Fig. 3)."""
     return FeedForwardPolicy(lambda core, b: rigid_plan(core.radii, core.theta0, core.cfg.fov_half_angle))
-
-
-def make_policy(spec: str, **kwargs: Any):
-    """Resolve a policy name: ``rigid``, ``expert:<strategy>`` (baselines.expert) or a path to an SB3
-    model zip (agents.evaluate loads it)."""
-    if spec == "rigid":
-        return rigid_formation_policy()
-    if spec.startswith("expert:"):
-        from .expert import make_expert
-
-        return make_expert(spec.split(":", 1)[1], **kwargs)
-    if spec.endswith(".zip"):
-        from agents.evaluate import load_model_policy
-
-        return load_model_policy(spec, **kwargs)
-    raise ValueError(
-        f"policy = {spec!r} is not known; use 'rigid', 'expert:<strategy>' or a path to an SB3 model .zip"
-    )

@@ -192,7 +192,7 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
     if forms:
         fs = FormationState(*(np.concatenate([getattr(f, n) for f in forms]) for n in FormationState._fields))
         ref = compute_references(_stack_state([tm0.knots_state()] * len(forms)), fs, theta0)
-        margins = (beta - np.abs(ref.beta)).reshape(len(forms), K, -1).min(axis=(1, 2))
+        margins = (beta - np.abs(ref.bearing)).reshape(len(forms), K, -1).min(axis=(1, 2))
         change = None
         if f0 is not None and scale_strategy:
             change = (_scale(f0)[None] - fs.d.max(axis=1).reshape(len(forms), K)).max(axis=1)
@@ -214,7 +214,7 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
                      "min_margin_deg": "", "change": "", "change_unit": unit} for r in range(reps))
         return rows
     ref = compute_references(_stack_state([m.knots_state() for m in noisy_motions]), _tile_formation(f0, reps), theta0)
-    margins2 = (beta - np.abs(ref.beta)).reshape(reps, K, -1).min(axis=(1, 2))
+    margins2 = (beta - np.abs(ref.bearing)).reshape(reps, K, -1).min(axis=(1, 2))
     for r in range(reps):
         rows.append({"strategy": strategy, "row": "ideal-plan", "sigma": sigma, "rep": r, "feasible": 1,
                      "min_margin_deg": float(np.degrees(margins2[r])), "change": 0.0, "change_unit": unit})
@@ -258,7 +258,7 @@ def margin_task(plans: list[tuple[str, float, np.ndarray | None]], sigma_index: 
                "feasible": int(f is not None), "worst_margin_deg": "", "in_view": ""}
         if f is not None:
             ref = compute_references(st, _tile_formation(FormationState(*f), reps), cfg.angles)
-            worst = (cfg.fov_half_angle - np.abs(ref.beta)).reshape(reps, K, -1).min(axis=(1, 2))
+            worst = (cfg.fov_half_angle - np.abs(ref.bearing)).reshape(reps, K, -1).min(axis=(1, 2))
             row["worst_margin_deg"] = float(np.degrees(worst.min()))
             row["in_view"] = float(np.mean(np.degrees(worst) >= -IN_VIEW_TOL_DEG))
         rows.append(row)
@@ -432,11 +432,11 @@ def delay_task(strategy: str, taus: Sequence[float], fov_margin: float, cfg: Env
     core.reset(seeds=0)
     pol.reset(core)
     obs, info = start_on_plan(core, pol.policy)
-    betas = [info["beta"].copy()]
+    betas = [info["bearing"].copy()]
     for _ in range(core.horizon):
         act, _ = pol.predict(obs.reshape(core.B * core.N, -1))
         obs, _, _, _, info = core.step(np.asarray(act, dtype=float).reshape(core.B, core.N, 2))
-        betas.append(info["beta"].copy())
+        betas.append(info["bearing"].copy())
     beta = np.stack(betas)  # (T + 1, B, N)
     ref = beta[:, all_lags.index(0)]
     diffs, maxabs, in_fov = [], [], []

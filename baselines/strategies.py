@@ -138,7 +138,7 @@ def _base_meta(strategy, radii, angles, beta, margin, target_radius, rr, rt, kap
     return {
         "strategy": strategy,
         "online": ONLINE[strategy],
-        "beta": float(beta),
+        "fov_half_angle": float(beta),
         "fov_margin": float(margin),
         "d0": float(np.max(radii)),
         "formation_radii": [float(x) for x in radii],
@@ -319,7 +319,7 @@ def make_constant_angles(target: TargetMotion | None, radii: np.ndarray, angles:
         if samples is not None:  # the times at which those robots' unadapted slots lose the target
             t_s, st_s, _ = samples
             rigid = compute_references(st_s, FormationState.constant(radii, angles, t_s.size), angles)
-            out = np.abs(rigid.beta[:, bad]) > usable[bad]
+            out = np.abs(rigid.bearing[:, bad]) > usable[bad]
             when = t_s[np.any(out, axis=1)]
         raise InfeasiblePlanError(
             strategy,

@@ -21,7 +21,7 @@ from numba import njit
 TWO_PI = 2.0 * math.pi
 
 #: rows of the ``info`` block filled by :func:`step_observe`
-INFO_ROWS = ("beta", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance")
+INFO_ROWS = ("bearing", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance")
 #: entries of the ``par`` vector of :func:`step_observe`
 PAR = (
     "max_speed", "max_turn_rate", "dt", "inv_observation_scale", "fov_half_angle", "target_radius",

@@ -26,7 +26,7 @@ from .target import TargetMotion
 
 #: observation layout, one row per robot; see the README's MDP contract.
 OBS_FIELDS = (
-    "beta",  # target's angle in the image / pi
+    "bearing",  # target's angle in the image (beta_ti) / pi
     "fov_margin",  # (beta_usable - |beta|) / beta
     "range",  # distance to the target / observation_scale
     "target_fx",  # target position in the robot frame / observation_scale
@@ -51,7 +51,7 @@ OBS_DIM = len(OBS_FIELDS)
 OBS_CLIP = 10.0
 TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
 #: the keys of the info dict that reset and step return, each a (B, N) array
-INFO_KEYS = ("beta", "in_fov", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance", "collision")
+INFO_KEYS = ("bearing", "in_fov", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance", "collision")
 
 
 def make_target(cfg: EnvConfig, rng: np.random.Generator | None = None) -> TargetMotion:
@@ -308,7 +308,7 @@ class EncloseCore:
         """Overwrite the sensed entries of ``obs`` with noisy, delayed or estimated measurements."""
         cfg = self.cfg
         rel_heading = tgt[:, 2:3] - self.robots[..., 2]  # (B, N)
-        m_beta, m_rng, m_relh, m_vel = self._measure(info["beta"], info["d"], rel_heading, tgt, mask_reset)
+        m_beta, m_rng, m_relh, m_vel = self._measure(info["bearing"], info["d"], rel_heading, tgt, mask_reset)
         m_ang = m_beta + self.camera  # bearing in the robot frame
         inv = 1.0 / cfg.observation_scale
         usable = cfg.fov_half_angle

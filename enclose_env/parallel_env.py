@@ -40,17 +40,14 @@ def resolve_config(config: EnvConfig | Mapping[str, Any] | None, overrides: Mapp
 
 
 def resolve_expert(expert):
-    """A policy object from a spec (``baselines.policies.make_policy``) or the object itself."""
+    """Check that ``expert`` is None or a policy object with ``predict()`` (names are resolved to
+    objects by the CLI layer, :func:`enclose_cli.policies.make_policy`)."""
     if expert is None:
         return None
-    if isinstance(expert, str):
-        from baselines.policies import make_policy
-
-        return make_policy(expert)
     if not callable(getattr(expert, "predict", None)):
         raise ValueError(
-            f"expert must be a policy spec string ('rigid', 'expert:<strategy>', '*.zip') or an object "
-            f"with predict(), got {type(expert).__name__}"
+            f"expert must be a policy object with predict() (e.g. baselines.expert.make_expert('variable-angles')), "
+            f"got {type(expert).__name__}"
         )
     return expert
 
@@ -150,9 +147,9 @@ class EncloseParallelEnv(ParallelEnv):
     ``EncloseParallelEnv(config=None, render_mode=None, expert=None, **overrides)``: ``config`` an
     :class:`~enclose_env.config.EnvConfig` or a dict of its fields; ``overrides`` any EnvConfig field
     (``n_robots=4, fov_half_angle=0.4, target='circle', ...``); ``render_mode`` ``None``,
-    ``'rgb_array'`` (``render()`` returns (640, 640, 3) uint8) or ``'human'``; ``expert`` a policy
-    spec for :func:`baselines.policies.make_policy` (``'rigid'``, ``'expert:<strategy>'``, a model
-    ``.zip``) or an object with ``predict``.
+    ``'rgb_array'`` (``render()`` returns (640, 640, 3) uint8) or ``'human'``; ``expert`` an object
+    with ``predict`` (e.g. ``baselines.expert.make_expert('variable-angles')``) whose actions go into
+    ``info['expert_action']``.
 
     ## Example
 

@@ -57,7 +57,7 @@ class References(NamedTuple):
     phi: np.ndarray
     v: np.ndarray
     omega: np.ndarray
-    beta: np.ndarray
+    bearing: np.ndarray
 
     @property
     def pose(self) -> np.ndarray:

@@ -47,7 +47,7 @@ def test_projection_angles_match_geometry_and_references():
     z = np.zeros(T)
     st = TargetState(rng.uniform(-5, 5, T), rng.uniform(-5, 5, T), rng.uniform(-3, 3, T), v, w, z, z)
     r = compute_references(st, FormationState(d, ddot, 0 * d, th, thd, 0 * d), TH0)
-    assert np.max(np.abs(np.angle(np.exp(1j * (b - r.beta))))) < 1e-9
+    assert np.max(np.abs(np.angle(np.exp(1j * (b - r.bearing))))) < 1e-9
     # Case 1 (eq. 19) is the same with theta = theta_0
     b1 = C.case1_projection(v, w, d, ddot, TH0)
     g1 = geometric_beta(v[:, None], w[:, None], d, ddot, TH0, 0.0, TH0)

@@ -167,7 +167,7 @@ def numpy_reference(core, prev, acts):
         -rw.fov * (margin < 0) - rw.fov_excess * np.minimum(excess, 10)
         - rw.formation * np.minimum(sdist / core.radii, 10) - rw.control * (a**2).sum(-1)
     )
-    return np.stack([x, y, phi], -1), obs, reward, dict(beta=beta, fov_margin=margin, d=d, theta=theta, slot_distance=sdist)
+    return np.stack([x, y, phi], -1), obs, reward, dict(bearing=beta, fov_margin=margin, d=d, theta=theta, slot_distance=sdist)
 
 
 @pytest.mark.parametrize("radius", [0.0, 0.8])
@@ -186,7 +186,7 @@ def test_compiled_step_matches_numpy_transcription(radius):
         np.testing.assert_allclose(r, r_ref, atol=1e-10)
         for k, ref in info_ref.items():
             diff = info[k] - ref
-            if k in ("beta", "theta"):
+            if k in ("bearing", "theta"):
                 diff = (diff + np.pi) % (2 * np.pi) - np.pi
             assert np.max(np.abs(diff)) < 1e-10, k
 

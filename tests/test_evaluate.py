@@ -12,7 +12,7 @@ import torch
 from click.testing import CliRunner
 from stable_baselines3 import PPO
 
-from agents.cli import evaluate as evaluate_cmd
+from enclose_cli.train_eval import evaluate as evaluate_cmd
 from agents.evaluate import (
     EVAL_SEED_BASE,
     EvalBank,
@@ -22,7 +22,7 @@ from agents.evaluate import (
 )
 from agents.train import TRAIN_SEED_LIMIT
 from agents.vec_env import EncloseVecEnv
-from baselines.policies import make_policy
+from enclose_cli.policies import make_policy
 from enclose_env.config import EnvConfig
 
 torch.set_num_threads(1)
@@ -57,7 +57,7 @@ def test_evaluation_is_deterministic_and_policies_share_initial_conditions(tmp_p
     assert r1.episodes == r2.episodes
     # identical initial conditions: the t = 0 sample of every policy is the same state
     np.testing.assert_array_equal(r1.paper["learned"]["poses"][0], r1.paper["rigid"]["poses"][0])
-    np.testing.assert_array_equal(r1.paper["learned"]["beta"][0], r1.paper["rigid"]["beta"][0])
+    np.testing.assert_array_equal(r1.paper["learned"]["bearing"][0], r1.paper["rigid"]["bearing"][0])
     assert len(r1.episodes) == 2 * 4
     write_report(r1, tmp_path / "a")
     write_report(r2, tmp_path / "b", plots=False)

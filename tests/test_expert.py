@@ -15,7 +15,7 @@ from baselines.expert import (
     rollout,
     start_on_plan,
 )
-from baselines.policies import make_policy
+from enclose_cli.policies import make_policy
 from baselines.strategies import STRATEGIES
 from enclose_env.config import EnvConfig
 from enclose_env.core import OBS_DIM, EncloseCore

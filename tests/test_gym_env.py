@@ -12,6 +12,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import enclose_env  # noqa: F401  (registers Enclose-v0)
 from enclose_env.gym_env import EncloseGymEnv
 from enclose_env.parallel_env import INFO_FIELDS, EncloseParallelEnv
+from baselines.policies import rigid_formation_policy
 
 
 @pytest.mark.parametrize("render_mode", [None, "rgb_array"])
@@ -101,7 +102,7 @@ def test_unseeded_reset_is_drawn_from_np_random():
 
 
 def test_expert_action_in_info():
-    env = EncloseGymEnv(horizon=5, expert="rigid")
+    env = EncloseGymEnv(horizon=5, expert=rigid_formation_policy())
     _, info = env.reset(seed=0)
     assert info["expert_action"].shape == (10,) and info["expert_action"].dtype == np.float32
     _, _, _, _, info2 = env.step(info["expert_action"])

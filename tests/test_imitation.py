@@ -10,7 +10,7 @@ from stable_baselines3 import PPO, SAC
 
 from agents.imitation import action_error, bc_train, collect_demonstrations, dagger
 from agents.vec_env import EncloseVecEnv
-from baselines.policies import make_policy
+from enclose_cli.policies import make_policy
 from enclose_env.config import EnvConfig
 
 torch.set_num_threads(1)
@@ -91,14 +91,14 @@ def test_dagger_mixture_and_aggregation():
     demos = collect_demonstrations(venv, 30, seed=0)
     model = PPO("MlpPolicy", venv, seed=0, device="cpu", policy_kwargs={"net_arch": [32]})
     data, log = dagger(
-        model.policy, venv, demos, iterations=2, steps=20, beta0=0.5, decay=0.5, seed=1, epochs=5, batch_size=128
+        model.policy, venv, demos, iterations=2, steps=20, expert_probability0=0.5, decay=0.5, seed=1, epochs=5, batch_size=128
     )
     assert len(data) == len(demos) + 2 * 20 * 10
-    assert [e["beta"] for e in log] == [0.5, 0.25]
-    with pytest.raises(ValueError, match="beta"):
-        collect_demonstrations(venv, 5, learner=model.policy, beta=1.5)
+    assert [e["expert_probability"] for e in log] == [0.5, 0.25]
+    with pytest.raises(ValueError, match="expert_probability"):
+        collect_demonstrations(venv, 5, learner=model.policy, expert_probability=1.5)
     with pytest.raises(ValueError, match="learner"):
-        collect_demonstrations(venv, 5, beta=0.5)
+        collect_demonstrations(venv, 5, expert_probability=0.5)
     with pytest.raises(ValueError, match="expert"):
         collect_demonstrations(EncloseVecEnv(CFG), 5)
 

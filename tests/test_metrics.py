@@ -87,7 +87,7 @@ def test_recorder_gives_the_same_summary_as_the_arrays():
     a = synthetic()
     rec = EpisodeRecorder(2, 2, DT)
     first = {k: a[k][0] for k in ("in_fov", "fov_margin", "scale_error", "angle_error", "collision")}
-    filler = {k: np.zeros((2, 2)) for k in ("beta", "d", "theta", "slot_distance")}
+    filler = {k: np.zeros((2, 2)) for k in ("bearing", "d", "theta", "slot_distance")}
     rec.record_reset({**first, **filler}, poses=np.zeros((2, 2, 3)))
     for k in range(3):
         info = {key: a[key][k + 1] for key in first}
@@ -103,7 +103,7 @@ def test_recorder_rejects_bad_input():
     rec = EpisodeRecorder(1, 2, 0.1)
     with pytest.raises(RuntimeError, match="record_reset"):
         rec.record_step(np.zeros((1, 2, 2)), {})
-    with pytest.raises(ValueError, match="info lacks the key 'beta'"):
+    with pytest.raises(ValueError, match="info lacks the key 'bearing'"):
         rec.record_reset({})
     with pytest.raises(ValueError, match=r"dt = 0.0 is outside the allowed range"):
         EpisodeRecorder(1, 2, 0.0)

@@ -174,7 +174,7 @@ def test_degenerate_targets_stay_finite(tmp_path, omega):
     csv = tmp_path / "target.csv"
     t = np.arange(0, 10.01, 0.5)
     csv.write_text("t,v,omega\n" + "".join(f"{x:.2f},0.0,{omega}\n" for x in t))
-    e = EncloseParallelEnv(target="csv", target_csv=str(csv), horizon=80, expert="rigid")
+    e = EncloseParallelEnv(target="csv", target_csv=str(csv), horizon=80, expert=rigid_formation_policy())
     rng = np.random.default_rng(0)
     obs, infos = e.reset(seed=0)
     outs = [(obs, {}, infos)]
@@ -192,9 +192,9 @@ def test_degenerate_targets_stay_finite(tmp_path, omega):
 def test_expert_action_is_what_the_policy_commands():
     """Following the rigid expert's info actions reproduces the rigid formation: the robots stay on
     their slots (the paper's Fig. 3 set-up), so expert_action is the action for the observed state."""
-    from baselines.policies import make_policy
+    from enclose_cli.policies import make_policy
 
-    e = EncloseParallelEnv(expert="rigid", horizon=300)
+    e = EncloseParallelEnv(expert=rigid_formation_policy(), horizon=300)
     obs, infos = e.reset(seed=0)
     core = EncloseCore(EnvConfig(horizon=300))
     cobs, _ = core.reset(seeds=[0])
@@ -258,6 +258,7 @@ def test_docstring_example_runs():
 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
+from baselines.policies import rigid_formation_policy
 
 
 @settings(max_examples=20, deadline=None, derandomize=True, database=None,

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from baselines.plan_cli import NPZ_KEYS, draw_planner_figures, figures, fov_time_fraction, plan
-from enclose_env.cli import main
+from enclose_cli.plan import NPZ_KEYS, draw_planner_figures, figures, fov_time_fraction, plan
+from enclose_cli.main import main
 from enclose_env.geometry import camera_angles, default_formation_angles
 from enclose_env.references import projection_angle
 from enclose_env.target import paper_ellipse
@@ -45,21 +45,21 @@ def test_plan_npz_contract(runner, tmp_path):
         assert sorted(z.files) == sorted(NPZ_KEYS)
         T, N = 2001, 5
         shapes = {"t": (T,), "target": (T, 3), "target_vel": (T, 2), "ref_pose": (T, N, 3), "ref_vel": (T, N, 2),
-                  "d": (T, N), "theta": (T, N), "beta": (T, N)}
+                  "d": (T, N), "theta": (T, N), "bearing": (T, N)}
         for k, s in shapes.items():
             assert z[k].shape == s, k
             assert np.all(np.isfinite(z[k])), k
         meta = json.loads(str(z["meta"]))
-        for key in ("strategy", "beta", "d0", "n_robots", "theta0", "camera_angle", "d_c", "theta_c", "feasible"):
+        for key in ("strategy", "fov_half_angle", "d0", "n_robots", "theta0", "camera_angle", "d_c", "theta_c", "feasible"):
             assert key in meta, key
-        assert meta["beta"] == pytest.approx(math.radians(30))
+        assert meta["fov_half_angle"] == pytest.approx(math.radians(30))
         assert meta["d0"] == 5.0 and meta["n_robots"] == 5
         # beta is the target's projection in each reference camera, recomputed from the arrays
         tgt, pose = z["target"], z["ref_pose"]
         b = projection_angle(tgt[:, None, 0] - pose[..., 0], tgt[:, None, 1] - pose[..., 1], pose[..., 2],
                              camera_angles(np.asarray(meta["theta0"])))
-        assert np.allclose(np.angle(np.exp(1j * (b - z["beta"]))), 0, atol=1e-12)
-        assert np.max(np.abs(z["beta"])) <= math.radians(30) + 1e-9
+        assert np.allclose(np.angle(np.exp(1j * (b - z["bearing"]))), 0, atol=1e-12)
+        assert np.max(np.abs(z["bearing"])) <= math.radians(30) + 1e-9
         assert np.all(np.abs(z["theta"]) <= math.pi)
         # positions on eq. 9 geometry from the stored d, theta
         xr = tgt[:, None, 0] + z["d"] * np.cos(tgt[:, None, 2] + z["theta"])

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from click.testing import CliRunner
 
-from enclose_env.cli import SUBCOMMANDS, main
+from enclose_cli.main import SUBCOMMANDS, main
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -63,7 +63,7 @@ def test_camera_projection_in_env_equals_analytic_beta_eq17():
     v, w = tm.v[:, None], tm.omega[:, None]
     d, th = core.radii, TH0
     beta17 = wrap_angle(np.arctan2(v * np.sin(th) - d * w, 0.0 + v * np.cos(th)) - th)
-    assert np.max(np.abs(wrap_angle(info["beta"] - beta17))) < 1e-6
+    assert np.max(np.abs(wrap_angle(info["bearing"] - beta17))) < 1e-6
 
 
 def test_rigid_feed_forward_drift_below_one_centimetre_over_200s():
@@ -91,7 +91,7 @@ def test_remark1_target_at_rest_and_spinning_have_no_nan():
     np.testing.assert_array_equal(r.v, 0.0)
     np.testing.assert_array_equal(r.omega, 0.0)
     # Remark 1: heading defined as phi_t + theta - theta_0, so every camera looks at the target
-    np.testing.assert_allclose(r.beta, 0.0, atol=1e-12)
+    np.testing.assert_allclose(r.bearing, 0.0, atol=1e-12)
     spin = tg.TargetState(zeros, zeros, zeros, zeros, zeros + 0.2, zeros, zeros)
     s = compute_references(spin, FormationState.constant(np.full(N, 5.0), TH0, K), TH0)
     np.testing.assert_allclose(s.v, 1.0)  # d * omega_t

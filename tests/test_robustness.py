@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from baselines import robustness as R
-from baselines.robustness_cli import reproduce, robustness
+from enclose_cli.robustness import reproduce, robustness
 
 SCALE2 = ("constant-scale", "variable-scale")
 

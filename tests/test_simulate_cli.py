@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from enclose_env.cli import main
+from enclose_cli.main import main
 from enclose_env.geometry import default_formation_angles
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import paper_ellipse
@@ -49,7 +49,7 @@ def test_time_in_fov_equals_the_analytic_reference_projection(paper_run):
     tm = paper_ellipse()
     th = default_formation_angles(5)
     ref = compute_references(tm.evaluate(tm.t), FormationState.constant(np.full(5, 5.0), th, tm.t.size), th)
-    expected = 100.0 * np.mean(np.abs(ref.beta) <= math.radians(30.0), axis=0)
+    expected = 100.0 * np.mean(np.abs(ref.bearing) <= math.radians(30.0), axis=0)
     assert np.allclose(paper_run["metrics"]["time_in_fov"], expected, atol=100.0 / 2001 + 1e-9)
 
 
@@ -144,7 +144,7 @@ def test_an_expert_started_on_its_plan_sees_the_target_from_t0():
 
 
 def test_infeasible_plan_exits_3(monkeypatch):
-    import baselines.policies
+    import enclose_cli.policies
 
     class InfeasiblePlanError(ValueError):
         pass
@@ -156,6 +156,6 @@ def test_infeasible_plan_exits_3(monkeypatch):
         def predict(self, obs, state=None, episode_start=None, deterministic=True):  # pragma: no cover
             raise AssertionError("never called")
 
-    monkeypatch.setattr(baselines.policies, "make_policy", lambda spec: Refuses())
+    monkeypatch.setattr(enclose_cli.policies, "make_policy", lambda spec: Refuses())
     res = run("--horizon", "10")
     assert res.exit_code == 3 and "infeasible plan" in res.output

@@ -52,7 +52,7 @@ def check_references(plan, target, *, target_radius=0.0, fov_margin=0.0, window=
     st = target.evaluate(t)
     f = plan.formation(t)
     r = plan.references(target, t)
-    for arr in (r.x, r.y, r.phi, r.v, r.omega, r.beta):
+    for arr in (r.x, r.y, r.phi, r.v, r.omega, r.bearing):
         assert np.all(np.isfinite(arr))
     # eq. 9: on the polar slot around the target
     assert np.allclose(r.x, st.x[:, None] + f.d * np.cos(st.phi[:, None] + f.theta), atol=1e-9)
@@ -106,8 +106,8 @@ def test_paper_scenario_references(paper_plans, ellipse, strategy):
     assert margin >= -1e-9
     # the plan is tight where the paper says it is (touches the FOV limit within 0.2 deg)
     full = plan.references(ellipse)
-    assert np.max(np.abs(full.beta)) <= BETA + 1e-9
-    assert np.max(np.abs(full.beta)) > BETA - math.radians(0.2)
+    assert np.max(np.abs(full.bearing)) <= BETA + 1e-9
+    assert np.max(np.abs(full.bearing)) > BETA - math.radians(0.2)
     # and between the samples (controllers evaluate at t + dt/2 and anywhere else)
     tt = np.concatenate([ellipse.t[:-1] + 0.05, np.arange(0.0, 200.0, 0.013)])
     st = ellipse.evaluate(tt)

@@ -36,7 +36,7 @@ SMOKE = {
 
 def _enclose(*args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    cmd = [sys.executable, "-c", "from enclose_env.cli import main; main()", *args]
+    cmd = [sys.executable, "-c", "from enclose_cli.main import main; main()", *args]
     return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300, check=False)
 
 

@@ -181,7 +181,7 @@ def test_render_rgb_array():
 
 
 def test_expert_actions_follow_resets():
-    from baselines.policies import make_policy
+    from enclose_cli.policies import make_policy
 
     cfg = RANDOM_CFG.replace(horizon=6, init_position_noise=0.0, init_heading_noise=0.0)
     env = EncloseVecEnv(cfg, n_envs=2, expert=make_policy("expert:rigid"))

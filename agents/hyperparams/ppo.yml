@@ -36,7 +36,7 @@ bc:                       # behaviour cloning (used with --warm-start expert:<st
 dagger:                   # with --dagger
   iterations: 4
   steps: 1000
-  beta0: 0.5
+  expert_probability0: 0.5
   decay: 0.5
   epochs: 10              # BC epochs per DAgger retraining on the aggregate
 finetune:                 # replaces algo_kwargs entries when warm-started (RL from a cloned policy)

@@ -32,7 +32,7 @@ bc:
 dagger:
   iterations: 3
   steps: 200
-  beta0: 0.5
+  expert_probability0: 0.5
   decay: 0.5
 validation:
   n_envs: 8

@@ -11,8 +11,8 @@ from typing import Any
 import click
 import numpy as np
 
-from . import robustness as R
-from .expert import DEFAULT_FOV_MARGIN
+from baselines import robustness as R
+from baselines.expert import DEFAULT_FOV_MARGIN
 
 #: Fig. 10 runs the experts closed loop, so it plans with their default margin (0.25 deg): with 0 the
 #: angle strategies graze the edge by a hair even without delay (see baselines.expert)
@@ -133,13 +133,13 @@ def draw_fig3(outdir: str | Path) -> Path:
 
     from enclose_env.core import EncloseCore
 
-    from .expert import rollout
-    from .policies import rigid_formation_policy
+    from baselines.expert import rollout
+    from baselines.policies import rigid_formation_policy
 
     cfg = R.paper_config()
     core = EncloseCore(cfg, 1)
     rec = rollout(core, rigid_formation_policy(), seed=0)
-    t = np.arange(rec["beta"].shape[0]) * cfg.dt
+    t = np.arange(rec["bearing"].shape[0]) * cfg.dt
     robots, target = rec["robots"][:, 0], rec["target"][:, 0]  # (T + 1, N, 3), (T + 1, 7)
     vel = rec["actions"][:, 0] * core.speed_scale  # (T, N, 2)
     fig, ax = plt.subplots(2, 2, figsize=(11, 8))
@@ -156,7 +156,7 @@ def draw_fig3(outdir: str | Path) -> Path:
     a.legend(fontsize=7)
     a.set_title("motion (rigid formation, d_0 = 5 m)")
     a = ax[0, 1]
-    a.plot(t, np.degrees(rec["beta"][:, 0]), lw=0.8)
+    a.plot(t, np.degrees(rec["bearing"][:, 0]), lw=0.8)
     for s in (-1, 1):
         a.axhline(s * math.degrees(cfg.fov_half_angle), color="k", ls="--", lw=0.7)
     a.set_xlabel("t (s)")
@@ -200,7 +200,7 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     step("Fig. 3")
 
     t0 = time.perf_counter()
-    from .plan_cli import draw_planner_figures
+    from enclose_cli.plan import draw_planner_figures
 
     for p in draw_planner_figures(out, progress=inner_bars):
         entries.append(("Fig. 4-8", Path(p).name, "planner (Section IV)"))

@@ -16,9 +16,9 @@ from typing import Any
 import click
 import numpy as np
 
-from .config import TARGET_SOURCES, VELOCITY_SOURCES, EnvConfig
-from .geometry import wrap_angle
-from .metrics import EpisodeRecorder, format_intervals, summarize
+from enclose_env.config import TARGET_SOURCES, VELOCITY_SOURCES, EnvConfig
+from enclose_env.geometry import wrap_angle
+from enclose_env.metrics import EpisodeRecorder, format_intervals, summarize
 
 DEFAULT_DURATION = 200.0  #: s, the paper's scenario length (every built-in target)
 
@@ -27,7 +27,7 @@ def _default_horizon(target: str, target_csv: str | None, dt: float) -> int:
     """Steps that cover the target's whole motion: 200 s for the built-ins, the CSV's own length."""
     duration = DEFAULT_DURATION
     if target == "csv" and target_csv:
-        from .target import from_csv
+        from enclose_env.target import from_csv
 
         duration = from_csv(target_csv).duration
     return max(1, int(math.floor(duration / dt + 1e-9)))
@@ -96,7 +96,7 @@ def run_episode(
     the rigid policy)."""
     from tqdm import tqdm
 
-    from .core import EncloseCore
+    from enclose_env.core import EncloseCore
 
     core = EncloseCore(cfg, batch_size=1)
     obs, info = core.reset(seeds=[seed])
@@ -108,7 +108,7 @@ def run_episode(
     rec.record_reset(info, core.robots)
     renderer, frames, every = None, [], 1
     if video is not None:
-        from .rendering import Renderer
+        from enclose_env.rendering import Renderer
 
         renderer = Renderer(core)
         renderer.reset()
@@ -140,7 +140,7 @@ def run_episode(
     summary["terminated"] = bool(terminated[0])
     summary["video"] = None
     if renderer is not None:
-        from .rendering import write_video
+        from enclose_env.rendering import write_video
 
         written = write_video(frames, video, fps=video_fps)
         summary["video"] = str(written)
@@ -189,7 +189,7 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 
 @click.command("simulate")
 @click.option("--policy", default="rigid", show_default=True,
-              help="'rigid', 'expert:<strategy>' or a trained model .zip (baselines.policies.make_policy).")
+              help="'rigid', 'expert:<strategy>' or a trained model .zip (enclose_cli.policies.make_policy).")
 @click.option("--target", type=click.Choice(TARGET_SOURCES), default="paper-ellipse", show_default=True)
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
               help="CSV with header t,v,omega (with --target csv).")
@@ -231,7 +231,7 @@ def simulate(**opts: Any) -> None:
     video = opts["video"]
     if video is not None and Path(video).suffix.lower() not in (".mp4", ".gif"):
         raise click.BadParameter(f"{video!r} must end with .mp4 or .gif", param_hint="--video")
-    from baselines.policies import make_policy
+    from enclose_cli.policies import make_policy
 
     try:
         policy = make_policy(opts["policy"])

@@ -1,4 +1,4 @@
-"""``enclose train`` and ``enclose evaluate`` (registered lazily by :mod:`enclose_env.cli`)."""
+"""``enclose train`` and ``enclose evaluate`` (registered lazily by :mod:`enclose_cli.main`)."""
 
 from __future__ import annotations
 
@@ -55,8 +55,8 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_
     """Train a parameter-sharing SB3 agent on randomised targets."""
     import torch
 
-    from .train import HYPERPARAMS_DIR
-    from .train import train as run_train
+    from agents.train import HYPERPARAMS_DIR
+    from agents.train import train as run_train
 
     torch.set_num_threads(threads)
     if warm is not None and not warm.startswith("expert:"):
@@ -118,9 +118,9 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_
 @click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps per episode (default 2000).")
 def evaluate(policies, out_dir, n_random, seed, horizon):
     """Roll every policy out on one fixed bank of episodes and write a comparison report."""
-    from baselines.policies import make_policy
+    from enclose_cli.policies import make_policy
 
-    from .evaluate import EvalBank, evaluate_policies, write_report
+    from agents.evaluate import EvalBank, evaluate_policies, write_report
 
     named = {}
     for spec in policies:
@@ -130,7 +130,7 @@ def evaluate(policies, out_dir, n_random, seed, horizon):
             raise click.UsageError(f"--policy {name!r} is given twice")
         try:
             if real.startswith("expert:"):  # infeasible plans fall back to the rigid formation, reported
-                from .imitation import make_demo_expert
+                from agents.imitation import make_demo_expert
 
                 named[name] = make_demo_expert(real)
             else:

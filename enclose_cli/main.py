@@ -13,14 +13,14 @@ import click
 
 #: subcommand name -> "module:attribute" of a click.Command
 SUBCOMMANDS = {
-    "simulate": "enclose_env.simulate_cli:simulate",
-    "plan": "baselines.plan_cli:plan",
-    "figures": "baselines.plan_cli:figures",
-    "robustness": "baselines.robustness_cli:robustness",
-    "reproduce": "baselines.robustness_cli:reproduce",
-    "train": "agents.cli:train",
-    "evaluate": "agents.cli:evaluate",
-    "bench": "enclose_env.bench_cli:bench",
+    "simulate": "enclose_cli.simulate:simulate",
+    "plan": "enclose_cli.plan:plan",
+    "figures": "enclose_cli.plan:figures",
+    "robustness": "enclose_cli.robustness:robustness",
+    "reproduce": "enclose_cli.robustness:reproduce",
+    "train": "enclose_cli.train_eval:train",
+    "evaluate": "enclose_cli.train_eval:evaluate",
+    "bench": "enclose_cli.bench:bench",
 }
 
 

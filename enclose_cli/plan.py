@@ -22,12 +22,12 @@ from enclose_env.geometry import camera_angles, default_formation_angles, wrap_a
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import GENERATORS, TargetMotion, from_csv, paper_ellipse
 
-from . import constraints as C
-from .plan import FormationPlan
-from .strategies import ONLINE, STRATEGIES, InfeasiblePlanError, make_plan
+from baselines import constraints as C
+from baselines.plan import FormationPlan
+from baselines.strategies import ONLINE, STRATEGIES, InfeasiblePlanError, make_plan
 
 SCENARIOS = tuple(GENERATORS)
-NPZ_KEYS = ("t", "target", "target_vel", "ref_pose", "ref_vel", "d", "theta", "beta", "meta")
+NPZ_KEYS = ("t", "target", "target_vel", "ref_pose", "ref_vel", "d", "theta", "bearing", "meta")
 
 
 # ---------------------------------------------------------------------- plan -> arrays
@@ -40,14 +40,14 @@ def plan_arrays(plan: FormationPlan, target: TargetMotion, t=None) -> dict[str, 
     meta = dict(plan.meta)
     meta.setdefault("strategy", plan.strategy)
     meta["feasible"] = bool(plan.feasible)
-    meta["beta"] = float(plan.fov_half_angle)
+    meta["fov_half_angle"] = float(plan.fov_half_angle)
     meta["n_robots"] = int(plan.n_robots)
     meta["theta0"] = [float(x) for x in plan.formation_angles]
     meta["camera_angle"] = [float(x) for x in camera_angles(plan.formation_angles)]
     meta.setdefault("d0", float(np.max(f.d[0])))
     meta["target"] = target.name
     usable = C.effective_fov(plan.fov_half_angle, meta.get("target_radius", 0.0), f.d, meta.get("fov_margin", 0.0))
-    meta["min_fov_margin"] = float(np.min(usable - np.abs(r.beta)))
+    meta["min_fov_margin"] = float(np.min(usable - np.abs(r.bearing)))
     return {
         "t": t,  # (T,)
         "target": np.stack([st.x, st.y, st.phi], axis=-1),  # (T, 3)
@@ -56,7 +56,7 @@ def plan_arrays(plan: FormationPlan, target: TargetMotion, t=None) -> dict[str, 
         "ref_vel": r.velocity,  # (T, N, 2)
         "d": f.d,  # (T, N)
         "theta": wrap_angle(f.theta),  # (T, N)
-        "beta": r.beta,  # (T, N)
+        "bearing": r.bearing,  # (T, N)
         "meta": np.array(json.dumps(_jsonable(meta))),
     }
 
@@ -150,7 +150,7 @@ def _strategy_row(axes, plan, arrays, beta_deg, bounds=None):
     if plan.strategy in ("constant-scale", "variable-scale", "combined") and bounds is None:
         ax.legend(fontsize=6)
     ax = axes[1]
-    ax.plot(t, np.degrees(arrays["beta"]), lw=0.8)
+    ax.plot(t, np.degrees(arrays["bearing"]), lw=0.8)
     ax.axhline(beta_deg, color="k", ls="--", lw=0.8)
     ax.axhline(-beta_deg, color="k", ls="--", lw=0.8)
     ax.set_ylabel("beta_ti (deg)")
@@ -219,7 +219,7 @@ def fov_time_fraction(target: TargetMotion, d0_values, formation_angles, fov_hal
     for k, d0 in enumerate(d0_values):
         f = FormationState.constant(float(d0), th0, st.x.size)
         r = compute_references(st, f, th0)
-        out[k] = 100.0 * np.mean(np.abs(r.beta) <= fov_half_angle + 1e-12, axis=0)
+        out[k] = 100.0 * np.mean(np.abs(r.bearing) <= fov_half_angle + 1e-12, axis=0)
     return out
 
 
