@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from enclose_env.geometry import wrap_angle
+from enclose_env.sensing import usable_half_angle
 
 REMEDIES = (
     "increase the camera half-angle beta",
@@ -99,14 +100,13 @@ def signed_curvature(v: ArrayLike, omega: ArrayLike) -> np.ndarray:
 def target_size_angle(target_radius: float, d: ArrayLike) -> np.ndarray:
     """beta_R (Section IV-F): tan(beta_R) = R / sqrt(d^2 - R^2), i.e. sin(beta_R) = R / d."""
     d = np.asarray(d, dtype=float)
-    if target_radius <= 0:
-        return np.zeros_like(d)
-    return np.arcsin(np.clip(target_radius / d, 0.0, 1.0))
+    return 0.0 - usable_half_angle(0.0, float(target_radius), d)
 
 
 def effective_fov(fov_half_angle: float, target_radius: float, d: ArrayLike, fov_margin: float = 0.0) -> np.ndarray:
-    """The usable half-angle beta - beta_R(d) - margin (Section IV-F, eq. 44; margin of Section IV-E)."""
-    return fov_half_angle - fov_margin - target_size_angle(target_radius, d)
+    """The usable half-angle beta - beta_R(d) - margin (Section IV-F, eq. 44; margin of Section IV-E):
+    :func:`enclose_env.sensing.usable_half_angle` (the one formula) less the planner's margin."""
+    return usable_half_angle(float(fov_half_angle), float(target_radius), np.asarray(d, dtype=float)) - fov_margin
 
 
 def projection_angles(v: ArrayLike, omega: ArrayLike, d: ArrayLike, ddot: ArrayLike, theta: ArrayLike, thetadot: ArrayLike,

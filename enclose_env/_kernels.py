@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .sensing import usable_half_angle_scalar
+
 TWO_PI = 2.0 * math.pi
 
 #: rows of the ``info`` block filled by :func:`step_observe`
@@ -28,6 +30,39 @@ PAR = (
     "w_fov", "w_fov_excess", "w_formation", "w_control", "obs_clip", "horizon",
     "inv_max_speed", "inv_max_turn_rate", "inv_max_speed_dot", "inv_max_turn_rate_dot",
 )
+#: observation layout, one row per robot (the meaning of each column: ``docs/environment.md``)
+OBS_FIELDS = (
+    "bearing", "fov_margin", "range", "target_fx", "target_fy", "target_cos_heading", "target_sin_heading",
+    "target_v", "target_omega", "target_vdot", "target_omegadot", "last_v", "last_omega",
+    "slot_fx", "slot_fy", "slot_cos_angle", "slot_sin_angle", "slot_radius", "time_fraction",
+)
+
+# Named indices, used inside the compiled code (numba folds module-level ints into constants).
+(
+    P_MAX_SPEED, P_MAX_TURN_RATE, P_DT, P_INV_SCALE, P_FOV_HALF_ANGLE, P_TARGET_RADIUS,
+    P_W_FOV, P_W_FOV_EXCESS, P_W_FORMATION, P_W_CONTROL, P_OBS_CLIP, P_HORIZON,
+    P_INV_MAX_SPEED, P_INV_MAX_TURN_RATE, P_INV_MAX_SPEED_DOT, P_INV_MAX_TURN_RATE_DOT,
+) = range(len(PAR))
+(
+    O_BEARING, O_FOV_MARGIN, O_RANGE, O_TARGET_FX, O_TARGET_FY, O_TARGET_COS_HEADING, O_TARGET_SIN_HEADING,
+    O_TARGET_V, O_TARGET_OMEGA, O_TARGET_VDOT, O_TARGET_OMEGADOT, O_LAST_V, O_LAST_OMEGA,
+    O_SLOT_FX, O_SLOT_FY, O_SLOT_COS_ANGLE, O_SLOT_SIN_ANGLE, O_SLOT_RADIUS, O_TIME_FRACTION,
+) = range(len(OBS_FIELDS))
+(I_BEARING, I_FOV_MARGIN, I_D, I_THETA, I_SCALE_ERROR, I_ANGLE_ERROR, I_SLOT_DISTANCE) = range(len(INFO_ROWS))
+
+
+def _check_names(names: tuple[str, ...], prefix: str, aliases: dict[str, str]) -> None:
+    """Each constant PREFIX_NAME must equal the index of its entry: a reordered tuple fails at import."""
+    g = globals()
+    for k, n in enumerate(names):
+        const = prefix + aliases.get(n, n).upper()
+        if g.get(const) != k:
+            raise ImportError(f"{const} must be {k} (the index of {n!r})")
+
+
+_check_names(PAR, "P_", {"inv_observation_scale": "inv_scale"})
+_check_names(OBS_FIELDS, "O_", {})
+_check_names(INFO_ROWS, "I_", {})
 
 
 @njit(cache=True, nogil=True)
@@ -73,10 +108,10 @@ def step_observe(
             for i in range(N):
                 if not (math.isfinite(actions[b, i, 0]) and math.isfinite(actions[b, i, 1])):
                     return 1
-    speed0, speed1, dt = par[0], par[1], par[2]
-    inv_scale, beta_max, target_radius = par[3], par[4], par[5]
-    w_fov, w_exc, w_form, w_ctrl = par[6], par[7], par[8], par[9]
-    clip, horizon = par[10], par[11]
+    speed0, speed1, dt = par[P_MAX_SPEED], par[P_MAX_TURN_RATE], par[P_DT]
+    inv_scale, beta_max, target_radius = par[P_INV_SCALE], par[P_FOV_HALF_ANGLE], par[P_TARGET_RADIUS]
+    w_fov, w_exc, w_form, w_ctrl = par[P_W_FOV], par[P_W_FOV_EXCESS], par[P_W_FORMATION], par[P_W_CONTROL]
+    clip, horizon = par[P_OBS_CLIP], par[P_HORIZON]
     inv_beta = 1.0 / beta_max
     last = table.shape[1] - 1
     for b in range(B):
@@ -88,8 +123,8 @@ def step_observe(
         tgt = table[target_index[b], k]
         xt, yt, pt = tgt[0], tgt[1], tgt[2]
         ct, st = math.cos(pt), math.sin(pt)
-        tv0, tv1 = tgt[3] * par[12], tgt[4] * par[13]
-        tv2, tv3 = tgt[5] * par[14], tgt[6] * par[15]
+        tv0, tv1 = tgt[3] * par[P_INV_MAX_SPEED], tgt[4] * par[P_INV_MAX_TURN_RATE]
+        tv2, tv3 = tgt[5] * par[P_INV_MAX_SPEED_DOT], tgt[6] * par[P_INV_MAX_TURN_RATE_DOT]
         tf = step_count[b] / horizon
         for i in range(N):
             cam_c, cam_s, th0, rad = robot_const[i, 0], robot_const[i, 1], robot_const[i, 2], robot_const[i, 3]
@@ -117,9 +152,7 @@ def step_observe(
             rng = math.sqrt(dx * dx + dy * dy)
             fx, fy = ch * dx + s_h * dy, ch * dy - s_h * dx
             beta = math.atan2(cam_c * fy - cam_s * fx, cam_c * fx + cam_s * fy)
-            usable = beta_max
-            if target_radius > 0.0:
-                usable -= math.asin(min(target_radius / max(rng, 1e-12), 1.0))
+            usable = usable_half_angle_scalar(beta_max, target_radius, rng)
             margin = usable - abs(beta)
             theta = math.atan2(ct * -dy + st * dx, ct * -dx - st * dy)
             aerr = theta - th0
@@ -130,35 +163,35 @@ def step_observe(
             sdx = xt + ct * slot_x - st * slot_y - x
             sdy = yt + st * slot_x + ct * slot_y - y
             sdist = math.sqrt(sdx * sdx + sdy * sdy)
-            info[0, b, i] = beta
-            info[1, b, i] = margin
-            info[2, b, i] = rng
-            info[3, b, i] = theta
-            info[4, b, i] = rng - rad
-            info[5, b, i] = aerr
-            info[6, b, i] = sdist
+            info[I_BEARING, b, i] = beta
+            info[I_FOV_MARGIN, b, i] = margin
+            info[I_D, b, i] = rng
+            info[I_THETA, b, i] = theta
+            info[I_SCALE_ERROR, b, i] = rng - rad
+            info[I_ANGLE_ERROR, b, i] = aerr
+            info[I_SLOT_DISTANCE, b, i] = sdist
             in_fov[b, i] = margin >= 0.0
             la0, la1 = last_action[b, i, 0], last_action[b, i, 1]
             o = obs[b, i]
-            o[0] = min(max(beta * (1.0 / math.pi), -clip), clip)
-            o[1] = min(max(margin * inv_beta, -clip), clip)
-            o[2] = min(rng * inv_scale, clip)
-            o[3] = min(max(fx * inv_scale, -clip), clip)
-            o[4] = min(max(fy * inv_scale, -clip), clip)
-            o[5] = ct * ch + st * s_h  # cos(phi_t - phi_i)
-            o[6] = st * ch - ct * s_h  # sin(phi_t - phi_i)
-            o[7] = min(max(tv0, -clip), clip)
-            o[8] = min(max(tv1, -clip), clip)
-            o[9] = min(max(tv2, -clip), clip)
-            o[10] = min(max(tv3, -clip), clip)
-            o[11] = la0
-            o[12] = la1
-            o[13] = min(max((ch * sdx + s_h * sdy) * inv_scale, -clip), clip)
-            o[14] = min(max((ch * sdy - s_h * sdx) * inv_scale, -clip), clip)
-            o[15] = robot_const[i, 6]
-            o[16] = robot_const[i, 7]
-            o[17] = min(robot_const[i, 8], clip)
-            o[18] = min(tf, clip)
+            o[O_BEARING] = min(max(beta * (1.0 / math.pi), -clip), clip)
+            o[O_FOV_MARGIN] = min(max(margin * inv_beta, -clip), clip)
+            o[O_RANGE] = min(rng * inv_scale, clip)
+            o[O_TARGET_FX] = min(max(fx * inv_scale, -clip), clip)
+            o[O_TARGET_FY] = min(max(fy * inv_scale, -clip), clip)
+            o[O_TARGET_COS_HEADING] = ct * ch + st * s_h  # cos(phi_t - phi_i)
+            o[O_TARGET_SIN_HEADING] = st * ch - ct * s_h  # sin(phi_t - phi_i)
+            o[O_TARGET_V] = min(max(tv0, -clip), clip)
+            o[O_TARGET_OMEGA] = min(max(tv1, -clip), clip)
+            o[O_TARGET_VDOT] = min(max(tv2, -clip), clip)
+            o[O_TARGET_OMEGADOT] = min(max(tv3, -clip), clip)
+            o[O_LAST_V] = la0
+            o[O_LAST_OMEGA] = la1
+            o[O_SLOT_FX] = min(max((ch * sdx + s_h * sdy) * inv_scale, -clip), clip)
+            o[O_SLOT_FY] = min(max((ch * sdy - s_h * sdx) * inv_scale, -clip), clip)
+            o[O_SLOT_COS_ANGLE] = robot_const[i, 6]
+            o[O_SLOT_SIN_ANGLE] = robot_const[i, 7]
+            o[O_SLOT_RADIUS] = min(robot_const[i, 8], clip)
+            o[O_TIME_FRACTION] = min(tf, clip)
             r = -w_form * min(sdist / rad, clip) - w_ctrl * (la0 * la0 + la1 * la1)
             if margin < 0.0:
                 r -= w_fov + w_exc * min(-margin / max(usable, 1e-6), clip)

@@ -18,34 +18,14 @@ import numpy as np
 
 from . import target as target_mod
 from .config import EnvConfig
-from ._kernels import INFO_ROWS, step_observe
+from ._kernels import (
+    INFO_ROWS, O_BEARING, O_TARGET_OMEGADOT, O_TARGET_SIN_HEADING, O_TARGET_V, OBS_FIELDS, PAR, step_observe,
+)
 from .geometry import camera_angles, wrap_angle
 from .references import FormationState, compute_references
 from .sensing import usable_half_angle
 from .target import TargetMotion
 
-#: observation layout, one row per robot; see the README's MDP contract.
-OBS_FIELDS = (
-    "bearing",  # target's angle in the image (beta_ti) / pi
-    "fov_margin",  # (beta_usable - |beta|) / beta
-    "range",  # distance to the target / observation_scale
-    "target_fx",  # target position in the robot frame / observation_scale
-    "target_fy",
-    "target_cos_heading",  # target heading relative to the robot heading
-    "target_sin_heading",
-    "target_v",  # target speed estimate / max_speed
-    "target_omega",  # target turn-rate estimate / max_turn_rate
-    "target_vdot",  # / max_speed (per s)
-    "target_omegadot",  # / max_turn_rate (per s)
-    "last_v",  # own last command, normalised to [-1, 1]
-    "last_omega",
-    "slot_fx",  # own formation slot relative to itself, robot frame / observation_scale
-    "slot_fy",
-    "slot_cos_angle",  # theta_0i of its slot
-    "slot_sin_angle",
-    "slot_radius",  # d_0i / observation_scale
-    "time_fraction",  # k / horizon
-)
 OBS_DIM = len(OBS_FIELDS)
 #: every observation entry is clipped to [-OBS_CLIP, OBS_CLIP] (documented bound).
 OBS_CLIP = 10.0
@@ -141,11 +121,15 @@ class EncloseCore:
         self._robot_const = np.column_stack(
             [self._cam_c, self._cam_s, self.theta0, self.radii, self._slot_x, self._slot_y, self._slot_obs]
         )  # (N, 9), the layout step_observe reads
-        self._par = np.array(
-            [cfg.max_speed, cfg.max_turn_rate, cfg.dt, 1.0 / cfg.observation_scale, cfg.fov_half_angle,
-             cfg.target_radius, w.fov, w.fov_excess, w.formation, w.control, OBS_CLIP, float(cfg.horizon),
-             *self._vel_obs_scale]
-        )  # the order of _kernels.PAR
+        par = {
+            "max_speed": cfg.max_speed, "max_turn_rate": cfg.max_turn_rate, "dt": cfg.dt,
+            "inv_observation_scale": 1.0 / cfg.observation_scale, "fov_half_angle": cfg.fov_half_angle,
+            "target_radius": cfg.target_radius, "w_fov": w.fov, "w_fov_excess": w.fov_excess,
+            "w_formation": w.formation, "w_control": w.control, "obs_clip": OBS_CLIP, "horizon": float(cfg.horizon),
+            "inv_max_speed": self._vel_obs_scale[0], "inv_max_turn_rate": self._vel_obs_scale[1],
+            "inv_max_speed_dot": self._vel_obs_scale[2], "inv_max_turn_rate_dot": self._vel_obs_scale[3],
+        }
+        self._par = np.array([par[name] for name in PAR], dtype=float)  # the kernel reads it by P_* index
 
     # ------------------------------------------------------------------ helpers
     def target_motion(self, env: int = 0) -> TargetMotion:
@@ -311,9 +295,7 @@ class EncloseCore:
         m_beta, m_rng, m_relh, m_vel = self._measure(info["bearing"], info["d"], rel_heading, tgt, mask_reset)
         m_ang = m_beta + self.camera  # bearing in the robot frame
         inv = 1.0 / cfg.observation_scale
-        usable = cfg.fov_half_angle
-        if cfg.target_radius > 0:
-            usable = usable_half_angle(cfg.fov_half_angle, cfg.target_radius, m_rng)
+        usable = usable_half_angle(cfg.fov_half_angle, cfg.target_radius, m_rng)
         cols = [
             m_beta / np.pi,
             (usable - np.abs(m_beta)) / cfg.fov_half_angle,
@@ -323,9 +305,10 @@ class EncloseCore:
             np.cos(m_relh),
             np.sin(m_relh),
         ]
-        obs[..., :7] = np.stack(cols, axis=-1)
-        obs[..., 7:11] = m_vel * self._vel_obs_scale
-        np.clip(obs[..., :11], -OBS_CLIP, OBS_CLIP, out=obs[..., :11])
+        obs[..., O_BEARING : O_TARGET_SIN_HEADING + 1] = np.stack(cols, axis=-1)
+        obs[..., O_TARGET_V : O_TARGET_OMEGADOT + 1] = m_vel * self._vel_obs_scale
+        sensed = obs[..., O_BEARING : O_TARGET_OMEGADOT + 1]
+        np.clip(sensed, -OBS_CLIP, OBS_CLIP, out=sensed)
 
     def _collisions(self, rng):
         cfg = self.cfg
