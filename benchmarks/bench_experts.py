@@ -28,6 +28,7 @@ import numpy as np
 
 from baselines import robustness as R
 from baselines.expert import make_expert, start_on_plan
+from baselines.figures.robustness import plot_delay, plot_noise
 from baselines.policies import rigid_formation_policy
 from enclose_env.config import EnvConfig
 from enclose_env.core import EncloseCore
@@ -95,14 +96,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         rows = R.noise_sweep(strategies, reps=reps, workers=args.workers)
-        R.plot_noise(rows, os.path.join(tmp, "fig9.png"))
+        plot_noise(rows, os.path.join(tmp, "fig9.png"))
         t9 = (time.perf_counter() - t0) * (100 / reps)
         t0 = time.perf_counter()
         R.margin_search(strategies, reps=reps, workers=args.workers)
         tsearch = (time.perf_counter() - t0) * (100 / reps)
         t0 = time.perf_counter()
         res = R.delay_sweep(strategies, workers=args.workers)
-        R.plot_delay(res, os.path.join(tmp, "fig10.png"))
+        plot_delay(res, os.path.join(tmp, "fig10.png"))
         t10 = time.perf_counter() - t0
     est = " (estimated from 10 repetitions)" if args.quick else ""
     print(f"Fig. 9  ({len(strategies)} strategies x 11 sigma x 100 reps x 2 rows): {t9:.1f} s{est}, "

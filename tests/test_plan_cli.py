@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from enclose_cli.plan import NPZ_KEYS, draw_planner_figures, figures, fov_time_fraction, plan
+from baselines.figures.planner import draw_planner_figures, fov_time_fraction
+from baselines.plan_io import NPZ_KEYS
+from enclose_cli.plan import figures, plan
 from enclose_cli.main import main
 from enclose_env.geometry import camera_angles, default_formation_angles
 from enclose_env.references import projection_angle

@@ -1,0 +1,74 @@
+"""A plan as arrays: the content of the NPZ written by ``enclose plan --out`` (keys in NPZ_KEYS)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enclose_env.atomic import atomic_path
+from enclose_env.geometry import camera_angles, wrap_angle
+from enclose_env.references import compute_references
+from enclose_env.target import TargetMotion
+
+from . import constraints as C
+from .plan import FormationPlan
+
+NPZ_KEYS = ("t", "target", "target_vel", "ref_pose", "ref_vel", "d", "theta", "bearing", "meta")
+
+
+def plan_arrays(plan: FormationPlan, target: TargetMotion, t=None) -> dict[str, np.ndarray]:
+    """The NPZ content of a plan on the target's knots (or ``t``): the arrays listed in NPZ_KEYS."""
+    t = target.t if t is None else np.asarray(t, dtype=float)
+    st = target.evaluate(t)
+    f = plan.formation(t)
+    r = compute_references(st, f, plan.formation_angles)
+    meta = dict(plan.meta)
+    meta.setdefault("strategy", plan.strategy)
+    meta["feasible"] = bool(plan.feasible)
+    meta["fov_half_angle"] = float(plan.fov_half_angle)
+    meta["n_robots"] = int(plan.n_robots)
+    meta["theta0"] = [float(x) for x in plan.formation_angles]
+    meta["camera_angle"] = [float(x) for x in camera_angles(plan.formation_angles)]
+    meta.setdefault("d0", float(np.max(f.d[0])))
+    meta["target"] = target.name
+    usable = C.effective_fov(plan.fov_half_angle, meta.get("target_radius", 0.0), f.d, meta.get("fov_margin", 0.0))
+    meta["min_fov_margin"] = float(np.min(usable - np.abs(r.bearing)))
+    return {
+        "t": t,  # (T,)
+        "target": np.stack([st.x, st.y, st.phi], axis=-1),  # (T, 3)
+        "target_vel": np.stack([st.v, st.omega], axis=-1),  # (T, 2)
+        "ref_pose": r.pose,  # (T, N, 3)
+        "ref_vel": r.velocity,  # (T, N, 2)
+        "d": f.d,  # (T, N)
+        "theta": wrap_angle(f.theta),  # (T, N)
+        "bearing": r.bearing,  # (T, N)
+        "meta": np.array(json.dumps(jsonable(meta))),
+    }
+
+
+def jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    return x
+
+
+def save_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` to ``path`` through a temporary file in the same folder and os.replace."""
+    with atomic_path(path, suffix=".npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+    return Path(path)
