@@ -287,9 +287,10 @@ def make_demo_expert(spec: str) -> FallbackExpert:
     if not spec.startswith("expert:"):
         raise ValueError(f"expert = {spec!r} must be expert:<strategy>[/<fallback>]")
     strategy, _, fallback = spec.split(":", 1)[1].partition("/")
-    from baselines.expert import KNOWN_STRATEGIES
+    from baselines.expert import expert_strategies
 
+    known = expert_strategies()
     for s in (strategy, fallback or "rigid"):
-        if s not in KNOWN_STRATEGIES:
-            raise ValueError(f"strategy = {s!r} is not one of {list(KNOWN_STRATEGIES)}")
+        if s not in known:
+            raise ValueError(f"strategy = {s!r} is not one of {list(known)}")
     return FallbackExpert(strategy, fallback or "rigid")

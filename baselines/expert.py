@@ -48,8 +48,14 @@ from .plan import FormationPlan, rigid_plan
 from .policies import step_from_observation
 from .tracking import TrackingGains, tracking_command
 
-#: strategy names of baselines.strategies (kept here so name errors do not need the planner)
-KNOWN_STRATEGIES = ("rigid", "constant-scale", "variable-scale", "constant-angles", "variable-angles", "combined")
+def expert_strategies() -> tuple[str, ...]:
+    """The strategies an expert can follow: "rigid" (no plan, Fig. 3) and every strategy of the
+    planner's registry (:mod:`baselines.strategies.registry`)."""
+    from .strategies import STRATEGIES
+
+    return ("rigid",) + STRATEGIES
+
+
 #: default planning margin on the FOV half-angle, rad (0.25 deg; see the module docstring)
 DEFAULT_FOV_MARGIN = math.radians(0.25)
 
@@ -119,8 +125,8 @@ class ExpertPolicy:
         plan_kwargs: dict[str, Any] | None = None,
         feedback: bool = True,
     ):
-        if plan_factory is None and strategy not in KNOWN_STRATEGIES:
-            raise ValueError(f"strategy = {strategy!r} is not one of {list(KNOWN_STRATEGIES)}")
+        if plan_factory is None and strategy not in expert_strategies():
+            raise ValueError(f"strategy = {strategy!r} is not one of {list(expert_strategies())}")
         if not (math.isfinite(fov_margin) and fov_margin >= 0):
             raise ValueError(f"fov_margin = {fov_margin!r} rad is outside the allowed range [0, beta)")
         self.strategy = strategy

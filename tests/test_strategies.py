@@ -326,7 +326,9 @@ def test_bad_inputs_and_config(ellipse):
 
 def test_fft_sums_match_plan_gaussians():
     """The optimiser's FFT convolutions (one per width) are the plan's own Gaussian sums."""
-    from baselines.strategies import GaussianSum, _Basis, _with_midpoints
+    from baselines.strategies import GaussianSum
+    from baselines.strategies.common import with_midpoints as _with_midpoints
+    from baselines.strategies.gaussian import Basis as _Basis
 
     t = _with_midpoints(paper_ellipse().t)
     basis = _Basis(t)
@@ -346,7 +348,8 @@ def test_fft_sums_match_plan_gaussians():
 def test_optimiser_fov_checks_match_proposition1():
     """The optimisers' fast FOV tests (tan form, rotated frame) agree with eq. 17 evaluated directly,
     with ddot and thetadot both non-zero (the combined strategy's case)."""
-    from baselines.strategies import _AngleProblem, _Basis
+    from baselines.strategies.angle_solver import AngleProblem as _AngleProblem
+    from baselines.strategies.gaussian import Basis as _Basis
 
     T = 400
     t = np.linspace(0.0, 40.0, T)

@@ -1,0 +1,143 @@
+"""The paper's formation strategies (Section IV) behind one registry, as formation plans.
+
+=================  ======  ==================================================================
+strategy           online  what it adapts (module)
+=================  ======  ==================================================================
+constant-scale     yes     d_i = d_c = 1/kappa_L for all t (eq. 22, 33) (:mod:`.scale`)
+variable-scale     no      d_r(t) = 1/kappa_r(t), Gaussian-based (eq. 34-36) (:mod:`.scale`)
+constant-angles    yes     theta_i = theta_ci (eq. 37-38) (:mod:`.angles`)
+variable-angles    no      theta_ri(t) = theta_gi(t), Gaussian-based (eq. 39-42) (:mod:`.angles`)
+combined           no      scale and angles together (eq. 43) (:mod:`.combined`)
+=================  ======  ==================================================================
+
+:data:`STRATEGIES` and :data:`ONLINE` are read from :mod:`.registry`, which every strategy module
+fills at import; any other module of this package that registers a strategy is picked up too, so a
+new strategy is a module here and a test. Every plan is a :class:`baselines.plan.FormationPlan`
+evaluable at any time t, whose ``meta`` says what was chosen. The target is sampled once per call
+into a :class:`~.common.SampledTarget` that every strategy reads.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import time as _time
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from enclose_env.config import EnvConfig
+from enclose_env.target import TargetMotion
+
+from ..constraints import InfeasiblePlanError
+from ..plan import FormationPlan
+from . import registry
+from .common import SampledTarget, check_inputs, with_midpoints
+
+#: modules that hold machinery, not strategies
+_INFRASTRUCTURE = ("registry", "common", "gaussian", "angle_solver")
+#: the paper's strategy modules, imported first so that STRATEGIES lists them in its order; every
+#: other module of the package is imported after them (alphabetically) and registers its own
+_PAPER_MODULES = ("scale", "angles", "combined")
+_others = sorted(m.name for m in pkgutil.iter_modules(__path__)
+                 if m.name not in _INFRASTRUCTURE + _PAPER_MODULES and not m.name.startswith("_"))
+for _name in _PAPER_MODULES + tuple(_others):
+    importlib.import_module(f"{__name__}.{_name}")
+
+from .angles import make_constant_angles, make_variable_angles  # noqa: E402
+from .combined import make_combined  # noqa: E402
+from .gaussian import N_DELTA, GaussianFormationPlan, GaussianSum  # noqa: E402
+from .registry import Strategy  # noqa: E402
+from .scale import make_constant_scale, make_variable_scale, variable_scale_plan  # noqa: E402
+
+__all__ = [
+    "N_DELTA",
+    "ONLINE",
+    "STRATEGIES",
+    "GaussianFormationPlan",
+    "GaussianSum",
+    "InfeasiblePlanError",
+    "SampledTarget",
+    "Strategy",
+    "get_strategy",
+    "make_combined",
+    "make_constant_angles",
+    "make_constant_scale",
+    "make_plan",
+    "make_variable_angles",
+    "make_variable_scale",
+    "plan_for_config",
+    "registry",
+    "variable_scale_plan",
+]
+
+#: every registered strategy name, in registration order
+STRATEGIES: tuple[str, ...] = registry.names()
+#: name -> whether it needs only the curvature bound (Section IV-G)
+ONLINE: dict[str, bool] = {s.name: s.online for s in registry.strategies()}
+get_strategy = registry.get
+
+
+def make_plan(
+    strategy: str,
+    target: TargetMotion | None,
+    *,
+    formation_radii: ArrayLike,
+    formation_angles: ArrayLike,
+    fov_half_angle: float,
+    kappa_max: float | None = None,
+    target_radius: float = 0.0,
+    robot_safety_radius: float = 0.0,
+    target_safety_radius: float = 0.0,
+    alpha: float = 0.5,
+    fov_margin: float = 0.0,
+    times: np.ndarray | None = None,
+    kappa_min: float | None = None,
+) -> FormationPlan:
+    """Plan the formation with one of :data:`STRATEGIES` (Section IV).
+
+    ``target`` may be None for the online strategies (``ONLINE[strategy]``) when ``kappa_max``
+    (the curvature bound of Assumption 1, 1/m) is given; ``kappa_min`` optionally gives a signed
+    lower curvature bound (default -kappa_max). ``fov_margin`` (rad) plans with beta - margin
+    (Section IV-E). ``times`` is the grid the offline strategies check the FOV on (default: the
+    target's knots; they also check every midpoint). ``alpha`` weights eq. 43 (combined only).
+    Raises :class:`InfeasiblePlanError` when no plan satisfies the constraints, ``ValueError`` on
+    bad input.
+    """
+    radii, angles = check_inputs(strategy, target, formation_radii, formation_angles, fov_half_angle,
+                                 kappa_max, target_radius, robot_safety_radius, target_safety_radius,
+                                 alpha, fov_margin)
+    spec = registry.get(strategy)
+    t0 = _time.perf_counter()
+    sampled = None
+    if target is not None:
+        grid = target.t if times is None else np.asarray(times, dtype=float).ravel()
+        if not spec.online:
+            # offline plans are checked at every sample AND every midpoint, since controllers
+            # evaluate references between samples (e.g. at t + dt/2)
+            grid = with_midpoints(grid)
+        sampled = SampledTarget.sample(target, grid)
+    options = {"alpha": float(alpha)}
+    plan = spec.build(sampled, radii, angles, float(fov_half_angle), kappa_max=kappa_max,
+                      target_radius=float(target_radius), robot_safety_radius=float(robot_safety_radius),
+                      target_safety_radius=float(target_safety_radius), fov_margin=float(fov_margin),
+                      kappa_min=kappa_min, **{k: options[k] for k in spec.options})
+    plan.meta["solve_time_s"] = _time.perf_counter() - t0
+    return plan
+
+
+def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, **kw: Any) -> FormationPlan:
+    """:func:`make_plan` with the formation, FOV, size and safety radii of an :class:`EnvConfig`."""
+    args = dict(
+        formation_radii=cfg.radii,
+        formation_angles=cfg.angles,
+        fov_half_angle=cfg.fov_half_angle,
+        target_radius=cfg.target_radius,
+        robot_safety_radius=cfg.robot_safety_radius,
+        target_safety_radius=cfg.target_safety_radius,
+    )
+    if target is None and "kappa_max" not in kw and cfg.target == "random":
+        args["kappa_max"] = cfg.random_kappa_max
+    args.update(kw)
+    return make_plan(strategy, target, **args)
