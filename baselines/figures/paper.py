@@ -11,18 +11,14 @@ from typing import Any
 
 import numpy as np
 
-from enclose_env.atomic import save_figure_atomic
+from enclose_env import plotstyle as ps
 from enclose_env.core import EncloseCore
 
 from .. import robustness as R
 from ..expert import rollout
 from ..policies import rigid_formation_policy
-from .planner import draw_planner_figures
+from .planner import draw_planner_figures, motion_panel
 from .robustness import DELAY_MARGIN_DEG, run_delay, run_noise
-
-
-def _save_fig(fig, path: Path) -> Path:
-    return save_figure_atomic(fig, path, dpi=110)
 
 
 def _progress_bar(total: int, desc: str):
@@ -33,56 +29,152 @@ def _progress_bar(total: int, desc: str):
 
 def draw_fig3(outdir: str | Path) -> Path:
     """Fig. 3: the rigid formation (d_0 = 5 m, no FOV handling) on the paper's ellipse, from an env
-    rollout of the rigid feed-forward policy: motion, beta_ti, velocities of robots and target."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    rollout of the rigid feed-forward policy: motion; kappa_0 and beta_ti; velocities of robots and
+    target."""
     cfg = R.paper_config()
     core = EncloseCore(cfg, 1)
     rec = rollout(core, rigid_formation_policy(), seed=0)
     t = np.arange(rec["bearing"].shape[0]) * cfg.dt
     robots, target = rec["robots"][:, 0], rec["target"][:, 0]  # (T + 1, N, 3), (T + 1, 7)
     vel = rec["actions"][:, 0] * core.speed_scale  # (T, N, 2)
-    fig, ax = plt.subplots(2, 2, figsize=(11, 8))
-    a = ax[0, 0]
-    a.plot(target[:, 0], target[:, 1], "k", lw=2, label="target")
-    for i in range(cfg.n_robots):
-        a.plot(robots[:, i, 0], robots[:, i, 1], lw=0.8, label=f"robot {i + 1}")
-    for k in range(0, t.size, 250):  # the pentagon every 25 s
-        p = robots[k, :, :2]
-        a.plot(np.r_[p[:, 0], p[0, 0]], np.r_[p[:, 1], p[0, 1]], color="0.6", lw=0.5)
-    a.set_aspect("equal")
-    a.set_xlabel("x (m)")
-    a.set_ylabel("y (m)")
-    a.legend(fontsize=7)
-    a.set_title("motion (rigid formation, d_0 = 5 m)")
-    a = ax[0, 1]
-    a.plot(t, np.degrees(rec["bearing"][:, 0]), lw=0.8)
-    for s in (-1, 1):
-        a.axhline(s * math.degrees(cfg.fov_half_angle), color="k", ls="--", lw=0.7)
-    a.set_xlabel("t (s)")
-    a.set_ylabel("beta_ti (deg)")
+    beta_deg = math.degrees(cfg.fov_half_angle)
+    d0 = float(np.max(core.radii))
     frac = rec["in_fov"][:, 0].mean(axis=0)
-    a.set_title("target in each image; time in FOV " + ", ".join(f"{100 * f:.0f}%" for f in frac), fontsize=9)
-    a = ax[1, 0]
-    a.plot(t[:-1], vel[..., 0], lw=0.8)
-    a.plot(t, target[:, 3], "k", lw=2, label="v_t")
-    a.set_xlabel("t (s)")
-    a.set_ylabel("v (m/s)")
-    a.legend(fontsize=7)
-    a = ax[1, 1]
-    a.plot(t[:-1], np.degrees(vel[..., 1]), lw=0.8)
-    a.plot(t, np.degrees(target[:, 4]), "k", lw=2, label="omega_t")
-    a.set_xlabel("t (s)")
-    a.set_ylabel("omega (deg/s)")
-    a.legend(fontsize=7)
-    fig.suptitle("Fig. 3: enclosing the ellipse with a rigid pentagon, beta = 30 deg", fontsize=10)
-    fig.tight_layout()
-    out = _save_fig(fig, Path(outdir) / "fig3_rigid.png")
-    plt.close(fig)
-    return out
+    with ps.style():
+        fig = ps.figure(ps.PAGE_WIDTH, 8.2)
+        gs = fig.add_gridspec(3, 2, height_ratios=(1.5, 1, 1))
+        motion_panel(fig.add_subplot(gs[0, :]), target[:, :2], robots[:, :, :2],
+                     rf"motion (rigid pentagon, $d_0$ = {d0:g} m, no FOV constraint)", snapshot_every=250)
+        a = fig.add_subplot(gs[1, 0])
+        a.plot(t, np.full_like(t, 1.0 / d0), color=ps.TARGET_COLOR, lw=1.3)
+        a.set_ylim(0, 2.0 / d0)
+        a.set_ylabel(r"$\kappa_0 = 1/d_0$ (m$^{-1}$)")
+        a.set_xlabel(ps.label("t"))
+        a = fig.add_subplot(gs[1, 1])
+        for i in range(cfg.n_robots):
+            a.plot(t, np.degrees(rec["bearing"][:, 0, i]), color=ps.robot_color(i + 1), lw=0.9)
+        for sgn in (-1, 1):
+            a.axhline(sgn * beta_deg, color=ps.LIMIT_COLOR, ls="--", lw=0.8)
+        a.set_ylabel(ps.label("bearing"))
+        a.set_xlabel(ps.label("t"))
+        av, aw = fig.add_subplot(gs[2, 0]), fig.add_subplot(gs[2, 1])
+        for i in range(cfg.n_robots):
+            av.plot(t[:-1], vel[:, i, 0], color=ps.robot_color(i + 1), lw=0.8)
+            aw.plot(t[:-1], np.degrees(vel[:, i, 1]), color=ps.robot_color(i + 1), lw=0.8)
+        av.plot(t, target[:, 3], color=ps.TARGET_COLOR, lw=1.8)
+        aw.plot(t, np.degrees(target[:, 4]), color=ps.TARGET_COLOR, lw=1.8)
+        av.set_ylabel(r"$v_{ri}$, $v_t$ (m/s)")
+        aw.set_ylabel(r"$\omega_{ri}$, $\omega_t$ (deg/s)")
+        for x in (av, aw):
+            x.set_xlabel(ps.label("t"))
+        from matplotlib.lines import Line2D
+
+        handles, labels = ps.robot_handles(cfg.n_robots)
+        labels = [f"{lab} ({100 * f:.0f}% in FOV)" for lab, f in zip(labels, frac, strict=False)] + labels[cfg.n_robots:]
+        handles.append(Line2D([], [], color=ps.LIMIT_COLOR, ls="--", lw=0.8))
+        labels.append(r"$\pm\beta$ = " f"{beta_deg:g}" r"$^\circ$")
+        fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False)
+        fig.suptitle(r"Fig. 3: enclosing the ellipse with a rigid pentagon, $\beta$ = " f"{beta_deg:g}" r"$^\circ$")
+        return ps.save_figure(fig, Path(outdir) / "fig3_rigid.png")
+
+
+#: per figure file: (figure, what the paper's figure shows, what ours shows), for index.md
+CAPTIONS: dict[str, tuple[str, str, str]] = {
+    "fig3_rigid.png": (
+        "Fig. 3",
+        "Five robots in a rigid regular pentagon (d_0 = 5 m, no FOV handling) enclose a target on an "
+        "ellipse: motion; kappa_0 = 1/d_0 and the target's image angle beta_ti per camera; velocities "
+        "(v_ri, omega_ri) and the target's (thicker). The target leaves some cameras' FOV (beta = 30 deg) "
+        "around t = 50 s and t = 150 s.",
+        "The same scenario simulated in the env (rigid feed-forward policy, seed 0): robot paths with the "
+        "pentagon drawn every 25 s, kappa_0, beta_ti with the +-beta limits, and the velocities of robots "
+        "and target (thick black). The key gives each robot's time in FOV; the robots whose beta_ti "
+        "crosses +-beta near the curvature peaks lose the target there, as in the paper.",
+    ),
+    "fig4_fov_time_vs_d0.png": (
+        "Fig. 4",
+        "Percentage of time each robot of the rigid formation keeps the target in its FOV against the "
+        "formation scale d_0 in (0, 80] m: 100 % for small d_0, falling with d_0 at a rate that depends "
+        "on the robot's place theta_i; the robot at -108 deg keeps 100 %, the one at 36 deg reaches 0 % first.",
+        "The same sweep (d_0 from 0.5 to 80 m, robots exactly on their references), one curve per robot "
+        "in the shared colours with its theta_0i in the key (our robot 1 sits at -108 deg).",
+    ),
+    "fig5_kappa.png": (
+        "Fig. 5",
+        "Inverse scale kappa = 1/d: the varying FOV limit kappa_wc (18) (dashed), the prescribed "
+        "kappa_0 = 0.2 1/m (d_0 = 5 m, dashed) that violates it around t = 50 s and 150 s, and the "
+        "constant kappa_L = 0.31 1/m (d_c = 3.2 m, solid, eq. 22) that never does.",
+        "kappa_wc for the pentagon (eq. 21) and in the worst case (eq. 23; the two coincide on this "
+        "scenario), kappa_L from eq. 22 and kappa_0; the shaded intervals are where kappa_0 < kappa_wc, "
+        "i.e. where d_0 = 5 m violates the FOV constraint. The key sits outside the axes.",
+    ),
+    "fig6_theta_bounds.png": (
+        "Fig. 6",
+        "Case 4 FOV constraints on the formation angles: per robot (one colour each) the upper bound "
+        "(dashed), the lower bound (dotted) and the constant theta_0i used (solid); some robots leave "
+        "their interval around t = 50 s and 150 s.",
+        "The same bounds (eq. 27-28, d_0 = 5 m) and theta_0i in the shared robot colours, with a key per "
+        "robot and per line style; a solid line outside its own dotted-dashed pair marks a violation.",
+    ),
+    "fig7_scale_strategies.png": (
+        "Fig. 7",
+        "The constant-scale strategy (IV-A, kappa_L = 0.31 1/m, d_c = 3.2 m; left and second row) and the "
+        "variable-scale strategy (IV-B, kappa_r of eq. 34; right and third row): motion, kappa with the "
+        "FOV limit kappa_wc (dashed), beta_ti, v_ri and omega_ri with the target's velocities (thicker).",
+        "The same two plans from our planner, same layout: kappa of the plan (solid black) above "
+        "kappa_wc (dashed); every beta_ti stays within +-30 deg and touches the limit at the curvature "
+        "peaks, where the strategies are tight by design.",
+    ),
+    "fig8_angle_strategies.png": (
+        "Fig. 8",
+        "The constant-angles strategy (IV-C, theta_ci = (-108, -36, 57.36, 102.29, 167.14) deg; left and "
+        "second row) and the variable-angles strategy (IV-D; right and third row): motion; theta_ci or "
+        "theta_ri inside the Case 4 bounds (dotted lower, dashed upper); beta_ti; v_ri; omega_ri.",
+        "The same two plans from our planner, same layout, with the robot colour key (each robot's "
+        "angle and its bounds in its colour) and every beta_ti within +-30 deg.",
+    ),
+    "fig9_noise.png": (
+        "Fig. 9",
+        "Noise on the target's velocities, 100 repetitions per sigma: (a), (c) the minimum of "
+        "beta - |beta_ri| when the strategies plan from noisy data (positive: FOV kept); (b), (d) the "
+        "largest reduction of d_c or change of theta_ci against the noise-free plan; (e), (f) the minimum "
+        "margin when the plan ignores the noise (negative: the target leaves the FOV).",
+        "The same panels and letters, scale strategies left, angle strategies right, one box colour per "
+        "strategy: boxes are quartiles, whiskers the 1st-99th percentiles, crosses the extremes of the "
+        "repetitions (the number of repetitions and the sigmas are those of the mode above).",
+    ),
+    "fig10_delay.png": (
+        "Fig. 10",
+        "Latency tau = 0..10 s of the velocity estimates, one panel (a)-(d) per strategy: box plots of "
+        "beta_ri(0) - beta_ri(tau) over the 200 s run and, dotted line, the maximum |beta_ri| per tau; "
+        "for tau > 0 the target leaves the 30 deg FOV at some instants.",
+        "The same per strategy (a)-(d), in two modes: closed loop with the experts' tracking feedback "
+        "(top) and feed-forward only (bottom, the paper's kinematic setting). Open loop the robots lose "
+        "the target and the differences reach +-180 deg, so that row uses a symmetric log axis; whiskers "
+        "are the 1st-99th percentiles and crosses the extremes over every (t, i) sample.",
+    ),
+}
+
+
+def index_markdown(entries: list[tuple[str, str, str]], timings: dict[str, float], quick: bool,
+                   missing: list[str]) -> str:
+    """index.md: the file table, then one caption per figure (the paper's figure and ours)."""
+    lines = ["# Paper figures reproduced by `enclose reproduce`", "",
+             f"Mode: {'quick (5 repetitions, sigma and tau in {0, 5, 10})' if quick else 'full (100 repetitions, sigma and tau in 0..10)'}.",
+             "", "| figure | file | note |", "| --- | --- | --- |"]
+    for fig, name, note in entries:
+        link = f"[{name}]({name})" if name else "-"
+        lines.append(f"| {fig} | {link} | {note} |")
+    lines += ["", "## Captions"]
+    for _, name, _ in entries:
+        if name in CAPTIONS:
+            fig, paper, ours = CAPTIONS[name]
+            lines += ["", f"### {fig}: `{name}`", "", f"![{fig}]({name})", "", f"**Paper.** {paper}", "",
+                      f"**Here.** {ours}"]
+    lines += ["", "Timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in timings.items())]
+    if missing:
+        lines += ["", f"Strategies not available in this build (left out of Fig. 9-10): {', '.join(missing)}"]
+    return "\n".join(lines) + "\n"
 
 
 def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | None = None,
@@ -104,7 +196,7 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
 
     t0 = time.perf_counter()
     for p in draw_planner_figures(out, progress=inner_bars):
-        entries.append(("Fig. 4-8", Path(p).name, "planner (Section IV)"))
+        entries.append((CAPTIONS[Path(p).name][0], Path(p).name, "planner (Section IV)"))
     timings["fig4_8"] = time.perf_counter() - t0
     step("Fig. 4-8")
 
@@ -140,14 +232,5 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     step("Fig. 10")
 
     missing = [s for s in R.PAPER_STRATEGIES if s not in strategies]
-    lines = ["# Paper figures reproduced by `enclose reproduce`", "",
-             f"Mode: {'quick (5 repetitions, sigma and tau in {0, 5, 10})' if quick else 'full'}.", "",
-             "| figure | file | note |", "| --- | --- | --- |"]
-    for fig, name, note in entries:
-        link = f"[{name}]({name})" if name else "-"
-        lines.append(f"| {fig} | {link} | {note} |")
-    lines += ["", "Timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in timings.items())]
-    if missing:
-        lines += ["", f"Strategies not available in this build (left out of Fig. 9-10): {', '.join(missing)}"]
-    R.write_text(out / "index.md", "\n".join(lines) + "\n")
+    R.write_text(out / "index.md", index_markdown(entries, timings, quick, missing))
     return {"entries": entries, "timings": timings, "index": out / "index.md"}

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from enclose_env.atomic import save_figure_atomic
+import numpy as np
+
+from enclose_env import plotstyle as ps
 
 from ..expert import DEFAULT_FOV_MARGIN
 from ..robustness import (
@@ -40,75 +42,128 @@ from ..robustness import (
 DELAY_MARGIN_DEG = round(math.degrees(DEFAULT_FOV_MARGIN), 6)
 
 
-def _save_fig(fig, path: Path) -> Path:
-    return save_figure_atomic(fig, path, dpi=110)
+#: one colour per strategy in Fig. 9-10 (not robot colours: these figures compare strategies)
+STRATEGY_COLORS = {"constant-scale": "#88CCEE", "variable-scale": "#44AA99", "constant-angles": "#DDCC77",
+                   "variable-angles": "#CC6677", "combined": "#AA4499"}
+_LETTERS = "abcdefghijklmnop"
+
+
+def _strategy_color(s: str, k: int) -> str:
+    return STRATEGY_COLORS.get(s, ps.robot_color(k + 1))
+
+
+def _boxes(ax, data: list, positions, color: str, width: float) -> None:
+    """Box plots that stay readable with thousands of samples: whiskers at the 1st and 99th
+    percentiles, no individual fliers, and the extreme values as two small light crosses."""
+    keep = [k for k, d in enumerate(data) if np.size(d)]
+    if not keep:
+        return
+    pos = [positions[k] for k in keep]
+    vals = [np.asarray(data[k], dtype=float) for k in keep]
+    ax.boxplot(vals, positions=pos, widths=width, whis=(1, 99), showfliers=False, patch_artist=True,
+               manage_ticks=False,
+               boxprops={"facecolor": color, "edgecolor": "0.2", "lw": 0.7},
+               medianprops={"color": "0.1", "lw": 1.0}, whiskerprops={"color": "0.3", "lw": 0.7},
+               capprops={"color": "0.3", "lw": 0.7})
+    ext = np.array([[p, v.min(), v.max()] for p, v in zip(pos, vals, strict=True)])
+    ax.plot(ext[:, 0], ext[:, 1], "x", color="0.45", ms=3, mew=0.7, ls="none")
+    ax.plot(ext[:, 0], ext[:, 2], "x", color="0.45", ms=3, mew=0.7, ls="none")
+
+
+def _strategy_handles(strategies):
+    from matplotlib.patches import Patch
+
+    return [(Patch(facecolor=_strategy_color(s, k), edgecolor="0.2", lw=0.7), s.replace("-", " "))
+            for k, s in enumerate(strategies)]
 
 
 def plot_noise(rows: list[dict[str, Any]], path: str | Path, fov_margin_deg: float = 0.0) -> Path:
-    """Fig. 9 as a 3 x S grid of box plots: margin (noisy-plan), parameter change (noisy-plan),
-    margin (ideal-plan)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Fig. 9 as in the paper: columns scale strategies | angle strategies, rows (a)/(c) FOV margin
+    planned with noisy data, (b)/(d) change of the planned parameter, (e)/(f) margin of the ideal plan
+    with the noisy target; one box per strategy and sigma."""
+    from matplotlib.lines import Line2D
 
     strategies = list(dict.fromkeys(r["strategy"] for r in rows))
     sigmas = sorted({r["sigma"] for r in rows})
-    fig, axes = plt.subplots(3, len(strategies), figsize=(4.2 * len(strategies), 9.5), squeeze=False)
-    spec = [("noisy-plan", "min_margin_deg", "beta - |beta_ri| (deg)\nplanned with noisy data"),
+    groups = [g for g in ([s for s in strategies if s in SCALE_STRATEGIES],
+                          [s for s in strategies if s not in SCALE_STRATEGIES]) if g]
+    spec = [("noisy-plan", "min_margin_deg", r"$\beta - |\beta_{ri}(\sigma)|$ (deg)" "\nplanned with noisy data"),
             ("noisy-plan", "change", None),
-            ("ideal-plan", "min_margin_deg", "beta - |beta_ri| (deg)\nideal plan, noisy target")]
-    for j, s in enumerate(strategies):
-        for i, (row, key, label) in enumerate(spec):
-            ax = axes[i, j]
-            data = [noise_values(rows, s, row, sig, key) for sig in sigmas]
-            ok = [k for k, d in enumerate(data) if d.size]
-            if ok:
-                pos = [sigmas[k] for k in ok]
-                ax.boxplot([data[k] for k in ok], positions=pos, widths=0.6, flierprops={"marker": "x", "markersize": 3})
-                ax.set_xticks(pos, [f"{p:g}" for p in pos])
-            ax.axhline(0.0, color="k", lw=0.6, ls="--")
-            if key == "change":
-                label = ("d_c(0) - d_c(sigma) (m)" if s in SCALE_STRATEGIES else "|theta_c(0) - theta_c(sigma)| (deg)")
-            ax.set_ylabel(label, fontsize=8)
-            ax.set_xlabel("sigma")
-            if i == 0:
-                ax.set_title(s)
-    fig.suptitle(f"Fig. 9: robustness to noise on v_t, omega_t (sigma_v = sigma/1e3 m/s, sigma_omega = sigma/1e4 rad/s); "
-                 f"planning margin {fov_margin_deg:g} deg", fontsize=9)
-    fig.tight_layout()
-    out = _save_fig(fig, Path(path))
-    plt.close(fig)
-    return out
+            ("ideal-plan", "min_margin_deg", r"$\beta - |\beta_{ri}(\sigma)|$ (deg)" "\nideal plan, noisy target")]
+    # the paper's letters: (a) (c) first row, (b) (d) second, (e) (f) third
+    letters = [["a", "c"], ["b", "d"], ["e", "f"]] if len(groups) == 2 else [["a"], ["b"], ["c"]]
+    with ps.style():
+        fig = ps.figure(ps.PAGE_WIDTH, 2.3 * 3 + 0.6)
+        axes = fig.subplots(3, len(groups), squeeze=False)
+        step = float(np.min(np.diff(sigmas))) if len(sigmas) > 1 else 1.0
+        for j, group in enumerate(groups):
+            width = 0.8 * step / len(group)
+            for i, (row, key, lab) in enumerate(spec):
+                ax = axes[i, j]
+                for k, s in enumerate(group):
+                    off = (k - (len(group) - 1) / 2) * width
+                    data = [noise_values(rows, s, row, sig, key) for sig in sigmas]
+                    _boxes(ax, data, [sig + off for sig in sigmas], _strategy_color(s, strategies.index(s)),
+                           0.9 * width)
+                ax.axhline(0.0, color=ps.LIMIT_COLOR, lw=0.7, ls="--")
+                ax.set_xticks(sigmas, [f"{x:g}" for x in sigmas])
+                ax.set_xlim(sigmas[0] - 0.6 * step, sigmas[-1] + 0.6 * step)
+                if key == "change":
+                    lab = (r"$\max\,(d_c(0) - d_c(\sigma))$ (m)" if group[0] in SCALE_STRATEGIES
+                           else r"$\max\,|\theta_{ci}(0) - \theta_{ci}(\sigma)|$ (deg)")
+                ax.set_ylabel(lab)
+                ax.set_xlabel(ps.label("sigma"))
+                ax.set_title(f"({letters[i][j]})", loc="left", fontweight="bold")
+        extra = _strategy_handles(strategies) + [
+            (Line2D([], [], color="0.45", marker="x", ls="none", ms=4), "min / max of the repetitions")]
+        fig.legend(*zip(*extra, strict=True), loc="outside lower center", ncol=min(len(extra), 5), frameon=False)
+        fig.suptitle(r"Fig. 9: noise on $v_t$, $\omega_t$ ($\sigma_v = \sigma/10^3$ m/s, "
+                     r"$\sigma_\omega = \sigma/10^4$ rad/s); planning margin " f"{fov_margin_deg:g}" r"$^\circ$",
+                     fontsize=9)
+        return ps.save_figure(fig, Path(path))
 
 
 def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_deg: float = 30.0) -> Path:
-    """Fig. 10: per mode (row) and strategy (column), box plots of beta_ri(0) - beta_ri(tau) and the
-    max |beta_ri(tau)| line."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Fig. 10: per strategy (columns (a)-(d)) and mode (rows), box plots of beta_ri(0) - beta_ri(tau)
+    and the max |beta_ri(tau)| line. The open-loop row, where the target is lost altogether, uses a
+    symmetric log scale so the boxes near 0 and the 180 deg extremes are both visible."""
+    from matplotlib.lines import Line2D
 
     modes = list(dict.fromkeys(r["mode"] for r in results))
     strategies = list(dict.fromkeys(r["strategy"] for r in results))
-    fig, axes = plt.subplots(len(modes), len(strategies), figsize=(4.2 * len(strategies), 3.6 * len(modes)), squeeze=False)
-    for res in results:
-        ax = axes[modes.index(res["mode"]), strategies.index(res["strategy"])]
-        taus = res["taus"]
-        ax.boxplot(res["diffs"], positions=taus, widths=0.6, flierprops={"marker": "x", "markersize": 1, "alpha": 0.3})
-        ax.set_xticks(taus, [f"{x:g}" for x in taus])
-        ax.plot(taus, res["max_abs_beta_deg"], "o-", color="tab:red", ms=3, label="max |beta_ri(tau)|")
-        ax.axhline(fov_half_angle_deg, color="tab:red", lw=0.6, ls="--", label="beta")
-        ax.set_title(f"{res['strategy']} ({res['mode']})", fontsize=9)
-        ax.set_xlabel("tau (s)")
-        ax.set_ylabel("beta_ri(0) - beta_ri(tau) (deg)", fontsize=8)
-        ax.legend(fontsize=6, loc="lower left", framealpha=0.6)
-    fig.suptitle("Fig. 10: latency tau of the target velocity estimates (200 s, dt 0.1 s)", fontsize=9)
-    fig.tight_layout()
-    out = _save_fig(fig, Path(path))
-    plt.close(fig)
-    return out
+    with ps.style():
+        fig = ps.figure(ps.PAGE_WIDTH * 1.3, 2.5 * len(modes) + 0.7)
+        axes = fig.subplots(len(modes), len(strategies), squeeze=False, sharex=True)
+        for res in results:
+            i, j = modes.index(res["mode"]), strategies.index(res["strategy"])
+            ax = axes[i, j]
+            taus = list(res["taus"])
+            step = float(np.min(np.diff(taus))) if len(taus) > 1 else 1.0
+            _boxes(ax, list(res["diffs"]), taus, _strategy_color(res["strategy"], j), 0.6 * step)
+            ax.plot(taus, res["max_abs_beta_deg"], "o-", color="#D55E00", ms=3, lw=1.1)
+            ax.axhline(fov_half_angle_deg, color=ps.LIMIT_COLOR, lw=0.8, ls="--")
+            big = max(float(np.max(np.abs(d))) if np.size(d) else 0.0 for d in res["diffs"])
+            if big > 3 * fov_half_angle_deg:  # the target is lost: a linear axis would hide the boxes
+                ax.set_yscale("symlog", linthresh=5.0, linscale=0.8)
+                ax.set_ylim(-200, 260)
+                ax.set_yticks([-180, -50, -10, 0, 10, 50, 180], ["-180", "-50", "-10", "0", "10", "50", "180"])
+            ax.set_xticks(taus, [f"{x:g}" for x in taus])
+            if i == 0:
+                ax.set_title(f"({_LETTERS[j]}) {res['strategy'].replace('-', ' ')}", loc="left", fontweight="bold",
+                             fontsize=8.5)
+            if i == len(modes) - 1:
+                ax.set_xlabel(ps.label("tau"))
+            if j == 0:
+                ax.set_ylabel(f"{res['mode']}\n" + r"$\beta_{ri}(0) - \beta_{ri}(\tau)$ (deg)")
+        extra = [(Line2D([], [], color="#D55E00", marker="o", ms=3, lw=1.1), r"$\max |\beta_{ri}(\tau)|$"),
+                 (Line2D([], [], color=ps.LIMIT_COLOR, ls="--", lw=0.8), r"$\beta$ = " f"{fov_half_angle_deg:g}" r"$^\circ$"),
+                 (Line2D([], [], color="0.45", marker="x", ls="none", ms=4), "min / max over (t, i)")]
+        from matplotlib.patches import Patch
+
+        extra.insert(0, (Patch(facecolor="0.85", edgecolor="0.2", lw=0.7), "quartiles, whiskers 1-99 %"))
+        fig.legend(*zip(*extra, strict=True), loc="outside lower center", ncol=len(extra), frameon=False)
+        fig.suptitle(r"Fig. 10: latency $\tau$ of the target velocity estimates (200 s, $dt$ = 0.1 s)", fontsize=9)
+        return ps.save_figure(fig, Path(path))
 
 
 @dataclass(frozen=True)
