@@ -74,7 +74,8 @@ class ModelPolicy:
 
 
 def _algo_of_zip(path: Path) -> str:
-    """'ppo' or 'sac', from the run's config.yml next to the model or the zip's policy class."""
+    """'ppo' or 'sac', from the run's config.yml next to the model or the zip's policy class (both
+    read as plain YAML / JSON text: nothing is unpickled)."""
     cfg = path.parent / "config.yml"
     if cfg.exists():
         import yaml
@@ -89,21 +90,34 @@ def _algo_of_zip(path: Path) -> str:
 
 
 def load_model_policy(
-    path: str | os.PathLike, algo: str | None = None, device: str = "cpu", deterministic: bool = True, **_: Any
-) -> ModelPolicy:
-    """Load an SB3 model zip (PPO or SAC, guessed from the run's config.yml) as a protocol policy."""
+    path: str | os.PathLike,
+    algo: str | None = None,
+    device: str = "cpu",
+    deterministic: bool = True,
+    trust_pickle: bool = False,
+    **_: Any,
+):
+    """Load a trained model as a protocol policy.
+
+    ``path``: a ``.safetensors`` file of ours (:mod:`agents.model_format`, read without unpickling),
+    a run directory (its ``model.safetensors``), or an SB3 ``.zip``, which is refused unless
+    ``trust_pickle=True`` (loading one can run code from the file; it then warns).
+    """
+    from .model_format import SUFFIX, load_policy, load_sb3_zip
+
     p = Path(path)
     if p.is_dir():
-        p = p / "model.zip"
+        p = p / f"model{SUFFIX}"
     if not p.exists():
         raise FileNotFoundError(f"policy = {str(path)!r}: no such model file")
-    from stable_baselines3 import PPO, SAC
-
+    if p.suffix == SUFFIX:
+        return load_policy(p, device=device, deterministic=deterministic)
+    if p.suffix != ".zip":
+        raise ValueError(f"policy = {str(path)!r} is neither a {SUFFIX} model file nor an SB3 .zip")
+    if not trust_pickle:  # refuse before reading anything from the zip
+        load_sb3_zip(p, "ppo", trust_pickle=False)
     algo = algo or _algo_of_zip(p)
-    cls = {"ppo": PPO, "sac": SAC}.get(algo)
-    if cls is None:
-        raise ValueError(f"algo = {algo!r} is not one of ['ppo', 'sac']")
-    return ModelPolicy(cls.load(p, device=device), deterministic=deterministic)
+    return ModelPolicy(load_sb3_zip(p, algo, trust_pickle=True, device=device), deterministic=deterministic)
 
 
 # ---------------------------------------------------------------------------------------- the bank

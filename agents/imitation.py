@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+from tqdm.auto import tqdm
 
 from .vec_env import EncloseVecEnv
 
@@ -54,13 +55,15 @@ def collect_demonstrations(
     rng: np.random.Generator | None = None,
     gamma: float = 0.99,
     seed: int | None = None,
+    progress: bool = False,
+    desc: str = "demonstrations",
 ) -> Demonstrations:
     """Roll ``venv`` for ``n_steps`` vector steps and label every visited state with its expert.
 
     ``venv`` must carry an expert (``EncloseVecEnv(..., expert=...)``). ``expert_probability`` in [0, 1] is the
     probability that an env is driven by the expert (1: plain BC); otherwise the learner's
     deterministic action drives it. ``seed`` (optional) reseeds the venv before its reset.
-    Returns n_steps * B * N samples.
+    ``progress``: a tqdm bar over the vector steps, named ``desc``. Returns n_steps * B * N samples.
     """
     if venv.expert is None:
         raise ValueError("venv has no expert: build EncloseVecEnv(..., expert=make_expert('<strategy>'))")
@@ -71,6 +74,8 @@ def collect_demonstrations(
     if expert_probability < 1.0 and learner is None:
         raise ValueError("expert_probability < 1 (DAgger) needs a learner policy")
     rng = rng if rng is not None else np.random.default_rng(0)
+    # the bar starts before the reset: the expert plans every world there, which takes a while
+    bar = tqdm(total=n_steps, desc=desc, unit="step", disable=not progress, leave=False, dynamic_ncols=True)
     if seed is not None:
         venv.seed(seed)
     obs = venv.reset()
@@ -90,6 +95,8 @@ def collect_demonstrations(
             act = np.where(use_expert[:, None], expert_act, learner_act)
         obs, rew, dones, _ = venv.step(act)
         rew_buf[k], done_buf[k] = rew, dones
+        bar.update(1)
+    bar.close()
     # Discounted returns, backwards. Exact where the episode ends inside the chunk; elsewhere the
     # unseen tail is cut, so keep only samples whose tail weighs < 1% (gamma^h <= 0.01).
     ret = np.empty((n_steps, M))
@@ -147,6 +154,8 @@ def bc_train(
     log_std: float | None = None,
     value_pretrain: bool = True,
     value_weight: float = 0.5,
+    progress: bool = False,
+    desc: str = "behaviour cloning",
 ) -> BCResult:
     """Behaviour cloning of ``demos`` into ``policy`` (an SB3 ``ActorCriticPolicy`` or SAC policy).
 
@@ -154,6 +163,7 @@ def bc_train(
     [-1, 1]); for PPO, ``log_std`` (if given) fixes the Gaussian's log standard deviation afterwards
     (low: the fine-tuning starts near the cloned behaviour) and ``value_pretrain`` fits the value head
     to the Monte-Carlo returns of the demonstrations (samples whose return is known).
+    ``progress``: a tqdm bar over the epochs (with the last loss), named ``desc``.
     """
     if epochs < 1:
         raise ValueError(f"epochs = {epochs!r} is outside the allowed range [1, inf)")
@@ -177,6 +187,7 @@ def bc_train(
     result = BCResult(n_samples=len(demos))
     policy.set_training_mode(True)
     M = obs.shape[0]
+    bar = tqdm(total=epochs, desc=desc, unit="epoch", disable=not progress, leave=False, dynamic_ncols=True)
     for _ in range(epochs):
         perm = torch.randperm(M, generator=gen).to(device)
         tot, tot_v, nb = 0.0, 0.0, 0
@@ -198,6 +209,9 @@ def bc_train(
             nb += 1
         result.train_loss.append(tot / nb)
         result.value_loss.append(tot_v / nb)
+        bar.set_postfix(loss=f"{tot / nb:.3g}", refresh=False)
+        bar.update(1)
+    bar.close()
     policy.set_training_mode(False)
     if is_ac and log_std is not None and hasattr(policy, "log_std"):
         with torch.no_grad():
@@ -214,22 +228,38 @@ def dagger(
     expert_probability0: float = 0.5,
     decay: float = 0.5,
     seed: int = 0,
+    progress: bool = False,
     **bc_kwargs: Any,
 ) -> tuple[Demonstrations, list[dict[str, Any]]]:
     """DAgger (Ross et al. 2011): iteration j collects ``steps`` vector steps with the mixture policy
     (expert_probability_j = expert_probability0 * decay^j), labels them with the expert, aggregates and retrains with
-    :func:`bc_train`. Returns the aggregate data set and a log per iteration."""
+    :func:`bc_train`. Returns the aggregate data set and a log per iteration. ``progress``: a tqdm
+    bar over the iterations, with the collection and retraining bars of each inside it."""
     if iterations < 0:
         raise ValueError(f"iterations = {iterations!r} is outside the allowed range [0, inf)")
     rng = np.random.default_rng(seed)
     data = initial
     log = []
+    bar = tqdm(total=iterations, desc="DAgger", unit="iter", disable=not progress, dynamic_ncols=True)
     for j in range(iterations):
         expert_probability = float(expert_probability0 * decay**j)
-        new = collect_demonstrations(venv, steps, learner=policy, expert_probability=expert_probability, rng=rng, seed=seed + 1000 * (j + 1))
+        new = collect_demonstrations(
+            venv,
+            steps,
+            learner=policy,
+            expert_probability=expert_probability,
+            rng=rng,
+            seed=seed + 1000 * (j + 1),
+            progress=progress,
+            desc=f"DAgger {j + 1}/{iterations} collect",
+        )
         err_before = action_error(policy, new)
         data = data.concat(new)
-        res = bc_train(policy, data, seed=seed + j + 1, **bc_kwargs)
+        res = bc_train(
+            policy, data, seed=seed + j + 1, progress=progress, desc=f"DAgger {j + 1}/{iterations} retrain", **bc_kwargs
+        )
+        bar.set_postfix(samples=len(data), loss=f"{res.train_loss[-1]:.3g}", refresh=False)
+        bar.update(1)
         log.append(
             {
                 "iteration": j,
@@ -239,6 +269,7 @@ def dagger(
                 "final_loss": res.train_loss[-1],
             }
         )
+    bar.close()
     return data, log
 
 

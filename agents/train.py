@@ -3,12 +3,14 @@ behaviour cloning (and DAgger) of an expert, TensorBoard logs, atomic periodic c
 
 A run directory holds::
 
-    model.zip              the final model (atomic write)
-    best_model.zip         the best on the validation episodes (with a ``validation`` section)
+    model.safetensors      the final model in our pickle-free format (agents.model_format), what
+                           every loader of the project reads; model.zip beside it is SB3's (pickle)
+    best_model.safetensors the best on the validation episodes (and best_model.zip)
     validation.json        validation return and time-in-FOV over training
     config.yml             the resolved configuration (env, algo, policy, bc/dagger settings)
-    command.json           argv, the seed, the package versions, start time
-    checkpoints/           model_<steps>_steps.zip every ``checkpoint_freq`` slot-steps
+    command.json           a list, one entry per invocation (the run, then each --resume): argv,
+                           the seed, the package versions, start time
+    checkpoints/           model_<steps>_steps.{safetensors,zip} every ``checkpoint_freq`` slot-steps
     tb/                    TensorBoard event files
     timing.json            wall time of learn(), time inside the env, their ratio, throughput
     warm_start.json        BC / DAgger losses and action errors (when warm-started)
@@ -24,6 +26,7 @@ import json
 import os
 import platform
 import re
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -32,16 +35,21 @@ from typing import Any
 import numpy as np
 import torch
 import yaml
-from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from enclose_env.atomic import atomic_path, write_text_atomic
 from enclose_env.config import EnvConfig
-from enclose_env.core import OBS_FIELDS
-
+from .model_format import (
+    ACTIVATIONS,
+    SUFFIX,
+    TimeMaskedExtractor,
+    load_into,
+    read_description,
+    require_trust,
+    save_policy,
+)
 from .vec_env import EncloseVecEnv
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
@@ -51,23 +59,6 @@ DEMO_SEED_OFFSET = 400_000
 #: validation episodes (best-model selection) use seeds from here up, below TRAIN_SEED_LIMIT
 VALIDATION_SEED_BASE = 900_000
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
-TIME_COL = OBS_FIELDS.index("time_fraction")
-ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}
-
-
-class TimeMaskedExtractor(BaseFeaturesExtractor):
-    """Flatten, with the ``time_fraction`` entry zeroed: the learned policy is a function of the
-    physical state only, so it does not depend on the episode length it was trained with (the
-    evaluation episodes may be longer). The observation still carries the time for analytic experts."""
-
-    def __init__(self, observation_space: spaces.Box):
-        super().__init__(observation_space, int(np.prod(observation_space.shape)))
-        mask = torch.ones(int(np.prod(observation_space.shape)))
-        mask[TIME_COL] = 0.0
-        self.register_buffer("mask", mask)
-
-    def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        return torch.flatten(observations, 1) * self.mask
 
 
 # ---------------------------------------------------------------------------------------- config
@@ -119,43 +110,103 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     write_text_atomic(path, text)
 
 
-def atomic_save_model(model: BaseAlgorithm, path: str | os.PathLike) -> Path:
-    """``model.save`` to a temporary zip in the same folder, then ``os.replace`` onto ``path``."""
+def atomic_save_model(model: BaseAlgorithm, path: str | os.PathLike, training: dict[str, Any] | None = None) -> Path:
+    """Save ``model`` twice, each atomically: SB3's zip at ``path`` (for SB3 users; it holds pickle)
+    and our pickle-free ``.safetensors`` beside it (weights, optimiser state and the description with
+    ``training``), which is what every loader of the project reads by default."""
     with atomic_path(path, suffix=".zip") as tmp:
         model.save(tmp)
+    save_policy(model, Path(path).with_suffix(SUFFIX), config=training)
     return Path(path)
 
 
-def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
-    """The checkpoint with the most steps in ``run_dir/checkpoints`` (or None)."""
-    ck = Path(run_dir) / "checkpoints"
-    best, best_steps = None, -1
-    for p in ck.glob("model_*_steps.zip"):
-        m = re.fullmatch(r"model_(\d+)_steps\.zip", p.name)
-        if m and int(m.group(1)) > best_steps:
-            best, best_steps = p, int(m.group(1))
+_CK = re.compile(r"model_(\d+)_steps\.(zip|safetensors)")
+
+
+def _checkpoints(run_dir: str | os.PathLike, suffix: str) -> list[tuple[int, Path]]:
+    out = []
+    for p in (Path(run_dir) / "checkpoints").glob(f"model_*_steps{suffix}"):
+        m = _CK.fullmatch(p.name)
+        if m:
+            out.append((int(m.group(1)), p))
+    return sorted(out)
+
+
+def latest_checkpoint(run_dir: str | os.PathLike, suffix: str = SUFFIX) -> Path | None:
+    """The checkpoint with the most steps in ``run_dir/checkpoints`` (ours by default; or None)."""
+    ck = _checkpoints(run_dir, suffix)
+    return ck[-1][1] if ck else None
+
+
+def _zip_steps(path: Path) -> int:
+    """``num_timesteps`` of an SB3 zip from its ``data`` JSON (a plain value: nothing is unpickled)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return int(json.loads(zf.read("data").decode())["num_timesteps"])
+    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile):
+        return -1
+
+
+def resume_source(run_dir: str | os.PathLike, trust_pickle: bool = False) -> Path:
+    """The file to resume ``run_dir`` from: the newest of its checkpoints and its final model (by
+    step count), in our format; SB3 zips only when there is none of ours and ``trust_pickle``."""
+    run = Path(run_dir)
+    ours = [(s, p) for s, p in _checkpoints(run, SUFFIX)]
+    final = run / f"model{SUFFIX}"
+    if final.is_file():
+        ours.append((int(read_description(final).get("num_timesteps", -1)), final))
+    if ours:
+        return max(ours, key=lambda sp: (sp[0], sp[1] == final))[1]
+    zips = [(s, p) for s, p in _checkpoints(run, ".zip")]
+    if (run / "model.zip").is_file():
+        zips.append((_zip_steps(run / "model.zip"), run / "model.zip"))
+    if not zips:
+        raise ValueError(
+            f"resume = {str(run_dir)!r} holds no model to resume from (model{SUFFIX}, model.zip or"
+            f" checkpoints/model_<steps>_steps{SUFFIX})"
+        )
+    best = max(zips, key=lambda sp: sp[0])[1]
+    if not trust_pickle:
+        raise ValueError(
+            f"resume = {str(run_dir)!r} holds only SB3 .zip models ({best.name}), whose loading can run code from the"
+            f" file (pickle); resume a run that has model{SUFFIX} or checkpoints/*{SUFFIX} (the pickle-free format"
+            " enclose train writes), or pass --trust-pickle (trust_pickle=True in Python) if you trust these files"
+        )
     return best
 
 
 # ---------------------------------------------------------------------------------------- callbacks
 class AtomicCheckpointCallback(BaseCallback):
-    """Save ``checkpoints/model_<steps>_steps.zip`` every ``save_freq`` time steps (atomic writes)."""
+    """Save ``checkpoints/model_<steps>_steps.{safetensors,zip}`` once ``save_freq`` more time steps
+    have passed (atomic writes). The check runs when a rollout starts and when training ends, i.e.
+    after the update of the previous rollout: a checkpoint holds the weights that its step count
+    has trained, and there is at most one per rollout however small ``save_freq`` is."""
 
-    def __init__(self, save_freq: int, save_path: str | os.PathLike):
+    def __init__(self, save_freq: int, save_path: str | os.PathLike, training: dict[str, Any] | None = None):
         super().__init__()
         if save_freq < 1:
             raise ValueError(f"checkpoint_freq = {save_freq!r} is outside the allowed range [1, inf)")
-        self.save_freq, self.save_path = int(save_freq), Path(save_path)
+        self.save_freq, self.save_path, self.training = int(save_freq), Path(save_path), training
         self._next = None
 
     def _on_training_start(self) -> None:
         self.save_path.mkdir(parents=True, exist_ok=True)
         self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
 
-    def _on_step(self) -> bool:
+    def _maybe_save(self) -> None:
         if self.num_timesteps >= self._next:
-            atomic_save_model(self.model, self.save_path / f"model_{self.num_timesteps}_steps.zip")
+            atomic_save_model(self.model, self.save_path / f"model_{self.num_timesteps}_steps.zip", self.training)
             self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
+
+    def _on_rollout_start(self) -> None:
+        self._maybe_save()
+
+    def _on_training_end(self) -> None:
+        self._maybe_save()
+
+    def _on_step(self) -> bool:
         return True
 
 
@@ -305,8 +356,9 @@ class ValidationCallback(BaseCallback):
     keep the best one as ``best_model.zip`` (rl-zoo's convention). The evaluation bank is never used
     for this selection."""
 
-    def __init__(self, env_cfg: EnvConfig, n_envs: int, freq: int, out: Path):
+    def __init__(self, env_cfg: EnvConfig, n_envs: int, freq: int, out: Path, training: dict[str, Any] | None = None):
         super().__init__()
+        self.training = training
         if n_envs < 1 or freq < 1:
             raise ValueError(f"validation n_envs = {n_envs!r} and freq = {freq!r} must be integers in [1, inf)")
         self.env_cfg, self.n_envs, self.freq, self.out = env_cfg, int(n_envs), int(freq), Path(out)
@@ -345,7 +397,7 @@ class ValidationCallback(BaseCallback):
             self.logger.record("validation/time_in_fov", res["time_in_fov"])
             if res["return"] > self.best:
                 self.best = res["return"]
-                atomic_save_model(self.model, self.out / "best_model.zip")
+                atomic_save_model(self.model, self.out / "best_model.zip", self.training)
             best = max(self.history, key=lambda h: h["return"])
             atomic_write_text(
                 self.out / "validation.json", json.dumps({"best": best, "history": self.history}, indent=2)
@@ -354,9 +406,11 @@ class ValidationCallback(BaseCallback):
 
 
 # ---------------------------------------------------------------------------------------- warm start
-def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool):
+def warm_start(
+    model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed: int, use_dagger: bool, progress: bool = False
+):
     """Behaviour-clone ``expert_spec`` into ``model.policy`` (then DAgger if asked); returns the log and
-    the demonstrations (the DAgger aggregate when used)."""
+    the demonstrations (the DAgger aggregate when used). ``progress``: tqdm bars for every stage."""
     from .imitation import (
         action_error,
         bc_train,
@@ -373,18 +427,28 @@ def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed
     expert = make_demo_expert(expert_spec)  # infeasible plans (rare random targets) fall back to rigid
     venv = make_vec_env(cfg, expert=expert, n_envs=n_envs)
     t0 = time.perf_counter()
-    demos = collect_demonstrations(venv, steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET)
-    heldout = collect_demonstrations(venv, heldout_steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET + n_envs)
+    demos = collect_demonstrations(
+        venv, steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET, progress=progress, desc="demonstrations"
+    )
+    heldout = collect_demonstrations(
+        venv, heldout_steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET + n_envs, progress=progress, desc="held-out"
+    )
     log: dict[str, Any] = {"expert": expert_spec, "samples": len(demos), "heldout_samples": len(heldout)}
     log["heldout_error_before"] = action_error(model.policy, heldout)
-    res = bc_train(model.policy, demos, seed=seed, **bc)
+    res = bc_train(model.policy, demos, seed=seed, progress=progress, **bc)
     log["bc"] = res.to_dict()
     log["heldout_error_after_bc"] = action_error(model.policy, heldout)
     if use_dagger:
         dg = dict(cfg.get("dagger", {}) or {})
         loop = {k: dg.pop(k) for k in ("iterations", "steps", "expert_probability0", "decay") if k in dg}
         demos, dlog = dagger(
-            model.policy, venv, demos, seed=seed + DEMO_SEED_OFFSET + 2 * n_envs, **loop, **{**bc, **dg}
+            model.policy,
+            venv,
+            demos,
+            seed=seed + DEMO_SEED_OFFSET + 2 * n_envs,
+            progress=progress,
+            **loop,
+            **{**bc, **dg},
         )
         log["dagger"] = dlog
         log["heldout_error_after_dagger"] = action_error(model.policy, heldout)
@@ -394,6 +458,36 @@ def warm_start(model: BaseAlgorithm, cfg: dict[str, Any], expert_spec: str, seed
 
 
 # ---------------------------------------------------------------------------------------- train
+def _chunk(model: BaseAlgorithm, env: EncloseVecEnv) -> tuple[int, str]:
+    """The time steps SB3 trains at least (one indivisible chunk), and what it is made of."""
+    if isinstance(model, PPO):
+        what = f"one PPO rollout (n_steps {model.n_steps} x n_envs {env.n_envs} x {env.n_robots} robots)"
+        return int(model.n_steps) * env.num_envs, what
+    return env.num_envs, f"one vector step (n_envs {env.n_envs} x {env.n_robots} robots)"
+
+
+def _history(path: Path) -> list[dict[str, Any]]:
+    """The command history of a run (older runs wrote one object, not a list)."""
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    return old if isinstance(old, list) else [old]
+
+
+def _holds_run(d: Path) -> bool:
+    return any((d / n).exists() for n in ("model.zip", f"model{SUFFIX}", "checkpoints"))
+
+
+def _first_missing(p: Path) -> Path | None:
+    """The outermost folder of ``p`` that does not exist yet (what a failed run removes), or None."""
+    if p.exists():
+        return None
+    while not p.parent.exists():
+        p = p.parent
+    return p
+
+
 def train(
     algo: str,
     config: str | os.PathLike,
@@ -405,11 +499,15 @@ def train(
     resume: str | os.PathLike | None = None,
     progress: bool = True,
     argv: list[str] | None = None,
+    trust_pickle: bool = False,
 ) -> Path:
-    """Train and return the path of ``model.zip``; see the module docstring for what is written.
+    """Train and return the path of ``model.safetensors``; see the module docstring for what is written.
 
-    ``timesteps`` is the total step count: with ``resume`` the run continues from the latest
-    checkpoint of ``resume`` up to ``timesteps`` (``reset_num_timesteps=False``).
+    ``timesteps`` is the total step count: with ``resume`` the run continues from the newest of its
+    checkpoints and final model up to ``timesteps`` (``reset_num_timesteps=False``); SB3 trains whole
+    rollouts, so the total is rounded up to one (and refused when below one). Everything is checked
+    and the warm start done before ``out`` is created; a run that fails before its first checkpoint
+    removes the folder it created. ``trust_pickle``: allow resuming from SB3 zips (they hold pickle).
     """
     algo = algo.lower()
     if algo not in ALGOS:
@@ -426,101 +524,150 @@ def train(
     if cfg.get("algo", algo) != algo:
         raise ValueError(f"config {config} is for algo {cfg['algo']!r}, not {algo!r}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if resume is None and _holds_run(out):
+        raise ValueError(f"out = {str(out)!r} already holds a run; continue it with --resume {out} or choose another --out")
+    if resume is not None and warm_start_expert:
+        raise ValueError(f"warm start = {warm_start_expert!r} applies to a new run; a resumed run keeps its policy")
+    src = resume_source(resume, trust_pickle) if resume is not None else None
+
+    algo_kwargs = dict(cfg.get("algo_kwargs", {}) or {})
+    finetune = dict(cfg.get("finetune", {}) or {})
+    critic_warmup = int(finetune.pop("critic_warmup_rollouts", 0))
+    bc_reg = {k: finetune.pop(f"bc_{k}") for k in ("steps", "batch_size", "learning_rate", "decay") if f"bc_{k}" in finetune}
+    if warm_start_expert:
+        algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy (see the YAML)
+    training = {
+        "algo": algo,
+        "seed": int(seed),
+        "warm_start": warm_start_expert,
+        "dagger": bool(use_dagger),
+        "algo_kwargs": algo_kwargs,
+        "config": cfg,
+    }
+    if src is not None and src.suffix == SUFFIX:
+        training = dict(read_description(src).get("training") or training)
+        algo_kwargs = dict(training.get("algo_kwargs", algo_kwargs))  # what the run was built with
     env = make_vec_env(cfg)
     cls = ALGOS[algo]
     tb = str(out / "tb")
     warm_log = None
     extra_callbacks: list[BaseCallback] = []
-    if resume is not None:
-        ck = latest_checkpoint(resume)
-        if ck is None:
-            raise ValueError(f"resume = {str(resume)!r} has no checkpoints/model_<steps>_steps.zip")
-        model = cls.load(ck, env=env, tensorboard_log=tb, device="cpu")
-        model.set_random_seed(seed + int(model.num_timesteps) % 100_000)
-    else:
-        algo_kwargs = dict(cfg.get("algo_kwargs", {}) or {})
-        finetune = dict(cfg.get("finetune", {}) or {})
-        critic_warmup = int(finetune.pop("critic_warmup_rollouts", 0))
-        bc_reg = {
-            k: finetune.pop(f"bc_{k}")
-            for k in ("steps", "batch_size", "learning_rate", "decay")
-            if f"bc_{k}" in finetune
-        }
-        if warm_start_expert:
-            algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy (see the YAML)
-        model = cls(
-            cfg.get("policy", "MlpPolicy"),
-            env,
-            seed=seed,
-            tensorboard_log=tb,
-            device="cpu",
-            policy_kwargs=_policy_kwargs(cfg),
-            verbose=0,
-            **algo_kwargs,
-        )
-        if warm_start_expert and algo == "ppo" and critic_warmup > 0:
-            extra_callbacks.append(CriticWarmupCallback(critic_warmup))
-        if warm_start_expert:
-            warm_log, demos = warm_start(model, cfg, warm_start_expert, seed, use_dagger)
-            atomic_write_text(out / "warm_start.json", json.dumps(warm_log, indent=2))
+    try:
+        if src is not None and src.suffix == ".zip":
+            require_trust(src, trust_pickle)
+            model = cls.load(src, env=env, tensorboard_log=tb, device="cpu")
+        else:
+            model = cls(
+                cfg.get("policy", "MlpPolicy"),
+                env,
+                seed=seed,
+                tensorboard_log=tb,
+                device="cpu",
+                policy_kwargs=_policy_kwargs(cfg),
+                verbose=0,
+                **algo_kwargs,
+            )
+            if src is not None:
+                load_into(model, src)
+        if src is not None:
+            model.set_random_seed(seed + int(model.num_timesteps) % 100_000)
+        start_steps = int(model.num_timesteps)
+        remaining = int(timesteps) - start_steps
+        chunk, what = _chunk(model, env)
+        if src is not None and remaining <= 0:
+            raise ValueError(
+                f"timesteps = {timesteps} is not above the {start_steps} steps {src.name} has trained;"
+                f" give the new total (the least is {start_steps + chunk})"
+            )
+        if remaining < chunk:
+            done = f" ({remaining} beyond the {start_steps} already trained)" if src is not None else ""
+            raise ValueError(
+                f"timesteps = {timesteps}{done} is less than {what} = {chunk} time steps, the least SB3 trains at once;"
+                f" use --timesteps >= {start_steps + chunk}, or a smaller n_steps / n_envs in the config"
+            )
+        planned = start_steps + -(-remaining // chunk) * chunk
+        if planned != int(timesteps):
+            print(
+                f"note: training in whole chunks of {what} = {chunk} time steps: {planned} in all (asked {timesteps})",
+                file=sys.stderr,
+            )
+        if src is None and warm_start_expert:
+            if algo == "ppo" and critic_warmup > 0:
+                extra_callbacks.append(CriticWarmupCallback(critic_warmup))
+            warm_log, demos = warm_start(model, cfg, warm_start_expert, seed, use_dagger, progress=progress)
             if bc_reg.get("steps", 0) > 0:
                 extra_callbacks.append(BCRegularizerCallback(demos, seed=seed, **bc_reg))
-    start_steps = int(model.num_timesteps)
-    remaining = int(timesteps) - start_steps
-    cmd = {
-        "argv": argv if argv is not None else sys.argv,
-        "algo": algo,
-        "config": str(config),
-        "timesteps": int(timesteps),
-        "seed": int(seed),
-        "warm_start": warm_start_expert,
-        "dagger": bool(use_dagger),
-        "resume": str(resume) if resume else None,
-        "resumed_from_steps": start_steps,
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    import stable_baselines3
-
-    cmd["stable_baselines3"] = stable_baselines3.__version__
-    atomic_write_text(out / "config.yml", yaml.safe_dump({"algo": algo, **cfg}, sort_keys=False))
-    atomic_write_text(out / "command.json", json.dumps(cmd, indent=2))
-    ck_freq = int(cfg.get("checkpoint_freq", max(int(timesteps) // 5, 1)))
-    val = dict(cfg.get("validation", {}) or {})
-    if val.get("freq"):
-        extra_callbacks.append(
-            ValidationCallback(
-                EnvConfig.from_dict(cfg.get("env", {})), int(val.get("n_envs", 8)), int(val["freq"]), out
+        val = dict(cfg.get("validation", {}) or {})
+        if val.get("freq"):
+            extra_callbacks.append(
+                ValidationCallback(
+                    EnvConfig.from_dict(cfg.get("env", {})), int(val.get("n_envs", 8)), int(val["freq"]), out, training
+                )
             )
+        ck_freq = int(cfg.get("checkpoint_freq", max(int(timesteps) // 5, 1)))
+        callbacks = CallbackList(
+            [
+                AtomicCheckpointCallback(ck_freq, out / "checkpoints", training),
+                TqdmCallback(planned, initial=start_steps, disable=not progress),
+                *extra_callbacks,
+            ]
         )
-    callbacks = CallbackList(
-        [
-            AtomicCheckpointCallback(ck_freq, out / "checkpoints"),
-            TqdmCallback(int(timesteps), initial=start_steps, disable=not progress),
-            *extra_callbacks,
-        ]
-    )
-    env.env_time, env.env_steps = 0.0, 0
-    t0 = time.perf_counter()
-    if remaining > 0:
-        model.learn(remaining, callback=callbacks, reset_num_timesteps=resume is None, tb_log_name="run")
-    wall = time.perf_counter() - t0
-    path = atomic_save_model(model, out / "model.zip")
-    timing = {
-        "learn_wall_s": wall,
-        "env_s": env.env_time,
-        "env_fraction": env.env_time / wall if wall > 0 else 0.0,
-        "vector_steps": env.env_steps,
-        "timesteps_this_run": int(model.num_timesteps) - start_steps,
-        "total_timesteps": int(model.num_timesteps),
-        "timesteps_per_s": (int(model.num_timesteps) - start_steps) / wall if wall > 0 else 0.0,
-        "warm_start_s": warm_log["wall_s"] if warm_log else 0.0,
-        "n_envs": n_envs,
-        "n_robots": env.n_robots,
-        "torch_threads": torch.get_num_threads(),
-    }
-    atomic_write_text(out / "timing.json", json.dumps(timing, indent=2))
-    env.close()
-    return path
+        import stable_baselines3
+
+        cmd = {
+            "argv": argv if argv is not None else sys.argv,
+            "algo": algo,
+            "config": str(config),
+            "timesteps": int(timesteps),
+            "timesteps_planned": planned,
+            "seed": int(seed),
+            "warm_start": warm_start_expert,
+            "dagger": bool(use_dagger),
+            "resume": str(resume) if resume else None,
+            "resumed_from": str(src) if src is not None else None,
+            "resumed_from_steps": start_steps,
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }
+        history = _history(Path(resume) / "command.json") if resume is not None else []
+    except BaseException:
+        env.close()
+        raise
+
+    # everything is checked (and the warm start done): only now does the run folder appear
+    new_folder = _first_missing(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if warm_log is not None:
+            atomic_write_text(out / "warm_start.json", json.dumps(warm_log, indent=2))
+        atomic_write_text(out / "config.yml", yaml.safe_dump({"algo": algo, **cfg}, sort_keys=False))
+        atomic_write_text(out / "command.json", json.dumps([*history, cmd], indent=2))
+        env.env_time, env.env_steps = 0.0, 0
+        t0 = time.perf_counter()
+        model.learn(remaining, callback=callbacks, reset_num_timesteps=src is None, tb_log_name="run")
+        wall = time.perf_counter() - t0
+        atomic_save_model(model, out / "model.zip", training)
+        timing = {
+            "learn_wall_s": wall,
+            "env_s": env.env_time,
+            "env_fraction": env.env_time / wall if wall > 0 else 0.0,
+            "vector_steps": env.env_steps,
+            "timesteps_this_run": int(model.num_timesteps) - start_steps,
+            "total_timesteps": int(model.num_timesteps),
+            "timesteps_per_s": (int(model.num_timesteps) - start_steps) / wall if wall > 0 else 0.0,
+            "warm_start_s": warm_log["wall_s"] if warm_log else 0.0,
+            "n_envs": n_envs,
+            "n_robots": env.n_robots,
+            "torch_threads": torch.get_num_threads(),
+        }
+        atomic_write_text(out / "timing.json", json.dumps(timing, indent=2))
+    except BaseException:
+        # a run with a checkpoint can be resumed; one without leaves nothing behind
+        if new_folder is not None and not _checkpoints(out, SUFFIX):
+            shutil.rmtree(new_folder, ignore_errors=True)
+        raise
+    finally:
+        env.close()
+    return out / f"model{SUFFIX}"

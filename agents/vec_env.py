@@ -131,7 +131,21 @@ class EncloseVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ stepping
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
+        self._actions = self._check_actions(actions)
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        """Real numbers of shape exactly (num_envs, 2): a flat (2 * num_envs,) array would reshape
+        silently into the wrong rows, and complex or text entries have no meaning as commands."""
+        want = f"a real float array of shape ({self.num_envs}, 2): (v, omega) in [-1, 1] per agent slot"
+        try:
+            arr = np.asarray(actions)
+        except (TypeError, ValueError):  # ragged nested lists
+            raise ValueError(f"actions of type {type(actions).__name__} are not an array; expected {want}") from None
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(f"actions have dtype {arr.dtype}; expected {want}")
+        if arr.shape != (self.num_envs, 2):
+            raise ValueError(f"actions have shape {arr.shape}; expected {want}")
+        return arr
 
     def step_wait(self) -> VecEnvStepReturn:
         """One step of every env, auto-resetting the finished ones (SB3 convention)."""

@@ -189,7 +189,9 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 
 @click.command("simulate")
 @click.option("--policy", default="rigid", show_default=True,
-              help="'rigid', 'expert:<strategy>' or a trained model .zip (enclose_cli.policies.make_policy).")
+              help="'rigid', 'expert:<strategy>' or a trained model (RUNDIR/model.safetensors or RUNDIR).")
+@click.option("--trust-pickle", is_flag=True,
+              help="Allow an SB3 .zip model: loading one can run code from the file; only for files you trust.")
 @click.option("--target", type=click.Choice(TARGET_SOURCES), default="paper-ellipse", show_default=True)
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
               help="CSV with header t,v,omega (with --target csv).")
@@ -234,7 +236,7 @@ def simulate(**opts: Any) -> None:
     from enclose_cli.policies import make_policy
 
     try:
-        policy = make_policy(opts["policy"])
+        policy = make_policy(opts["policy"], **({"trust_pickle": True} if opts["trust_pickle"] else {}))
     except (ValueError, FileNotFoundError) as exc:
         raise click.BadParameter(str(exc), param_hint="--policy") from None
     try:

@@ -47,11 +47,16 @@ def _usage(exc: ValueError) -> click.UsageError:
     "--resume",
     type=click.Path(exists=True, file_okay=False),
     default=None,
-    help="Continue the step count from the latest checkpoint of this run directory.",
+    help="Continue the step count from the newest checkpoint (or final model) of this run directory.",
+)
+@click.option(
+    "--trust-pickle",
+    is_flag=True,
+    help="Allow resuming from SB3 .zip files: loading one can run code from the file; only for files you trust.",
 )
 @click.option("--no-progress", is_flag=True, help="Hide the progress bar.")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="torch CPU threads.")
-def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_progress, threads):
+def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, trust_pickle, no_progress, threads):
     """Train a parameter-sharing SB3 agent on randomised targets."""
     import torch
 
@@ -80,6 +85,7 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_
             resume=resume,
             progress=not no_progress,
             argv=["enclose", *sys.argv[1:]],
+            trust_pickle=trust_pickle,
         )
     except ValueError as exc:
         raise _usage(exc) from exc
@@ -92,7 +98,13 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_
     "policies",
     multiple=True,
     required=True,
-    help="A policy: RUNDIR/model.zip, expert:<strategy> or rigid; repeat to compare. NAME=SPEC names it in the report.",
+    help="A policy: RUNDIR/model.safetensors (or RUNDIR), expert:<strategy> or rigid; repeat to compare."
+    " NAME=SPEC names it in the report.",
+)
+@click.option(
+    "--trust-pickle",
+    is_flag=True,
+    help="Allow SB3 .zip models: loading one can run code from the file; only for files you trust.",
 )
 @click.option(
     "--out",
@@ -116,7 +128,7 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, no_
     help="Bank seed: random target j gets seed EVAL_SEED_BASE + 10000 * seed + j.",
 )
 @click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps per episode (default 2000).")
-def evaluate(policies, out_dir, n_random, seed, horizon):
+def evaluate(policies, out_dir, n_random, seed, horizon, trust_pickle):
     """Roll every policy out on one fixed bank of episodes and write a comparison report."""
     from enclose_cli.policies import make_policy
 
@@ -134,7 +146,7 @@ def evaluate(policies, out_dir, n_random, seed, horizon):
 
                 named[name] = make_demo_expert(real)
             else:
-                named[name] = make_policy(real)
+                named[name] = make_policy(real, trust_pickle=trust_pickle)
         except (ValueError, FileNotFoundError) as exc:
             raise _usage(ValueError(str(exc))) from exc
     try:

@@ -20,6 +20,7 @@ from agents.evaluate import (
     evaluate_policies,
     write_report,
 )
+from agents.model_format import save_policy
 from agents.train import TRAIN_SEED_LIMIT
 from agents.vec_env import EncloseVecEnv
 from enclose_cli.policies import make_policy
@@ -97,13 +98,13 @@ def test_expert_scores_100_percent_in_fov_on_the_paper_scenario():
 
 def test_cli_evaluate_writes_report(tmp_path):
     model = _model()
-    model.save(tmp_path / "model.zip")
+    save_policy(model, tmp_path / "model.safetensors")
     out = tmp_path / "rep"
     res = CliRunner().invoke(
         evaluate_cmd,
         [
             "--policy",
-            f"mine={tmp_path / 'model.zip'}",
+            f"mine={tmp_path / 'model.safetensors'}",
             "--policy",
             "expert:rigid",
             "--out",

@@ -113,3 +113,18 @@ def test_bc_is_reproducible():
         return [p.detach().clone() for p in m.policy.parameters()]
 
     assert all(torch.equal(a, b) for a, b in zip(fit(), fit(), strict=True))
+
+
+def test_every_stage_shows_progress(capsys):
+    venv = _venv()
+    demos = collect_demonstrations(venv, 5, seed=0, progress=True)
+    model = PPO("MlpPolicy", venv, seed=0, device="cpu", policy_kwargs={"net_arch": [8]})
+    bc_train(model.policy, demos, epochs=3, progress=True)
+    dagger(model.policy, venv, demos, iterations=2, steps=3, epochs=2, progress=True)
+    err = capsys.readouterr().err
+    assert "demonstrations" in err and "/5 [" in err
+    assert "behaviour cloning" in err and "/3 [" in err and "epoch" in err
+    assert "DAgger" in err and "2/2" in err and "DAgger 2/2 collect" in err and "DAgger 2/2 retrain" in err
+    collect_demonstrations(venv, 2, seed=0)
+    bc_train(model.policy, demos, epochs=1)
+    assert capsys.readouterr().err == ""  # silent unless asked

@@ -1,10 +1,12 @@
 """Training smoke runs in a subprocess (model, checkpoint, logs, config and command written; --resume
-continues the step count), and save/load giving identical deterministic actions."""
+continues the step count and keeps the command history), save/load giving identical deterministic
+actions, and run-folder hygiene (a failed run leaves no folder; too few time steps are refused)."""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +18,7 @@ import yaml
 from stable_baselines3 import PPO
 
 from agents.evaluate import load_model_policy
+from agents.model_format import read_description
 from agents.train import atomic_save_model, latest_checkpoint, load_config, train
 
 torch.set_num_threads(1)
@@ -68,7 +71,9 @@ def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
     assert res.returncode == 0, res.stderr
     for name in (
         "model.zip",
+        "model.safetensors",
         "best_model.zip",
+        "best_model.safetensors",
         "validation.json",
         "config.yml",
         "command.json",
@@ -76,13 +81,14 @@ def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
         "warm_start.json",
     ):
         assert (run / name).is_file(), name
-    cmd = json.loads((run / "command.json").read_text())
+    (cmd,) = json.loads((run / "command.json").read_text())
     assert cmd["seed"] == 3 and cmd["argv"][:2] == ["enclose", "train"] and cmd["warm_start"] == "expert:rigid"
     assert yaml.safe_load((run / "config.yml").read_text())["env"]["horizon"] == 50
     events = list((run / "tb").rglob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 0
     ck = latest_checkpoint(run)
-    assert ck is not None and ck.name == "model_300_steps.zip"  # 3 rollouts of 10 steps x 10 slots
+    assert ck is not None and ck.name == "model_300_steps.safetensors"  # 3 rollouts of 10 steps x 10 slots
+    assert ck.with_suffix(".zip").is_file() and len(list((run / "checkpoints").iterdir())) == 6  # 100, 200, 300
     timing = json.loads((run / "timing.json").read_text())
     assert timing["total_timesteps"] == 300 and 0 < timing["env_fraction"] < 1
     warm = json.loads((run / "warm_start.json").read_text())
@@ -103,12 +109,15 @@ def test_train_smoke_subprocess_and_resume(tmp_path: Path, smoke_config: Path):
         "--no-progress",
     )
     assert res.returncode == 0, res.stderr
-    assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 600
-    assert latest_checkpoint(run).name == "model_600_steps.zip"
+    assert read_description(run / "model.safetensors")["num_timesteps"] == 600
+    assert read_description(run / "model.safetensors")["training"]["warm_start"] == "expert:rigid"
+    assert latest_checkpoint(run).name == "model_600_steps.safetensors"
     timing = json.loads((run / "timing.json").read_text())
     assert timing["timesteps_this_run"] == 300 and timing["total_timesteps"] == 600
-    cmd = json.loads((run / "command.json").read_text())
+    first, cmd = json.loads((run / "command.json").read_text())  # the history keeps the original argv
+    assert first["argv"][first["argv"].index("--timesteps") + 1] == "300" and first["resume"] is None
     assert cmd["resumed_from_steps"] == 300 and cmd["config"] == str(run / "config.yml")
+    assert cmd["resumed_from"] == str(run / "model.safetensors")  # as new as the last checkpoint: the final model
 
 
 def test_train_sac_smoke(tmp_path: Path):
@@ -121,22 +130,79 @@ def test_train_sac_smoke(tmp_path: Path):
     p = tmp_path / "sac.yml"
     p.write_text(yaml.safe_dump(cfg))
     path = train("sac", p, 200, tmp_path / "sac", seed=0, progress=False)
-    assert path.is_file() and load_model_policy(path).model.num_timesteps >= 200
+    assert path.is_file() and load_model_policy(path).num_timesteps >= 200
 
 
 def test_save_load_identical_deterministic_actions(tmp_path: Path, smoke_config: Path):
     cfg = load_config(smoke_config)
     path = train("ppo", smoke_config, 100, tmp_path / "r", seed=1, progress=False)
-    a = load_model_policy(path)
-    model = PPO.load(path, device="cpu")
+    assert path == tmp_path / "r" / "model.safetensors"
+    a = load_model_policy(path)  # ours, no pickle
+    model = PPO.load(path.with_suffix(".zip"), device="cpu")  # SB3's, beside it
     obs = np.random.default_rng(0).uniform(-1, 1, (40, 19)).astype(np.float32)
     atomic_save_model(model, tmp_path / "again.zip")
-    b = load_model_policy(tmp_path / "again.zip", algo="ppo")
+    with pytest.warns(UserWarning, match="pickle"):
+        b = load_model_policy(tmp_path / "again.zip", algo="ppo", trust_pickle=True)
+    c = load_model_policy(tmp_path / "r")  # a run directory means its model.safetensors
     act_a, _ = a.predict(obs)
-    act_b, _ = b.predict(obs)
-    np.testing.assert_array_equal(act_a, act_b)
+    np.testing.assert_array_equal(act_a, b.predict(obs)[0])
+    np.testing.assert_array_equal(act_a, c.predict(obs)[0])
     np.testing.assert_array_equal(act_a, np.clip(model.predict(obs, deterministic=True)[0], -1, 1))
     assert cfg["n_envs"] == 2
+
+
+def test_resume_from_the_final_model_without_checkpoints(tmp_path: Path, smoke_config: Path):
+    run = tmp_path / "r"
+    train("ppo", smoke_config, 200, run, seed=1, progress=False)
+    shutil.rmtree(run / "checkpoints")
+    path = train("ppo", smoke_config, 400, run, seed=1, progress=False, resume=run)
+    assert read_description(path)["num_timesteps"] == 400
+    hist = json.loads((run / "command.json").read_text())
+    assert [h["resumed_from_steps"] for h in hist] == [0, 200] and hist[1]["resumed_from"] == str(run / "model.safetensors")
+    with pytest.raises(ValueError, match="not above the 400 steps"):
+        train("ppo", smoke_config, 400, run, progress=False, resume=run)
+    with pytest.raises(ValueError, match="already holds a run"):
+        train("ppo", smoke_config, 400, run, progress=False)
+    # a run of SB3 zips alone resumes only when trusted
+    for p in [*run.rglob("*.safetensors")]:
+        p.unlink()
+    with pytest.raises(ValueError, match="--trust-pickle"):
+        train("ppo", smoke_config, 600, run, progress=False, resume=run)
+    with pytest.warns(UserWarning, match="pickle"):
+        path = train("ppo", smoke_config, 600, run, progress=False, resume=run, trust_pickle=True)
+    assert read_description(path)["num_timesteps"] == 600
+
+
+def test_timesteps_below_one_rollout_are_refused_and_rounded_up_to_whole_rollouts(tmp_path: Path, smoke_config: Path):
+    # the default config: a PPO rollout is n_steps 128 x 16 envs x 5 robots = 10240 time steps
+    res = _enclose("train", "--algo", "ppo", "--timesteps", "2560", "--out", str(tmp_path / "d"))
+    assert res.returncode == 2 and not (tmp_path / "d").exists()
+    text = " ".join(res.stderr.split())
+    assert "n_steps 128 x n_envs 16 x 5 robots) = 10240" in text and "--timesteps >= 10240" in text, text
+    assert "Traceback" not in text
+    # smoke config: rollouts of 10 x 2 x 5 = 100; 250 trains 300, one checkpoint per 100
+    path = train("ppo", smoke_config, 250, tmp_path / "s", progress=False)
+    assert read_description(path)["num_timesteps"] == 300
+    assert sorted(p.name for p in (tmp_path / "s" / "checkpoints").glob("*.safetensors")) == [
+        f"model_{n}_steps.safetensors" for n in (100, 200, 300)
+    ]
+
+
+def test_a_failed_run_leaves_no_folder(tmp_path: Path, smoke_config: Path, monkeypatch):
+    out = tmp_path / "a" / "b"
+    with pytest.raises(ValueError, match="strategy"):
+        train("ppo", smoke_config, 100, out, warm_start_expert="expert:nonsense", progress=False)
+    assert not (tmp_path / "a").exists()
+
+    import agents.train as mod
+
+    def boom(self):
+        raise RuntimeError("injected failure inside learn()")
+
+    monkeypatch.setattr(mod.TqdmCallback, "_on_step", boom)
+    with pytest.raises(RuntimeError, match="injected"):
+        train("ppo", smoke_config, 100, out, progress=False)
+    assert not (tmp_path / "a").exists()
 
 
 def test_bad_training_arguments(tmp_path: Path, smoke_config: Path):

@@ -52,6 +52,32 @@ def test_bad_arguments_raise():
         EncloseVecEnv(not_a_field=1)
 
 
+def test_malformed_actions_are_refused_with_the_expected_shape():
+    env = EncloseVecEnv(RANDOM_CFG, n_envs=2)  # 10 slots
+    env.seed(0)
+    env.reset()
+    before = env.core.robots.copy()
+    good = np.zeros((10, 2), dtype=np.float32)
+    bad = {
+        "flat (20,)": (good.ravel(), r"shape \(20,\); expected a real float array of shape \(10, 2\)"),
+        "transposed": (good.T, r"shape \(2, 10\)"),
+        "one slot short": (good[:9], r"shape \(9, 2\)"),
+        "complex": (good.astype(np.complex128), r"dtype complex128; expected .*\(10, 2\)"),
+        "text": (np.full((10, 2), "a"), r"dtype <U1"),
+        "bool": (np.zeros((10, 2), dtype=bool), r"dtype bool"),
+        "object": (np.array([[None, 1.0]] * 10, dtype=object), r"dtype object"),
+        "ragged": ([[0.0, 0.0], [0.0]], r"not an array|shape|dtype"),
+    }
+    for name, (act, msg) in bad.items():
+        with pytest.raises(ValueError, match=msg) as info:
+            env.step(act)
+        assert "\n" not in str(info.value), name
+    np.testing.assert_array_equal(env.core.robots, before)  # nothing was stepped
+    # integers and lists of the right shape are numbers: accepted, as for any Box
+    env.step(np.zeros((10, 2), dtype=np.int64))
+    env.step(good.tolist())
+
+
 def test_same_trajectories_as_pettingzoo_env():
     """Env b of the VecEnv seeded s is the PettingZoo env seeded s + b, step for step."""
     B, seed = 3, 11

@@ -1,0 +1,461 @@
+"""Our model file: a policy's tensors in a safetensors file whose header carries a JSON description.
+
+SB3's ``.zip`` keeps parts of a model as cloudpickle, so loading one can run any code its author put
+in it. Models are shared between people, so the project's own format holds no pickle at all:
+
+* the tensors (the policy's ``state_dict``; for resuming also the optimisers' state and SAC's
+  entropy coefficient) in one ``.safetensors`` file, a format that is a JSON header plus raw
+  little-endian arrays and nothing that executes;
+* the description in that header's metadata under the key ``"enclose"``: a JSON document with the
+  algorithm, the observation and action spaces, the network (``net_arch``, activation, features
+  extractor, by name), the normalisation, the observation layout (``OBS_FIELDS`` and its version),
+  the step count and the training configuration.
+
+Loading rebuilds the SB3 policy class from the description, with every class looked up by name in
+the registries below (never imported from a name in the file), and copies the tensors in with a
+strict ``load_state_dict``. ``read_description`` reads the header alone.
+
+Reading a pickle-bearing SB3 zip needs ``trust_pickle=True`` (``--trust-pickle`` at the CLI) and
+warns; without it :class:`UnsafeModelError` (a ValueError: exit 2 at the CLI) says why and what to
+do instead.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
+
+from enclose_env import core as _core
+from enclose_env.atomic import atomic_path
+
+FORMAT = "enclose-policy"
+FORMAT_VERSION = 1
+SUFFIX = ".safetensors"
+#: the header key that holds the JSON description
+META_KEY = "enclose"
+#: a policy file larger than this is refused before it is read (ours are a few hundred KiB)
+MAX_FILE_BYTES = 1 << 30
+ALGORITHMS = ("ppo", "sac")
+
+
+class TimeMaskedExtractor(BaseFeaturesExtractor):
+    """Flatten, with the ``time_fraction`` entry zeroed: the learned policy is a function of the
+    physical state only, so it does not depend on the episode length it was trained with (the
+    evaluation episodes may be longer). The observation still carries the time for analytic experts."""
+
+    def __init__(self, observation_space: spaces.Box):
+        super().__init__(observation_space, int(np.prod(observation_space.shape)))
+        mask = torch.ones(int(np.prod(observation_space.shape)))
+        mask[_core.OBS_FIELDS.index("time_fraction")] = 0.0
+        self.register_buffer("mask", mask)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return torch.flatten(observations, 1) * self.mask
+
+
+#: the classes a description may name, per policy keyword (nothing else can be built from a file)
+ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}
+EXTRACTORS: dict[str, type[BaseFeaturesExtractor]] = {
+    "TimeMaskedExtractor": TimeMaskedExtractor,
+    "FlattenExtractor": FlattenExtractor,
+}
+OPTIMIZERS: dict[str, type[torch.optim.Optimizer]] = {"Adam": torch.optim.Adam, "AdamW": torch.optim.AdamW}
+_CLASS_KEYS = {"activation_fn": ACTIVATIONS, "features_extractor_class": EXTRACTORS, "optimizer_class": OPTIMIZERS}
+
+
+class UnsafeModelError(ValueError):
+    """A model file whose loading would unpickle (run code from the file) was refused."""
+
+
+class ModelFileError(ValueError):
+    """A model file that is not a valid policy file of ours (or not one this version can use)."""
+
+
+# ---------------------------------------------------------------------------------------- encode
+def _policy_class(algo: str):
+    if algo == "ppo":
+        from stable_baselines3.common.policies import ActorCriticPolicy
+
+        return ActorCriticPolicy
+    from stable_baselines3.sac.policies import SACPolicy
+
+    return SACPolicy
+
+
+def _json_native(value: Any, where: str) -> Any:
+    try:
+        return json.loads(json.dumps(value, allow_nan=False))
+    except (TypeError, ValueError):
+        raise ModelFileError(f"{where} = {value!r} cannot be written to a model description (not plain JSON)") from None
+
+
+def encode_policy_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` -> plain JSON (classes by their registry name)."""
+    out: dict[str, Any] = {}
+    for key, val in kwargs.items():
+        if key in _CLASS_KEYS:
+            names = [n for n, c in _CLASS_KEYS[key].items() if c is val]
+            if not names:
+                raise ModelFileError(
+                    f"policy_kwargs.{key} = {val!r} has no name in the model format; known: {sorted(_CLASS_KEYS[key])}"
+                )
+            out[key] = names[0]
+        else:
+            out[key] = _json_native(val, f"policy_kwargs.{key}")
+    return out
+
+
+def decode_policy_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The inverse of :func:`encode_policy_kwargs`; unknown class names raise :class:`ModelFileError`."""
+    out = dict(kwargs)
+    for key, table in _CLASS_KEYS.items():
+        if key in out:
+            if out[key] not in table:
+                raise ModelFileError(f"policy_kwargs.{key} = {out[key]!r} is not one of {sorted(table)}")
+            out[key] = table[out[key]]
+    return out
+
+
+def _space_json(space: spaces.Space) -> dict[str, Any]:
+    if not isinstance(space, spaces.Box):
+        raise ModelFileError(f"space {space!r} is not a Box; the model format stores Box spaces only")
+    return {
+        "type": "Box",
+        "shape": list(space.shape),
+        "dtype": str(space.dtype),
+        "low": np.asarray(space.low, dtype=np.float64).ravel().tolist(),
+        "high": np.asarray(space.high, dtype=np.float64).ravel().tolist(),
+    }
+
+
+def _space_from_json(d: dict[str, Any], where: str) -> spaces.Box:
+    try:
+        if d["type"] != "Box" or d["dtype"] not in ("float32", "float64"):
+            raise ValueError
+        shape = tuple(int(s) for s in d["shape"])
+        low = np.asarray(d["low"], dtype=d["dtype"]).reshape(shape)
+        high = np.asarray(d["high"], dtype=d["dtype"]).reshape(shape)
+    except (KeyError, TypeError, ValueError):
+        raise ModelFileError(f"{where} = {d!r} is not a Box description (type, shape, dtype float32, low, high)") from None
+    return spaces.Box(low, high, shape, dtype=np.dtype(d["dtype"]))
+
+
+def observation_layout() -> dict[str, Any]:
+    """The observation layout this package produces (recorded in, and checked against, model files)."""
+    return {"fields": list(_core.OBS_FIELDS), "version": getattr(_core, "OBS_VERSION", 1), "clip": float(_core.OBS_CLIP)}
+
+
+def _state_tensors(prefix: str, sd: dict[str, torch.Tensor], tensors: dict[str, torch.Tensor]) -> None:
+    for k, v in sd.items():
+        # clone: safetensors refuses tensors that share memory (a shared features extractor)
+        tensors[f"{prefix}{k}"] = v.detach().to("cpu").clone().contiguous()
+
+
+def _optimizer_entry(name: str, sd: dict[str, Any], tensors: dict[str, torch.Tensor]) -> dict[str, Any]:
+    """Optimiser state_dict -> its tensors under ``optimizer/<name>/<param>/<key>`` + JSON for the rest."""
+    state_json: dict[str, dict[str, Any]] = {}
+    for pid, st in sd["state"].items():
+        entry: dict[str, Any] = {}
+        for k, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"optimizer/{name}/{pid}/{k}"] = v.detach().to("cpu").clone().contiguous()
+                entry[k] = {"tensor": f"optimizer/{name}/{pid}/{k}"}
+            else:
+                entry[k] = {"value": _json_native(v, f"optimizer {name} state {k}")}
+        state_json[str(pid)] = entry
+    groups = [_json_native(g, f"optimizer {name} param_groups") for g in sd["param_groups"]]
+    return {"state": state_json, "param_groups": groups}
+
+
+def _optimizer_state(entry: dict[str, Any], tensors: dict[str, torch.Tensor]) -> dict[str, Any]:
+    state = {}
+    for pid, st in entry["state"].items():
+        state[int(pid)] = {k: tensors[v["tensor"]] if "tensor" in v else v["value"] for k, v in st.items()}
+    groups = []
+    for g in entry["param_groups"]:
+        g = dict(g)
+        if "betas" in g:
+            g["betas"] = tuple(g["betas"])
+        groups.append(g)
+    return {"state": state, "param_groups": groups}
+
+
+def _attr(obj: Any, dotted: str) -> Any:
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def describe_model(model: Any, config: dict[str, Any] | None = None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The JSON description of an SB3 PPO/SAC ``model`` (see the module docstring)."""
+    from stable_baselines3 import PPO, SAC
+
+    if isinstance(model, PPO):
+        algo = "ppo"
+    elif isinstance(model, SAC):
+        algo = "sac"
+    else:
+        raise ModelFileError(f"model {type(model).__name__} is not PPO or SAC")
+    kwargs = dict(model.policy_kwargs)
+    if algo == "ppo":
+        kwargs.setdefault("use_sde", bool(model.use_sde))
+    masked = isinstance(getattr(model.policy, "features_extractor", None), TimeMaskedExtractor) or (
+        algo == "sac" and isinstance(model.policy.actor.features_extractor, TimeMaskedExtractor)
+    )
+    import stable_baselines3
+
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "algorithm": algo,
+        "policy_class": _policy_class(algo).__name__,
+        "policy_kwargs": encode_policy_kwargs(kwargs),
+        "observation_space": _space_json(model.observation_space),
+        "action_space": _space_json(model.action_space),
+        "observation": observation_layout(),
+        "normalisation": {
+            "observation": "none beyond the env's own: every entry is scaled as OBS_FIELDS documents and clipped"
+            " to [-clip, clip]; no running statistics",
+            "masked_fields": ["time_fraction"] if masked else [],
+            "action": "[-1, 1] per entry: v / max_speed and omega / max_turn_rate of the env configuration",
+        },
+        "num_timesteps": int(model.num_timesteps),
+        "n_updates": int(getattr(model, "_n_updates", 0)),
+        "training": _json_native(config or {}, "training config"),
+        "versions": {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__},
+        **(_json_native(extra, "extra") if extra else {}),
+    }
+
+
+def policy_path(path: str | os.PathLike) -> Path:
+    """A run directory -> its ``model.safetensors``; a ``.zip`` -> the ``.safetensors`` beside it."""
+    p = Path(path)
+    if p.is_dir():
+        return p / f"model{SUFFIX}"
+    return p.with_suffix(SUFFIX) if p.suffix == ".zip" else p
+
+
+def save_policy(
+    model: Any,
+    path: str | os.PathLike,
+    config: dict[str, Any] | None = None,
+    include_optimizer: bool = True,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``model`` (SB3 PPO or SAC) in our format to ``path`` atomically; returns the file.
+
+    ``path``: a ``.safetensors`` file, or a folder (-> ``folder/model.safetensors``).
+    ``include_optimizer``: also the optimisers' state (and SAC's entropy coefficient), what
+    ``enclose train --resume`` needs; the policy alone is enough for prediction.
+    """
+    from safetensors.torch import save_file
+
+    p = Path(path)
+    if p.is_dir() or p.suffix == "":
+        p = p / f"model{SUFFIX}"
+    if p.suffix != SUFFIX:
+        raise ModelFileError(f"path = {str(path)!r} must end in {SUFFIX} (or be a folder)")
+    desc = describe_model(model, config, extra)
+    tensors: dict[str, torch.Tensor] = {}
+    _state_tensors("policy/", model.policy.state_dict(), tensors)
+    if include_optimizer:
+        state_dicts, variables = model._get_torch_save_params()
+        desc["optimizers"] = {
+            name: _optimizer_entry(name, _attr(model, name).state_dict(), tensors)
+            for name in state_dicts
+            if name != "policy"
+        }
+        for name in variables:
+            tensors[f"variable/{name}"] = _attr(model, name).detach().to("cpu").clone().contiguous()
+        desc["variables"] = list(variables)
+    with atomic_path(p, suffix=SUFFIX) as tmp:
+        save_file(tensors, str(tmp), metadata={META_KEY: json.dumps(desc, allow_nan=False)})
+    return p
+
+
+# ---------------------------------------------------------------------------------------- decode
+def _check_size(p: Path) -> None:
+    size = p.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise ModelFileError(f"model file {str(p)!r} is {size} bytes, over the {MAX_FILE_BYTES}-byte limit of a policy file")
+
+
+def read_description(path: str | os.PathLike) -> dict[str, Any]:
+    """The JSON description of a policy file (its header only; no tensor is read)."""
+    from safetensors import SafetensorError, safe_open
+
+    p = policy_path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"policy = {str(path)!r}: no such model file ({p})")
+    _check_size(p)
+    try:
+        with safe_open(str(p), framework="pt") as fh:
+            meta = fh.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ModelFileError(f"model file {str(p)!r} is not a safetensors file: {exc}") from None
+    try:
+        desc = json.loads(meta[META_KEY])
+    except (KeyError, ValueError):
+        raise ModelFileError(f"model file {str(p)!r} has no '{META_KEY}' description in its header") from None
+    if not isinstance(desc, dict) or desc.get("format") != FORMAT:
+        raise ModelFileError(f"model file {str(p)!r} is not an {FORMAT} file")
+    if desc.get("format_version") != FORMAT_VERSION:
+        raise ModelFileError(
+            f"model file {str(p)!r} has format_version {desc.get('format_version')!r}; this version reads {FORMAT_VERSION}"
+        )
+    if desc.get("algorithm") not in ALGORITHMS:
+        raise ModelFileError(f"model file {str(p)!r}: algorithm {desc.get('algorithm')!r} is not one of {list(ALGORITHMS)}")
+    layout = observation_layout()
+    rec = desc.get("observation", {})
+    if rec.get("fields") != layout["fields"]:
+        raise ModelFileError(
+            f"model file {str(p)!r} was trained on observation layout version {rec.get('version')!r} with fields "
+            f"{rec.get('fields')}, but this package produces version {layout['version']!r} with {layout['fields']}; "
+            "retrain the policy on this version"
+        )
+    return desc
+
+
+def _read_tensors(p: Path) -> dict[str, torch.Tensor]:
+    from safetensors.torch import load_file
+
+    return load_file(str(p), device="cpu")
+
+
+def build_policy(desc: dict[str, Any], device: str = "cpu"):
+    """The SB3 policy object a description describes, with fresh weights."""
+    obs_space = _space_from_json(desc["observation_space"], "observation_space")
+    act_space = _space_from_json(desc["action_space"], "action_space")
+    kwargs = decode_policy_kwargs(desc.get("policy_kwargs", {}))
+    try:
+        policy = _policy_class(desc["algorithm"])(obs_space, act_space, lambda _: 0.0, **kwargs)
+    except (TypeError, ValueError, KeyError) as exc:
+        raise ModelFileError(f"policy_kwargs = {desc.get('policy_kwargs')!r} do not build a policy: {exc}") from None
+    return policy.to(device)
+
+
+def _policy_state(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k[len("policy/") :]: v for k, v in tensors.items() if k.startswith("policy/")}
+
+
+def _load_state(module: torch.nn.Module, state: dict[str, torch.Tensor], where: str) -> None:
+    try:
+        module.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "state mismatch"
+        raise ModelFileError(f"model file {where!r}: its tensors do not fit the described network ({first})") from None
+
+
+class LoadedPolicy:
+    """A policy read from our format: ``predict(obs)`` as SB3's ``model.predict`` (deterministic by
+    default, actions clipped to [-1, 1]), and ``reset`` (a no-op) for the policy protocol."""
+
+    def __init__(self, policy, description: dict[str, Any], path: Path, deterministic: bool = True):
+        self.policy = policy
+        self.description = description
+        self.path = path
+        self.deterministic = deterministic
+        self.num_timesteps = int(description.get("num_timesteps", 0))
+        self.algorithm = description["algorithm"]
+
+    def reset(self, core=None, env_mask=None) -> None:
+        return None
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool | None = None):
+        det = self.deterministic if deterministic is None else deterministic
+        act, state = self.policy.predict(np.asarray(observation, dtype=np.float32), state, episode_start, det)
+        return np.clip(np.asarray(act, dtype=np.float32), -1.0, 1.0), state
+
+
+def load_policy(path: str | os.PathLike, device: str = "cpu", deterministic: bool = True) -> LoadedPolicy:
+    """Read a policy file of ours (or a run directory's ``model.safetensors``) without unpickling."""
+    desc = read_description(path)
+    p = policy_path(path)
+    policy = build_policy(desc, device)
+    _load_state(policy, _policy_state(_read_tensors(p)), str(p))
+    policy.set_training_mode(False)
+    return LoadedPolicy(policy, desc, p, deterministic)
+
+
+def load_into(model: Any, path: str | os.PathLike) -> dict[str, Any]:
+    """Copy a policy file's weights, optimiser state and step count into a freshly built SB3 ``model``
+    (for resuming); the file must have been saved with ``include_optimizer=True``. Returns the
+    description."""
+    desc = read_description(path)
+    p = policy_path(path)
+    mine = describe_model(model)
+    for key in ("algorithm", "policy_kwargs", "observation_space", "action_space"):
+        if desc.get(key) != mine[key]:
+            raise ModelFileError(
+                f"model file {str(p)!r} has {key} = {desc.get(key)!r}, but the run's configuration builds {mine[key]!r}"
+            )
+    if "optimizers" not in desc:
+        raise ModelFileError(f"model file {str(p)!r} holds no optimiser state (saved for prediction only); it cannot resume training")
+    tensors = _read_tensors(p)
+    params: dict[str, Any] = {"policy": _policy_state(tensors)}
+    try:
+        for name, entry in desc["optimizers"].items():
+            params[name] = _optimizer_state(entry, tensors)
+        state_dicts, variables = model._get_torch_save_params()
+        if set(desc["optimizers"]) | {"policy"} != set(state_dicts) or list(desc.get("variables", [])) != list(variables):
+            raise KeyError("optimizers")
+        _load_state(model.policy, params["policy"], str(p))
+        for name in state_dicts:
+            if name != "policy":
+                _attr(model, name).load_state_dict(params[name])
+        with torch.no_grad():
+            for name in variables:
+                _attr(model, name).copy_(tensors[f"variable/{name}"])
+    except (KeyError, ValueError, RuntimeError) as exc:
+        raise ModelFileError(f"model file {str(p)!r}: optimiser state does not fit the model ({exc})") from None
+    model.num_timesteps = int(desc["num_timesteps"])
+    model._n_updates = int(desc.get("n_updates", 0))
+    return desc
+
+
+# ---------------------------------------------------------------------------------------- SB3 zips
+def _pickle_message(path: Path) -> str:
+    ours = path.with_suffix(SUFFIX)
+    alt = (
+        f"load {ours} instead (the same model in the project's pickle-free format)"
+        if ours.is_file()
+        else "load a .safetensors model file (the project's pickle-free format, written by enclose train)"
+    )
+    return (
+        f"refusing to load {str(path)!r}: an SB3 .zip stores parts of the model as pickle, and loading it can run "
+        f"code from the file; {alt}, or pass --trust-pickle (trust_pickle=True in Python) if you trust the file"
+    )
+
+
+def require_trust(path: str | os.PathLike, trust_pickle: bool) -> None:
+    """Refuse (``UnsafeModelError``) a pickle-bearing file unless trusted; warn when trusted."""
+    p = Path(path)
+    if not trust_pickle:
+        raise UnsafeModelError(_pickle_message(p))
+    warnings.warn(
+        f"loading {str(p)!r} with pickle (trusted by --trust-pickle / trust_pickle=True): it can run code from the file",
+        UserWarning,
+        stacklevel=3,
+    )
+
+
+def load_sb3_zip(path: str | os.PathLike, algo: str, trust_pickle: bool = False, **kwargs: Any):
+    """``PPO.load`` / ``SAC.load`` of an SB3 zip, only with ``trust_pickle=True`` (it warns)."""
+    from stable_baselines3 import PPO, SAC
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"model = {str(path)!r}: no such model file")
+    cls = {"ppo": PPO, "sac": SAC}.get(algo)
+    if cls is None:
+        raise ValueError(f"algo = {algo!r} is not one of {list(ALGORITHMS)}")
+    require_trust(p, trust_pickle)
+    return cls.load(p, **kwargs)
