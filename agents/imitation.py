@@ -163,7 +163,8 @@ def bc_train(
     [-1, 1]); for PPO, ``log_std`` (if given) fixes the Gaussian's log standard deviation afterwards
     (low: the fine-tuning starts near the cloned behaviour) and ``value_pretrain`` fits the value head
     to the Monte-Carlo returns of the demonstrations (samples whose return is known).
-    ``progress``: a tqdm bar over the epochs (with the last loss), named ``desc``.
+    ``progress``: a tqdm bar over the minibatches of all epochs (a large aggregate takes seconds per
+    epoch), with the epoch and its last loss, named ``desc``.
     """
     if epochs < 1:
         raise ValueError(f"epochs = {epochs!r} is outside the allowed range [1, inf)")
@@ -187,8 +188,9 @@ def bc_train(
     result = BCResult(n_samples=len(demos))
     policy.set_training_mode(True)
     M = obs.shape[0]
-    bar = tqdm(total=epochs, desc=desc, unit="epoch", disable=not progress, leave=False, dynamic_ncols=True)
-    for _ in range(epochs):
+    n_batches = -(-M // batch_size)
+    bar = tqdm(total=epochs * n_batches, desc=desc, unit="batch", disable=not progress, leave=False, dynamic_ncols=True)
+    for epoch in range(epochs):
         perm = torch.randperm(M, generator=gen).to(device)
         tot, tot_v, nb = 0.0, 0.0, 0
         for s in range(0, M, batch_size):
@@ -207,10 +209,10 @@ def bc_train(
             tot += loss.item()
             tot_v += vloss.item()
             nb += 1
+            bar.update(1)
         result.train_loss.append(tot / nb)
         result.value_loss.append(tot_v / nb)
-        bar.set_postfix(loss=f"{tot / nb:.3g}", refresh=False)
-        bar.update(1)
+        bar.set_postfix(epoch=f"{epoch + 1}/{epochs}", loss=f"{tot / nb:.3g}", refresh=False)
     bar.close()
     policy.set_training_mode(False)
     if is_ac and log_std is not None and hasattr(policy, "log_std"):

@@ -123,7 +123,7 @@ def test_every_stage_shows_progress(capsys):
     dagger(model.policy, venv, demos, iterations=2, steps=3, epochs=2, progress=True)
     err = capsys.readouterr().err
     assert "demonstrations" in err and "/5 [" in err
-    assert "behaviour cloning" in err and "/3 [" in err and "epoch" in err
+    assert "behaviour cloning" in err and "batch" in err
     assert "DAgger" in err and "2/2" in err and "DAgger 2/2 collect" in err and "DAgger 2/2 retrain" in err
     collect_demonstrations(venv, 2, seed=0)
     bc_train(model.policy, demos, epochs=1)
