@@ -11,7 +11,8 @@ What an expert uses, per robot and step (nothing else):
 * the plan: d_i(t), theta_i(t) and their derivatives, built at reset. Offline strategies (B, D,
   combined) are planned from the target's known future (``core.target_motion(b)``), online ones
   (A, C) from the curvature bound alone (``cfg.random_kappa_max`` for random targets, the scenario's
-  own kappa_t_max otherwise), as Section IV-A/C allow.
+  own signed curvature range [min kappa_t, max kappa_t] otherwise, see :func:`curvature_bound`), as
+  Section IV-A/C allow.
 
 The reference is computed in the target's frame from eq. 9-13 with the *observed* target velocities,
 so the true robot or target state never enters: with the target at the origin heading along x, the
@@ -62,19 +63,18 @@ DEFAULT_FOV_MARGIN = math.radians(0.25)
 _COL = {name: k for k, name in enumerate(OBS_FIELDS)}
 
 
-def curvature_bound(core: EncloseCore, env: int = 0) -> tuple[float, float]:
-    """Signed curvature range (kappa_min, kappa_max) an online strategy may assume for env ``env``:
-    +-``cfg.random_kappa_max`` for random targets; otherwise the scenario's own signed range (known a
-    priori for a designed path: the paper's ellipse turns one way only, which is what gives its
-    constant angles theta_ci of Fig. 8)."""
+def curvature_bound(core: EncloseCore, env: int = 0) -> tuple[float, float] | None:
+    """The a-priori signed curvature range (kappa_min, kappa_max) an online strategy is given for env
+    ``env`` when the target is random: +-``cfg.random_kappa_max`` (such targets may turn either way).
+    None for a designed path (scenario or CSV): its online plan is made from the path's own signed
+    range [min kappa_t, max kappa_t], measured by the planner exactly as ``enclose plan`` measures it
+    (knots and the interpolation between them). A target that turns one way only therefore keeps
+    its one-sided range: a symmetric [-max |kappa|, max |kappa|] would ask the constant angles of
+    strategy C to cover turns the target never makes, and can call a feasible plan infeasible."""
     if core.cfg.target == "random":
         k = float(core.cfg.random_kappa_max)
         return -k, k
-    tm = core.target_motion(env)
-    moving = np.abs(tm.v) > 1e-12
-    k = np.where(moving, tm.omega / np.where(moving, tm.v, 1.0), 0.0)
-    kmax = float(tm.max_curvature)
-    return min(float(np.min(k)), 0.0) if kmax > 0 else 0.0, kmax
+    return None
 
 
 def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float = DEFAULT_FOV_MARGIN, **plan_kw: Any) -> FormationPlan:
@@ -95,11 +95,14 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
     }
     kw.update(plan_kw)
     online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE
-    if online:
+    bound = curvature_bound(core, env)
+    if online and ("kappa_max" in kw or bound is not None):
         if "kappa_max" not in kw:
-            kw["kappa_min"], kw["kappa_max"] = curvature_bound(core, env)
+            kw["kappa_min"], kw["kappa_max"] = bound
         return make_plan(strategy, None, **kw)
     tm = core.target_motion(env)
+    if online:  # a designed path: the planner measures its signed curvature range
+        return make_plan(strategy, tm, **kw)
     kw.setdefault("times", tm.t)
     return make_plan(strategy, tm, **kw)
 

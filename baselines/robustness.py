@@ -96,28 +96,18 @@ def _check_margin(fov_margin: float, cfg: EnvConfig) -> float:
     return m
 
 
-def signed_curvature_range(motion: TargetMotion) -> tuple[float, float]:
-    """(kappa_min, kappa_max) of a profile: the signed range an online strategy is given."""
-    moving = np.abs(motion.v) > 1e-12
-    k = np.where(moving, motion.omega / np.where(moving, motion.v, 1.0), 0.0)
-    kmax = float(motion.max_curvature)
-    return (min(float(np.min(k)), 0.0) if kmax > 0 else 0.0), kmax
-
-
 def plan_from_data(strategy: str, motion: TargetMotion, cfg: EnvConfig, fov_margin: float = 0.0) -> FormationPlan:
-    """A strategy's plan from a target profile: online ones (A, C) from its signed curvature range,
-    offline ones from the whole profile. Raises InfeasiblePlanError."""
-    from .strategies import ONLINE, make_plan
+    """A strategy's plan from a target profile: online ones (A, C) from its signed curvature range
+    [min kappa_t, max kappa_t] (measured by the planner on the profile, between the samples too, as
+    ``enclose plan`` does; a one-sided profile keeps its one-sided range), offline ones from the whole
+    profile. Raises InfeasiblePlanError."""
+    from .strategies import make_plan
 
     kw: dict[str, Any] = {
         "formation_radii": cfg.radii, "formation_angles": cfg.angles, "fov_half_angle": cfg.fov_half_angle,
         "target_radius": cfg.target_radius, "robot_safety_radius": cfg.robot_safety_radius,
         "target_safety_radius": cfg.target_safety_radius, "fov_margin": float(fov_margin),
     }
-    online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE
-    if online:
-        kw["kappa_min"], kw["kappa_max"] = signed_curvature_range(motion)
-        return make_plan(strategy, None, **kw)
     return make_plan(strategy, motion, times=motion.t, **kw)
 
 

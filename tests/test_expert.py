@@ -189,3 +189,43 @@ def test_partial_reset_rebuilds_only_that_env():
         got.append(core.robots[1].copy())
     ref = rollout(EncloseCore(cfg, 1), make_expert("variable-scale"), seed=7, steps=30)["robots"][1:, 0]
     np.testing.assert_array_equal(np.array(got), ref)
+
+
+def _slalom_csv(path, sign):
+    """A slalom that turns one way only: kappa_t in sign * [0.020, 0.148] 1/m, 200 s."""
+    t = np.arange(0.0, 200.0 + 1e-9, 0.1)
+    v = 0.5 + 0.1 * np.sin(2 * np.pi * t / 50)
+    kappa = sign * (0.084 - 0.064 * np.sin(2 * np.pi * t / 40))
+    np.savetxt(path, np.c_[t, v, v * kappa], delimiter=",", header="t,v,omega", comments="", fmt="%.12g")
+    return str(path)
+
+
+@pytest.mark.parametrize("sign", [-1.0, 1.0], ids=["right-turning", "left-turning"])
+def test_one_sided_curvature_keeps_its_signed_range(tmp_path, sign):
+    # a target that turns one way only: the online strategies plan from [min kappa, max kappa], not
+    # from [-max |kappa|, max |kappa|]; the symmetric range has no constant angles at all here
+    from baselines.strategies import make_plan
+    from enclose_env.target import from_csv
+
+    path = _slalom_csv(tmp_path / "slalom.csv", sign)
+    cfg = EnvConfig(target="csv", target_csv=path)
+    geo = dict(formation_radii=cfg.radii, formation_angles=cfg.angles, fov_half_angle=cfg.fov_half_angle,
+               fov_margin=DEFAULT_FOV_MARGIN)
+    with pytest.raises(InfeasiblePlanError):
+        make_plan("constant-angles", None, kappa_min=-0.148, kappa_max=0.148, **geo)
+    offline = make_plan("constant-angles", from_csv(path), **geo)  # what `enclose plan` finds
+    for strategy in ("constant-angles", "constant-scale"):
+        core = EncloseCore(cfg, 1)
+        pol = make_expert(strategy)
+        rec = rollout(core, pol, seed=0, on_plan=True)
+        assert rec["in_fov"].all(), f"{strategy}: out of view at {np.argwhere(~rec['in_fov'])[:3]}"
+        if strategy == "constant-angles":
+            np.testing.assert_allclose(pol.plans[0].meta["theta_c"], offline.meta["theta_c"], atol=1e-12)
+            # the turn's own side: the mirrored target gets the mirrored angles (robot i <-> N + 1 - i)
+            mirror = make_plan("constant-angles", from_csv(_slalom_csv(tmp_path / "m.csv", -sign)), **geo)
+            np.testing.assert_allclose(np.sort(wrap(np.array(mirror.meta["theta_c"]))),
+                                       np.sort(wrap(-np.array(offline.meta["theta_c"]))), atol=1e-9)
+
+
+def wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
