@@ -52,11 +52,17 @@ def test_noisy_data_change_is_checked_by_hand():
     tm0 = R.paper_ellipse()
     rng = np.random.default_rng(np.random.SeedSequence([0, 1, 0]))
     noisy = tm0.with_noise(rng, 10 / 1e3, 10 / 1e4)
-    d0 = math.sin(cfg.fov_half_angle) / tm0.max_curvature
-    dn = math.sin(cfg.fov_half_angle) / noisy.max_curvature
+    # the plan covers the noisy profile's curvature between its knots too (its C1 interpolation):
+    # brute force on a grid 50 times finer than the knots
+    fine = np.linspace(noisy.t[0], noisy.t[-1], 50 * (noisy.t.size - 1) + 1)
+    def d_c(motion):
+        v, w = motion.velocities(fine)
+        return math.sin(cfg.fov_half_angle) / float(np.max(np.abs(w / v)))
+
+    d0, dn = d_c(tm0), d_c(noisy)
     assert math.isclose(d0, 10 / math.pi, rel_tol=1e-6)
     row = next(r for r in rows if r["sigma"] == 10 and r["row"] == "noisy-plan")
-    assert math.isclose(row["change"], d0 - dn, rel_tol=1e-6)
+    assert math.isclose(row["change"], d0 - dn, rel_tol=1e-4)  # 20 um: the grid misses a hair of the peak
 
 
 def test_fov_margin_shifts_the_margins():
