@@ -47,6 +47,7 @@ from enclose_env.target import TargetState
 
 from .plan import FormationPlan, rigid_plan
 from .policies import step_from_observation
+from .prediction import compensate
 from .tracking import TrackingGains, tracking_command
 
 def expert_strategies() -> tuple[str, ...]:
@@ -115,7 +116,11 @@ class ExpertPolicy:
     ``plan_factory(core, b) -> FormationPlan`` overrides how plans are made (tests, custom plans).
     ``plan_kwargs`` go to ``make_plan`` (e.g. ``alpha``). ``feedback=False`` drops the tracking
     feedback: pure feed-forward of (v_ri, omega_ri) from the observed target velocities (the paper's
-    kinematic simulations; used by the latency study).
+    kinematic simulations; used by the latency study). ``delay_compensation`` (on by default): with a
+    measurement latency (``cfg.latency_steps`` > 0) the expert moves each measurement to the present
+    before tracking, through the commands it applied since and the target's estimated motion
+    (:mod:`baselines.prediction`); off, it tracks the stale measurement as if it were current (the
+    loop then destabilises between 6 and 7 steps of latency at dt = 0.1 s). No effect without latency.
     """
 
     def __init__(
@@ -127,6 +132,7 @@ class ExpertPolicy:
         plan_factory: Callable[[EncloseCore, int], FormationPlan] | None = None,
         plan_kwargs: dict[str, Any] | None = None,
         feedback: bool = True,
+        delay_compensation: bool = True,
     ):
         if plan_factory is None and strategy not in expert_strategies():
             raise ValueError(f"strategy = {strategy!r} is not one of {list(expert_strategies())}")
@@ -136,6 +142,9 @@ class ExpertPolicy:
         self.fov_margin = float(fov_margin)
         self.gains = TrackingGains() if gains is None else gains
         self.feedback = bool(feedback)
+        self.delay_compensation = bool(delay_compensation)
+        self._cmd: np.ndarray | None = None  # (B, L + 1, N, 2) applied commands, ring over steps
+        self._cmd_step: np.ndarray | None = None  # (B, L + 1) the step each ring slot holds
         self._plan_factory = plan_factory
         self._plan_kwargs = dict(plan_kwargs or {})
         self.core: EncloseCore | None = None
@@ -168,6 +177,8 @@ class ExpertPolicy:
         if getattr(self, "_k_last", None) is not None and self._k_last.shape == (core.B,):
             self._k_last[mask] = -10  # a reset env has no previous step
             self._k_prev[mask] = -10
+        if self._cmd_step is not None and self._cmd_step.shape[0] == core.B:
+            self._cmd_step[mask] = -(2**62)  # a reset env has applied no command yet
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -245,8 +256,12 @@ class ExpertPolicy:
         vdt = obs[..., _COL["target_vdot"]] * cfg.max_speed
         wdt = obs[..., _COL["target_omegadot"]] * cfg.max_turn_rate
         k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
-        f = self.formation_at(k)  # (B, 6, 2, N)
         vdd, wdd = self._second_derivatives(k, vdt, wdt)
+        latency = cfg.latency_steps if self.delay_compensation else 0
+        if latency > 0:
+            last = obs[..., [_COL["last_v"], _COL["last_omega"]]] * core.speed_scale  # applied at k - 1
+            fx, fy, rel, vt, wt, vdt, wdt = self._compensate(k, latency, last, fx, fy, rel, vt, wt, vdt, wdt, vdd, wdd)
+        f = self.formation_at(k)  # (B, 6, 2, N)
         # eq. 10 and its derivative in the target's frame at (t, t + dt/2), per robot (each has its own
         # velocity estimate): target fields (2, B, N), formation fields (2, B, N, 1)
         h = np.array([0.0, 0.5 * dt])[:, None, None]  # (2, 1, 1)
@@ -270,12 +285,42 @@ class ExpertPolicy:
         ephi = wrap_angle(psi + rel)
         if not self.feedback:
             ex, ey, ephi = np.zeros_like(ex), np.zeros_like(ey), np.zeros_like(ephi)
-        return tracking_command(ex, ey, ephi, v_ff, w_ff, cfg.max_speed, cfg.max_turn_rate, self.gains)
+        cmd = tracking_command(ex, ey, ephi, v_ff, w_ff, cfg.max_speed, cfg.max_turn_rate, self.gains)
+        if latency > 0:  # provisional: the next observation reports what was really applied
+            self._remember(k, latency, cmd)
+        return cmd
+
+    def _remember(self, steps: np.ndarray, latency: int, cmd: np.ndarray) -> None:
+        """Store the commands (B, N, 2) applied at ``steps`` (B,) in the ring of the last latency + 1."""
+        B = steps.shape[0]
+        size = latency + 1
+        if self._cmd is None or self._cmd.shape[:2] != (B, size):
+            self._cmd = np.zeros((B, size, self.core.N, 2))
+            self._cmd_step = np.full((B, size), -(2**62), dtype=np.int64)
+        ok = steps >= 0
+        b, slot = np.flatnonzero(ok), steps[ok] % size
+        self._cmd[b, slot] = cmd[ok]
+        self._cmd_step[b, slot] = steps[ok]
+
+    def _compensate(self, k, latency, last, fx, fy, rel, vt, wt, vdt, wdt, vdd, wdd):
+        """The delayed measurement of step k - min(k, latency) moved to step k (baselines.prediction).
+        The commands of the window come from the observations' last_v/last_omega (whoever drove the
+        robot, e.g. a learner under DAgger), or the expert's own where a step was not observed."""
+        self._remember(k - 1, latency, last)
+        d = np.minimum(k, latency)  # (B,): the env repeats the first measurement before step `latency`
+        j = np.arange(latency)[:, None]  # window row j holds step k - d + j
+        steps_w = k[None, :] - d[None, :] + j  # (L, B)
+        slot = steps_w % (latency + 1)
+        b = np.arange(k.shape[0])[None, :]
+        active = (j < d[None, :]) & (self._cmd_step[b, slot] == steps_w)  # (L, B)
+        cmds = self._cmd[b, slot]  # (L, B, N, 2)
+        return compensate(fx, fy, rel, vt, wt, vdt, wdt, cmds, active[..., None], d[:, None], self.core.dt, vdd, wdd)
 
 
 def make_expert(strategy: str, **kwargs: Any) -> ExpertPolicy:
     """The expert for ``strategy`` ("rigid" or one of baselines.strategies.STRATEGIES); keyword
-    arguments go to :class:`ExpertPolicy` (``fov_margin``, ``gains``, ``plan_factory``, ``plan_kwargs``).
+    arguments go to :class:`ExpertPolicy` (``fov_margin``, ``gains``, ``plan_factory``, ``plan_kwargs``,
+    ``feedback``, ``delay_compensation``).
     ``fov_margin_deg`` is accepted as a CLI convenience."""
     if "fov_margin_deg" in kwargs:
         kwargs["fov_margin"] = math.radians(float(kwargs.pop("fov_margin_deg")))
