@@ -214,9 +214,20 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
 NOISE_CHUNKS = 4
 
 
-def noise_task_count(sigmas: Sequence[float], reps: int) -> int:
-    """How many tasks (progress-bar steps) :func:`noise_sweep` runs."""
-    return sum(1 if float(s) == 0 else min(NOISE_CHUNKS, int(reps)) for s in sigmas)
+def noise_task_count(sigmas: Sequence[float], reps: int, margin_grid_deg: Sequence[float] | None = None,
+                     strategies: Sequence[str] = PAPER_STRATEGIES) -> int:
+    """How many tasks (progress-bar steps) :func:`noise_sweep` runs, plus those of
+    :func:`margin_search` when a margin grid is given."""
+    n = sum(1 if float(s) == 0 else min(NOISE_CHUNKS, int(reps)) for s in sigmas)
+    if margin_grid_deg:
+        n += margin_task_count(strategies, sigmas, margin_grid_deg)
+    return n
+
+
+def margin_task_count(strategies: Sequence[str], sigmas: Sequence[float], grid_deg: Sequence[float]) -> int:
+    """How many tasks (progress-bar steps) :func:`margin_search` runs: one plan per (strategy,
+    margin), then one task per sigma."""
+    return len(strategies) * len(grid_deg) + len(sigmas)
 
 #: planning margins (deg) the margin search tries, for the ideal-plan row
 MARGIN_GRID_DEG = (0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 16.0, 20.0)
@@ -269,7 +280,7 @@ def margin_search(
     cfg = paper_config() if cfg is None else cfg
     _check_strategies(strategies)
     margins = [_check_margin(math.radians(m), cfg) for m in grid_deg]
-    plans = _run_tasks(_ideal_formation, [(s, m, cfg) for s in strategies for m in margins], workers, None)
+    plans = _run_tasks(_ideal_formation, [(s, m, cfg) for s in strategies for m in margins], workers, progress)
     tasks = [(plans, k, float(sig), int(reps), int(seed), cfg) for k, sig in enumerate(sigmas)]
     res = _run_tasks(margin_task, tasks, workers, progress)
     return [r for task_rows in res for r in task_rows]

@@ -1,4 +1,4 @@
-"""``enclose robustness noise|delay`` (paper Fig. 9-10) and ``enclose reproduce OUTDIR`` (Fig. 3-10)."""
+"""``enclose robustness noise|delay|latency`` (paper Fig. 9-10, latency beyond the paper) and ``enclose reproduce OUTDIR`` (Fig. 3-10)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,10 @@ import click
 
 from baselines import robustness as R
 from baselines.figures.paper import reproduce_all
+from baselines.closed_loop import COMPENSATION, LATENCIES_S, latency_task_count
+from baselines.figures.latency import run_latency
 from baselines.figures.robustness import DELAY_MARGIN_DEG, run_delay, run_noise
+from baselines.strategies import STRATEGIES
 
 
 
@@ -72,7 +75,7 @@ def noise(outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max, ma
     sigmas = tuple(range(sigma_max + 1))
     grid = _parse_grid(margin_grid)
     t0 = time.perf_counter()
-    bar = _progress_bar(R.noise_task_count(sigmas, reps), "Fig. 9 noise")
+    bar = _progress_bar(R.noise_task_count(sigmas, reps, grid, strategies), "Fig. 9 noise")
     try:
         out = run_noise(outdir, reps=reps, seed=seed, fov_margin_deg=fov_margin_deg, workers=workers,
                           strategies=strategies, sigmas=sigmas, progress=bar.update, margin_grid_deg=grid)
@@ -108,6 +111,41 @@ def delay(outdir, workers, fov_margin_deg, strategies, tau_max, modes):
     click.echo(f"Fig. 10 in {time.perf_counter() - t0:.1f} s: {csv_path}, {png}")
 
 
+@robustness.command()
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="worker processes (default: every core); results do not depend on it")
+@click.option("--out", "outdir", type=click.Path(file_okay=False), default="robustness", show_default=True,
+              help="output folder (CSV, PNG, report)")
+@click.option("--strategy", "strategies", multiple=True, default=None,
+              help="strategy to include (repeat the option); every strategy by default")
+@click.option("--latency", "latencies", default=",".join(f"{x:g}" for x in LATENCIES_S), show_default=True,
+              help="latencies tau (s, comma-separated) on positions and velocities")
+@click.option("--compensation", "arms", multiple=True, type=click.Choice(COMPENSATION), default=COMPENSATION,
+              show_default=True, help="the experts' delay compensation off and/or on")
+def latency(workers, outdir, strategies, latencies, arms):
+    """Closed loop under measurement latency (0-3 s), every strategy, with and without the experts'
+    delay compensation.
+
+    Writes latency.csv, latency.png and latency.md (time in FOV per strategy and latency)."""
+    try:
+        taus = tuple(float(x) for x in latencies.split(","))
+    except ValueError:
+        raise click.BadParameter(f"latency = {latencies!r} must be comma-separated seconds, e.g. 0,1,2") from None
+    strategies = tuple(strategies) or None
+    t0 = time.perf_counter()
+    n = latency_task_count(strategies or STRATEGIES, taus, arms)
+    bar = _progress_bar(n, "latency")
+    try:
+        out = run_latency(outdir, strategies=strategies, latencies=taus, compensation=arms, workers=workers,
+                          progress=bar.update)
+    except ValueError as exc:
+        _bad(exc)
+    finally:
+        bar.close()
+    click.echo(f"latency study in {time.perf_counter() - t0:.1f} s: {out.csv}, {out.png}, {out.report}")
+    click.echo(Path(out.report).read_text())
+
+
 @click.command()
 @click.argument("outdir", type=click.Path(file_okay=False))
 @click.option("--quick", is_flag=True, help="5 repetitions per sigma and sigma, tau in {0, 5, 10} (for tests)")
@@ -117,7 +155,7 @@ def reproduce(outdir, quick, workers):
     from tqdm.auto import tqdm
 
     t0 = time.perf_counter()
-    with tqdm(total=4, desc="reproduce", unit="fig") as bar:
+    with tqdm(total=5, desc="reproduce", unit="stage") as bar:
         def step(name):
             bar.set_postfix_str(name)
             bar.update(1)

@@ -21,6 +21,12 @@ from .planner import draw_planner_figures, motion_panel
 from .robustness import DELAY_MARGIN_DEG, run_delay, run_noise
 
 
+def _all_strategies() -> tuple[str, ...]:
+    from ..strategies import STRATEGIES
+
+    return tuple(STRATEGIES)
+
+
 def _progress_bar(total: int, desc: str):
     from tqdm.auto import tqdm
 
@@ -181,7 +187,8 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
                   progress: Callable[[str], None] | None = None, inner_bars: bool = False) -> dict[str, Any]:
     """Every paper figure the project can make (Fig. 3-10) into ``outdir`` plus ``index.md``.
 
-    ``quick`` uses 5 repetitions per sigma for Fig. 9 (instead of 100) and sigma, tau in {0, 5, 10}.
+    ``quick`` uses 5 repetitions per sigma for Fig. 9 (instead of 100) and sigma, tau in {0, 5, 10};
+    the latency study then runs two strategies at 2 s only.
     ``progress(name)`` is called after each figure group; ``inner_bars`` shows a bar per sweep."""
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -205,11 +212,11 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     taus = (0.0, 5.0, 10.0) if quick else R.TAUS
     n_reps = 5 if quick else 100
     t0 = time.perf_counter()
-    bar = _progress_bar(R.noise_task_count(sigmas, n_reps), "Fig. 9 noise") if inner_bars else None
+    grid = (0.0, 1.0, 2.0) if quick else R.MARGIN_GRID_DEG
+    bar = _progress_bar(R.noise_task_count(sigmas, n_reps, grid, strategies), "Fig. 9 noise") if inner_bars else None
     try:
         noise_out = run_noise(out, reps=n_reps, workers=workers, strategies=strategies, sigmas=sigmas,
-                                progress=bar.update if bar else None,
-                                margin_grid_deg=(0.0, 1.0, 2.0) if quick else R.MARGIN_GRID_DEG)
+                                progress=bar.update if bar else None, margin_grid_deg=grid)
     finally:
         if bar:
             bar.close()
@@ -230,6 +237,26 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     timings["fig10"] = time.perf_counter() - t0
     entries += [("Fig. 10", png.name, "latency"), ("Fig. 10", csv_path.name, "summary")]
     step("Fig. 10")
+
+    # beyond the paper: latency on positions and velocities, with and without delay compensation
+    from ..closed_loop import COMPENSATION, LATENCIES_S, latency_task_count
+    from .latency import run_latency
+
+    lat_strategies = ("constant-scale", "constant-angles") if quick else None
+    lats = (2.0,) if quick else LATENCIES_S
+    t0 = time.perf_counter()
+    n_lat = latency_task_count(lat_strategies or _all_strategies(), lats, COMPENSATION)
+    bar = _progress_bar(n_lat, "latency") if inner_bars else None
+    try:
+        lat_out = run_latency(out, strategies=lat_strategies, latencies=lats, workers=workers,
+                              progress=bar.update if bar else None)
+    finally:
+        if bar:
+            bar.close()
+    timings["latency"] = time.perf_counter() - t0
+    entries += [("latency", lat_out.png.name, "closed loop under measurement latency, delay compensation off/on"),
+                ("latency", lat_out.csv.name, "every run"), ("latency", lat_out.report.name, "time-in-FOV tables")]
+    step("latency")
 
     missing = [s for s in R.PAPER_STRATEGIES if s not in strategies]
     R.write_text(out / "index.md", index_markdown(entries, timings, quick, missing))

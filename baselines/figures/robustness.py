@@ -185,7 +185,7 @@ def run_noise(outdir: str | Path, *, reps: int = 100, seed: int = 0, fov_margin_
     rows = noise_sweep(strategies, sigmas, reps, seed, math.radians(fov_margin_deg), workers, progress)
     search = None
     if margin_grid_deg:
-        search = margin_search(strategies, sigmas, reps, seed, margin_grid_deg, workers)
+        search = margin_search(strategies, sigmas, reps, seed, margin_grid_deg, workers, progress)
     out = Path(outdir)
     return NoiseOutputs(
         write_csv(out / "fig9_noise.csv", rows, NOISE_FIELDS),

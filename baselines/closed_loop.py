@@ -1,0 +1,106 @@
+"""Closed-loop studies of the experts in the env, beyond the paper: measurement latency on positions and
+velocities (``enclose robustness latency``).
+
+Latency. The env's ``latency_steps`` delays every measurement (the target's bearing, range and relative
+heading, and its velocities) by L steps; the robot's own commands are current. For each strategy and
+latency tau = L dt, one 200 s episode of the paper's scenario (ellipse, N = 5, beta = 30 deg, d_0 = 5
+m, dt = 0.1 s), the expert planned from the exact data with its default margin and started on its
+plan, with and without its delay compensation (:mod:`baselines.prediction`). Reported per run: the time
+in FOV (mean over the robots and the worst robot), the time with every robot in view, the largest
+|beta_ri| and the largest distance of a robot from its reference slot.
+
+Each run is one task, seeded only by the scenario (no noise), so results do not depend on the number
+of worker processes; progress is reported from the parent process as tasks complete.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from enclose_env.config import EnvConfig
+
+from .robustness import _check_strategies, _run_tasks, paper_config
+
+#: latencies tau (s) of ``enclose robustness latency`` (0-3 s)
+LATENCIES_S = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
+#: the two arms of the study
+COMPENSATION = ("off", "on")
+LATENCY_FIELDS = ("strategy", "compensation", "latency_s", "latency_steps", "time_in_fov", "worst_robot_time_in_fov",
+                  "all_in_fov", "max_abs_bearing_deg", "max_slot_distance_m")
+
+
+def _default_strategies() -> tuple[str, ...]:
+    from .strategies import STRATEGIES
+
+    return tuple(STRATEGIES)
+
+
+def latency_task(strategy: str, latency_s: float, compensation: str, cfg: EnvConfig | None = None,
+                 fov_margin: float | None = None) -> dict[str, Any]:
+    """One closed-loop episode with measurement latency ``latency_s`` (rounded to whole steps)."""
+    from enclose_env.core import EncloseCore
+
+    from .expert import DEFAULT_FOV_MARGIN, make_expert, rollout
+
+    cfg = paper_config() if cfg is None else cfg
+    steps = round(float(latency_s) / cfg.dt)
+    core = EncloseCore(cfg.replace(latency_steps=steps), 1)
+    pol = make_expert(strategy, fov_margin=DEFAULT_FOV_MARGIN if fov_margin is None else fov_margin,
+                      delay_compensation=(compensation == "on"))
+    rec = rollout(core, pol, seed=0, on_plan=True)
+    in_fov = rec["in_fov"][:, 0]  # (T + 1, N)
+    per_robot = in_fov.mean(axis=0)
+    return {
+        "strategy": strategy, "compensation": compensation, "latency_s": float(latency_s), "latency_steps": steps,
+        "time_in_fov": float(per_robot.mean()), "worst_robot_time_in_fov": float(per_robot.min()),
+        "all_in_fov": float(in_fov.all(axis=1).mean()),
+        "max_abs_bearing_deg": float(np.degrees(np.abs(rec["bearing"]).max())),
+        "max_slot_distance_m": float(rec["slot_distance"].max()),
+    }
+
+
+def latency_task_count(strategies: Sequence[str], latencies: Sequence[float], compensation: Sequence[str]) -> int:
+    """How many tasks (progress-bar steps) :func:`latency_sweep` runs."""
+    return len(strategies) * len(latencies) * len(compensation)
+
+
+def latency_sweep(strategies: Sequence[str] | None = None, latencies: Sequence[float] = LATENCIES_S,
+                  compensation: Sequence[str] = COMPENSATION, workers: int | None = None,
+                  progress: Callable[[int], None] | None = None, cfg: EnvConfig | None = None
+                  ) -> list[dict[str, Any]]:
+    """Every (compensation, strategy, latency) run, rows of :data:`LATENCY_FIELDS` in that order."""
+    cfg = paper_config() if cfg is None else cfg
+    strategies = _default_strategies() if strategies is None else tuple(strategies)
+    _check_strategies(strategies)
+    for tau in latencies:
+        if not (math.isfinite(float(tau)) and 0 <= float(tau) <= cfg.duration):
+            raise ValueError(f"latency = {tau!r} s is outside the allowed range [0, {cfg.duration}]")
+    for c in compensation:
+        if c not in COMPENSATION:
+            raise ValueError(f"compensation = {c!r} is not one of {list(COMPENSATION)}")
+    tasks = [(s, float(tau), c, cfg) for c in compensation for s in strategies for tau in latencies]
+    return _run_tasks(latency_task, tasks, workers, progress)
+
+
+def latency_table(rows: list[dict[str, Any]], key: str = "time_in_fov") -> str:
+    """Markdown: time in FOV (%, mean over robots / worst robot) per strategy and latency, one table
+    per compensation arm."""
+    strategies = list(dict.fromkeys(r["strategy"] for r in rows))
+    lats = sorted({r["latency_s"] for r in rows})
+    lines = []
+    for c in dict.fromkeys(r["compensation"] for r in rows):
+        lines += [f"Delay compensation {c}: time in FOV, % (mean over robots / worst robot)", "",
+                  "| latency (s) | " + " | ".join(strategies) + " |",
+                  "| --- | " + " | ".join("---" for _ in strategies) + " |"]
+        for tau in lats:
+            cells = []
+            for s in strategies:
+                r = next((r for r in rows if r["compensation"] == c and r["strategy"] == s and r["latency_s"] == tau), None)
+                cells.append("-" if r is None else f"{100 * r[key]:.2f} / {100 * r['worst_robot_time_in_fov']:.1f}")
+            lines.append(f"| {tau:g} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
