@@ -229,3 +229,42 @@ def test_one_sided_curvature_keeps_its_signed_range(tmp_path, sign):
 
 def wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+@pytest.mark.parametrize("strategy", ["constant-angles", "variable-scale"])
+def test_delay_compensation_keeps_the_target_in_view_under_latency(strategy):
+    # 1.5 s of latency on every measurement (15 steps at dt = 0.1 s): tracked as if current, the
+    # loop goes unstable (it does from 7 steps on); compensated, every robot keeps the target in view
+    cfg = EnvConfig(latency_steps=15, horizon=SHORT)
+    on = rollout(EncloseCore(cfg, 1), make_expert(strategy), seed=0, on_plan=True)
+    off = rollout(EncloseCore(cfg, 1), make_expert(strategy, delay_compensation=False), seed=0, on_plan=True)
+    assert on["in_fov"].all(), f"{strategy}: out of view at {np.argwhere(~on['in_fov'])[:3]}"
+    assert off["in_fov"].mean() < 0.6
+    # without latency the switch changes nothing
+    cfg0 = EnvConfig(horizon=100)
+    a = rollout(EncloseCore(cfg0, 1), make_expert(strategy), seed=0, on_plan=True)["robots"]
+    b = rollout(EncloseCore(cfg0, 1), make_expert(strategy, delay_compensation=False), seed=0, on_plan=True)["robots"]
+    np.testing.assert_array_equal(a, b)
+
+
+def test_delay_compensation_history_restarts_with_a_partial_reset():
+    # an env reset mid-run must not reuse the commands of its previous episode: it behaves exactly as
+    # a fresh single env with the same seed
+    cfg = EnvConfig(target="random", horizon=80, random_kappa_max=0.1, latency_steps=8)
+    core = EncloseCore(cfg, 2)
+    pol = make_expert("constant-scale")
+    obs, _ = core.reset(seeds=[1, 2])
+    pol.reset(core)
+    for _ in range(40):
+        act, _ = pol.predict(obs.reshape(10, -1))
+        obs, *_ = core.step(act.reshape(2, 5, 2))
+    mask = np.array([False, True])
+    obs, _ = core.reset(seeds=[None, 7], env_mask=mask)
+    pol.reset(core, mask)
+    got = []
+    for _ in range(30):
+        act, _ = pol.predict(obs.reshape(10, -1))
+        obs, *_ = core.step(act.reshape(2, 5, 2))
+        got.append(core.robots[1].copy())
+    ref = rollout(EncloseCore(cfg, 1), make_expert("constant-scale"), seed=7, steps=30)["robots"][1:, 0]
+    np.testing.assert_array_equal(np.array(got), ref)

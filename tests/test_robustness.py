@@ -133,7 +133,7 @@ def test_reproduce_quick(tmp_path):
     res = CliRunner().invoke(reproduce, [str(tmp_path), "--quick", "--workers", "1"])
     assert res.exit_code == 0, res.output
     index = (tmp_path / "index.md").read_text()
-    for name in ("fig3_rigid.png", "fig9_noise.png", "fig10_delay.png"):
+    for name in ("fig3_rigid.png", "fig9_noise.png", "fig10_delay.png", "latency.png"):
         assert (tmp_path / name).stat().st_size > 10_000
         assert name in index
 
@@ -148,3 +148,24 @@ def test_infeasible_margin_is_reported_not_fatal(tmp_path):
     assert not (tmp_path / "fig9_margin_search.csv").exists()
     res = CliRunner().invoke(robustness, ["noise", "--out", str(tmp_path), "--margin-grid", "a,b"])
     assert res.exit_code == 2 and "margin_grid" in res.output
+
+
+def test_latency_sweep_compensation_and_cli(tmp_path):
+    from baselines.closed_loop import LATENCY_FIELDS, latency_sweep
+
+    rows = latency_sweep(("constant-scale",), latencies=(1.0,), workers=1)
+    arm = {r["compensation"]: r for r in rows}
+    assert set(arm) == {"off", "on"} and all(r["latency_steps"] == 10 for r in rows)
+    assert arm["on"]["time_in_fov"] == 1.0 and arm["on"]["max_abs_bearing_deg"] < 30.0
+    assert arm["off"]["time_in_fov"] < 0.7  # unstable without compensation at 10 steps
+    res = CliRunner().invoke(robustness, ["latency", "--out", str(tmp_path), "--strategy", "constant-scale",
+                                          "--latency", "1", "--workers", "2"])
+    assert res.exit_code == 0, res.output
+    with open(tmp_path / "latency.csv") as fh:
+        got = list(csv.DictReader(fh))
+    assert list(got[0]) == list(LATENCY_FIELDS) and len(got) == 2
+    # results do not depend on the worker count
+    assert [g["time_in_fov"] for g in got] == [f"{r['time_in_fov']:.9g}" for r in rows]
+    assert (tmp_path / "latency.png").stat().st_size > 10_000 and "compensation on" in (tmp_path / "latency.md").read_text()
+    res = CliRunner().invoke(robustness, ["latency", "--out", str(tmp_path), "--latency", "-1"])
+    assert res.exit_code == 2 and "latency" in res.output

@@ -104,3 +104,79 @@ def test_bad_gains_and_limits():
 def test_non_finite_reference_gives_zero_command():
     cmd = tracking_command(0.0, 0.0, 0.0, np.nan, 0.1, MAX_V, MAX_W)
     assert np.all(np.isfinite(cmd))
+
+
+# ---------------------------------------------------------------------- delay compensation (prediction)
+def test_arc_chain_equals_stepping_the_simulator():
+    from baselines.prediction import arc_chain
+
+    rng = np.random.default_rng(0)
+    v, w = rng.uniform(-1, 1.5, (12, 3, 4)), rng.uniform(-1, 1, (12, 3, 4))
+    x0, y0, p0 = rng.normal(size=(3, 3, 4))
+    x, y, p = x0, y0, p0
+    for j in range(12):
+        x, y, p = unicycle_step(x, y, p, v[j], w[j], DT)
+    got = arc_chain(x0, y0, p0, v, w, DT)
+    np.testing.assert_allclose(got, (x, y, p), atol=1e-12)
+
+
+def test_predicted_target_matches_numerical_integration():
+    # the unicycle ODE with speed and turn rate quadratic in time, integrated by scipy (RK45, tight
+    # tolerances): the step-midpoint arcs agree to O(dt^2) per unit time
+    from scipy.integrate import solve_ivp
+
+    from baselines.prediction import predict_target
+
+    v0, vd, vdd, w0, wd, wdd = 0.6, 0.05, -0.01, 0.08, -0.02, 0.004
+    n = 30
+
+    def rhs(s, q):
+        v = v0 + vd * s + 0.5 * vdd * s * s
+        return [v * np.cos(q[2]), v * np.sin(q[2]), w0 + wd * s + 0.5 * wdd * s * s]
+
+    ref = solve_ivp(rhs, (0, n * DT), [1.0, -2.0, 0.3], rtol=1e-11, atol=1e-12).y[:, -1]
+    got = predict_target(np.array(1.0), np.array(-2.0), np.array(0.3), v0, w0, vd, wd, np.array(n), DT, vdd, wdd)
+    np.testing.assert_allclose(np.array(got, dtype=float), ref, atol=2e-4)
+    # zero steps: the pose itself
+    same = predict_target(np.array(1.0), np.array(-2.0), np.array(0.3), v0, w0, vd, wd, np.array(0), DT)
+    np.testing.assert_array_equal(np.array(same, dtype=float), [1.0, -2.0, 0.3])
+
+
+def test_compensation_recovers_the_present_from_a_delayed_observation():
+    # the env delays every measurement by L steps; the expert's compensated (f, rel, v_t) must match the
+    # true present ones computed from the simulator's state, also when someone else drives the robots
+    # (random actions added to the expert's, as a DAgger learner would): the window's commands come
+    # from the observations' last_v / last_omega
+    from baselines.expert import make_expert, start_on_plan
+    from enclose_env.config import EnvConfig
+    from enclose_env.core import EncloseCore
+
+    L = 15
+    core = EncloseCore(EnvConfig(latency_steps=L, horizon=400), 2)
+    pol = make_expert("constant-scale")
+    core.reset(seeds=0)
+    pol.reset(core)
+    obs, _ = start_on_plan(core, pol)
+    seen = []
+    inner = pol._compensate
+
+    def spy(*args):
+        out = inner(*args)
+        r, t = core.robots, core.target_state()  # (B, N, 3), (B, 7): the truth at this step
+        dx, dy = t[:, None, 0] - r[..., 0], t[:, None, 1] - r[..., 1]
+        c, s = np.cos(r[..., 2]), np.sin(r[..., 2])
+        seen.append((np.abs(out[0] - (c * dx + s * dy)).max(), np.abs(out[1] - (-s * dx + c * dy)).max(),
+                     np.abs(wrap_angle(out[2] - (t[:, None, 2] - r[..., 2]))).max(),
+                     np.abs(out[3] - t[:, None, 3]).max()))
+        return out
+
+    pol._compensate = spy
+    rng = np.random.default_rng(1)
+    for _ in range(400):
+        act, _ = pol.predict(obs.reshape(10, -1))
+        act = np.clip(act.reshape(2, 5, 2) + rng.normal(0, 0.2, (2, 5, 2)), -1, 1)
+        obs, *_ = core.step(act)
+    err = np.array(seen)
+    assert err[:, :2].max() < 1e-3  # m, position of the target in the robot's present frame
+    assert err[:, 2].max() < 1e-4  # rad, relative heading
+    assert err[:, 3].max() < 1e-3  # m/s, target speed
