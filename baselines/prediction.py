@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from enclose_env.dynamics import unicycle_step
 from enclose_env.geometry import wrap_angle
 
 
