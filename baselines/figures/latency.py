@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from enclose_env.atomic import save_figure_atomic
+from enclose_env import plotstyle as ps
 
 from ..closed_loop import COMPENSATION, LATENCIES_S, LATENCY_FIELDS, latency_sweep, latency_table
 from ..robustness import write_csv, write_text
@@ -20,46 +20,40 @@ GOALS = ((1.0, 0.999), (2.0, 0.99))
 
 def plot_latency(rows: list[dict[str, Any]], path: str | Path) -> Path:
     """Time in FOV against latency, one panel per compensation arm, one colour per strategy (solid:
-    mean over the robots, dashed: the worst robot), the goals as grey marks."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    mean over the robots, dashed: the worst robot), the goals as grey marks. The strategies take the
+    muted half of the project palette, so they are never mistaken for the robot key."""
+    from matplotlib.lines import Line2D
 
     arms = list(dict.fromkeys(r["compensation"] for r in rows))
     strategies = list(dict.fromkeys(r["strategy"] for r in rows))
-    colours = plt.get_cmap("tab10")
-    fig, axes = plt.subplots(1, len(arms), figsize=(5.2 * len(arms), 3.9), squeeze=False, sharey=False)
-    for a, arm in enumerate(arms):
-        ax = axes[0, a]
-        lo = 100.0
-        for j, s in enumerate(strategies):
-            pts = sorted((r for r in rows if r["compensation"] == arm and r["strategy"] == s), key=lambda r: r["latency_s"])
-            tau = [r["latency_s"] for r in pts]
-            mean = [100 * r["time_in_fov"] for r in pts]
-            worst = [100 * r["worst_robot_time_in_fov"] for r in pts]
-            lo = min(lo, *worst)
-            ax.plot(tau, mean, "o-", color=colours(j), ms=3.5, lw=1.2, label=s)
-            ax.plot(tau, worst, "--", color=colours(j), lw=0.9, alpha=0.8)
-        for tau_goal, frac in GOALS:
-            ax.plot([tau_goal], [100 * frac], marker="_", ms=14, mew=2, color="0.35", ls="none")
-        ax.set_ylim(max(0.0, lo - 0.05 * (100.2 - lo) - 0.05), 100.2)
-        ax.set_xlabel(r"latency $\tau$ (s) on positions and velocities")
-        ax.set_ylabel("time in FOV (%)")
-        ax.set_title(f"({chr(97 + a)}) delay compensation {arm}", fontsize=10)
-        ax.grid(alpha=0.3, lw=0.5)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    from matplotlib.lines import Line2D
-
-    handles += [Line2D([], [], color="0.3", ls="-", lw=1.2), Line2D([], [], color="0.3", ls="--", lw=0.9),
-                Line2D([], [], color="0.35", marker="_", ms=14, mew=2, ls="none")]
-    labels += ["mean over robots", "worst robot", "goal (99.9 % at 1 s, 99 % at 2 s)"]
-    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8, frameon=False)
-    fig.suptitle("Closed loop under measurement latency (paper scenario, 200 s, dt = 0.1 s)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.14, 1, 1))
-    out = save_figure_atomic(fig, Path(path), dpi=200)
-    plt.close(fig)
-    return out
+    with ps.style():
+        fig = ps.figure(ps.PAGE_WIDTH, 3.1)
+        axes = fig.subplots(1, len(arms), squeeze=False)[0]
+        for a, arm in enumerate(arms):
+            ax = axes[a]
+            lo = 100.0
+            for j, s in enumerate(strategies):
+                pts = sorted((r for r in rows if r["compensation"] == arm and r["strategy"] == s),
+                             key=lambda r: r["latency_s"])
+                tau = [r["latency_s"] for r in pts]
+                worst = [100 * r["worst_robot_time_in_fov"] for r in pts]
+                lo = min(lo, *worst)
+                colour = ps.robot_color(8 + j)
+                ax.plot(tau, [100 * r["time_in_fov"] for r in pts], "o-", color=colour, ms=3, label=s)
+                ax.plot(tau, worst, "--", color=colour, lw=0.8, alpha=0.85)
+            for tau_goal, frac in GOALS:
+                ax.plot([tau_goal], [100 * frac], marker="_", ms=12, mew=2, color=ps.LIMIT_COLOR, ls="none")
+            ax.set_ylim(max(0.0, lo - 0.05 * (100.2 - lo) - 0.05), 100.2)
+            ax.set_xlabel(ps.label("tau") + " on positions and velocities")
+            ax.set_ylabel(ps.label("fov_time"))
+            ax.set_title(f"delay compensation {arm}")
+        ps.panel_letters(axes)
+        handles, labels = axes[0].get_legend_handles_labels()
+        handles += [Line2D([], [], color="0.3", ls="-"), Line2D([], [], color="0.3", ls="--", lw=0.8),
+                    Line2D([], [], color=ps.LIMIT_COLOR, marker="_", ms=12, mew=2, ls="none")]
+        labels += ["mean over robots", "worst robot", "goal: 99.9 % at 1 s, 99 % at 2 s"]
+        fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False)
+        return ps.save_figure(fig, Path(path))
 
 
 @dataclass(frozen=True)

@@ -86,6 +86,15 @@ def draw_fig3(outdir: str | Path) -> Path:
 
 #: per figure file: (figure, what the paper's figure shows, what ours shows), for index.md
 CAPTIONS: dict[str, tuple[str, str, str]] = {
+    "latency.png": (
+        "Latency",
+        "Not in the paper (Section IV-E delays only the velocity estimates, Fig. 10).",
+        "Every measurement (bearing, range, relative heading and the target's velocities) arrives tau "
+        "seconds late; each strategy's expert runs the 200 s closed loop from its plan, (a) tracking the "
+        "stale measurement as if it were current, (b) with its delay compensation (the measurement "
+        "moved to the present through the robot's own commands and the target's extrapolated motion). "
+        "Solid: time in FOV averaged over the robots; dashed: the worst robot.",
+    ),
     "fig3_rigid.png": (
         "Fig. 3",
         "Five robots in a rigid regular pentagon (d_0 = 5 m, no FOV handling) enclose a target on an "
