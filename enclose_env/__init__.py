@@ -5,5 +5,15 @@ from .core import OBS_DIM, OBS_FIELDS, EncloseCore
 from .target import TargetMotion
 from . import gym_env as _gym_env  # noqa: F401  (registers Enclose-v0)
 
-__all__ = ["EnvConfig", "RewardWeights", "EncloseCore", "OBS_DIM", "OBS_FIELDS", "TargetMotion"]
+__all__ = ["EnvConfig", "RewardWeights", "EncloseCore", "OBS_DIM", "OBS_FIELDS", "TargetMotion", "enclose_v0"]
+
+
+def __getattr__(name: str):
+    # ``import enclose_env; enclose_env.enclose_v0`` works like ``from enclose_env import enclose_v0``
+    # without importing the PettingZoo face for users of the core alone
+    if name == "enclose_v0":
+        import importlib
+
+        return importlib.import_module(".enclose_v0", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 __version__ = "0.1.0"

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .compiled import njit_cached
 
 from .sensing import usable_half_angle_scalar
 
@@ -65,12 +65,12 @@ _check_names(OBS_FIELDS, "O_", {})
 _check_names(INFO_ROWS, "I_", {})
 
 
-@njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def _wrap(a: float) -> float:
     return a - TWO_PI * math.floor((a + math.pi) * (1.0 / TWO_PI))
 
 
-@njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def step_observe(
     do_step: bool,
     robots: np.ndarray,  # (B, N, 3) x, y, phi; advanced in place when do_step

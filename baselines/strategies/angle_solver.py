@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from enclose_env.compiled import njit_cached
 
 from .. import constraints as C
 from ..constraints import InfeasiblePlanError
@@ -19,7 +20,7 @@ from .gaussian import SLACK, Basis, GaussianSum, first_feasible, search_width, s
 __all__ = ["AngleProblem", "open_sides", "ratio", "solve_angles"]
 
 
-@njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def _angle_fov_ok(a, s0, s1, v, w, d, ddot, tan_u, c0, sn0, step, out):
     """Compiled :meth:`AngleProblem.fov_ok` for usable half-angles below pi/2 (eq. 17 rotated by
     -theta_0, in the tan form): out[k] = every sample j (every ``step``-th) keeps |beta| in view with

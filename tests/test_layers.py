@@ -1,0 +1,113 @@
+"""The import graph: layers point one way and modules form no cycle.
+
+enclose_env (0) <- baselines (1) <- agents (2) <- enclose_cli (3). Every import statement of every
+module is read with ``ast`` (imports inside functions and ``if TYPE_CHECKING`` blocks included, since a
+lazy import is still a dependency) and resolved to a module of the project; none may name a package
+of a higher layer, and the module graph must have no cycle.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = {"enclose_env": 0, "baselines": 1, "agents": 2, "enclose_cli": 3}
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for pkg in LAYERS:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            mods[".".join(parts)] = path
+    return mods
+
+
+MODULES = _modules()
+
+
+def _resolve(name: str) -> str | None:
+    """The longest project module that ``name`` is or lies in (``a.b.c`` -> ``a.b`` if that is a module)."""
+    parts = name.split(".")
+    while parts:
+        cand = ".".join(parts)
+        if cand in MODULES:
+            return cand
+        parts.pop()
+    return None
+
+
+def imports_of(module: str) -> list[tuple[str, int]]:
+    """(project module imported, line) for every import in ``module``'s source."""
+    path = MODULES[module]
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                prefix = ".".join(base + ([node.module] if node.module else []))
+            else:
+                prefix = node.module or ""
+            # ``from pkg import sub`` may name a submodule: count it, else the package itself
+            names = [f"{prefix}.{a.name}" if _resolve(f"{prefix}.{a.name}") == f"{prefix}.{a.name}" else prefix
+                     for a in node.names]
+        elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module":
+            # importlib.import_module("x.y") with a literal name (lazy registries)
+            if node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+                names = [node.args[0].value]
+        for n in names:
+            target = _resolve(n)
+            if target and target != module:
+                out.append((target, node.lineno))
+    return out
+
+
+GRAPH = {m: imports_of(m) for m in MODULES}
+
+
+def test_the_graph_sees_every_package_and_known_edges():
+    # the parser is only as good as what it finds: known downward edges must be there
+    assert {m.split(".")[0] for m in MODULES} == set(LAYERS)
+    assert "enclose_env.core" in {t for t, _ in GRAPH["enclose_env.vec_env"]}
+    assert "enclose_env.parallel_env" in {t for t, _ in GRAPH["enclose_env.enclose_v0"]}
+    # a lazy import inside a function is found too
+    assert "enclose_env.vec_env" in {t for t, _ in GRAPH["enclose_env.enclose_v0"]}
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_import_points_up_the_layers(module):
+    layer = LAYERS[module.split(".")[0]]
+    up = [(t, line) for t, line in GRAPH[module] if LAYERS[t.split(".")[0]] > layer]
+    assert not up, f"{module} (layer {layer}) imports {up} from a higher layer"
+
+
+def test_no_cycle_between_modules():
+    # a package's __init__ re-exporting its own submodules is not a dependency cycle of the code
+    edges = {m: {t for t, _ in deps if not (m == t.rpartition(".")[0] and MODULES[m].name == "__init__.py")}
+             for m, deps in GRAPH.items()}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        stack.append(m)
+        for t in sorted(edges[m]):
+            if state.get(t) == 1:
+                cycle = stack[stack.index(t):] + [t]
+                raise AssertionError("import cycle: " + " -> ".join(cycle))
+            if t not in state:
+                visit(t)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(edges):
+        if m not in state:
+            visit(m)
