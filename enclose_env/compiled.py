@@ -28,7 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from numba import njit
+from numba import njit, vectorize
 from numba.core import config as _numba_config
 
 _LOCK = threading.Lock()
@@ -54,19 +54,24 @@ def _writable(path: Path) -> bool:
     return True
 
 
+def _compile(fn: Callable, make: Callable[[bool], Callable[[Callable], Any]]) -> Any:
+    path = cache_dir()
+    if not _writable(path):
+        return make(False)(fn)
+    with _LOCK:
+        previous = _numba_config.CACHE_DIR
+        _numba_config.CACHE_DIR = str(path)
+        try:
+            return make(True)(fn)
+        finally:
+            _numba_config.CACHE_DIR = previous
+
+
 def njit_cached(**options: Any) -> Callable[[Callable], Any]:
     """``numba.njit(cache=True, **options)`` with the cache in :func:`cache_dir`, never in the package."""
+    return lambda fn: _compile(fn, lambda cache: njit(cache=cache, **options))
 
-    def decorate(fn: Callable) -> Any:
-        path = cache_dir()
-        if not _writable(path):
-            return njit(cache=False, **options)(fn)
-        with _LOCK:
-            previous = _numba_config.CACHE_DIR
-            _numba_config.CACHE_DIR = str(path)
-            try:
-                return njit(cache=True, **options)(fn)
-            finally:
-                _numba_config.CACHE_DIR = previous
 
-    return decorate
+def vectorize_cached(signatures: list[str], **options: Any) -> Callable[[Callable], Any]:
+    """``numba.vectorize(signatures, cache=True, **options)``, cached like :func:`njit_cached`."""
+    return lambda fn: _compile(fn, lambda cache: vectorize(signatures, cache=cache, **options))

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, vectorize
+from .compiled import njit_cached, vectorize_cached
 
 
-@njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def usable_half_angle_scalar(fov_half_angle: float, target_radius: float, d: float) -> float:
     """beta - asin(min(R / d, 1)) (Section IV-F); beta when R <= 0."""
     if target_radius <= 0.0:
@@ -25,7 +25,7 @@ def usable_half_angle_scalar(fov_half_angle: float, target_radius: float, d: flo
     return fov_half_angle - math.asin(min(target_radius / max(d, 1e-12), 1.0))
 
 
-@vectorize(["float64(float64, float64, float64)"], cache=True)
+@vectorize_cached(["float64(float64, float64, float64)"])
 def usable_half_angle(fov_half_angle, target_radius, d):  # noqa: D103 - the ufunc form of the above
     return usable_half_angle_scalar(fov_half_angle, target_radius, d)
 
