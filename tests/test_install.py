@@ -100,9 +100,10 @@ def test_normal_install_then_a_run_writes_nothing_into_the_installed_package(seq
     new = sequence["after_compile"] - sequence["after_install"]
     assert not new, f"files appeared under the installed package: {sorted(new)}"
     # the kernels were cached, in the per-user folder
-    cached = [(p.parent.name.split("_")[0], p.name) for p in (sequence["cache"] / "enclose-env" / "numba").rglob("*.nbi")]
-    assert ("enclose", "_kernels.step_observe") in {(d, n.split("-")[0]) for d, n in cached}, cached
-    assert any(d == "baselines" for d, _ in cached), cached  # the planner's compiled check
+    # (numba names each cache folder after the source's folder: enclose_env_<hash>, ...)
+    cached = [(p.parent.name, p.name.split("-")[0]) for p in (sequence["cache"] / "enclose-env" / "numba").rglob("*.nbi")]
+    assert any(d.startswith("enclose_env_") and n == "_kernels.step_observe" for d, n in cached), cached
+    assert any(not d.startswith("enclose_env_") for d, _ in cached), cached  # the planner's compiled check
 
 
 def test_editable_install_over_it_leaves_a_working_package(sequence):
