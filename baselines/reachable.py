@@ -1,0 +1,478 @@
+"""Strategy ``reachable-angles``: exact existence of time-varying formation angles (beyond Section IV-D).
+
+Strategy D searches a two-parameter family (eq. 40-42); this strategy decides whether *any* angle
+path theta_i(t) keeps robot i's target in view, and returns one close to theta_0i. d_i = d_0i.
+
+The constraint (Proposition 1, eq. 17 with ddot = 0, thetadot kept as in eq. 25-26). With
+x = theta - theta_0 (the deviation), u the usable half-angle (beta - beta_R - margin, < pi/2) and
+W = omega_t + thetadot, |beta_ri| <= u says that the point (v cos th, v sin th - d W) lies in the
+cone of directions [theta_0 - u, theta_0 + u]; for u < pi/2 that cone is the intersection of two
+half-planes, so the FOV holds iff
+
+    (c1)  v sin(x + u) >= d W cos(theta_0 - u)      and      (c2)  v sin(x - u) <= d W cos(theta_0 + u),
+
+both *linear* in thetadot for a fixed theta. For a fixed thetadot each is an interval of x inside
+the window |x| <= pi/2 (sin is unimodal there), so the feasible set at one time is, row by row of a
+thetadot grid, one interval of x: what the propagation below works on.
+
+The dynamics. |thetadot| <= W_max and |thetaddot| <= A_max; between samples the acceleration is
+constant, so theta is C1 and piecewise quadratic and thetadot piecewise linear.
+
+* Inner set (paths that exist): thetadot on a grid of step eps = A_max h / r at the samples,
+  transitions j -> j' with |j' - j| <= r (|thetaddot| <= A_max exactly), x' = x + h (thd_j + thd_j')/2
+  (exact for constant acceleration); the FOV is checked at the samples with the half-angle reduced
+  by a slack sigma, and the final path on a grid 4x finer.
+* Outer set (a proof of infeasibility): thetadot cells of width eps instead of points, every
+  transition a continuous path can make between them (|dthd| <= A h + eps), the drift widened by
+  A h^2 / 4 (the most a bounded acceleration adds to the integral of thetadot over a step), the
+  FOV at the samples with no slack and the most favourable thetadot of the cell. Every continuous
+  path obeying the bounds lies inside it, so when it empties at time t_k no path exists.
+
+Forward propagation of the outer set gives the proof (and the time the set empties); forward and
+backward propagation of the inner set give the viable tube; a path is then drawn through it by a
+time-optimal (bang-bang braking) tracking of clip(theta_0, tube), every step chosen among the
+successors that stay viable, so it never leaves the tube and sits on theta_0 wherever the tube
+allows. When the inner set is empty but the outer one is not, the grid is refined (r doubled, sigma
+halved) up to ``MAX_LEVEL`` times.
+
+Why hand-written: the sets are unions of intervals along a thetadot grid, propagated with a shear;
+no library propagates these (polytope tools need convex sets, and the FOV set is not convex), and
+the loops are compiled with numba.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from enclose_env.references import FormationState, compute_references
+from enclose_env.target import TargetMotion
+
+from . import constraints as C
+from .constraints import InfeasiblePlanError
+from .plan import FormationPlan
+
+#: deviations |theta - theta_0| considered (rad); the FOV set is one interval per thetadot inside it
+WINDOW = 0.5 * math.pi
+#: refinement levels: r = R0 * 2**level rows per acceleration step, sigma = SIGMA0 / 2**level
+R0 = 2
+SIGMA0 = 4e-4
+MAX_LEVEL = 2
+#: most thetadot rows (memory bound: 3 (T, rows) float arrays per pass)
+MAX_ROWS = 801
+
+
+class ReachabilityError(Exception):
+    """No path exists (``proven``) or none was found at the finest grid; ``time_index`` is the
+    first sample at which the set of reachable angles is empty."""
+
+    def __init__(self, proven: bool, time_index: int, level: int):
+        self.proven, self.time_index, self.level = proven, int(time_index), int(level)
+        super().__init__(f"reachable set empty at sample {time_index} (proven={proven})")
+
+
+def fov_rows(v: np.ndarray, w: np.ndarray, d: float, theta0: float, usable: float,
+             thd_lo: np.ndarray, thd_hi: np.ndarray, window: float = WINDOW) -> tuple[np.ndarray, np.ndarray]:
+    """The x = theta - theta_0 interval of (c1) and (c2) for every sample and thetadot row.
+
+    v, w (T,); ``thd_lo``/``thd_hi`` (R,) bound the row's thetadot (equal for points); each
+    constraint takes its most favourable thetadot in the row (the union over the row, for cells).
+    Returns lo, hi (T, R) inside [-window, window]; lo > hi means empty.
+    """
+    v = np.ascontiguousarray(v, dtype=float)
+    w = np.ascontiguousarray(w, dtype=float)
+    cl, cu = math.cos(theta0 - usable), math.cos(theta0 + usable)
+    # (c1) wants d W cos(th0 - u) small, (c2) wants d W cos(th0 + u) large
+    t1 = np.ascontiguousarray(thd_lo if cl >= 0 else thd_hi, dtype=float)
+    t2 = np.ascontiguousarray(thd_hi if cu >= 0 else thd_lo, dtype=float)
+    lo = np.empty((v.size, t1.size))
+    hi = np.empty_like(lo)
+    _fov_rows(v, w, float(d), cl, cu, float(usable), t1, t2, float(window), lo, hi)
+    return lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _fov_rows(v, w, d, cl, cu, u, t1, t2, window, lo, hi):
+    for k in range(v.size):
+        for j in range(t1.size):
+            q1 = d * (w[k] + t1[j]) * cl
+            q2 = d * (w[k] + t2[j]) * cu
+            if v[k] > 0.0:
+                s1, s2 = q1 / v[k], q2 / v[k]
+            else:  # at rest the constraints do not depend on x: all or nothing
+                s1 = -np.inf if q1 <= 0.0 else np.inf
+                s2 = np.inf if q2 >= 0.0 else -np.inf
+            if s1 > 1.0 or s2 < -1.0:
+                lo[k, j], hi[k, j] = np.inf, -np.inf
+                continue
+            a, b = -window, window
+            # (c1): sin(x + u) >= s1, x + u in [u - pi/2, u + pi/2]: x in [asin s1 - u, pi - asin s1 - u]
+            if s1 > -1.0:
+                a1 = math.asin(s1)
+                a = max(a, a1 - u)
+                b = min(b, math.pi - a1 - u)
+            # (c2): sin(x - u) <= s2, x - u in [-pi/2 - u, pi/2 - u]: x in [-pi - asin s2 + u, asin s2 + u]
+            if s2 < 1.0:
+                a2 = math.asin(s2)
+                a = max(a, -math.pi - a2 + u)
+                b = min(b, a2 + u)
+            lo[k, j], hi[k, j] = a, b
+
+
+@njit(cache=True, nogil=True)
+def _merge(los, his, n, flo, fhi, hull):
+    """Intersect the union of n intervals with [flo, fhi]: the hull (outer) or the longest
+    connected piece (inner, so every point kept belongs to the union). Returns (lo, hi)."""
+    # insertion sort by lo (n is small)
+    for a in range(1, n):
+        kl, kh = los[a], his[a]
+        b = a - 1
+        while b >= 0 and los[b] > kl:
+            los[b + 1], his[b + 1] = los[b], his[b]
+            b -= 1
+        los[b + 1], his[b + 1] = kl, kh
+    best_lo, best_hi = np.inf, -np.inf
+    cur_lo, cur_hi = np.inf, -np.inf
+    for a in range(n + 1):
+        if a < n and los[a] > his[a]:
+            continue
+        if a < n and cur_lo <= cur_hi and los[a] <= cur_hi:
+            cur_hi = max(cur_hi, his[a])
+            continue
+        if cur_lo <= cur_hi:  # close the current piece
+            lo, hi = max(cur_lo, flo), min(cur_hi, fhi)
+            if hull:
+                if lo <= hi:
+                    best_lo, best_hi = min(best_lo, lo), max(best_hi, hi)
+            elif hi - lo > best_hi - best_lo:
+                best_lo, best_hi = lo, hi
+        if a < n:
+            cur_lo, cur_hi = los[a], his[a]
+    return best_lo, best_hi
+
+
+@njit(cache=True, nogil=True)
+def propagate(flo, fhi, thd, h, reach, widen, backward, hull):
+    """Forward (or backward) propagation of the per-row x intervals through the FOV rows.
+
+    flo, fhi (T, R): the FOV rows; thd (R,) row thetadots; h (T-1,) steps; ``reach``: rows reachable
+    in one step; ``widen`` (T-1,): drift widening. Returns lo, hi (T, R) and the first sample whose
+    set is empty (-1 if none; for backward passes the last such sample).
+    """
+    T, R = flo.shape
+    lo = np.full((T, R), np.inf)
+    hi = np.full((T, R), -np.inf)
+    los = np.empty(2 * reach + 1)
+    his = np.empty(2 * reach + 1)
+    k0 = T - 1 if backward else 0
+    any_ok = False
+    for j in range(R):
+        lo[k0, j], hi[k0, j] = flo[k0, j], fhi[k0, j]
+        if flo[k0, j] <= fhi[k0, j]:
+            any_ok = True
+    if not any_ok:
+        return lo, hi, k0
+    for s in range(1, T):
+        k = T - 1 - s if backward else s
+        kp = k + 1 if backward else k - 1
+        step = h[k] if backward else h[kp]
+        wd = widen[k] if backward else widen[kp]
+        any_ok = False
+        for j in range(R):
+            if flo[k, j] > fhi[k, j]:
+                continue
+            n = 0
+            for jp in range(max(0, j - reach), min(R, j + reach + 1)):
+                if lo[kp, jp] > hi[kp, jp]:
+                    continue
+                off = 0.5 * step * (thd[j] + thd[jp])
+                if backward:  # x_k = x_{k+1} - off
+                    los[n], his[n] = lo[kp, jp] - off - wd, hi[kp, jp] - off + wd
+                else:
+                    los[n], his[n] = lo[kp, jp] + off - wd, hi[kp, jp] + off + wd
+                n += 1
+            if n == 0:
+                continue
+            a, b = _merge(los, his, n, flo[k, j], fhi[k, j], hull)
+            lo[k, j], hi[k, j] = a, b
+            if a <= b:
+                any_ok = True
+        if not any_ok:
+            return lo, hi, k
+    return lo, hi, -1
+
+
+@njit(cache=True, nogil=True)
+def extract(blo, bhi, tube_lo, tube_hi, thd, h, reach, accel, start_row, x0):
+    """A path through the viable sets (blo, bhi) (T, R), tracking clip(0, tube) with a
+    time-optimal braking law (desired thd = sign(e) sqrt(accel |e|)), each step chosen among the
+    successors that stay viable. Returns x (T,) and rows (T,)."""
+    T, R = blo.shape
+    x = np.empty(T)
+    rows = np.empty(T, dtype=np.int64)
+    x[0], rows[0] = x0, start_row
+    eps = thd[1] - thd[0] if R > 1 else 1.0
+    dead = eps * eps / max(accel, 1e-300)
+    for k in range(T - 1):
+        j = rows[k]
+        r = max(tube_lo[k + 1], min(tube_hi[k + 1], 0.0))
+        e = r - x[k]
+        want = 0.0 if abs(e) < dead else math.copysign(math.sqrt(accel * abs(e)), e)
+        best, best_cost, best_x = -1, np.inf, 0.0
+        for jp in range(max(0, j - reach), min(R, j + reach + 1)):
+            if blo[k + 1, jp] > bhi[k + 1, jp]:
+                continue
+            xn = x[k] + 0.5 * h[k] * (thd[j] + thd[jp])
+            tol = 1e-12 + 1e-12 * abs(xn)
+            if xn < blo[k + 1, jp] - tol or xn > bhi[k + 1, jp] + tol:
+                continue
+            cost = abs(thd[jp] - want)
+            if cost < best_cost:
+                best, best_cost, best_x = jp, cost, min(max(xn, blo[k + 1, jp]), bhi[k + 1, jp])
+        if best < 0:  # cannot happen for exact viable sets; reported as a failure to the caller
+            rows[k + 1:] = -1
+            return x, rows
+        rows[k + 1], x[k + 1] = best, best_x
+    return x, rows
+
+
+@dataclass(frozen=True)
+class RobotPath:
+    """theta(t) of one robot on the samples: theta, thetadot at every knot, constant thetaddot in
+    every interval (C1, piecewise quadratic)."""
+
+    t: np.ndarray  # (T,)
+    theta: np.ndarray  # (T,)
+    thetadot: np.ndarray  # (T,)
+    thetaddot: np.ndarray  # (T-1,)
+    level: int = 0
+    slack: float = 0.0
+
+    def __call__(self, tq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        tq = np.asarray(tq, dtype=float)
+        k = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.t.size - 2)
+        tau = tq - self.t[k]
+        a = self.thetaddot[k]
+        # beyond the horizon theta continues with the last thetadot (held, no acceleration)
+        after = tq > self.t[-1]
+        before = tq < self.t[0]
+        a = np.where(after | before, 0.0, a)
+        k = np.where(after, self.t.size - 1, k)
+        tau = np.where(after, tq - self.t[-1], np.where(before, tq - self.t[0], tau))
+        k = np.where(before, 0, k)
+        th = self.theta[k] + self.thetadot[k] * tau + 0.5 * a * tau * tau
+        thd = self.thetadot[k] + a * tau
+        return th, thd, a
+
+
+def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: float, usable: float,
+                thetadot_max: float, thetaddot_max: float, level: int = 0, slack_scale: float = 1.0) -> RobotPath:
+    """The reachable-angles path of one robot on the samples ``t`` (see the module docstring).
+
+    Raises :class:`ReachabilityError` (``proven=True`` when the outer set empties) otherwise.
+    """
+    t = np.asarray(t, dtype=float)
+    h = np.diff(t)
+    if not (0 < usable < 0.5 * math.pi):
+        raise ValueError(f"usable half-angle = {usable!r} rad must be in (0, pi/2) for reachable-angles")
+    W, A = float(thetadot_max), float(thetaddot_max)
+    hmin, hmax = float(h.min()), float(h.max())
+    if W > 0 and A > 0:
+        eps = A * hmin / (R0 * 2**level)
+        J = int(W / eps)
+        if J < 1 or J > (MAX_ROWS - 1) // 2:  # the rows must reach +-W (the outer cells assume it)
+            J = min(max(J, 1), (MAX_ROWS - 1) // 2)
+            eps = W / J
+        # inner: |thd_j' - thd_j| <= A h on every step exactly
+        reach = int(math.floor(A * hmin / eps * (1 + 1e-12)))
+        # outer: any continuous path's thd moves by <= A h, plus a cell width either end
+        oreach = int(math.ceil(A * hmax / eps)) + 2
+    else:
+        eps, J, reach, oreach = max(W, 0.0), 0, 0, 0
+    thd = eps * np.arange(-J, J + 1, dtype=float)  # (R,)
+    zero = np.zeros_like(h)
+    sigma = slack_scale * SIGMA0 / 2**level
+    flo, fhi = fov_rows(v, w, d, theta0, usable - sigma, thd, thd)
+    blo, bhi, bempty = propagate(flo, fhi, thd, h, reach, zero, True, False)
+    if bempty >= 0:
+        # outer: cells around the rows covering [-W, W] (the end cells reach +-W), drift widened
+        # by a cell width (|thd - row| <= eps) and A h^2 / 4
+        c_lo, c_hi = thd - 0.5 * eps, thd + 0.5 * eps
+        c_lo[0], c_hi[-1] = -W, W
+        olo, ohi = fov_rows(v, w, d, theta0, usable, c_lo, c_hi)
+        owiden = eps * h + 0.25 * A * h * h + 1e-12
+        _, _, oempty = propagate(olo, ohi, thd, h, oreach, owiden, False, True)
+        if oempty >= 0:
+            raise ReachabilityError(True, oempty, level)
+        if level < MAX_LEVEL:
+            return solve_robot(t, v, w, d, theta0, usable, W, A, level + 1, slack_scale)
+        _, _, fempty = propagate(flo, fhi, thd, h, reach, zero, False, False)
+        raise ReachabilityError(False, max(fempty, 0), level)
+    # every path crosses every B_k, so max_k dist(0, B_k) bounds max |x| from below; the band of
+    # that half-width is tried first (then it is the least max deviation), widened by bisection
+    # (with the forward set too: states both reachable and viable)
+    rlo, rhi, _ = propagate(flo, fhi, thd, h, reach, zero, False, False)
+    tlo, thi = np.maximum(rlo, blo), np.minimum(rhi, bhi)
+    ok = tlo <= thi
+    r = np.clip(0.0, np.where(ok, tlo, np.inf).min(axis=1), np.where(ok, thi, -np.inf).max(axis=1))
+    band_lo = float(np.max(np.abs(r)))
+    band = band_lo * (1 + 1e-9) + 1e-12
+    sets = propagate(np.maximum(flo, -band), np.minimum(fhi, band), thd, h, reach, zero, True, False)
+    if sets[2] >= 0:  # widen by 0.5, 1, 2, ... deg until viable, then one bisection step
+        lo_b, hi_b, step = band, band, math.radians(0.5)
+        while True:
+            hi_b = min(band + step, WINDOW)
+            trial = propagate(np.maximum(flo, -hi_b), np.minimum(fhi, hi_b), thd, h, reach, zero, True, False)
+            if trial[2] < 0 or hi_b >= WINDOW:
+                break
+            lo_b, step = hi_b, 2.0 * step
+        sets = trial if trial[2] < 0 else (blo, bhi, -1)
+        for _ in range(1):
+            mid = 0.5 * (lo_b + hi_b)
+            trial = propagate(np.maximum(flo, -mid), np.minimum(fhi, mid), thd, h, reach, zero, True, False)
+            if trial[2] >= 0:
+                lo_b = mid
+            else:
+                sets, hi_b = trial, mid
+        band = hi_b
+    blo, bhi = sets[0], sets[1]
+    ok = blo <= bhi
+    tube_lo = np.where(ok, blo, np.inf).min(axis=1)
+    tube_hi = np.where(ok, bhi, -np.inf).max(axis=1)
+    # start: the viable state closest to theta_0, preferring small |thetadot|
+    x0s = np.clip(0.0, blo[0], bhi[0])
+    score = np.where(ok[0], np.abs(x0s) + 1e-9 * np.abs(thd), np.inf)
+    j0 = int(np.argmin(score))
+    x, rows = extract(blo, bhi, tube_lo, tube_hi, thd, h, reach, A if A > 0 else 1.0, j0, float(x0s[j0]))
+    if rows[-1] < 0:  # pragma: no cover - viable sets are closed under the chosen successors
+        raise ReachabilityError(False, int(np.argmax(rows < 0)), level)
+    thetadot = thd[rows]
+    return RobotPath(t=t, theta=theta0 + x, thetadot=thetadot, thetaddot=np.diff(thetadot) / h,
+                     level=level, slack=sigma)
+
+
+# ---------------------------------------------------------------------- the strategy
+#: caps on the derived bounds (rad/s, rad/s^2): the bounds are min(cap, unicycle rule)
+THETADOT_CAP = 0.1
+THETADDOT_CAP = 0.1
+
+
+def derived_bounds(v: np.ndarray, w: np.ndarray, d: float, max_speed: float, max_turn_rate: float,
+                   thetadot_cap: float = THETADOT_CAP, thetaddot_cap: float = THETADDOT_CAP) -> tuple[float, float]:
+    """|thetadot| <= W and |thetaddot| <= A chosen so the reference stays unicycle-feasible.
+
+    W: |v_ri| = |p'| <= v_t + d |omega_t + thetadot| (eq. 12), so W = (max_speed - max_t(v_t + d
+    |omega_t|)) / d keeps v_ri <= max_speed everywhere (a sufficient bound). A: thetaddot enters
+    omega_ri (eq. 13) as d thetaddot v_t cos(theta) / |p'|^2 ~ d thetaddot / v_t, so A = (max_turn_rate
+    - max |omega_t|) min(v_t) / (2 d) leaves half the turn-rate headroom to it; the plan's v_ri and
+    omega_ri are then checked on the fine grid and A halved until they hold. Both capped, >= 0.
+    """
+    v, w = np.abs(np.asarray(v, float)), np.abs(np.asarray(w, float))
+    W = (max_speed - float(np.max(v + d * w))) / d
+    A = (max_turn_rate - float(np.max(w))) * float(np.min(v)) / (2.0 * d)
+    return float(np.clip(W, 0.0, thetadot_cap)), float(np.clip(A, 0.0, thetaddot_cap))
+
+
+def fine_grid(t: np.ndarray, factor: int = 4) -> np.ndarray:
+    """``t`` with factor - 1 points inserted evenly in every interval; ((T-1) factor + 1,)."""
+    f = np.arange(factor) / factor
+    return np.concatenate([(t[:-1, None] + f * np.diff(t)[:, None]).ravel(), t[-1:]])
+
+
+@dataclass(frozen=True, eq=False)
+class ReachableAnglesPlan(FormationPlan):
+    """d_i = d_0i; theta_i(t) = theta_0i, or the robot's :class:`RobotPath` (C1, piecewise quadratic)."""
+
+    radii: np.ndarray = None  # (N,)
+    paths: tuple = ()  # N entries: RobotPath or None (theta_0i held)
+
+    def formation(self, t) -> FormationState:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        f = FormationState.constant(self.radii, self.formation_angles, t.size)
+        for i, p in enumerate(self.paths):
+            if p is not None:
+                f.theta[:, i], f.thetadot[:, i], f.thetaddot[:, i] = p(t)
+        return f
+
+
+def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angles: np.ndarray, beta: float, *,
+                   target_radius: float = 0.0, fov_margin: float = 0.0, max_speed: float = 1.5,
+                   max_turn_rate: float = 1.0, thetadot_max: float | None = None,
+                   thetaddot_max: float | None = None, strategy: str = "reachable-angles"):
+    """Plan every robot on the samples ``t`` and check the plan on the grid 4x finer.
+
+    Returns (plan, info); raises :class:`InfeasiblePlanError` naming the robots and the time at
+    which their set of reachable angles empties (proven), or at which no path was found at the
+    finest grid (``proven`` False in the message), or where the unicycle limits fail.
+    """
+    t = np.ascontiguousarray(t, dtype=float)
+    st = motion.evaluate(t)
+    tf = fine_grid(t)
+    sf = motion.evaluate(tf)
+    n = angles.size
+    usable = C.effective_fov(beta, target_radius, radii, fov_margin)  # (N,)
+    if np.any(usable >= 0.5 * math.pi) or np.any(usable <= 0):
+        raise ValueError(f"reachable-angles needs a usable half-angle in (0, 90) deg, got "
+                         f"{np.degrees(usable).round(3).tolist()} deg (fov_half_angle - target size - fov_margin)")
+    # robots whose prescribed angle keeps the target in view on the fine grid keep it (eq. 39)
+    rigid = compute_references(sf, FormationState.constant(radii, angles, tf.size), angles)
+    moved = np.flatnonzero(np.any(np.abs(rigid.bearing) > usable, axis=0))
+    paths: list = [None] * n
+    info = {"moved_robots": [int(i) for i in moved], "thetadot_max": [0.0] * n, "thetaddot_max": [0.0] * n,
+            "grid_level": [None] * n, "slack": [None] * n, "deviation_area": [0.0] * n,
+            "max_abs_deviation": [0.0] * n}
+    proven: dict[int, float] = {}
+    unsure: dict[int, float] = {}
+    for i in moved:
+        W, A = derived_bounds(st.v, st.omega, float(radii[i]), max_speed, max_turn_rate)
+        if thetadot_max is not None:
+            W = float(thetadot_max)
+        if thetaddot_max is not None:
+            A = float(thetaddot_max)
+        path = None
+        for attempt in range(6):
+            try:
+                path = solve_robot(t, st.v, st.omega, float(radii[i]), float(angles[i]), float(usable[i]), W, A,
+                                   slack_scale=4.0 ** min(attempt, 2))
+            except ReachabilityError as e:
+                (proven if e.proven else unsure)[int(i)] = float(t[e.time_index])
+                path = None
+                break
+            f = FormationState.constant(radii, angles, tf.size)
+            f.theta[:, i], f.thetadot[:, i], f.thetaddot[:, i] = path(tf)
+            ref = compute_references(sf, f, angles)
+            in_view = bool(np.all(np.abs(ref.bearing[:, i]) <= usable[i]))
+            unicycle = bool(np.all(ref.v[:, i] <= max_speed) and np.all(np.abs(ref.omega[:, i]) <= max_turn_rate))
+            if in_view and unicycle:
+                break
+            if not unicycle:  # the turn-rate rule was optimistic: halve A (see derived_bounds)
+                A *= 0.5
+            path = None
+        if path is None and int(i) not in proven and int(i) not in unsure:
+            unsure[int(i)] = float(t[0])
+        if path is None:
+            continue
+        paths[i] = path
+        dev = np.abs(path.theta - angles[i])
+        info["thetadot_max"][i], info["thetaddot_max"][i] = W, A
+        info["grid_level"][i], info["slack"][i] = path.level, path.slack
+        info["deviation_area"][i] = float(np.sum(0.5 * (dev[1:] + dev[:-1]) * np.diff(t)))
+        info["max_abs_deviation"][i] = float(dev.max())
+    if proven:
+        raise InfeasiblePlanError(
+            strategy, "the set of reachable angles (Proposition 1 with thetadot, |thetadot| and |thetaddot| "
+            "bounded for unicycle-feasible references) empties, so no angle path exists; it empties first at "
+            + ", ".join(f"t = {proven[r]:.2f} s for robot {r + 1}" for r in sorted(proven)),
+            robots=sorted(proven), times=sorted(proven.values()), formation_angles=angles)
+    if unsure:
+        raise InfeasiblePlanError(
+            strategy, "no angle path found on the finest grid (not proven impossible: the outer bound of the "
+            "reachable set stays non-empty); the inner set empties first at "
+            + ", ".join(f"t = {unsure[r]:.2f} s for robot {r + 1}" for r in sorted(unsure)),
+            robots=sorted(unsure), times=sorted(unsure.values()), formation_angles=angles)
+    plan = ReachableAnglesPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+                               feasible=True, meta={}, radii=radii.copy(), paths=tuple(paths))
+    return plan, info
