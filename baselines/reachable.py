@@ -445,7 +445,13 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
             f.theta[:, i], f.thetadot[:, i], f.thetaddot[:, i] = path(tf)
             ref = compute_references(sf, f, angles)
             in_view = bool(np.all(np.abs(ref.bearing[:, i]) <= usable[i]))
-            unicycle = bool(np.all(ref.v[:, i] <= max_speed) and np.all(np.abs(ref.omega[:, i]) <= max_turn_rate))
+            # the limits hold wherever the same angles held still (thetadot = thetaddot = 0) keep
+            # them: the target's own motion may already exceed them, which no angle path can mend
+            f.thetadot[:, i] = f.thetaddot[:, i] = 0.0
+            held = compute_references(sf, f, angles)
+            v_ok = ref.v[:, i] <= np.maximum(max_speed, held.v[:, i]) * (1 + 1e-9)
+            w_ok = np.abs(ref.omega[:, i]) <= np.maximum(max_turn_rate, np.abs(held.omega[:, i])) * (1 + 1e-9)
+            unicycle = bool(np.all(v_ok) and np.all(w_ok))
             if in_view and unicycle:
                 break
             if not unicycle:  # the turn-rate rule was optimistic: halve A (see derived_bounds)
