@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from baselines import constraints as C
-from baselines import reachable as RA
+from baselines import reachability as RA
 from baselines.constraints import InfeasiblePlanError
 from enclose_env.geometry import default_formation_angles
 from enclose_env.references import FormationState, compute_references
