@@ -43,7 +43,7 @@ the loops are compiled with numba.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -241,8 +241,10 @@ def extract(blo, bhi, tube_lo, tube_hi, thd, h, reach, accel, start_row, x0):
 
 @dataclass(frozen=True)
 class RobotPath:
-    """theta(t) of one robot on the samples: theta, thetadot at every knot, constant thetaddot in
-    every interval (C1, piecewise quadratic)."""
+    """theta(t) of one robot: theta, thetadot at every knot and a constant thetaddot in every
+    interval (C1, piecewise quadratic), held with constant thetadot beyond the ends; with
+    ``smooth`` = s > 0 s, its moving average over [t - s/2, t + s/2] (C2: thetaddot is then
+    continuous and piecewise linear; averaging keeps |thetadot| <= W and |thetaddot| <= A)."""
 
     t: np.ndarray  # (T,)
     theta: np.ndarray  # (T,)
@@ -250,26 +252,40 @@ class RobotPath:
     thetaddot: np.ndarray  # (T-1,)
     level: int = 0
     slack: float = 0.0
+    smooth: float = 0.0
 
-    def __call__(self, tq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _raw(self, tq: np.ndarray, integral: bool = False):
         tq = np.asarray(tq, dtype=float)
         k = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.t.size - 2)
-        tau = tq - self.t[k]
         a = self.thetaddot[k]
-        # beyond the horizon theta continues with the last thetadot (held, no acceleration)
-        after = tq > self.t[-1]
-        before = tq < self.t[0]
+        after, before = tq > self.t[-1], tq < self.t[0]
         a = np.where(after | before, 0.0, a)
-        k = np.where(after, self.t.size - 1, k)
-        tau = np.where(after, tq - self.t[-1], np.where(before, tq - self.t[0], tau))
-        k = np.where(before, 0, k)
-        th = self.theta[k] + self.thetadot[k] * tau + 0.5 * a * tau * tau
-        thd = self.thetadot[k] + a * tau
-        return th, thd, a
+        k = np.where(after, self.t.size - 1, np.where(before, 0, k))
+        tau = tq - self.t[k]
+        th0, thd0 = self.theta[k], self.thetadot[k]
+        if integral:  # int_{t_0}^{tq} theta, exact for the piecewise quadratic
+            h = np.diff(self.t)
+            seg = h * (self.theta[:-1] + h * (0.5 * self.thetadot[:-1] + h * self.thetaddot / 6.0))
+            cum = np.concatenate([[0.0], np.cumsum(seg)])
+            return cum[k] + tau * (th0 + tau * (0.5 * thd0 + tau * a / 6.0))
+        return th0 + thd0 * tau + 0.5 * a * tau * tau, thd0 + a * tau, a
+
+    def __call__(self, tq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """theta, thetadot, thetaddot at times ``tq``."""
+        if self.smooth <= 0:
+            return self._raw(tq)
+        tq = np.asarray(tq, dtype=float)
+        s = self.smooth
+        lo, hi = tq - 0.5 * s, tq + 0.5 * s
+        th = (self._raw(hi, True) - self._raw(lo, True)) / s
+        th_hi, thd_hi, _ = self._raw(hi)
+        th_lo, thd_lo, _ = self._raw(lo)
+        return th, (th_hi - th_lo) / s, (thd_hi - thd_lo) / s
 
 
 def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: float, usable: float,
-                thetadot_max: float, thetaddot_max: float, level: int = 0, slack_scale: float = 1.0) -> RobotPath:
+                thetadot_max: float, thetaddot_max: float, level: int = 0, slack_scale: float = 1.0,
+                extra_slack: float = 0.0) -> RobotPath:
     """The reachable-angles path of one robot on the samples ``t`` (see the module docstring).
 
     Raises :class:`ReachabilityError` (``proven=True`` when the outer set empties) otherwise.
@@ -294,7 +310,7 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
         eps, J, reach, oreach = max(W, 0.0), 0, 0, 0
     thd = eps * np.arange(-J, J + 1, dtype=float)  # (R,)
     zero = np.zeros_like(h)
-    sigma = slack_scale * SIGMA0 / 2**level
+    sigma = slack_scale * SIGMA0 / 2**level + extra_slack
     flo, fhi = fov_rows(v, w, d, theta0, usable - sigma, thd, thd)
     blo, bhi, bempty = propagate(flo, fhi, thd, h, reach, zero, True, False)
     if bempty >= 0:
@@ -308,7 +324,7 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
         if oempty >= 0:
             raise ReachabilityError(True, oempty, level)
         if level < MAX_LEVEL:
-            return solve_robot(t, v, w, d, theta0, usable, W, A, level + 1, slack_scale)
+            return solve_robot(t, v, w, d, theta0, usable, W, A, level + 1, slack_scale, extra_slack)
         _, _, fempty = propagate(flo, fhi, thd, h, reach, zero, False, False)
         raise ReachabilityError(False, max(fempty, 0), level)
     # every path crosses every B_k, so max_k dist(0, B_k) bounds max |x| from below; the band of
@@ -398,6 +414,23 @@ class ReachableAnglesPlan(FormationPlan):
         return f
 
 
+def _check_path(path: RobotPath, i: int, sf, tf, radii, angles, usable: float, max_speed: float,
+                max_turn_rate: float) -> tuple[float, bool]:
+    """Robot i's FOV excess max(|beta_ri| - usable) on the fine grid (eq. 15, from the references)
+    and whether its v_ri, omega_ri keep the unicycle limits wherever the same angles held still
+    (thetadot = thetaddot = 0) keep them: the target's own motion may already exceed them, which no
+    angle path can mend."""
+    f = FormationState.constant(radii, angles, tf.size)
+    f.theta[:, i], f.thetadot[:, i], f.thetaddot[:, i] = path(tf)
+    ref = compute_references(sf, f, angles)
+    excess = float(np.max(np.abs(ref.bearing[:, i]) - usable))
+    f.thetadot[:, i] = f.thetaddot[:, i] = 0.0
+    held = compute_references(sf, f, angles)
+    v_ok = ref.v[:, i] <= np.maximum(max_speed, held.v[:, i]) * (1 + 1e-9)
+    w_ok = np.abs(ref.omega[:, i]) <= np.maximum(max_turn_rate, np.abs(held.omega[:, i])) * (1 + 1e-9)
+    return excess, bool(np.all(v_ok) and np.all(w_ok))
+
+
 def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angles: np.ndarray, beta: float, *,
                    target_radius: float = 0.0, fov_margin: float = 0.0, max_speed: float = 1.5,
                    max_turn_rate: float = 1.0, thetadot_max: float | None = None,
@@ -422,7 +455,7 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
     moved = np.flatnonzero(np.any(np.abs(rigid.bearing) > usable, axis=0))
     paths: list = [None] * n
     info = {"moved_robots": [int(i) for i in moved], "thetadot_max": [0.0] * n, "thetaddot_max": [0.0] * n,
-            "grid_level": [None] * n, "slack": [None] * n, "deviation_area": [0.0] * n,
+            "grid_level": [None] * n, "slack": [None] * n, "smoothing_s": [None] * n, "deviation_area": [0.0] * n,
             "max_abs_deviation": [0.0] * n}
     proven: dict[int, float] = {}
     unsure: dict[int, float] = {}
@@ -432,39 +465,40 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
             W = float(thetadot_max)
         if thetaddot_max is not None:
             A = float(thetaddot_max)
-        path = None
-        for attempt in range(6):
+        hs = float(np.min(np.diff(t)))  # the moving average that makes theta C2
+        path, best_raw, A_try, extra = None, None, A, 0.0
+        for attempt in range(5):
             try:
-                path = solve_robot(t, st.v, st.omega, float(radii[i]), float(angles[i]), float(usable[i]), W, A,
-                                   slack_scale=4.0 ** min(attempt, 2))
+                raw = solve_robot(t, st.v, st.omega, float(radii[i]), float(angles[i]), float(usable[i]), W, A_try,
+                                  extra_slack=extra)
             except ReachabilityError as e:
-                (proven if e.proven else unsure)[int(i)] = float(t[e.time_index])
-                path = None
+                if best_raw is None:
+                    (proven if e.proven else unsure)[int(i)] = float(t[e.time_index])
                 break
-            f = FormationState.constant(radii, angles, tf.size)
-            f.theta[:, i], f.thetadot[:, i], f.thetaddot[:, i] = path(tf)
-            ref = compute_references(sf, f, angles)
-            in_view = bool(np.all(np.abs(ref.bearing[:, i]) <= usable[i]))
-            # the limits hold wherever the same angles held still (thetadot = thetaddot = 0) keep
-            # them: the target's own motion may already exceed them, which no angle path can mend
-            f.thetadot[:, i] = f.thetaddot[:, i] = 0.0
-            held = compute_references(sf, f, angles)
-            v_ok = ref.v[:, i] <= np.maximum(max_speed, held.v[:, i]) * (1 + 1e-9)
-            w_ok = np.abs(ref.omega[:, i]) <= np.maximum(max_turn_rate, np.abs(held.omega[:, i])) * (1 + 1e-9)
-            unicycle = bool(np.all(v_ok) and np.all(w_ok))
-            if in_view and unicycle:
+            smooth = replace(raw, smooth=hs)
+            ex_s, uni_s = _check_path(smooth, i, sf, tf, radii, angles, usable[i], max_speed, max_turn_rate)
+            if ex_s <= 0 and uni_s:
+                path = smooth
                 break
-            if not unicycle:  # the turn-rate rule was optimistic: halve A (see derived_bounds)
-                A *= 0.5
-            path = None
+            ex_r, uni_r = _check_path(raw, i, sf, tf, radii, angles, usable[i], max_speed, max_turn_rate)
+            if ex_r <= 0 and uni_r and best_raw is None:
+                best_raw = raw
+            if not (uni_s or uni_r):  # the turn-rate rule was optimistic: halve A (see derived_bounds)
+                A_try, extra = 0.5 * A_try, 0.0
+            else:  # the average leaves the FOV by ex_s: plan again that much further inside
+                extra += 2.0 * max(ex_s, 0.0) + 1e-5
+        if path is None:
+            path = best_raw
         if path is None and int(i) not in proven and int(i) not in unsure:
             unsure[int(i)] = float(t[0])
         if path is None:
             continue
+        A = A_try
         paths[i] = path
         dev = np.abs(path.theta - angles[i])
         info["thetadot_max"][i], info["thetaddot_max"][i] = W, A
         info["grid_level"][i], info["slack"][i] = path.level, path.slack
+        info["smoothing_s"][i] = path.smooth
         info["deviation_area"][i] = float(np.sum(0.5 * (dev[1:] + dev[:-1]) * np.diff(t)))
         info["max_abs_deviation"][i] = float(dev.max())
     if proven:
