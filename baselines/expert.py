@@ -93,6 +93,8 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
         "robot_safety_radius": cfg.robot_safety_radius,
         "target_safety_radius": cfg.target_safety_radius,
         "fov_margin": fov_margin,
+        "max_speed": cfg.max_speed,
+        "max_turn_rate": cfg.max_turn_rate,
     }
     kw.update(plan_kw)
     online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE

@@ -43,6 +43,8 @@ the loops are compiled with numba.
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -155,11 +157,11 @@ def _merge(los, his, n, flo, fhi, hull):
 
 
 @njit(cache=True, nogil=True)
-def propagate(flo, fhi, thd, h, reach, widen, backward, hull):
+def propagate(flo, fhi, thd, h, reach, widen, backward, hull, band=np.inf):
     """Forward (or backward) propagation of the per-row x intervals through the FOV rows.
 
     flo, fhi (T, R): the FOV rows; thd (R,) row thetadots; h (T-1,) steps; ``reach``: rows reachable
-    in one step; ``widen`` (T-1,): drift widening. Returns lo, hi (T, R) and the first sample whose
+    in one step; ``widen`` (T-1,): drift widening; ``band``: |x| <= band as well. Returns lo, hi (T, R) and the first sample whose
     set is empty (-1 if none; for backward passes the last such sample).
     """
     T, R = flo.shape
@@ -170,8 +172,8 @@ def propagate(flo, fhi, thd, h, reach, widen, backward, hull):
     k0 = T - 1 if backward else 0
     any_ok = False
     for j in range(R):
-        lo[k0, j], hi[k0, j] = flo[k0, j], fhi[k0, j]
-        if flo[k0, j] <= fhi[k0, j]:
+        lo[k0, j], hi[k0, j] = max(flo[k0, j], -band), min(fhi[k0, j], band)
+        if lo[k0, j] <= hi[k0, j]:
             any_ok = True
     if not any_ok:
         return lo, hi, k0
@@ -182,7 +184,8 @@ def propagate(flo, fhi, thd, h, reach, widen, backward, hull):
         wd = widen[k] if backward else widen[kp]
         any_ok = False
         for j in range(R):
-            if flo[k, j] > fhi[k, j]:
+            fl, fh = max(flo[k, j], -band), min(fhi[k, j], band)
+            if fl > fh:
                 continue
             n = 0
             for jp in range(max(0, j - reach), min(R, j + reach + 1)):
@@ -190,13 +193,23 @@ def propagate(flo, fhi, thd, h, reach, widen, backward, hull):
                     continue
                 off = 0.5 * step * (thd[j] + thd[jp])
                 if backward:  # x_k = x_{k+1} - off
-                    los[n], his[n] = lo[kp, jp] - off - wd, hi[kp, jp] - off + wd
+                    a, b = lo[kp, jp] - off - wd, hi[kp, jp] - off + wd
                 else:
-                    los[n], his[n] = lo[kp, jp] + off - wd, hi[kp, jp] + off + wd
-                n += 1
+                    a, b = lo[kp, jp] + off - wd, hi[kp, jp] + off + wd
+                # clipped to the FOV row first: most candidates then coincide or vanish
+                a, b = max(a, fl), min(b, fh)
+                if a <= b:
+                    los[n], his[n] = a, b
+                    n += 1
             if n == 0:
                 continue
-            a, b = _merge(los, his, n, flo[k, j], fhi[k, j], hull)
+            # usually the candidates share a point: their union is then their hull
+            a, b, amax, bmin = los[0], his[0], los[0], his[0]
+            for q in range(1, n):
+                a, b = min(a, los[q]), max(b, his[q])
+                amax, bmin = max(amax, los[q]), min(bmin, his[q])
+            if amax > bmin and not hull:
+                a, b = _merge(los, his, n, fl, fh, hull)
             lo[k, j], hi[k, j] = a, b
             if a <= b:
                 any_ok = True
@@ -336,19 +349,19 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
     r = np.clip(0.0, np.where(ok, tlo, np.inf).min(axis=1), np.where(ok, thi, -np.inf).max(axis=1))
     band_lo = float(np.max(np.abs(r)))
     band = band_lo * (1 + 1e-9) + 1e-12
-    sets = propagate(np.maximum(flo, -band), np.minimum(fhi, band), thd, h, reach, zero, True, False)
+    sets = propagate(flo, fhi, thd, h, reach, zero, True, False, band)
     if sets[2] >= 0:  # widen by 0.5, 1, 2, ... deg until viable, then one bisection step
         lo_b, hi_b, step = band, band, math.radians(0.5)
         while True:
             hi_b = min(band + step, WINDOW)
-            trial = propagate(np.maximum(flo, -hi_b), np.minimum(fhi, hi_b), thd, h, reach, zero, True, False)
+            trial = propagate(flo, fhi, thd, h, reach, zero, True, False, hi_b)
             if trial[2] < 0 or hi_b >= WINDOW:
                 break
             lo_b, step = hi_b, 2.0 * step
         sets = trial if trial[2] < 0 else (blo, bhi, -1)
         for _ in range(1):
             mid = 0.5 * (lo_b + hi_b)
-            trial = propagate(np.maximum(flo, -mid), np.minimum(fhi, mid), thd, h, reach, zero, True, False)
+            trial = propagate(flo, fhi, thd, h, reach, zero, True, False, mid)
             if trial[2] >= 0:
                 lo_b = mid
             else:
@@ -420,14 +433,15 @@ def _check_path(path: RobotPath, i: int, sf, tf, radii, angles, usable: float, m
     and whether its v_ri, omega_ri keep the unicycle limits wherever the same angles held still
     (thetadot = thetaddot = 0) keep them: the target's own motion may already exceed them, which no
     angle path can mend."""
-    f = FormationState.constant(radii, angles, tf.size)
-    f.theta[:, i], f.thetadot[:, i], f.thetaddot[:, i] = path(tf)
-    ref = compute_references(sf, f, angles)
-    excess = float(np.max(np.abs(ref.bearing[:, i]) - usable))
-    f.thetadot[:, i] = f.thetaddot[:, i] = 0.0
-    held = compute_references(sf, f, angles)
-    v_ok = ref.v[:, i] <= np.maximum(max_speed, held.v[:, i]) * (1 + 1e-9)
-    w_ok = np.abs(ref.omega[:, i]) <= np.maximum(max_turn_rate, np.abs(held.omega[:, i])) * (1 + 1e-9)
+    one = angles[i:i + 1]
+    f = FormationState.constant(radii[i:i + 1], one, tf.size)
+    f.theta[:, 0], f.thetadot[:, 0], f.thetaddot[:, 0] = path(tf)
+    ref = compute_references(sf, f, one)
+    excess = float(np.max(np.abs(ref.bearing[:, 0]) - usable))
+    f.thetadot[:, 0] = f.thetaddot[:, 0] = 0.0
+    held = compute_references(sf, f, one)
+    v_ok = ref.v[:, 0] <= np.maximum(max_speed, held.v[:, 0]) * (1 + 1e-9)
+    w_ok = np.abs(ref.omega[:, 0]) <= np.maximum(max_turn_rate, np.abs(held.omega[:, 0])) * (1 + 1e-9)
     return excess, bool(np.all(v_ok) and np.all(w_ok))
 
 
@@ -459,43 +473,46 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
             "max_abs_deviation": [0.0] * n}
     proven: dict[int, float] = {}
     unsure: dict[int, float] = {}
-    for i in moved:
+    hs = float(np.min(np.diff(t)))  # the moving average that makes theta C2
+
+    def solve_one(i: int):
+        """(path or None, W, A, None or (proven, time))."""
         W, A = derived_bounds(st.v, st.omega, float(radii[i]), max_speed, max_turn_rate)
-        if thetadot_max is not None:
-            W = float(thetadot_max)
-        if thetaddot_max is not None:
-            A = float(thetaddot_max)
-        hs = float(np.min(np.diff(t)))  # the moving average that makes theta C2
-        path, best_raw, A_try, extra = None, None, A, 0.0
-        for attempt in range(5):
+        W = W if thetadot_max is None else float(thetadot_max)
+        A = A if thetaddot_max is None else float(thetaddot_max)
+        best_raw, extra = None, 0.0
+        for _ in range(5):
             try:
-                raw = solve_robot(t, st.v, st.omega, float(radii[i]), float(angles[i]), float(usable[i]), W, A_try,
+                raw = solve_robot(t, st.v, st.omega, float(radii[i]), float(angles[i]), float(usable[i]), W, A,
                                   extra_slack=extra)
             except ReachabilityError as e:
-                if best_raw is None:
-                    (proven if e.proven else unsure)[int(i)] = float(t[e.time_index])
-                break
+                return best_raw, W, A, (None if best_raw is not None else (e.proven, float(t[e.time_index])))
             smooth = replace(raw, smooth=hs)
             ex_s, uni_s = _check_path(smooth, i, sf, tf, radii, angles, usable[i], max_speed, max_turn_rate)
             if ex_s <= 0 and uni_s:
-                path = smooth
-                break
+                return smooth, W, A, None
             ex_r, uni_r = _check_path(raw, i, sf, tf, radii, angles, usable[i], max_speed, max_turn_rate)
             if ex_r <= 0 and uni_r and best_raw is None:
                 best_raw = raw
             if not (uni_s or uni_r):  # the turn-rate rule was optimistic: halve A (see derived_bounds)
-                A_try, extra = 0.5 * A_try, 0.0
+                A, extra = 0.5 * A, 0.0
             else:  # the average leaves the FOV by ex_s: plan again that much further inside
                 extra += 2.0 * max(ex_s, 0.0) + 1e-5
-        if path is None:
-            path = best_raw
-        if path is None and int(i) not in proven and int(i) not in unsure:
-            unsure[int(i)] = float(t[0])
+        return best_raw, W, A, (None if best_raw is not None else (False, float(t[0])))
+
+    # robots are independent and the kernels release the GIL: one thread per robot
+    if moved.size > 1 and (os.cpu_count() or 1) > 1:
+        with ThreadPoolExecutor(max_workers=min(moved.size, os.cpu_count() or 1)) as pool:
+            results = list(pool.map(solve_one, [int(i) for i in moved]))
+    else:
+        results = [solve_one(int(i)) for i in moved]
+    for i, (path, W, A, fail) in zip(moved, results):
+        if fail is not None:
+            (proven if fail[0] else unsure)[int(i)] = fail[1]
         if path is None:
             continue
-        A = A_try
         paths[i] = path
-        dev = np.abs(path.theta - angles[i])
+        dev = np.abs(path(t)[0] - angles[i])
         info["thetadot_max"][i], info["thetaddot_max"][i] = W, A
         info["grid_level"][i], info["slack"][i] = path.level, path.slack
         info["smoothing_s"][i] = path.smooth

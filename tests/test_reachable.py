@@ -179,3 +179,32 @@ def test_never_fails_where_constant_or_variable_angles_succeed(seed0):
                 make_plan("variable-angles", target, formation_radii=d, formation_angles=[angles[i]],
                           fov_half_angle=BETA)
     assert c_failed > 0  # the bank holds robots that constant angles cannot serve
+
+
+def test_registered_plan_is_c2_and_writes_the_npz_format():
+    """Through make_plan: thetaddot continuous (finite differences of thetadot on the 4x grid have
+    no jumps), the plan's own derivatives match finite differences of theta, and plan_arrays gives
+    the NPZ content of every strategy."""
+    from baselines.plan_io import plan_arrays
+    from baselines.strategies import ONLINE, STRATEGIES, make_plan
+
+    assert "reachable-angles" in STRATEGIES and not ONLINE["reachable-angles"]
+    target = paper_ellipse(duration=100.0)
+    angles = default_formation_angles(5)
+    plan = make_plan("reachable-angles", target, formation_radii=5.0, formation_angles=angles, fov_half_angle=BETA)
+    assert plan.meta["min_fov_margin"] >= 0 and plan.meta["strategy"] == "reachable-angles"
+    t4 = RA.fine_grid(target.t)
+    f = plan.formation(t4)
+    dt = float(t4[1] - t4[0])
+    for i in plan.meta["moved_robots"]:
+        A = plan.meta["thetaddot_max"][i]
+        assert plan.meta["smoothing_s"][i] > 0
+        thd_c = (f.theta[2:, i] - f.theta[:-2, i]) / (2 * dt)
+        assert np.max(np.abs(thd_c - f.thetadot[1:-1, i])) <= A * dt
+        thdd_c = (f.thetadot[2:, i] - f.thetadot[:-2, i]) / (2 * dt)
+        assert np.max(np.abs(thdd_c - f.thetaddot[1:-1, i])) <= 2 * A * dt / plan.meta["smoothing_s"][i] + 1e-9
+        # continuous thetaddot: steps between fine samples bounded by the slope 2 A / s
+        assert np.max(np.abs(np.diff(f.thetaddot[:, i]))) <= 2 * A * dt / plan.meta["smoothing_s"][i] * (1 + 1e-6)
+    arrays = plan_arrays(plan, target)
+    assert set(arrays) >= {"t", "target", "ref_pose", "ref_vel", "d", "theta", "bearing", "meta"}
+    assert np.all(np.isfinite(arrays["ref_vel"])) and np.all(np.abs(arrays["bearing"]) <= BETA)

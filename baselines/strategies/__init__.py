@@ -94,6 +94,8 @@ def make_plan(
     fov_margin: float = 0.0,
     times: np.ndarray | None = None,
     kappa_min: float | None = None,
+    max_speed: float | None = None,
+    max_turn_rate: float | None = None,
 ) -> FormationPlan:
     """Plan the formation with one of :data:`STRATEGIES` (Section IV).
 
@@ -118,11 +120,12 @@ def make_plan(
             # evaluate references between samples (e.g. at t + dt/2)
             grid = with_midpoints(grid)
         sampled = SampledTarget.sample(target, grid)
-    options = {"alpha": float(alpha)}
+    # the robots' unicycle limits (m/s, rad/s), for strategies that bound their references by them
+    options = {"alpha": float(alpha), "max_speed": max_speed, "max_turn_rate": max_turn_rate}
     plan = spec.build(sampled, radii, angles, float(fov_half_angle), kappa_max=kappa_max,
                       target_radius=float(target_radius), robot_safety_radius=float(robot_safety_radius),
                       target_safety_radius=float(target_safety_radius), fov_margin=float(fov_margin),
-                      kappa_min=kappa_min, **{k: options[k] for k in spec.options})
+                      kappa_min=kappa_min, **{k: options[k] for k in spec.options if options[k] is not None})
     plan.meta["solve_time_s"] = _time.perf_counter() - t0
     return plan
 
@@ -136,6 +139,8 @@ def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, 
         target_radius=cfg.target_radius,
         robot_safety_radius=cfg.robot_safety_radius,
         target_safety_radius=cfg.target_safety_radius,
+        max_speed=cfg.max_speed,
+        max_turn_rate=cfg.max_turn_rate,
     )
     if target is None and "kappa_max" not in kw and cfg.target == "random":
         args["kappa_max"] = cfg.random_kappa_max
