@@ -387,6 +387,8 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
 #: caps on the derived bounds (rad/s, rad/s^2): the bounds are min(cap, unicycle rule)
 THETADOT_CAP = 0.1
 THETADDOT_CAP = 0.1
+#: 1 / (the share of the turn-rate headroom left to thetaddot); see derived_bounds
+TURN_SHARE_INV = 4.0
 
 
 def derived_bounds(v: np.ndarray, w: np.ndarray, d: float, max_speed: float, max_turn_rate: float,
@@ -396,12 +398,13 @@ def derived_bounds(v: np.ndarray, w: np.ndarray, d: float, max_speed: float, max
     W: |v_ri| = |p'| <= v_t + d |omega_t + thetadot| (eq. 12), so W = (max_speed - max_t(v_t + d
     |omega_t|)) / d keeps v_ri <= max_speed everywhere (a sufficient bound). A: thetaddot enters
     omega_ri (eq. 13) as d thetaddot v_t cos(theta) / |p'|^2 ~ d thetaddot / v_t, so A = (max_turn_rate
-    - max |omega_t|) min(v_t) / (2 d) leaves half the turn-rate headroom to it; the plan's v_ri and
+    - max |omega_t|) min(v_t) / (4 d) leaves a quarter of the turn-rate headroom to it (more makes
+    omega_ri swing by tenths of rad/s for a target turning at hundredths); the plan's v_ri and
     omega_ri are then checked on the fine grid and A halved until they hold. Both capped, >= 0.
     """
     v, w = np.abs(np.asarray(v, float)), np.abs(np.asarray(w, float))
     W = (max_speed - float(np.max(v + d * w))) / d
-    A = (max_turn_rate - float(np.max(w))) * float(np.min(v)) / (2.0 * d)
+    A = (max_turn_rate - float(np.max(w))) * float(np.min(v)) / (TURN_SHARE_INV * d)
     return float(np.clip(W, 0.0, thetadot_cap)), float(np.clip(A, 0.0, thetaddot_cap))
 
 
