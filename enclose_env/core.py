@@ -109,6 +109,9 @@ class EncloseCore:
 
             self._estimator = TargetVelocityEstimator(cfg, self.B)
         self._needs_reset = np.ones(self.B, dtype=bool)
+        #: the info dict of the latest reset, set_poses or step (None before the first reset); the
+        #: renderer reads in_fov from it instead of recomputing the FOV test
+        self.last_info: dict[str, np.ndarray] | None = None
         self._cam_c, self._cam_s = np.cos(self.camera), np.sin(self.camera)  # (N,)
         self._action_shape = (self.B, self.N, 2)
         self._can_collide = cfg.robot_safety_radius > 0 or cfg.target_safety_radius > 0
@@ -286,6 +289,7 @@ class EncloseCore:
             info["collision"] = np.zeros((self.B, self.N), dtype=bool)
         if self._noise or cfg.latency_steps > 0 or self._estimator is not None:
             self._observe_measured(obs, info, self.target_state(), mask_reset)
+        self.last_info = info
         return obs, info, rewards, truncated
 
     def _observe_measured(self, obs, info, tgt, mask_reset):

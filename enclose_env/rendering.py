@@ -1,8 +1,10 @@
 """Top-down rendering of one env of an :class:`~enclose_env.core.EncloseCore`, and video writing.
 
 Drawn as in the paper's Fig. 1: each robot is an oriented triangle with its FOV wedge (half-angle
-beta around the camera axis, fixed at wrap(theta_0i + pi) from the heading; green while the target is
-inside, red while it is outside), its trail, and its formation slot (x). The target is a black triangle
+beta around the camera axis, fixed at wrap(theta_0i + pi) from the heading; lightly filled in the
+robot's colour while the target is inside, dark grey while it is outside, as the core's ``in_fov`` says),
+its trail, and its formation slot (x). Robot i has the colour of the shared key
+(:func:`enclose_env.plotstyle.robot_color`), as in every figure. The target is a black triangle
 on its whole trajectory (dashed). The world frame is FIXED: it is computed once per episode from the
 target's whole trajectory plus the formation's size, so nothing jitters or zooms.
 
@@ -25,14 +27,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import plotstyle
 from .atomic import atomic_path
 from .geometry import wrap_angle
-from .sensing import usable_half_angle
 
 if TYPE_CHECKING:  # pragma: no cover
     from .core import EncloseCore
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+#: wedge colour while the target is out of the camera's view (dark: tells in from out without hue)
+_OUT_OF_VIEW = "#333333"
 _LOG = logging.getLogger(__name__)
 
 
@@ -96,6 +100,7 @@ class Renderer:
         if fov_range is not None and not (np.isfinite(fov_range) and fov_range > 0):
             raise ValueError(f"fov_range = {fov_range!r} is outside the allowed range (0, inf)")
         self.core = core
+        self._colors = plotstyle.robot_colors(core.N)
         self.env_index = int(env_index)
         self.size_px = int(size_px)
         self.trail_length = trail_length
@@ -151,7 +156,7 @@ class Renderer:
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.grid(True, alpha=0.3)
-        colors = [f"C{i % 10}" for i in range(c.N)]
+        colors = plotstyle.robot_colors(c.N)
         (self._path,) = ax.plot([], [], "k--", lw=0.8, alpha=0.4)
         self._trails = []
         for i in range(c.N):
@@ -190,7 +195,7 @@ class Renderer:
         n = self.core.N
         wedges, robots = [], []
         for i in range(n):
-            w = Wedge((0, 0), self.fov_range, 0, 1, facecolor="tab:green", edgecolor="none", alpha=0.18)
+            w = Wedge((0, 0), self.fov_range, 0, 1, facecolor=colors[i], edgecolor=colors[i], lw=0.6, alpha=0.2)
             ax.add_patch(w)
             wedges.append(w)
             p = Polygon(np.zeros((3, 2)), closed=True, facecolor=colors[i], edgecolor="k", lw=0.6, zorder=4)
@@ -211,7 +216,8 @@ class Renderer:
             w.set_center((robots[i, 0], robots[i, 1]))
             w.set_theta1(axis - beta_deg)
             w.set_theta2(axis + beta_deg)
-            w.set_facecolor("tab:green" if inside[i] else "tab:red")
+            w.set_facecolor(self._colors[i] if inside[i] else _OUT_OF_VIEW)
+            w.set_alpha(0.2 if inside[i] else 0.45)
             layer["robots"][i].set_xy(_triangle(robots[i, 0], robots[i, 1], robots[i, 2], size))
         layer["slots"].set_offsets(slots)
         layer["target"].set_xy(_triangle(tgt[0], tgt[1], tgt[2], 1.2 * size))
@@ -235,12 +241,10 @@ class Renderer:
         tgt = c.target_state()[b]  # (7,)
         robots = c.robots[b]  # (N, 3)
         size = self._robot_size
-        beta = c.cfg.fov_half_angle
         slots = c.slot_positions(tgt[None])[0]  # (N, 2)
-        dx, dy = tgt[0] - robots[:, 0], tgt[1] - robots[:, 1]
-        proj = wrap_angle(np.arctan2(dy, dx) - robots[:, 2] - c.camera)  # beta_ti, as the core measures
-        usable = usable_half_angle(beta, c.cfg.target_radius, np.hypot(dx, dy))  # (N,) Section IV-F
-        inside = np.abs(proj) <= usable
+        # the core's own FOV test of the current state (one usable-FOV rule, never recomputed here)
+        info = c.last_info
+        inside = np.ones(c.N, dtype=bool) if info is None else np.asarray(info["in_fov"][b], dtype=bool)
         start = 0 if self.trail_length is None else max(0, self._n_trail - self.trail_length)
         trail = self._trail[start : self._n_trail]
         for i in range(c.N):

@@ -158,3 +158,31 @@ def test_atomic_path_leaves_nothing_on_failure_and_normal_permissions(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert (target.stat().st_mode & 0o777) == (0o666 & ~umask)
+
+
+def test_renderer_reads_in_fov_from_the_core_and_uses_the_robot_colour_key():
+    """The wedge of a robot is in its key colour exactly when the core's info says in_fov, and dark
+    otherwise; the renderer carries no FOV formula of its own."""
+    import inspect
+
+    from matplotlib.colors import to_rgb
+
+    from enclose_env import plotstyle, rendering
+
+    assert "usable_half_angle" not in inspect.getsource(rendering)
+    core = EncloseCore(EnvConfig(horizon=10))
+    core.reset(seeds=[0])
+    poses = core.robots.copy()
+    poses[0, 2, 2] += np.pi  # robot 3 turns its back (and its fixed camera) on the target
+    core.set_poses(poses)
+    in_fov = core.last_info["in_fov"][0]
+    assert not in_fov[2] and in_fov[[0, 1, 3, 4]].all()
+    r = Renderer(core, size_px=160)
+    r.reset()
+    r.rgb_array()
+    wedges, robots = r._layers[0]["wedges"], r._layers[0]["robots"]
+    for i in range(core.N):
+        key = to_rgb(plotstyle.robot_color(i + 1))
+        assert to_rgb(robots[i].get_facecolor()) == pytest.approx(key)
+        wedge = to_rgb(wedges[i].get_facecolor())
+        assert wedge == pytest.approx(key if in_fov[i] else to_rgb(rendering._OUT_OF_VIEW))
