@@ -153,8 +153,8 @@ class Renderer:
         canvas = FigureCanvasAgg(fig)
         ax = fig.add_axes((0.11, 0.08, 0.86, 0.86))
         ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
+        ax.set_xlabel(plotstyle.label("x"))
+        ax.set_ylabel(plotstyle.label("y"))
         ax.grid(True, alpha=0.3)
         colors = plotstyle.robot_colors(c.N)
         (self._path,) = ax.plot([], [], "k--", lw=0.8, alpha=0.4)
@@ -195,7 +195,7 @@ class Renderer:
         n = self.core.N
         wedges, robots = [], []
         for i in range(n):
-            w = Wedge((0, 0), self.fov_range, 0, 1, facecolor=colors[i], edgecolor=colors[i], lw=0.6, alpha=0.2)
+            w = Wedge((0, 0), self.fov_range, 0, 1, facecolor=colors[i], edgecolor=colors[i], lw=0.6)
             ax.add_patch(w)
             wedges.append(w)
             p = Polygon(np.zeros((3, 2)), closed=True, facecolor=colors[i], edgecolor="k", lw=0.6, zorder=4)
@@ -208,6 +208,8 @@ class Renderer:
 
     def _draw_layer(self, layer, robots, tgt, slots, inside, size) -> None:
         """Place one layer's artists: robots (N, 3), target (3,), slots (N, 2) in that layer's frame."""
+        from matplotlib.colors import to_rgba
+
         c = self.core
         beta_deg = np.degrees(c.cfg.fov_half_angle)
         for i in range(c.N):
@@ -216,8 +218,12 @@ class Renderer:
             w.set_center((robots[i, 0], robots[i, 1]))
             w.set_theta1(axis - beta_deg)
             w.set_theta2(axis + beta_deg)
-            w.set_facecolor(self._colors[i] if inside[i] else _OUT_OF_VIEW)
-            w.set_alpha(0.2 if inside[i] else 0.45)
+            # in view: filled in the robot's colour; out of view: an empty dashed outline (tells the two
+            # apart without relying on hue)
+            w.set_facecolor(to_rgba(self._colors[i], 0.25) if inside[i] else (1.0, 1.0, 1.0, 0.0))
+            w.set_edgecolor(to_rgba(self._colors[i] if inside[i] else _OUT_OF_VIEW, 0.9))
+            w.set_linestyle("-" if inside[i] else (0, (3, 2)))
+            w.set_linewidth(0.6 if inside[i] else 1.0)
             layer["robots"][i].set_xy(_triangle(robots[i, 0], robots[i, 1], robots[i, 2], size))
         layer["slots"].set_offsets(slots)
         layer["target"].set_xy(_triangle(tgt[0], tgt[1], tgt[2], 1.2 * size))

@@ -161,11 +161,11 @@ def test_atomic_path_leaves_nothing_on_failure_and_normal_permissions(tmp_path):
 
 
 def test_renderer_reads_in_fov_from_the_core_and_uses_the_robot_colour_key():
-    """The wedge of a robot is in its key colour exactly when the core's info says in_fov, and dark
-    otherwise; the renderer carries no FOV formula of its own."""
+    """The wedge of a robot is filled in its key colour exactly when the core's info says in_fov, and
+    an empty dark outline otherwise; the renderer carries no FOV formula of its own."""
     import inspect
 
-    from matplotlib.colors import to_rgb
+    from matplotlib.colors import to_rgb, to_rgba
 
     from enclose_env import plotstyle, rendering
 
@@ -184,5 +184,8 @@ def test_renderer_reads_in_fov_from_the_core_and_uses_the_robot_colour_key():
     for i in range(core.N):
         key = to_rgb(plotstyle.robot_color(i + 1))
         assert to_rgb(robots[i].get_facecolor()) == pytest.approx(key)
-        wedge = to_rgb(wedges[i].get_facecolor())
-        assert wedge == pytest.approx(key if in_fov[i] else to_rgb(rendering._OUT_OF_VIEW))
+        face, edge = to_rgba(wedges[i].get_facecolor()), to_rgb(wedges[i].get_edgecolor())
+        if in_fov[i]:
+            assert face[:3] == pytest.approx(key) and face[3] > 0
+        else:
+            assert face[3] == 0 and edge == pytest.approx(to_rgb(rendering._OUT_OF_VIEW))
