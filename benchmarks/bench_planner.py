@@ -7,11 +7,17 @@ Ratios to that baseline are what to compare between machines; the goals are abso
 
     python benchmarks/bench_planner.py [--repeats 7] [--json]
     python benchmarks/bench_planner.py --validate   # FOV sweep between samples (a few minutes)
+    python benchmarks/bench_planner.py --bank 200   # angle strategies on a bank of random targets
 
 ``--validate`` plans every strategy on 9 targets (paper ellipse, figure-eight, circle, 6 seeded
 random ones) x N in {3, 5, 7} x d_0 in {3, 5, 7} m x (beta, R) in {(20 deg, 0), (30 deg, 0.3 m),
 (45 deg, 0)} and checks each feasible plan's references on a grid 4 times finer than the samples
 (not aligned with them) with the camera geometry: it prints how many plans exceed the usable FOV.
+
+``--bank K`` plans the angle strategies on the first K targets of :func:`baselines.target_bank.bank_target`
+(60 s, dt = 0.1 s, two-sided, left-only and right-only curvature) for N = 5, beta = 30 deg and
+d_0 in {4, 6, 8} m, and counts per robot where constant angles (C) exist and where each other angle
+strategy fails although C exists for that robot (Section IV-D promises none).
 """
 
 from __future__ import annotations
@@ -98,12 +104,51 @@ def validate() -> dict:
     return {"counts": {f"{k[0]}:{k[1]}": v for k, v in sorted(counts.items())}, "worst_excess_rad": worst}
 
 
+def bank(n_targets: int, d0s=(4.0, 6.0, 8.0), strategies=("variable-angles", "combined")) -> dict:
+    """The ``--bank`` study; returns counts per d_0."""
+    from baselines.strategies import InfeasiblePlanError
+    from baselines.target_bank import bank_target
+
+    th0 = default_formation_angles(5)
+    out = {}
+    for d0 in d0s:
+        row = {"targets": n_targets, "robots": 5 * n_targets, "C_feasible_robots": 0}
+        row.update({f"{s}_fails_where_C_exists": 0 for s in strategies})
+        row.update({f"{s}_failed_robots": 0 for s in strategies})
+        for k in range(n_targets):
+            tg = bank_target(k)
+            kw = dict(formation_radii=d0, formation_angles=th0, fov_half_angle=math.radians(30.0))
+            failed = {}
+            for s in ("constant-angles",) + tuple(strategies):
+                try:
+                    make_plan(s, tg, **kw)
+                    failed[s] = set()
+                except InfeasiblePlanError as exc:
+                    failed[s] = set(exc.robots) if exc.robots else set(range(5))
+            c_ok = set(range(5)) - failed["constant-angles"]
+            row["C_feasible_robots"] += len(c_ok)
+            for s in strategies:
+                row[f"{s}_failed_robots"] += len(failed[s])
+                row[f"{s}_fails_where_C_exists"] += len(failed[s] & c_ok)
+        out[f"{d0:g}"] = row
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", action="store_true", help="print the raw figures as one JSON line")
     ap.add_argument("--validate", action="store_true", help="run the FOV sweep between samples instead")
+    ap.add_argument("--bank", type=int, default=0, metavar="K", help="run the bank study on K targets instead")
     args = ap.parse_args()
+    if args.bank:
+        res = bank(args.bank)
+        if args.json:
+            print(json.dumps(res))
+            return
+        for d0, row in res.items():
+            print(f"d_0 = {d0} m: " + ", ".join(f"{k} {v}" for k, v in row.items()))
+        return
     if args.validate:
         res = validate()
         if args.json:
