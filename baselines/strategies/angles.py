@@ -27,6 +27,26 @@ __all__ = ["make_constant_angles", "make_variable_angles"]
 _SLACK_C = 0.0
 
 
+def _exact_constant(lo, hi, radii, angles, usable):
+    """Eq. 37 solved exactly over the signed curvature range [lo, hi]: (theta_c (N,), exists (N,))."""
+    thc, ok = C.exact_constant_angles(lo * radii, hi * radii, angles, usable - _SLACK_C)
+    if not np.all(ok):  # robots that have no solution with the slack are solved without it
+        thc2, ok2 = C.exact_constant_angles(lo * radii, hi * radii, angles, usable)
+        thc, ok = np.where(ok, thc, thc2), ok | ok2
+    return thc, ok
+
+
+def constant_angle_fallback(target: SampledTarget, radii, angles, beta, target_radius, fov_margin,
+                            kappa_max=None, kappa_min=None, strategy="variable-angles") -> np.ndarray:
+    """Strategy C's constant angle per robot at the prescribed scale (NaN where none exists): the
+    limit of eq. 40 as the width c grows without bound (a Gaussian sum of infinite width is a
+    constant), and so a member of strategy D's family wherever the finite widths all fail."""
+    lo, hi = curvature_range(target, kappa_max, kappa_min, strategy)
+    usable = C.effective_fov(beta, target_radius, radii, fov_margin)
+    thc, ok = _exact_constant(lo, hi, radii, angles, usable)
+    return np.where(ok, thc, np.nan)
+
+
 def make_constant_angles(target: SampledTarget | None, radii: np.ndarray, angles: np.ndarray, beta: float, *,
         kappa_max: float | None = None, target_radius: float = 0.0, robot_safety_radius: float = 0.0,
         target_safety_radius: float = 0.0, fov_margin: float = 0.0,
@@ -49,10 +69,7 @@ def make_constant_angles(target: SampledTarget | None, radii: np.ndarray, angles
     tmin, tmax = C.constant_angle_range(low, up)
     # ... and the exact solution of eq. 37 (the same where eq. 32 holds, also valid where it fails)
     # (_SLACK_C of slack; robots that have no solution with it are solved without it)
-    thc, ok = C.exact_constant_angles(lo * radii, hi * radii, angles, usable - _SLACK_C)
-    if not np.all(ok):
-        thc2, ok2 = C.exact_constant_angles(lo * radii, hi * radii, angles, usable)
-        thc, ok = np.where(ok, thc, thc2), ok | ok2
+    thc, ok = _exact_constant(lo, hi, radii, angles, usable)
     if not np.all(ok):
         bad = np.flatnonzero(~ok)
         when = ()
@@ -98,7 +115,10 @@ def make_variable_angles(target: SampledTarget, radii: np.ndarray, angles: np.nd
         kappa_min: float | None = None, n_delta: int = N_DELTA) -> GaussianFormationPlan:
     """Strategy D (Section IV-D): d_i = d_0i; theta_ri = theta_0i for robots that respect the Case 4
     bounds at all times, theta_gi of eq. 40-41 otherwise, (a_i, c_i) per robot minimising eq. 42
-    under |beta_ri| <= beta evaluated with thetadot (eq. 26). Offline."""
+    under |beta_ri| <= beta evaluated with thetadot (eq. 26), one gain per violation episode (see
+    :class:`~.angle_solver.AngleProblem`). Every width the search finds feasible on its sub-grid is
+    tried on the full grid, cheapest first; a robot for which the whole family fails keeps strategy
+    C's constant angle when one exists (``meta["constant_fallback"]`` lists those robots). Offline."""
     strategy = "variable-angles"
     target = require_target(target, strategy)
     curvature_range(target, kappa_max, kappa_min, strategy)
@@ -109,14 +129,15 @@ def make_variable_angles(target: SampledTarget, radii: np.ndarray, angles: np.nd
     coarse_basis = Basis(t[::stride(t)], n_delta)
     T = t.size
     d = np.broadcast_to(radii, (T, radii.size))
+    fallback = constant_angle_fallback(target, radii, angles, beta, target_radius, fov_margin, kappa_max, kappa_min)
     gauss, info, (th, thd) = solve_angles(
         strategy, t, st, k, d, 0.0 * d,
         lambda tc: (np.broadcast_to(radii, (np.size(tc), radii.size)), np.zeros((np.size(tc), radii.size))), target,
-        angles, beta, target_radius, fov_margin, basis, coarse_basis, angles)
+        angles, beta, target_radius, fov_margin, basis, coarse_basis, angles, fallback=fallback)
     dmax = float(np.max(radii))
     plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
                                  feasible=True, meta=meta, shape=radii / dmax, kappa_base=1.0 / dmax,
-                                 angle_gauss=gauss)
+                                 angle_gauss=gauss, angle_offset=tuple(info["angle_offset"]))
     z = np.zeros_like(th)
     margin = check_plan(plan, strategy, t, st, radii, beta, target_radius, fov_margin, robot_safety_radius,
                          target_safety_radius, angles, FormationState(np.array(d), z, z, th, thd, z))

@@ -8,6 +8,7 @@ from enclose_env.references import FormationState
 
 from ..constraints import InfeasiblePlanError
 from .angle_solver import solve_angles
+from .angles import constant_angle_fallback
 from .common import SampledTarget, check_plan, curvature_range, require_target
 from .gaussian import N_DELTA, Basis, GaussianFormationPlan, GaussianSum, stride
 from .registry import Strategy, register
@@ -48,6 +49,9 @@ def make_combined(target: SampledTarget, radii: np.ndarray, angles: np.ndarray, 
     shape = radii / dmax
     k0 = 1.0 / dmax
     kB, kB1, _ = B.kappa(t)
+    # at lam = 1 (strategy D's scale) a robot may keep strategy C's constant angle
+    fallback = constant_angle_fallback(target, radii, angles, beta, target_radius, fov_margin, kappa_max, kappa_min,
+                                       strategy)
     dev_D = None
 
     def build(lam: float, search=(9, 5), widths=None, estimate=False):
@@ -62,7 +66,7 @@ def make_combined(target: SampledTarget, radii: np.ndarray, angles: np.ndarray, 
 
         gauss, info, (th, thd) = solve_angles(strategy, t, st, k, d, ddot, d_at, target, angles, beta,
                                               target_radius, fov_margin, basis, coarse_basis, angles, search,
-                                              widths, estimate)
+                                              widths, estimate, fallback if lam == 1.0 else None)
         if estimate:
             return None, info, float(sum(info["deviation_area"])), None
         kg = None
@@ -71,13 +75,14 @@ def make_combined(target: SampledTarget, radii: np.ndarray, angles: np.ndarray, 
         plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
                                      feasible=True, meta={}, shape=shape,
                                      kappa_base=float((1 - lam) * B.kappa_base + lam * k0),
-                                     kappa_gauss=kg, angle_gauss=gauss)
+                                     kappa_gauss=kg, angle_gauss=gauss, angle_offset=tuple(info["angle_offset"]))
         dev = float(sum(info["deviation_area"]))
         z = np.zeros_like(th)
         return plan, info, dev, FormationState(d, ddot, z, th, thd, z)
 
     results = {}
     widths = None
+    d_failed: list = []
     for lam in np.linspace(1.0, 0.0, n_lambda):
         lam = float(lam)
         try:
@@ -85,12 +90,15 @@ def make_combined(target: SampledTarget, radii: np.ndarray, angles: np.ndarray, 
             # chosen one is then solved on every sample
             interior = lam not in (0.0, 1.0)
             results[lam] = build(lam, (5, 2) if interior else (9, 5), widths, estimate=interior)
-        except InfeasiblePlanError:
+        except InfeasiblePlanError as exc:
+            if lam == 1.0:
+                d_failed = exc.robots
             continue
         if lam == 1.0:
             widths = results[lam][1]["c_i"]
     if not results:
-        raise InfeasiblePlanError(strategy, "no member of the B-to-D family is feasible", formation_angles=angles)
+        raise InfeasiblePlanError(strategy, "no member of the B-to-D family is feasible (at the prescribed scale "
+                                  "these robots have no angle plan)", robots=d_failed, formation_angles=angles)
     # the deviation is normalised by the far end of the feasible family (D itself when D is feasible)
     lam_end = max(results)
     dev_D = results[lam_end][2]

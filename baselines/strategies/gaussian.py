@@ -60,12 +60,14 @@ class GaussianSum:
 @dataclass(frozen=True, eq=False)
 class GaussianFormationPlan(FormationPlan):
     """d_i(t) = shape_i / kappa(t) with kappa = kappa_base + g_kappa(t) (eq. 34), and
-    theta_i(t) = theta_0i + g_i(t) (eq. 40); a ``None`` part stays constant. Strategies B, D, combined."""
+    theta_i(t) = theta_0i + offset_i + g_i(t) (eq. 40); a ``None`` part stays constant (the offset is
+    non-zero only for robots that keep strategy C's constant angle). Strategies B, D, combined."""
 
     shape: np.ndarray = None  # (N,) d_i = shape_i / kappa
     kappa_base: float = 1.0
     kappa_gauss: GaussianSum | None = None
     angle_gauss: tuple = ()  # N entries, GaussianSum or None
+    angle_offset: tuple = ()  # N constants added to theta_0i (robots that keep a constant angle), or ()
 
     def kappa(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -87,6 +89,8 @@ class GaussianFormationPlan(FormationPlan):
         th = np.broadcast_to(th0, d.shape).copy()  # (T, N)
         thd = np.zeros_like(th)
         thdd = np.zeros_like(th)
+        if len(self.angle_offset):
+            th += np.asarray(self.angle_offset, dtype=float)[None, :]
         for i, g in enumerate(self.angle_gauss):
             if g is not None:
                 g0, g1, g2 = g(t)
