@@ -384,10 +384,52 @@ def smooth_random(
     return TargetMotion.from_velocity_profile(t, v, omega, vdot, omegadot, phi0=phi0, name="random")
 
 
+#: the physically meaningful range of a target profile (a fast car, a drone): values outside are
+#: refused by :func:`from_csv` and by the planner, since the planner's formulas (eq. 9-28) lose all
+#: precision long before float64 overflows (v = 1e300 m/s, t = 1e300 s)
+PROFILE_RANGES = {
+    "t": (-1e7, 1e7),  # s, absolute times
+    "v": (-100.0, 100.0),  # m/s
+    "omega": (-2 * math.pi, 2 * math.pi),  # rad/s: at most one turn per second
+}
+#: longest time span (s), shortest step between samples (s) and most samples of a profile
+PROFILE_MAX_SPAN = 1e6
+PROFILE_MIN_STEP = 1e-4
+PROFILE_MAX_SAMPLES = 2_000_000
+_UNITS = {"t": "s", "v": "m/s", "omega": "rad/s"}
+
+
+def _range_error(col: str, val: float, where: str) -> ValueError:
+    lo, hi = PROFILE_RANGES[col]
+    return ValueError(f"{where}column {col!r} = {val!r} is outside the allowed range [{lo:g}, {hi:g}] {_UNITS[col]}")
+
+
+def check_profile_range(t, v, omega, where: str = "") -> None:
+    """ValueError (naming the column, the value and the allowed range) unless the profile lies in
+    :data:`PROFILE_RANGES`, spans at most PROFILE_MAX_SPAN s with steps of at least
+    PROFILE_MIN_STEP s and has at most PROFILE_MAX_SAMPLES samples. ``where`` prefixes the message."""
+    t, v, omega = (np.asarray(x, dtype=float) for x in (t, v, omega))
+    if t.size > PROFILE_MAX_SAMPLES:
+        raise ValueError(f"{where}{t.size} samples are more than the allowed {PROFILE_MAX_SAMPLES}")
+    for col, arr in (("t", t), ("v", v), ("omega", omega)):
+        lo, hi = PROFILE_RANGES[col]
+        bad = np.flatnonzero(~((arr >= lo) & (arr <= hi)))
+        if bad.size:
+            raise _range_error(col, float(arr[bad[0]]), where)
+    if t.size >= 2:
+        span = float(t[-1] - t[0])
+        if span > PROFILE_MAX_SPAN:
+            raise ValueError(f"{where}column 't' spans {span:g} s, more than the allowed {PROFILE_MAX_SPAN:g} s")
+        step = float(np.min(np.diff(t)))
+        if step < PROFILE_MIN_STEP:
+            raise ValueError(f"{where}column 't' has a step of {step:g} s, less than the allowed {PROFILE_MIN_STEP:g} s")
+
+
 def from_csv(path: str | Path) -> TargetMotion:
     """Load a profile from a CSV file with header ``t,v,omega`` (extra columns are ignored).
 
-    Bad rows raise ValueError with their 1-based line number in the file.
+    Bad rows raise ValueError with their 1-based line number in the file; values outside
+    :data:`PROFILE_RANGES` (and spans, steps and sizes outside :func:`check_profile_range`) too.
     """
     path = Path(path)
     if not path.is_file():
@@ -417,6 +459,9 @@ def from_csv(path: str | Path) -> TargetMotion:
                     raise ValueError(
                         f"target CSV {str(path)!r} line {line}: column {col!r} must be finite, got {raw!r}"
                     )
+                lo, hi = PROFILE_RANGES[col]
+                if not lo <= val <= hi:
+                    raise _range_error(col, val, f"target CSV {str(path)!r} line {line}: ")
                 vals.append(val)
             if rows and vals[0] <= rows[-1][0]:
                 raise ValueError(
@@ -424,9 +469,12 @@ def from_csv(path: str | Path) -> TargetMotion:
                     f"previous row's t = {rows[-1][0]!r} (time must be strictly increasing)"
                 )
             rows.append(vals)
+            if len(rows) > PROFILE_MAX_SAMPLES:  # memory bounded before the arrays are built
+                raise ValueError(f"target CSV {str(path)!r} has more than the allowed {PROFILE_MAX_SAMPLES} rows")
     if len(rows) < 2:
         raise ValueError(f"target CSV {str(path)!r} needs at least 2 data rows, got {len(rows)}")
     arr = np.array(rows)
+    check_profile_range(arr[:, 0], arr[:, 1], arr[:, 2], f"target CSV {str(path)!r}: ")
     return TargetMotion.from_velocity_profile(arr[:, 0], arr[:, 1], arr[:, 2], name=path.stem)
 
 

@@ -33,7 +33,7 @@ from enclose_env.target import TargetMotion
 from ..constraints import InfeasiblePlanError
 from ..plan import FormationPlan
 from . import registry
-from .common import SampledTarget, check_inputs, with_midpoints
+from .common import SampledTarget, check_inputs, guard_plan, with_midpoints
 
 #: modules that hold machinery, not strategies
 _INFRASTRUCTURE = ("registry", "common", "gaussian", "angle_solver")
@@ -126,6 +126,9 @@ def make_plan(
                       target_radius=float(target_radius), robot_safety_radius=float(robot_safety_radius),
                       target_safety_radius=float(target_safety_radius), fov_margin=float(fov_margin),
                       kappa_min=kappa_min, **{k: options[k] for k in spec.options if options[k] is not None})
+    if sampled is not None:  # never a non-finite plan, never one that leaves the FOV called feasible
+        margin = guard_plan(plan, sampled, strategy, float(target_radius), float(fov_margin))
+        plan.meta.setdefault("min_fov_margin", margin)
     plan.meta["solve_time_s"] = _time.perf_counter() - t0
     return plan
 

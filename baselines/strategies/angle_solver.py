@@ -15,6 +15,7 @@ from enclose_env.compiled import njit_cached
 
 from .. import constraints as C
 from ..constraints import InfeasiblePlanError
+from .common import SampledTarget
 from .gaussian import SLACK, Basis, GaussianSum, first_feasible, search_width, stride
 
 __all__ = ["AngleProblem", "open_sides", "ratio", "solve_angles"]

@@ -10,8 +10,8 @@ from functools import cached_property
 import numpy as np
 
 from enclose_env.geometry import wrap_angle
-from enclose_env.references import FormationState
-from enclose_env.target import TargetMotion, TargetState
+from enclose_env.references import FormationState, compute_references
+from enclose_env.target import PROFILE_MAX_SAMPLES, TargetMotion, TargetState, check_profile_range
 
 from .. import constraints as C
 from ..constraints import InfeasiblePlanError
@@ -38,9 +38,16 @@ class SampledTarget:
     @classmethod
     def sample(cls, motion: TargetMotion, times=None) -> "SampledTarget":
         """Sample ``motion`` on ``times`` (default: its knots); ValueError on a bad grid or v_t < 0."""
+        # the profile and the grid in a physically meaningful range (finite, bounded results)
+        check_profile_range(motion.t, motion.v, motion.omega, "target: ")
         t = motion.t if times is None else np.asarray(times, dtype=float).ravel()
         if t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
             raise ValueError("times must be a finite, strictly increasing array of at least 2 samples")
+        if t.size > 2 * PROFILE_MAX_SAMPLES:
+            raise ValueError(f"times holds {t.size} samples, more than the allowed {2 * PROFILE_MAX_SAMPLES}")
+        if t[0] < motion.t[0] - 1e-9 * max(1.0, abs(motion.t[0])) or t[-1] > motion.t[-1] + 1e-9 * max(1.0, abs(motion.t[-1])):
+            raise ValueError(f"times = [{t[0]!r}, {t[-1]!r}] s must lie within the target's span "
+                             f"[{motion.t[0]!r}, {motion.t[-1]!r}] s")
         t = np.ascontiguousarray(t, dtype=float)
         st = motion.evaluate(t)
         if np.any(st.v < 0):
@@ -265,3 +272,27 @@ def check_plan(plan: FormationPlan, strategy, t, st, radii, beta, target_radius,
             robots=sorted(set(pairs) | {(i + 1) % n for i in pairs}), times=t[bad.any(axis=1)],
             formation_angles=angles)
     return float(np.min(usable - np.abs(b)))
+
+
+def guard_plan(plan: FormationPlan, target: SampledTarget, strategy: str, target_radius: float,
+               fov_margin: float) -> float:
+    """The last word on every plan made from a target: its references on the planning grid are
+    finite and keep every robot's target inside the usable FOV (to 1e-9 rad), whatever the strategy;
+    otherwise InfeasiblePlanError. Returns the least FOV margin (rad)."""
+    f = plan.formation(target.t)
+    r = compute_references(target.states, f, plan.formation_angles)
+    for name, arr in (("d", f.d), ("theta", f.theta), ("pose", r.pose), ("velocity", r.velocity),
+                      ("bearing", r.bearing)):
+        if not np.all(np.isfinite(arr)):
+            raise InfeasiblePlanError(strategy, f"the plan's reference {name} is not finite (numerical failure)",
+                                      formation_angles=plan.formation_angles)
+    usable = C.effective_fov(plan.fov_half_angle, target_radius, f.d, fov_margin)
+    slack = usable - np.abs(r.bearing)
+    margin = float(np.min(slack))
+    if not margin >= -1e-9:
+        over = slack < -1e-9
+        raise InfeasiblePlanError(
+            strategy, f"the plan's references leave the usable FOV by {math.degrees(-margin):.3g} deg (numerical failure)",
+            robots=np.flatnonzero(over.any(axis=0)), times=target.t[over.any(axis=1)],
+            formation_angles=plan.formation_angles)
+    return margin
