@@ -41,8 +41,9 @@ def test_a_registered_strategy_is_planned_through_make_plan(monkeypatch):
 
     def build(target, radii, angles, beta, **kw):
         seen["target"], seen["kw"] = target, kw
+        # strategy A's scale d_c = 10/pi m on the paper's ellipse: a plan that passes make_plan's check
         return ConstantFormationPlan(strategy="probe", formation_angles=angles, fov_half_angle=beta,
-                                     meta={}, radii=radii, angles=angles)
+                                     meta={}, radii=radii * 0 + 10 / math.pi, angles=angles)
 
     monkeypatch.setitem(registry._REGISTRY, "probe",
                         registry.Strategy("probe", build, online=False, description="test", options=("alpha",)))
