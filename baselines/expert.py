@@ -83,7 +83,7 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
     cfg = core.cfg
     if strategy == "rigid":
         return rigid_plan(core.radii, core.theta0, cfg.fov_half_angle)
-    from .strategies import ONLINE, make_plan  # the planner (issue 3)
+    from .strategies import ONLINE, make_plan  # the planner
 
     kw: dict[str, Any] = {
         "formation_radii": core.radii,

@@ -1,4 +1,4 @@
-"""Simulation-core benchmark (issue 2): ratios against baselines run in the same process.
+"""Simulation-core benchmark: ratios against baselines run in the same process.
 
 * our PettingZoo ParallelEnv step (N = 5) against PettingZoo MPE ``simple_spread`` (package mpe2,
   N = 5, continuous actions, parallel API);

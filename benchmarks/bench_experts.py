@@ -1,4 +1,4 @@
-"""Expert and robustness benchmark (issue 4): ratios against a baseline run in the same process.
+"""Expert and robustness benchmark: ratios against a baseline run in the same process.
 
 * closed-loop expert episode on the paper scenario (2000 steps, N = 5, B = 1) per strategy, against
   the rigid feed-forward policy's episode (``baselines.policies.rigid_formation_policy``) in the same

@@ -136,3 +136,29 @@ def test_readme_vec_env_ppo_example_runs(tmp_path, monkeypatch):
     assert scope["venv"].num_envs == 2 * 5
     assert scope["model"].num_timesteps >= 100
     assert (tmp_path / "ppo_enclose.zip").is_file()
+
+
+def test_sources_and_help_texts_speak_for_the_project_alone():
+    """Docstrings and messages end up in ``--help``, ``help()`` and error output."""
+    pattern = re.compile(r"\.\./shared|/work/|\bissues? #?\d+\b|\bengineers?\b|\bthe lead\b", re.I)
+    hits = []
+    for folder in ("enclose_env", "baselines", "agents", "enclose_cli", "benchmarks", ".ci"):
+        for path in sorted((ROOT / folder).rglob("*")):
+            if path.is_file() and (path.suffix in (".py", ".yml", "") or path.name == "run"):
+                for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+                    if pattern.search(line):
+                        hits.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
+    assert not hits, hits
+
+
+def test_architecture_page_names_every_module():
+    lines = (DOCS / "architecture.md").read_text().splitlines()
+    missing = []
+    for pkg in ("enclose_env", "baselines", "agents", "enclose_cli"):
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            if path.name == "__init__.py":
+                continue
+            folder, name = path.parent.name, path.name
+            if not any(f"{folder}/{name}" in line or (f"{folder}/" in line and f"`{name}`" in line) for line in lines):
+                missing.append(str(path.relative_to(ROOT)))
+    assert not missing, f"docs/architecture.md does not describe {missing}"
