@@ -227,10 +227,11 @@ def test_eval_report_figures_on_a_synthetic_report(tmp_path, drawn):
 def test_index_has_one_distinct_caption_per_figure():
     entries = [(fig, name, "") for name, (fig, _, _) in paper_figs.CAPTIONS.items()]
     text = paper_figs.index_markdown(entries, {"fig3": 1.0}, quick=True, missing=[])
-    assert len(paper_figs.CAPTIONS) == 8  # Fig. 3-10
+    paper_figures = {c[0] for c in paper_figs.CAPTIONS.values() if c[0].startswith("Fig. ")}
+    assert paper_figures == {f"Fig. {k}" for k in range(3, 11)}  # one caption for each of Fig. 3-10
     for name, (fig, paper, ours) in paper_figs.CAPTIONS.items():
         assert f"### {fig}: `{name}`" in text and paper in text and ours in text
     papers = [c[1] for c in paper_figs.CAPTIONS.values()]
     ours = [c[2] for c in paper_figs.CAPTIONS.values()]
     assert len(set(papers)) == len(papers) and len(set(ours)) == len(ours)
-    assert len({c[0] for c in paper_figs.CAPTIONS.values()}) == 8
+    assert len({c[0] for c in paper_figs.CAPTIONS.values()}) == len(paper_figs.CAPTIONS)
