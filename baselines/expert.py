@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from enclose_env.core import OBS_DIM, OBS_FIELDS, EncloseCore
+from enclose_env.core import OBS_FIELDS, TARGET_AGE_SCALE, EncloseCore
 from enclose_env.geometry import wrap_angle
 from enclose_env.references import (
     V_EPS,
@@ -189,9 +189,9 @@ class ExpertPolicy:
         if core is None:
             raise RuntimeError("call reset(core) before predict()")
         obs = np.asarray(observation, dtype=np.float64)
-        if obs.shape != (core.B * core.N, OBS_DIM):
-            raise ValueError(f"observation must have shape ({core.B * core.N}, {OBS_DIM}), got {obs.shape}")
-        obs = obs.reshape(core.B, core.N, OBS_DIM)
+        if obs.shape != (core.B * core.N, core.obs_dim):
+            raise ValueError(f"observation must have shape ({core.B * core.N}, {core.obs_dim}), got {obs.shape}")
+        obs = obs.reshape(core.B, core.N, core.obs_dim)
         cmd = self.commands(obs)  # (B, N, 2) SI
         act = np.clip(cmd / core.speed_scale, -1.0, 1.0)
         return act.reshape(core.B * core.N, 2).astype(np.float32), state
@@ -245,6 +245,37 @@ class ExpertPolicy:
         d2 = np.where(ok, (cur - self._d_prev) / self.core.dt, 0.0)
         return d2[0], d2[1]
 
+    def _dead_reckon(self, obs, k, fx, fy, rel, vt, wt):
+        """The target's position and heading in each robot's frame, (B, N) each. With camera sensing
+        a robot that does not see the target holds its last measurement, which goes stale as both
+        move; so where the observation is not fresh (neither ``target_visible`` nor a measurement
+        taken this step), carry the previous step's estimate forward: the target along its arc with
+        the observed (v_t, omega_t), the robot along its own last command (``last_v``, ``last_omega``),
+        both exact arcs over dt (eq. 1-2). With ``sensing='full'`` every observation is fresh."""
+        core, cfg, dt = self.core, self.core.cfg, self.core.dt
+        age = obs[..., _COL["target_age"]] * TARGET_AGE_SCALE
+        fresh = (obs[..., _COL["target_visible"]] > 0.5) | (age <= cfg.latency_steps * dt + 1e-6)
+        st = getattr(self, "_dr", None)
+        if st is None or st.shape != (core.B, core.N, 5):
+            self._dr = st = np.stack([fx, fy, rel, vt, wt], axis=-1)
+            self._dr_k = np.full(core.B, -10, dtype=np.int64)
+        same = (k == self._dr_k)[:, None]  # predict() again on the same step: same answer
+        follow = (k == self._dr_k + 1)[:, None] & ~fresh  # propagate the previous estimate
+        v = obs[..., _COL["last_v"]] * cfg.max_speed
+        w = obs[..., _COL["last_omega"]] * cfg.max_turn_rate
+        h, ht = 0.5 * w * dt, 0.5 * 0.5 * (st[..., 4] + wt) * dt
+        cr = v * dt * np.sinc(h / np.pi)  # robot's chord and the target's (mean told velocities)
+        ct = 0.5 * (st[..., 3] + vt) * dt * np.sinc(ht / np.pi)
+        px = st[..., 0] + ct * np.cos(st[..., 2] + ht) - cr * np.cos(h)
+        py = st[..., 1] + ct * np.sin(st[..., 2] + ht) - cr * np.sin(h)
+        c2, s2 = np.cos(2 * h), np.sin(2 * h)
+        prop = np.stack([c2 * px + s2 * py, c2 * py - s2 * px, wrap_angle(st[..., 2] + 2 * ht - 2 * h)], axis=-1)
+        cur = np.stack([fx, fy, rel], axis=-1)
+        est = np.where(same[..., None], st[..., :3], np.where(follow[..., None], prop, cur))
+        self._dr = np.concatenate([est, np.stack([vt, wt], axis=-1)], axis=-1)
+        self._dr_k = k.copy()
+        return est[..., 0], est[..., 1], est[..., 2]
+
     def commands(self, obs: np.ndarray) -> np.ndarray:
         """(v, omega) commands (B, N, 2) in SI units from observations (B, N, OBS_DIM)."""
         core = self.core
@@ -258,6 +289,7 @@ class ExpertPolicy:
         vdt = obs[..., _COL["target_vdot"]] * cfg.max_speed
         wdt = obs[..., _COL["target_omegadot"]] * cfg.max_turn_rate
         k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
+        fx, fy, rel = self._dead_reckon(obs, k, fx, fy, rel, vt, wt)
         vdd, wdd = self._second_derivatives(k, vdt, wdt)
         latency = cfg.latency_steps if self.delay_compensation else 0
         if latency > 0:

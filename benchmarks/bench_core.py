@@ -6,7 +6,11 @@
   VMAS ``navigation`` with 5 agents on the CPU at the same batch sizes, and against the bare numpy
   unicycle-plus-bearing kernel of ``_kernel.py`` (the practical limit of a numpy step).
 
-Goals: ParallelEnv >= 20x MPE; core at B = 4096 >= 10x VMAS and >= 25% of the bare kernel's speed.
+* camera sensing (the default) against ``sensing='full'`` (every robot always measures), same
+  config otherwise, at every B and in the ParallelEnv.
+
+Goals: ParallelEnv >= 30x MPE; core at B = 4096 >= 35x VMAS and >= 25% of the bare kernel's speed;
+camera sensing at most 10 % slower than full sensing at B = 1 and B = 4096.
 Timings interleave the contenders in rounds and keep each one's median, because these machines are
 noisy. Usage: ``python benchmarks/bench_core.py [--quick] [--json out.json]``.
 """
@@ -50,10 +54,10 @@ def rounds(contenders: dict, steps: dict, n_rounds: int) -> dict:
     return {k: statistics.median(v) for k, v in out.items()}
 
 
-def make_ours_parallel():
+def make_ours_parallel(sensing: str = "camera"):
     from enclose_env.parallel_env import EncloseParallelEnv
 
-    env = EncloseParallelEnv(horizon=10**6)
+    env = EncloseParallelEnv(horizon=10**6, sensing=sensing)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
@@ -69,8 +73,8 @@ def make_mpe():
     return lambda: env.step(acts)
 
 
-def make_core(batch: int):
-    core = EncloseCore(EnvConfig(horizon=10**6), batch)
+def make_core(batch: int, sensing: str = "camera"):
+    core = EncloseCore(EnvConfig(horizon=10**6, sensing=sensing), batch)
     core.reset(seeds=0)
     acts = np.random.default_rng(0).uniform(-1, 1, (batch, N, 2))
     return lambda: core.step(acts)
@@ -119,33 +123,35 @@ def main() -> None:
         "cpu_count": os.cpu_count(),
     }
     # ParallelEnv vs MPE
-    pe = {"mpe": make_mpe()}
-    try:
-        pe["ours"] = make_ours_parallel()
-    except ImportError as exc:  # the face is optional for this script
-        print(f"(ParallelEnv not available: {exc})")
+    pe = {"mpe": make_mpe(), "ours": make_ours_parallel(), "ours_full": make_ours_parallel("full")}
     med = rounds(pe, {k: int(2000 * scale) for k in pe}, n_rounds)
     results["parallel_env"] = {k: v * 1e6 for k, v in med.items()}
-    print(f"ParallelEnv step, N = {N}:  MPE simple_spread {med['mpe'] * 1e6:8.1f} us", end="")
-    if "ours" in med:
-        ratio = med["mpe"] / med["ours"]
-        results["parallel_env"]["speedup_vs_mpe"] = ratio
-        print(f" | ours {med['ours'] * 1e6:7.1f} us | ours is {ratio:5.1f}x faster (goal >= 20x)")
-    else:
-        print()
+    ratio = med["mpe"] / med["ours"]
+    results["parallel_env"]["speedup_vs_mpe"] = ratio
+    results["parallel_env"]["camera_over_full"] = med["ours"] / med["ours_full"]
+    print(
+        f"ParallelEnv step, N = {N}:  MPE simple_spread {med['mpe'] * 1e6:8.1f} us | ours (camera) "
+        f"{med['ours'] * 1e6:7.1f} us | full sensing {med['ours_full'] * 1e6:7.1f} us | "
+        f"ours is {ratio:5.1f}x faster than MPE (goal >= 30x); camera / full = {med['ours'] / med['ours_full']:.3f}"
+    )
     # batched core vs VMAS vs bare kernel
-    print(f"\n{'B':>5} {'ours ms':>9} {'VMAS ms':>9} {'kernel ms':>10} {'x VMAS':>7} {'% kernel':>9} {'Msteps/s':>9}")
+    print(
+        f"\n{'B':>5} {'ours ms':>9} {'full ms':>9} {'cam/full':>8} {'VMAS ms':>9} {'kernel ms':>10} {'x VMAS':>7} "
+        f"{'% kernel':>9} {'Msteps/s':>9}"
+    )
     results["core"] = []
     for batch in (1, 64, 1024, 4096):
-        cont = {"ours": make_core(batch), "kernel": make_kernel(batch)}
+        cont = {"ours": make_core(batch), "full": make_core(batch, "full"), "kernel": make_kernel(batch)}
         if not args.no_vmas:
             cont["vmas"] = make_vmas(batch)
         base = max(1, int((20000 if batch < 1000 else 400 if batch < 4000 else 100) * scale))
-        steps = {"ours": base, "kernel": base, "vmas": max(5, base // 10)}
+        steps = {"ours": base, "full": base, "kernel": base, "vmas": max(5, base // 10)}
         m = rounds(cont, steps, n_rounds)
         row = {
             "batch": batch,
             "ours_ms": m["ours"] * 1e3,
+            "full_ms": m["full"] * 1e3,
+            "camera_over_full": m["ours"] / m["full"],
             "kernel_ms": m["kernel"] * 1e3,
             "fraction_of_kernel": m["kernel"] / m["ours"],
             "robot_steps_per_s": batch * N / m["ours"],
@@ -156,10 +162,14 @@ def main() -> None:
         vm = f"{row['vmas_ms']:9.3f}" if "vmas" in m else f"{'-':>9}"
         xv = f"{row['speedup_vs_vmas']:7.1f}" if "vmas" in m else f"{'-':>7}"
         print(
-            f"{batch:5d} {row['ours_ms']:9.3f} {vm} {row['kernel_ms']:10.3f} {xv} "
+            f"{batch:5d} {row['ours_ms']:9.3f} {row['full_ms']:9.3f} {row['camera_over_full']:8.3f} {vm} "
+            f"{row['kernel_ms']:10.3f} {xv} "
             f"{100 * row['fraction_of_kernel']:8.1f}% {row['robot_steps_per_s'] / 1e6:9.2f}"
         )
-    print("\ngoals: ParallelEnv >= 20x MPE; B = 4096: >= 10x VMAS and >= 25% of the bare kernel")
+    print(
+        "\ngoals: ParallelEnv >= 30x MPE; B = 4096: >= 35x VMAS and >= 25% of the bare kernel; "
+        "camera / full <= 1.10 at B = 1 and 4096"
+    )
     print("versions:", ", ".join(f"{k} {v}" for k, v in results["versions"].items()))
     if args.json:
         tmp = args.json.with_suffix(args.json.suffix + ".tmp")

@@ -8,7 +8,8 @@ a batch reproduces a single env bit for bit. ``tests/test_core.py`` checks every
 plain numpy transcription of the formulas.
 
 The formulas (paper eq. 2, 15-17; Section IV-F for the target size) are in the docstring of
-:func:`step_observe`.
+:func:`step_observe`; what a camera measures and what a robot holds without a measurement are in
+:func:`_sense_env`.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from .compiled import njit_cached
 
 from .sensing import usable_half_angle_scalar
@@ -29,26 +31,48 @@ PAR = (
     "max_speed", "max_turn_rate", "dt", "inv_observation_scale", "fov_half_angle", "target_radius",
     "w_fov", "w_fov_excess", "w_formation", "w_control", "obs_clip", "horizon",
     "inv_max_speed", "inv_max_turn_rate", "inv_max_speed_dot", "inv_max_turn_rate_dot",
+    "camera", "camera_range", "share", "sense_in_kernel", "inv_age_scale",
+    "robot_safety_radius", "target_safety_radius", "w_collision",
 )
-#: observation layout, one row per robot (the meaning of each column: ``docs/environment.md``)
+#: observation layout, one row per robot (the meaning of each column: ``core.OBS_DOCS``)
 OBS_FIELDS = (
     "bearing", "fov_margin", "range", "target_fx", "target_fy", "target_cos_heading", "target_sin_heading",
     "target_v", "target_omega", "target_vdot", "target_omegadot", "last_v", "last_omega",
     "slot_fx", "slot_fy", "slot_cos_angle", "slot_sin_angle", "slot_radius", "time_fraction",
+    "target_visible", "target_age", "target_shared",
 )
+#: columns of ``robot_const`` (N, len(ROBOT_CONST)): per-robot constants
+ROBOT_CONST = ("camera_cos", "camera_sin", "theta0", "d0", "slot_x", "slot_y", "slot_cos", "slot_sin", "slot_radius_obs")
+#: columns of the target table (M, K + 1, 7)
+TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
 
 # Named indices, used inside the compiled code (numba folds module-level ints into constants).
 (
     P_MAX_SPEED, P_MAX_TURN_RATE, P_DT, P_INV_SCALE, P_FOV_HALF_ANGLE, P_TARGET_RADIUS,
     P_W_FOV, P_W_FOV_EXCESS, P_W_FORMATION, P_W_CONTROL, P_OBS_CLIP, P_HORIZON,
     P_INV_MAX_SPEED, P_INV_MAX_TURN_RATE, P_INV_MAX_SPEED_DOT, P_INV_MAX_TURN_RATE_DOT,
+    P_CAMERA, P_CAMERA_RANGE, P_SHARE, P_SENSE_IN_KERNEL, P_INV_AGE_SCALE,
+    P_ROBOT_SAFETY_RADIUS, P_TARGET_SAFETY_RADIUS, P_W_COLLISION,
 ) = range(len(PAR))
 (
     O_BEARING, O_FOV_MARGIN, O_RANGE, O_TARGET_FX, O_TARGET_FY, O_TARGET_COS_HEADING, O_TARGET_SIN_HEADING,
     O_TARGET_V, O_TARGET_OMEGA, O_TARGET_VDOT, O_TARGET_OMEGADOT, O_LAST_V, O_LAST_OMEGA,
     O_SLOT_FX, O_SLOT_FY, O_SLOT_COS_ANGLE, O_SLOT_SIN_ANGLE, O_SLOT_RADIUS, O_TIME_FRACTION,
+    O_TARGET_VISIBLE, O_TARGET_AGE, O_TARGET_SHARED,
 ) = range(len(OBS_FIELDS))
 (I_BEARING, I_FOV_MARGIN, I_D, I_THETA, I_SCALE_ERROR, I_ANGLE_ERROR, I_SLOT_DISTANCE) = range(len(INFO_ROWS))
+(
+    RC_CAMERA_COS, RC_CAMERA_SIN, RC_THETA0, RC_D0, RC_SLOT_X, RC_SLOT_Y, RC_SLOT_COS, RC_SLOT_SIN,
+    RC_SLOT_RADIUS_OBS,
+) = range(len(ROBOT_CONST))
+T_X, T_Y, T_PHI, T_V, T_OMEGA, T_VDOT, T_OMEGADOT = range(len(TABLE_COLUMNS))
+#: the observation columns a camera measures (held unchanged while the target is not seen): the first
+#: N_MEASURED fields, bearing .. target_sin_heading
+N_MEASURED = O_TARGET_SIN_HEADING + 1
+#: the first preview column (two per offset: v_t, omega_t) when ``preview_steps`` > 0
+O_PREVIEW = len(OBS_FIELDS)
+#: the held block: the N_MEASURED measured columns, then 1.0 where they came from the team
+H_SHARED = N_MEASURED
 
 
 def _check_names(names: tuple[str, ...], prefix: str, aliases: dict[str, str]) -> None:
@@ -63,6 +87,8 @@ def _check_names(names: tuple[str, ...], prefix: str, aliases: dict[str, str]) -
 _check_names(PAR, "P_", {"inv_observation_scale": "inv_scale"})
 _check_names(OBS_FIELDS, "O_", {})
 _check_names(INFO_ROWS, "I_", {})
+_check_names(ROBOT_CONST, "RC_", {})
+_check_names(TABLE_COLUMNS, "T_", {})
 
 
 @njit_cached(nogil=True)
@@ -71,22 +97,164 @@ def _wrap(a: float) -> float:
 
 
 @njit_cached(nogil=True)
+def _clip(x: float, c: float) -> float:
+    return min(max(x, -c), c)
+
+
+@njit_cached(nogil=True)
+def _write_measured(o, fx: float, fy: float, hc: float, hs: float, cam_c: float, cam_s: float, par) -> None:
+    """The measured columns of one robot from the target's position (fx, fy) (m) and heading (hc, hs)
+    relative to it: the formulas of the true observation in :func:`step_observe`."""
+    clip, inv_scale, beta_max = par[P_OBS_CLIP], par[P_INV_SCALE], par[P_FOV_HALF_ANGLE]
+    rng = math.sqrt(fx * fx + fy * fy)
+    beta = math.atan2(cam_c * fy - cam_s * fx, cam_c * fx + cam_s * fy)
+    margin = usable_half_angle_scalar(beta_max, par[P_TARGET_RADIUS], rng) - abs(beta)
+    o[O_BEARING] = _clip(beta * (1.0 / math.pi), clip)
+    o[O_FOV_MARGIN] = _clip(margin / beta_max, clip)
+    o[O_RANGE] = min(rng * inv_scale, clip)
+    o[O_TARGET_FX] = _clip(fx * inv_scale, clip)
+    o[O_TARGET_FY] = _clip(fy * inv_scale, clip)
+    o[O_TARGET_COS_HEADING] = hc
+    o[O_TARGET_SIN_HEADING] = hs
+
+
+# The camera model as helpers, for :func:`_sense_env` (the noisy or delayed path).
+# :func:`step_observe` writes the same logic out inline: calling these per robot there made the
+# camera model cost 30-40 % of the step at B = 4096, written out it costs a few per cent.
+@njit_cached(nogil=True)
+def _store(obs, held, seen_step, b: int, i: int, k_meas: int, shared: float) -> None:
+    """Robot i of env b has a measurement (its own, or the team's when ``shared`` = 1): keep it."""
+    for c in range(N_MEASURED):
+        held[b, i, c] = obs[b, i, c]
+    held[b, i, H_SHARED] = shared
+    seen_step[b, i] = k_meas
+
+
+@njit_cached(nogil=True)
+def _hold(obs, held, b: int, i: int, seen: int) -> None:
+    """Robot i of env b (whose measurement is from step ``seen``, -1: none) has no measurement now:
+    its last one, unchanged, or the unknown value."""
+    if seen >= 0:
+        for c in range(N_MEASURED):
+            obs[b, i, c] = held[b, i, c]
+    else:
+        for c in range(N_MEASURED):
+            obs[b, i, c] = 0.0
+        obs[b, i, O_TARGET_COS_HEADING] = 1.0
+
+
+@njit_cached(nogil=True)
+def _flags(obs, held, b: int, i: int, vis: float, seen: int, k_now: int, par) -> None:
+    """target_visible (``vis``), target_age, target_shared of robot i of env b."""
+    clip = par[P_OBS_CLIP]
+    obs[b, i, O_TARGET_VISIBLE] = vis
+    if seen >= 0:
+        obs[b, i, O_TARGET_AGE] = min((k_now - seen) * par[P_DT] * par[P_INV_AGE_SCALE], clip)
+        obs[b, i, O_TARGET_SHARED] = held[b, i, H_SHARED]
+    else:
+        obs[b, i, O_TARGET_AGE] = clip
+        obs[b, i, O_TARGET_SHARED] = 0.0
+
+
+@njit_cached(nogil=True)
+def _sense_env(b, obs, visible, robots, held, seen_step, k_now, k_meas, robot_const, par) -> None:
+    """Camera sensing of env b: turn the measured columns of ``obs[b]`` (all robots' measurements, as
+    if every camera saw the target, taken at step ``k_meas``) into what each robot knows at step
+    ``k_now`` (k_now - k_meas = the latency).
+
+    * ``sensing = 'full'`` (par camera = 0): every robot measures; ``target_visible`` = 1.
+    * ``'camera'``: robot i measures only where ``visible[b, i]`` (target in its usable FOV and within
+      ``camera_range``). Seeing robots store their columns in ``held``. With ``communication =
+      'share'`` a blind robot gets the team's fused measurement: the mean of the seeing robots'
+      target positions in the world frame and the circular mean of their target headings,
+      expressed in its own frame (robots know their own poses in a common frame, as a networked team
+      does), marked ``target_shared`` = 1. Otherwise it keeps ``held`` unchanged; a robot with no
+      measurement yet gets the unknown value (zeros, heading (1, 0), ``target_age`` at the clip).
+    * ``target_age`` = (k_now - step of the measurement held) dt / age scale, clipped.
+
+    :func:`step_observe` does the same inline when the measurements are exact (no second pass).
+    """
+    N = robots.shape[1]
+    o_b = obs[b]
+    if par[P_CAMERA] == 0.0:
+        age = min((k_now - k_meas) * par[P_DT] * par[P_INV_AGE_SCALE], par[P_OBS_CLIP])
+        for i in range(N):
+            o_b[i, O_TARGET_VISIBLE] = 1.0
+            o_b[i, O_TARGET_AGE] = age
+            o_b[i, O_TARGET_SHARED] = 0.0
+        return
+    n_vis = 0
+    px = py = hx = hy = 0.0
+    share = par[P_SHARE] != 0.0
+    scale = 1.0 / par[P_INV_SCALE]
+    for i in range(N):
+        if visible[b, i]:
+            n_vis += 1
+            if share:
+                c, s = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
+                fx, fy = o_b[i, O_TARGET_FX] * scale, o_b[i, O_TARGET_FY] * scale
+                hc, hs = o_b[i, O_TARGET_COS_HEADING], o_b[i, O_TARGET_SIN_HEADING]
+                px += robots[b, i, 0] + c * fx - s * fy
+                py += robots[b, i, 1] + s * fx + c * fy
+                hx += c * hc - s * hs
+                hy += s * hc + c * hs
+    for i in range(N):
+        o, vis = o_b[i], visible[b, i]
+        if vis:
+            _store(obs, held, seen_step, b, i, k_meas, 0.0)
+        elif share and n_vis > 0:
+            c, s = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
+            _team(o, px, py, hx, hy, n_vis, robots[b, i, 0], robots[b, i, 1], c, s, robot_const[i], par)
+            _store(obs, held, seen_step, b, i, k_meas, 1.0)
+        else:
+            _hold(obs, held, b, i, seen_step[b, i])
+        _flags(obs, held, b, i, 1.0 if vis else 0.0, seen_step[b, i], k_now, par)
+
+
+@njit_cached(nogil=True)
+def _team(o, px, py, hx, hy, n_vis, x, y, c, s, rc, par) -> None:
+    """The team's measurement (sums px, py of the seeing robots' target positions and hx, hy of
+    their target heading vectors, world frame) written as robot (x, y, heading (c, s))'s own."""
+    px, py = px / n_vis, py / n_vis
+    hn = math.sqrt(hx * hx + hy * hy)
+    if hn > 0.0:
+        hx, hy = hx / hn, hy / hn
+    else:  # opposite headings cancel: any unit vector is as good
+        hx, hy = 1.0, 0.0
+    dx, dy = px - x, py - y
+    _write_measured(o, c * dx + s * dy, c * dy - s * dx, c * hx + s * hy, c * hy - s * hx,
+                    rc[RC_CAMERA_COS], rc[RC_CAMERA_SIN], par)
+
+
+@njit_cached(nogil=True)
+def sense(obs, visible, robots, held, seen_step, step_count, meas_step, robot_const, par) -> None:
+    """:func:`_sense_env` for every env, after the core replaced the measured columns by noisy or
+    delayed ones (``meas_step`` (B,): the step each env's measurement was taken at)."""
+    for b in range(obs.shape[0]):
+        _sense_env(b, obs, visible, robots, held, seen_step, step_count[b], meas_step[b], robot_const, par)
+
+
+@njit_cached(nogil=True)
 def step_observe(
     do_step: bool,
     robots: np.ndarray,  # (B, N, 3) x, y, phi; advanced in place when do_step
     actions: np.ndarray,  # (B, N, 2) normalised; the clipped values go to last_action
     last_action: np.ndarray,  # (B, N, 2)
-    table: np.ndarray,  # (M, K + 1, 7) target x, y, phi, v, omega, vdot, omegadot at the step times
+    table: np.ndarray,  # (M, K + 1, 7) TABLE_COLUMNS at the step times
     target_index: np.ndarray,  # (B,) row of the table each env follows
     step_count: np.ndarray,  # (B,) each env's step; incremented here when do_step
     needs_reset: np.ndarray,  # (B,) bool; stepping such an env is refused, truncation sets it
     truncated: np.ndarray,  # (B,) bool out: the horizon is reached
-    robot_const: np.ndarray,  # (N, 9) cos, sin camera; theta_0i; d_0i; slot x, y; slot obs (3)
+    robot_const: np.ndarray,  # (N, len(ROBOT_CONST))
     par: np.ndarray,  # (len(PAR),) the scalars named in PAR
-    obs: np.ndarray,  # (B, N, OBS_DIM) float32 out
+    preview: np.ndarray,  # (K,) int64 step offsets of the preview columns
+    held: np.ndarray,  # (B, N, N_MEASURED + 1) float32: each robot's last measurement (camera sensing)
+    seen_step: np.ndarray,  # (B, N) int64: the step of that measurement, -1 for none
+    obs: np.ndarray,  # (B, N, O_PREVIEW + 2 K) float32 out
     info: np.ndarray,  # (len(INFO_ROWS), B, N) float64 out
-    in_fov: np.ndarray,  # (B, N) bool out
-    rewards: np.ndarray,  # (B, N) out (without the collision term)
+    flags: np.ndarray,  # (3, B, N) bool out: in_fov; visible (the camera detects the target: in_fov and
+    # within camera_range); collision
+    rewards: np.ndarray,  # (B, N) out
 ) -> int:
     """One step of every robot and its sensing.
 
@@ -96,11 +264,15 @@ def step_observe(
     camera fixed at theta_0i + pi from the heading); the usable half-angle beta - asin(R / d)
     (Section IV-F); margin = usable - |beta_ti|. Formation coordinates actually achieved, in the
     target frame: d_i = |p_i - p_t| and theta_i = angle of p_i - p_t from phi_t.
+    Collisions (Section IV-F): d_i < R_r + R_t, or two robots closer than 2 R_r.
     Returns 0, or without touching anything 1 (a NaN or inf action) or 2 (an env needs a reset).
     Reward = -w_fov [out of view] - w_excess min(excess, clip) - w_form min(|slot - p_i| / d_0i, clip)
-    - w_ctrl |a|^2, excess = -margin / usable when out of view.
+    - w_ctrl |a|^2 - w_col [collision], excess = -margin / usable when out of view.
+    With par sense_in_kernel = 1 the camera model (:func:`_sense_env`) is applied here; the core
+    sets it to 0 and applies :func:`sense` itself when noise or latency change the measurements.
     """
     B, N = robots.shape[0], robots.shape[1]
+    in_fov, visible, collision = flags[0], flags[1], flags[2]
     if do_step:  # validate before touching the state: a refused step leaves everything as it was
         for b in range(B):
             if needs_reset[b]:
@@ -112,8 +284,17 @@ def step_observe(
     inv_scale, beta_max, target_radius = par[P_INV_SCALE], par[P_FOV_HALF_ANGLE], par[P_TARGET_RADIUS]
     w_fov, w_exc, w_form, w_ctrl = par[P_W_FOV], par[P_W_FOV_EXCESS], par[P_W_FORMATION], par[P_W_CONTROL]
     clip, horizon = par[P_OBS_CLIP], par[P_HORIZON]
+    camera, cam_range = par[P_CAMERA] != 0.0, par[P_CAMERA_RANGE]
+    rr, rt, w_col = par[P_ROBOT_SAFETY_RADIUS], par[P_TARGET_SAFETY_RADIUS], par[P_W_COLLISION]
+    hit_target, hit_robot = rr + rt, 2.0 * rr
+    can_collide = hit_target > 0.0
+    in_kernel = par[P_SENSE_IN_KERNEL] != 0.0
+    share = par[P_SHARE] != 0.0
+    inv_age = par[P_INV_AGE_SCALE]
+    heading = np.empty((N, 2))  # cos, sin of the blind robots' headings (communication = 'share')
     inv_beta = 1.0 / beta_max
     last = table.shape[1] - 1
+    K = preview.shape[0]
     for b in range(B):
         if do_step:
             step_count[b] += 1
@@ -121,14 +302,17 @@ def step_observe(
             needs_reset[b] = truncated[b]
         k = min(step_count[b], last)
         tgt = table[target_index[b], k]
-        xt, yt, pt = tgt[0], tgt[1], tgt[2]
+        xt, yt, pt = tgt[T_X], tgt[T_Y], tgt[T_PHI]
         ct, st = math.cos(pt), math.sin(pt)
-        tv0, tv1 = tgt[3] * par[P_INV_MAX_SPEED], tgt[4] * par[P_INV_MAX_TURN_RATE]
-        tv2, tv3 = tgt[5] * par[P_INV_MAX_SPEED_DOT], tgt[6] * par[P_INV_MAX_TURN_RATE_DOT]
+        tv0, tv1 = tgt[T_V] * par[P_INV_MAX_SPEED], tgt[T_OMEGA] * par[P_INV_MAX_TURN_RATE]
+        tv2, tv3 = tgt[T_VDOT] * par[P_INV_MAX_SPEED_DOT], tgt[T_OMEGADOT] * par[P_INV_MAX_TURN_RATE_DOT]
         tf = step_count[b] / horizon
+        n_vis = 0
+        px = py = hx = hy = 0.0
         for i in range(N):
-            cam_c, cam_s, th0, rad = robot_const[i, 0], robot_const[i, 1], robot_const[i, 2], robot_const[i, 3]
-            slot_x, slot_y = robot_const[i, 4], robot_const[i, 5]
+            rc = robot_const[i]
+            cam_c, cam_s, th0, rad = rc[RC_CAMERA_COS], rc[RC_CAMERA_SIN], rc[RC_THETA0], rc[RC_D0]
+            slot_x, slot_y = rc[RC_SLOT_X], rc[RC_SLOT_Y]
             x, y, phi = robots[b, i, 0], robots[b, i, 1], robots[b, i, 2]
             a0 = min(max(actions[b, i, 0], -1.0), 1.0)
             a1 = min(max(actions[b, i, 1], -1.0), 1.0)
@@ -171,29 +355,104 @@ def step_observe(
             info[I_ANGLE_ERROR, b, i] = aerr
             info[I_SLOT_DISTANCE, b, i] = sdist
             in_fov[b, i] = margin >= 0.0
+            visible[b, i] = (margin >= 0.0 and rng <= cam_range) or not camera
             la0, la1 = last_action[b, i, 0], last_action[b, i, 1]
             o = obs[b, i]
-            o[O_BEARING] = min(max(beta * (1.0 / math.pi), -clip), clip)
-            o[O_FOV_MARGIN] = min(max(margin * inv_beta, -clip), clip)
+            o[O_BEARING] = _clip(beta * (1.0 / math.pi), clip)
+            o[O_FOV_MARGIN] = _clip(margin * inv_beta, clip)
             o[O_RANGE] = min(rng * inv_scale, clip)
-            o[O_TARGET_FX] = min(max(fx * inv_scale, -clip), clip)
-            o[O_TARGET_FY] = min(max(fy * inv_scale, -clip), clip)
+            o[O_TARGET_FX] = _clip(fx * inv_scale, clip)
+            o[O_TARGET_FY] = _clip(fy * inv_scale, clip)
             o[O_TARGET_COS_HEADING] = ct * ch + st * s_h  # cos(phi_t - phi_i)
             o[O_TARGET_SIN_HEADING] = st * ch - ct * s_h  # sin(phi_t - phi_i)
-            o[O_TARGET_V] = min(max(tv0, -clip), clip)
-            o[O_TARGET_OMEGA] = min(max(tv1, -clip), clip)
-            o[O_TARGET_VDOT] = min(max(tv2, -clip), clip)
-            o[O_TARGET_OMEGADOT] = min(max(tv3, -clip), clip)
+            o[O_TARGET_V] = _clip(tv0, clip)
+            o[O_TARGET_OMEGA] = _clip(tv1, clip)
+            o[O_TARGET_VDOT] = _clip(tv2, clip)
+            o[O_TARGET_OMEGADOT] = _clip(tv3, clip)
             o[O_LAST_V] = la0
             o[O_LAST_OMEGA] = la1
-            o[O_SLOT_FX] = min(max((ch * sdx + s_h * sdy) * inv_scale, -clip), clip)
-            o[O_SLOT_FY] = min(max((ch * sdy - s_h * sdx) * inv_scale, -clip), clip)
-            o[O_SLOT_COS_ANGLE] = robot_const[i, 6]
-            o[O_SLOT_SIN_ANGLE] = robot_const[i, 7]
-            o[O_SLOT_RADIUS] = min(robot_const[i, 8], clip)
+            o[O_SLOT_FX] = _clip((ch * sdx + s_h * sdy) * inv_scale, clip)
+            o[O_SLOT_FY] = _clip((ch * sdy - s_h * sdx) * inv_scale, clip)
+            o[O_SLOT_COS_ANGLE] = rc[RC_SLOT_COS]
+            o[O_SLOT_SIN_ANGLE] = rc[RC_SLOT_SIN]
+            o[O_SLOT_RADIUS] = min(rc[RC_SLOT_RADIUS_OBS], clip)
             o[O_TIME_FRACTION] = min(tf, clip)
+            for j in range(K):
+                pv = table[target_index[b], min(step_count[b] + preview[j], last)]
+                o[O_PREVIEW + 2 * j] = _clip(pv[T_V] * par[P_INV_MAX_SPEED], clip)
+                o[O_PREVIEW + 2 * j + 1] = _clip(pv[T_OMEGA] * par[P_INV_MAX_TURN_RATE], clip)
+            if in_kernel:  # the camera model of _sense_env, written out: helpers cost 30 % here
+                if not camera:
+                    o[O_TARGET_VISIBLE], o[O_TARGET_AGE], o[O_TARGET_SHARED] = 1.0, 0.0, 0.0
+                elif visible[b, i]:
+                    for c in range(N_MEASURED):
+                        held[b, i, c] = o[c]
+                    held[b, i, H_SHARED] = 0.0
+                    seen_step[b, i] = step_count[b]
+                    o[O_TARGET_VISIBLE], o[O_TARGET_AGE], o[O_TARGET_SHARED] = 1.0, 0.0, 0.0
+                    if share:  # this robot's measurement of the target, world frame
+                        n_vis += 1
+                        px += x + ch * fx - s_h * fy
+                        py += y + s_h * fx + ch * fy
+                        hx += ch * o[O_TARGET_COS_HEADING] - s_h * o[O_TARGET_SIN_HEADING]
+                        hy += s_h * o[O_TARGET_COS_HEADING] + ch * o[O_TARGET_SIN_HEADING]
+                elif share:
+                    heading[i, 0], heading[i, 1] = ch, s_h  # the team's measurement comes after the loop
+                else:
+                    seen = seen_step[b, i]
+                    o[O_TARGET_VISIBLE] = 0.0
+                    if seen >= 0:
+                        for c in range(N_MEASURED):
+                            o[c] = held[b, i, c]
+                        o[O_TARGET_AGE] = min((step_count[b] - seen) * dt * inv_age, clip)
+                        o[O_TARGET_SHARED] = held[b, i, H_SHARED]
+                    else:
+                        for c in range(N_MEASURED):
+                            o[c] = 0.0
+                        o[O_TARGET_COS_HEADING] = 1.0
+                        o[O_TARGET_AGE] = clip
+                        o[O_TARGET_SHARED] = 0.0
             r = -w_form * min(sdist / rad, clip) - w_ctrl * (la0 * la0 + la1 * la1)
             if margin < 0.0:
                 r -= w_fov + w_exc * min(-margin / max(usable, 1e-6), clip)
             rewards[b, i] = r
+            collision[b, i] = can_collide and rng < hit_target
+        if can_collide and hit_robot > 0.0:
+            for i in range(N):
+                for j in range(i + 1, N):
+                    ddx, ddy = robots[b, i, 0] - robots[b, j, 0], robots[b, i, 1] - robots[b, j, 1]
+                    if ddx * ddx + ddy * ddy < hit_robot * hit_robot:
+                        collision[b, i] = True
+                        collision[b, j] = True
+        if can_collide:
+            for i in range(N):
+                if collision[b, i]:
+                    rewards[b, i] -= w_col
+        if in_kernel and camera and share:
+            for i in range(N):
+                if visible[b, i]:
+                    continue
+                o = obs[b, i]
+                o[O_TARGET_VISIBLE] = 0.0
+                if n_vis > 0:
+                    _team(o, px, py, hx, hy, n_vis, robots[b, i, 0], robots[b, i, 1], heading[i, 0], heading[i, 1],
+                          robot_const[i], par)
+                    for c in range(N_MEASURED):
+                        held[b, i, c] = o[c]
+                    held[b, i, H_SHARED] = 1.0
+                    seen_step[b, i] = step_count[b]
+                    o[O_TARGET_AGE], o[O_TARGET_SHARED] = 0.0, 1.0
+                    continue
+                seen = seen_step[b, i]
+                if seen >= 0:
+                    for c in range(N_MEASURED):
+                        o[c] = held[b, i, c]
+                    o[O_TARGET_AGE] = min((step_count[b] - seen) * dt * inv_age, clip)
+                    o[O_TARGET_SHARED] = held[b, i, H_SHARED]
+                else:
+                    for c in range(N_MEASURED):
+                        o[c] = 0.0
+                    o[O_TARGET_COS_HEADING] = 1.0
+                    o[O_TARGET_AGE] = clip
+                    o[O_TARGET_SHARED] = 0.0
     return 0

@@ -18,6 +18,12 @@ from .geometry import default_formation_angles
 
 TARGET_SOURCES = ("paper-ellipse", "line", "circle", "figure-eight", "random", "csv")
 VELOCITY_SOURCES = ("exact", "estimated")
+SENSING_MODES = ("camera", "full")
+COMMUNICATION_MODES = ("none", "share")
+#: the largest ``preview_steps``
+MAX_PREVIEW_STEPS = 50
+#: the preview looks this far ahead (s): offset j of K is j * PREVIEW_HORIZON / K
+PREVIEW_HORIZON = 10.0
 
 
 def _check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False) -> None:
@@ -43,9 +49,9 @@ class RewardWeights:
 
     fov: float = 1.0  #: penalty per step with the target outside the usable FOV
     fov_excess: float = 1.0  #: penalty per unit of (|beta_ti| - beta_usable) / beta_usable
-    formation: float = 0.1  #: penalty per unit of slot distance / d_0i
+    formation: float = 0.5  #: penalty per unit of slot distance / d_0i
     control: float = 0.01  #: penalty per unit of |action|^2
-    collision: float = 10.0  #: penalty per step in collision
+    collision: float = 10.0  #: penalty per step in collision (robot-target or robot-robot)
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -67,8 +73,8 @@ class EnvConfig:
     formation_radii: tuple[float, ...] | None = None  #: per-robot d_0i > 0 (a polar shape)
     formation_angles: tuple[float, ...] | None = None  #: per-robot theta_0i in [-pi, pi]
     target_radius: float = 0.0  #: R >= 0: the target's size (Section IV-F)
-    robot_safety_radius: float = 0.0  #: R_r >= 0, m
-    target_safety_radius: float = 0.0  #: R_t >= 0, m
+    robot_safety_radius: float = 0.5  #: R_r >= 0, m (Section IV-F; collision: robots < 2 R_r apart)
+    target_safety_radius: float = 0.5  #: R_t >= 0, m (collision: a robot < R_r + R_t from the target)
     dt: float = 0.1  #: control period, s
     horizon: int = 2000  #: steps per episode (truncation)
     max_speed: float = 1.5  #: |v_i| limit, m/s (action +-1 maps to +-max_speed)
@@ -87,6 +93,10 @@ class EnvConfig:
     velocity_noise_std: tuple[float, float] = (0.0, 0.0)  #: noise on told (v_t, omega_t)
     latency_steps: int = 0  #: measurement delay, in steps
     velocity_source: str = "exact"  #: "exact" (told) or "estimated" (from own measurements)
+    sensing: str = "camera"  #: "camera" (measure only what the camera sees) or "full" (always measure)
+    camera_range: float | None = None  #: m; with "camera", no detection beyond it (None: unlimited)
+    communication: str = "none"  #: "none" or "share" (seeing robots share the target with the team)
+    preview_steps: int = 0  #: K future (v_t, omega_t) samples in the observation, 0..MAX_PREVIEW_STEPS
 
     def __post_init__(self):
         if isinstance(self.n_robots, bool) or not isinstance(self.n_robots, (int, np.integer)):
@@ -146,6 +156,18 @@ class EnvConfig:
             raise ValueError(f"latency_steps = {self.latency_steps!r} is outside the allowed range [0, inf)")
         if self.velocity_source not in VELOCITY_SOURCES:
             raise ValueError(f"velocity_source = {self.velocity_source!r} is not one of {list(VELOCITY_SOURCES)}")
+        if self.sensing not in SENSING_MODES:
+            raise ValueError(f"sensing = {self.sensing!r} is not one of {list(SENSING_MODES)}")
+        if self.camera_range is not None:
+            _check_range("camera_range", self.camera_range, 0.0, lo_open=True)
+        if self.communication not in COMMUNICATION_MODES:
+            raise ValueError(f"communication = {self.communication!r} is not one of {list(COMMUNICATION_MODES)}")
+        if isinstance(self.preview_steps, bool) or not isinstance(self.preview_steps, (int, np.integer)):
+            raise ValueError(f"preview_steps must be an integer in [0, {MAX_PREVIEW_STEPS}], got {self.preview_steps!r}")
+        if not 0 <= self.preview_steps <= MAX_PREVIEW_STEPS:
+            raise ValueError(
+                f"preview_steps = {self.preview_steps!r} is outside the allowed range [0, {MAX_PREVIEW_STEPS}]"
+            )
 
     # ------------------------------------------------------------------ derived
     @property
@@ -161,6 +183,14 @@ class EnvConfig:
         if self.formation_radii is not None:
             return np.asarray(self.formation_radii, dtype=float)
         return np.full(self.n_robots, float(self.formation_radius))
+
+    @property
+    def preview_offsets(self) -> np.ndarray:
+        """(preview_steps,) int64 step offsets of the preview: round(j PREVIEW_HORIZON / (K dt)) for
+        j = 1..K, at least j steps (so distinct); 10 s ahead at most when dt <= PREVIEW_HORIZON / K."""
+        K = int(self.preview_steps)
+        j = np.arange(1, K + 1)
+        return np.maximum(np.rint(j * PREVIEW_HORIZON / (K * self.dt)), j).astype(np.int64) if K else j.astype(np.int64)
 
     @property
     def duration(self) -> float:

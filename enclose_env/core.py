@@ -19,19 +19,84 @@ import numpy as np
 from . import target as target_mod
 from .config import EnvConfig
 from ._kernels import (
-    INFO_ROWS, O_BEARING, O_TARGET_OMEGADOT, O_TARGET_SIN_HEADING, O_TARGET_V, OBS_FIELDS, PAR, step_observe,
+    INFO_ROWS, N_MEASURED, O_BEARING, O_TARGET_OMEGADOT, O_TARGET_SIN_HEADING, O_TARGET_V, OBS_FIELDS,
+    PAR, ROBOT_CONST, sense, step_observe,
 )
+from ._kernels import TABLE_COLUMNS as TABLE_COLUMNS  # columns of target_table (re-exported)
 from .geometry import camera_angles, wrap_angle
 from .references import FormationState, compute_references
 from .sensing import usable_half_angle
 from .target import TargetMotion
 
+#: observation width without preview (``EncloseCore.obs_dim`` adds 2 per preview step)
 OBS_DIM = len(OBS_FIELDS)
 #: every observation entry is clipped to [-OBS_CLIP, OBS_CLIP] (documented bound).
 OBS_CLIP = 10.0
-TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
+#: seconds that map to 1.0 in ``target_age`` (so the clip is reached after 100 s without a measurement)
+TARGET_AGE_SCALE = 10.0
 #: the keys of the info dict that reset and step return, each a (B, N) array
-INFO_KEYS = ("bearing", "in_fov", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance", "collision")
+INFO_KEYS = (
+    "bearing", "in_fov", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance", "collision",
+    "target_visible",
+)
+#: the observation fields a camera measures: with ``sensing='camera'`` they hold the last measurement
+#: while the robot does not see the target (with ``communication='share'``: the team's, when a
+#: teammate sees it); a robot with no measurement yet reads the unknown value UNKNOWN_TARGET
+MASKED_FIELDS = OBS_FIELDS[:N_MEASURED]
+#: the unknown value of the masked fields (and target_age = OBS_CLIP, target_visible = target_shared = 0)
+UNKNOWN_TARGET = {"bearing": 0.0, "fov_margin": 0.0, "range": 0.0, "target_fx": 0.0, "target_fy": 0.0,
+                  "target_cos_heading": 1.0, "target_sin_heading": 0.0}
+#: field -> (typical range, meaning); the documentation's observation table is generated from it
+OBS_DOCS = {
+    "bearing": ("[-1, 1)", "target's angle in the image beta_ti / pi (eq. 14)"),
+    "fov_margin": ("[-1 - pi/beta, 1]", "(beta_usable - abs(beta_ti)) / beta; < 0 outside the FOV"),
+    "range": ("[0, 10]", "distance to the target / observation_scale"),
+    "target_fx": ("[-10, 10]", "target position, robot frame x / observation_scale"),
+    "target_fy": ("[-10, 10]", "target position, robot frame y / observation_scale"),
+    "target_cos_heading": ("[-1, 1]", "cos(phi_t - phi_i)"),
+    "target_sin_heading": ("[-1, 1]", "sin(phi_t - phi_i)"),
+    "target_v": ("[-10, 10]", "target speed v_t / max_speed (per velocity_source)"),
+    "target_omega": ("[-10, 10]", "target turn rate omega_t / max_turn_rate (per velocity_source)"),
+    "target_vdot": ("[-10, 10]", "vdot_t / max_speed (per s)"),
+    "target_omegadot": ("[-10, 10]", "omegadot_t / max_turn_rate (per s)"),
+    "last_v": ("[-1, 1]", "own last normalised command v"),
+    "last_omega": ("[-1, 1]", "own last normalised command omega"),
+    "slot_fx": ("[-10, 10]", "own formation slot relative to itself, robot frame x / observation_scale"),
+    "slot_fy": ("[-10, 10]", "same, y"),
+    "slot_cos_angle": ("[-1, 1]", "cos(theta_0i)"),
+    "slot_sin_angle": ("[-1, 1]", "sin(theta_0i)"),
+    "slot_radius": ("(0, 10]", "d_0i / observation_scale"),
+    "time_fraction": ("[0, 1]", "step k / horizon"),
+    "target_visible": ("{0, 1}", "1 when the robot's own camera measures the target this step"),
+    "target_age": ("[0, 10]", "seconds since the measurement held was taken / 10 s (10: none yet)"),
+    "target_shared": ("{0, 1}", "1 when the measurement held came from teammates (communication='share')"),
+}
+assert tuple(OBS_DOCS) == OBS_FIELDS
+
+
+def observation_table() -> str:
+    """The observation table (markdown) from OBS_FIELDS, OBS_DOCS and MASKED_FIELDS, preview rows
+    included: the one source of the tables in the docstrings and the documentation."""
+    rows = ["| # | name | typical range | camera-masked | meaning |", "|---|------|---------------|---|---------|"]
+    for k, name in enumerate(OBS_FIELDS):
+        rng, meaning = OBS_DOCS[name]
+        rows.append(f"| {k} | {name} | {rng} | {'yes' if name in MASKED_FIELDS else ''} | {meaning} |")
+    n = len(OBS_FIELDS)
+    rows.append(
+        f"| {n} + 2 (j - 1) | preview_v_j | [-10, 10] | | target speed v_t / max_speed at offset j ahead (told) |"
+    )
+    rows.append(
+        f"| {n + 1} + 2 (j - 1) | preview_omega_j | [-10, 10] | | target turn rate omega_t / max_turn_rate at offset j ahead |"
+    )
+    return "\n".join(rows)
+
+
+def obs_fields(cfg: EnvConfig) -> tuple[str, ...]:
+    """The observation fields of ``cfg``: OBS_FIELDS, then preview_v_j, preview_omega_j for j = 1..K
+    (the target's v_t / max_speed and omega_t / max_turn_rate ``cfg.preview_offsets[j - 1]`` steps ahead,
+    told exactly; past the end of the episode the last sample)."""
+    extra = [f"preview_{q}_{j}" for j in range(1, cfg.preview_steps + 1) for q in ("v", "omega")]
+    return OBS_FIELDS + tuple(extra)
 
 
 def make_target(cfg: EnvConfig, rng: np.random.Generator | None = None) -> TargetMotion:
@@ -100,7 +165,6 @@ class EncloseCore:
         self.step_count = np.zeros(self.B, dtype=np.int64)  # (B,)
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.B)]
         self.seeds: list[int | None] = [None] * self.B
-        self._pair_i, self._pair_j = np.triu_indices(self.N, k=1)
         self._noise = cfg.bearing_noise_std > 0 or cfg.range_noise_std > 0 or any(cfg.velocity_noise_std)
         self._meas_hist: np.ndarray | None = None
         self._estimator = None
@@ -114,7 +178,6 @@ class EncloseCore:
         self.last_info: dict[str, np.ndarray] | None = None
         self._cam_c, self._cam_s = np.cos(self.camera), np.sin(self.camera)  # (N,)
         self._action_shape = (self.B, self.N, 2)
-        self._can_collide = cfg.robot_safety_radius > 0 or cfg.target_safety_radius > 0
         self._slot_x = self.radii * np.cos(self.theta0)  # (N,) slot offsets in the target frame
         self._slot_y = self.radii * np.sin(self.theta0)
         sc = cfg.observation_scale
@@ -123,7 +186,14 @@ class EncloseCore:
         w = cfg.reward
         self._robot_const = np.column_stack(
             [self._cam_c, self._cam_s, self.theta0, self.radii, self._slot_x, self._slot_y, self._slot_obs]
-        )  # (N, 9), the layout step_observe reads
+        )  # (N, len(ROBOT_CONST)), the layout step_observe reads
+        assert self._robot_const.shape[1] == len(ROBOT_CONST)
+        self.obs_fields = obs_fields(cfg)
+        self.obs_dim = len(self.obs_fields)
+        self._preview = cfg.preview_offsets  # (K,) int64
+        self._held = np.zeros((self.B, self.N, N_MEASURED + 1), dtype=np.float32)  # last measurement
+        self._seen_step = np.full((self.B, self.N), -1, dtype=np.int64)  # its step, -1: none
+        self._measured_path = self._noise or cfg.latency_steps > 0 or self._estimator is not None
         par = {
             "max_speed": cfg.max_speed, "max_turn_rate": cfg.max_turn_rate, "dt": cfg.dt,
             "inv_observation_scale": 1.0 / cfg.observation_scale, "fov_half_angle": cfg.fov_half_angle,
@@ -131,6 +201,11 @@ class EncloseCore:
             "w_formation": w.formation, "w_control": w.control, "obs_clip": OBS_CLIP, "horizon": float(cfg.horizon),
             "inv_max_speed": self._vel_obs_scale[0], "inv_max_turn_rate": self._vel_obs_scale[1],
             "inv_max_speed_dot": self._vel_obs_scale[2], "inv_max_turn_rate_dot": self._vel_obs_scale[3],
+            "camera": float(cfg.sensing == "camera"),
+            "camera_range": np.inf if cfg.camera_range is None else float(cfg.camera_range),
+            "share": float(cfg.communication == "share"), "sense_in_kernel": float(not self._measured_path),
+            "inv_age_scale": 1.0 / TARGET_AGE_SCALE, "robot_safety_radius": cfg.robot_safety_radius,
+            "target_safety_radius": cfg.target_safety_radius, "w_collision": w.collision,
         }
         self._par = np.array([par[name] for name in PAR], dtype=float)  # the kernel reads it by P_* index
 
@@ -207,6 +282,7 @@ class EncloseCore:
                     self.robots[b, :, 2] + rng.normal(0.0, cfg.init_heading_noise, self.N)
                 )
         self._needs_reset[idx] = False
+        self._seen_step[idx] = -1
         if self._estimator is not None:
             self._estimator.reset(mask)
         obs, info = self._observe(mask_reset=mask)
@@ -229,6 +305,7 @@ class EncloseCore:
             raise RuntimeError("reset the envs before placing their robots")
         self.robots[mask] = p[mask]
         self.robots[mask, :, 2] = wrap_angle(self.robots[mask, :, 2])
+        self._seen_step[mask] = -1
         if self._estimator is not None:
             self._estimator.reset(mask)
         return self._observe(mask_reset=mask)
@@ -265,38 +342,39 @@ class EncloseCore:
 
     def _run_kernel(self, do_step: bool, actions, mask_reset=None):
         """Step (if asked), sense, observe and reward every robot in one compiled loop."""
-        cfg = self.cfg
-        obs = np.empty((self.B, self.N, OBS_DIM), dtype=np.float32)
-        block = np.empty((len(INFO_ROWS), self.B, self.N))  # (7, B, N) info arrays
-        in_fov = np.empty((self.B, self.N), dtype=bool)
-        rewards = np.empty((self.B, self.N))
-        truncated = np.empty(self.B, dtype=bool)
+        B, N = self.B, self.N
+        obs = np.empty((B, N, self.obs_dim), dtype=np.float32)
+        block = np.empty((len(INFO_ROWS), B, N))  # (7, B, N) info arrays
+        flags = np.empty((3, B, N), dtype=bool)  # in_fov, visible, collision
+        rewards = np.empty((B, N))
+        truncated = np.empty(B, dtype=bool)
         code = step_observe(
             do_step, self.robots, actions, self.last_action, self.target_table, self.target_index,
-            self.step_count, self._needs_reset, truncated, self._robot_const, self._par, obs, block,
-            in_fov, rewards,
+            self.step_count, self._needs_reset, truncated, self._robot_const, self._par, self._preview,
+            self._held, self._seen_step, obs, block, flags, rewards,
         )
         if code == 1:
             raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
         if code == 2:
             raise RuntimeError(f"envs {np.flatnonzero(self._needs_reset).tolist()} must be reset before step")
         info = dict(zip(INFO_ROWS, block))
+        in_fov, visible, info["collision"] = flags
         info["in_fov"] = in_fov
-        if self._can_collide:
-            info["collision"] = self._collisions(info["d"])
-            rewards -= cfg.reward.collision * info["collision"]
-        else:
-            info["collision"] = np.zeros((self.B, self.N), dtype=bool)
-        if self._noise or cfg.latency_steps > 0 or self._estimator is not None:
-            self._observe_measured(obs, info, self.target_state(), mask_reset)
+        if self._measured_path:
+            visible = self._observe_measured(obs, info, visible, self.target_state(), mask_reset)
+        info["target_visible"] = visible
         self.last_info = info
         return obs, info, rewards, truncated
 
-    def _observe_measured(self, obs, info, tgt, mask_reset):
-        """Overwrite the sensed entries of ``obs`` with noisy, delayed or estimated measurements."""
+    def _observe_measured(self, obs, info, visible, tgt, mask_reset):
+        """Overwrite the sensed entries of ``obs`` with noisy, delayed or estimated measurements, then
+        apply the camera model (:func:`enclose_env._kernels.sense`) to them. Returns the (possibly
+        delayed) detections (B, N) the measurements carry."""
         cfg = self.cfg
         rel_heading = tgt[:, 2:3] - self.robots[..., 2]  # (B, N)
-        m_beta, m_rng, m_relh, m_vel = self._measure(info["bearing"], info["d"], rel_heading, tgt, mask_reset)
+        m_beta, m_rng, m_relh, m_vel, m_vis, m_step = self._measure(
+            info["bearing"], info["d"], rel_heading, tgt, visible, mask_reset
+        )
         m_ang = m_beta + self.camera  # bearing in the robot frame
         inv = 1.0 / cfg.observation_scale
         usable = usable_half_angle(cfg.fov_half_angle, cfg.target_radius, m_rng)
@@ -313,24 +391,15 @@ class EncloseCore:
         obs[..., O_TARGET_V : O_TARGET_OMEGADOT + 1] = m_vel * self._vel_obs_scale
         sensed = obs[..., O_BEARING : O_TARGET_OMEGADOT + 1]
         np.clip(sensed, -OBS_CLIP, OBS_CLIP, out=sensed)
+        sense(obs, m_vis, self.robots, self._held, self._seen_step, self.step_count, m_step, self._robot_const, self._par)
+        return m_vis
 
-    def _collisions(self, rng):
+    def _measure(self, beta, rng, rel_heading, tgt, visible, mask_reset):
+        """Noisy, delayed measurements (Section IV-E); velocities from the estimator when asked.
+        Returns bearing, range, relative heading (B, N), velocities (B, N, 4), detections (B, N) bool
+        and the step (B,) int64 the measurements were taken at."""
         cfg = self.cfg
-        col = np.zeros((self.B, self.N), dtype=bool)
-        if cfg.robot_safety_radius > 0 or cfg.target_safety_radius > 0:
-            col |= rng < cfg.robot_safety_radius + cfg.target_safety_radius
-        if cfg.robot_safety_radius > 0 and self.N > 1:
-            p = self.robots[..., :2]
-            dd = np.linalg.norm(p[:, self._pair_i] - p[:, self._pair_j], axis=-1)  # (B, P)
-            hit = dd < 2 * cfg.robot_safety_radius
-            np.logical_or.at(col, (slice(None), self._pair_i), hit)
-            np.logical_or.at(col, (slice(None), self._pair_j), hit)
-        return col
-
-    def _measure(self, beta, rng, rel_heading, tgt, mask_reset):
-        """Noisy, delayed measurements (Section IV-E); velocities from the estimator when asked."""
-        cfg = self.cfg
-        vel = np.broadcast_to(tgt[:, None, 3:7], (self.B, self.N, 4)).copy()
+        vel = np.broadcast_to(tgt[:, None, 3:7], (self.B, self.N, 4))
         meas = np.concatenate(
             [beta[..., None], rng[..., None], rel_heading[..., None], vel], axis=-1
         )  # (B, N, 7)
@@ -340,19 +409,28 @@ class EncloseCore:
             noise = np.stack([self.rngs[b].normal(0.0, 1.0, (self.N, 7)) for b in range(self.B)])
             meas = meas + noise * std
             meas[..., 1] = np.maximum(meas[..., 1], 1e-6)
+        step = self.step_count.copy()
         L = cfg.latency_steps
         if L > 0:
+            # the history carries each measurement's detection flag and step with it (columns 7, 8)
+            full = np.concatenate(
+                [meas, visible[..., None].astype(float), np.broadcast_to(step[:, None, None], (self.B, self.N, 1))],
+                axis=-1,
+            )
             if self._meas_hist is None:
-                self._meas_hist = np.repeat(meas[None], L + 1, axis=0)  # (L + 1, B, N, 7)
+                self._meas_hist = np.repeat(full[None], L + 1, axis=0)  # (L + 1, B, N, 9)
             hist = self._meas_hist
             if mask_reset is not None:
-                hist[:, mask_reset] = meas[mask_reset][None]
+                hist[:, mask_reset] = full[mask_reset][None]
             hist[:-1] = hist[1:]
-            hist[-1] = meas
-            meas = hist[0].copy()
+            hist[-1] = full
+            meas = hist[0, ..., :7].copy()
+            visible = hist[0, ..., 7] > 0.5
+            step = hist[0, :, 0, 8].astype(np.int64)
         if self._estimator is not None:
-            meas[..., 3:7] = self._estimator.update(meas, self.last_action * self.speed_scale, mask_reset)
-        return meas[..., 0], meas[..., 1], meas[..., 2], meas[..., 3:7]
+            valid = visible if cfg.sensing == "camera" else None
+            meas[..., 3:7] = self._estimator.update(meas, self.last_action * self.speed_scale, mask_reset, valid)
+        return meas[..., 0], meas[..., 1], meas[..., 2], meas[..., 3:7], visible, step
 
     # ------------------------------------------------------------------ introspection
     def state_dict(self) -> dict[str, Any]:

@@ -30,6 +30,15 @@ Method (three linear Kalman filters, identical models, vectorised over (B, N)):
 
 At a reset the state starts at the first measurement with zero velocities and a wide prior
 (1 m/s, 1 m/s^2, 1 rad/s, 1 rad/s^2 std), so the estimate settles within a few seconds.
+
+Dropouts (camera sensing): where ``valid`` is False the robot has no measurement this step; its
+filters only predict, so the velocity estimate continues through the gap instead of freezing. An
+undamped white-jerk prediction extrapolates the last acceleration without bound (a few seconds of
+a noisy acceleration estimate already give m/s of velocity error), so while predicting blind the
+accelerations decay with time constant ``DROPOUT_TAU`` = 2 s (a Singer-type model): the velocity
+can change by at most about the last acceleration times 2 s. A
+robot that has never measured the target starts its filters at its first measurement and reports
+zeros until then.
 """
 
 from __future__ import annotations
@@ -41,6 +50,8 @@ from .dynamics import unicycle_step
 from .geometry import camera_angles, wrap_angle
 
 _PRIOR_STD = (1.0, 1.0)  # velocity, acceleration prior std (m/s, m/s^2 and rad/s, rad/s^2)
+#: time constant (s) of the decay of the estimated accelerations while a robot predicts blind
+DROPOUT_TAU = 2.0
 
 
 def _ca_model(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
@@ -81,14 +92,15 @@ class TargetVelocityEstimator:
         self.odo = np.zeros((L + 1, self.B, self.N, 3))  # (L + 1, B, N, 3) odometry poses, newest last
         self.x = np.zeros((3, self.B, self.N, 3))  # (filter x/y/phi, B, N, state)
         self.P = np.zeros((3, self.B, self.N, 3, 3))  # covariances
-        self._fresh = np.ones(self.B, dtype=bool)
+        self._decay = float(np.exp(-cfg.dt / DROPOUT_TAU))
+        self._fresh = np.ones((self.B, self.N), dtype=bool)  # no measurement since the reset yet
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the envs in ``mask`` (B,) bool; their next update starts from its measurement."""
         mask = np.ones(self.B, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         if mask.shape != (self.B,):
             raise ValueError(f"mask must have shape ({self.B},), got {mask.shape}")
-        self._fresh |= mask
+        self._fresh[mask] = True
 
     # ------------------------------------------------------------------ internals
     @staticmethod
@@ -107,26 +119,31 @@ class TargetVelocityEstimator:
         P = 0.5 * (P + np.swapaxes(P, -1, -2))  # keep it symmetric against rounding
         return x, P
 
-    def update(self, meas: np.ndarray, own_vel: np.ndarray, mask_reset: np.ndarray | None = None) -> np.ndarray:
-        """One filter step; returns the estimates (B, N, 4): v_t, omega_t, vdot_t, omegadot_t."""
+    def update(self, meas: np.ndarray, own_vel: np.ndarray, mask_reset: np.ndarray | None = None,
+               valid: np.ndarray | None = None) -> np.ndarray:
+        """One filter step; returns the estimates (B, N, 4): v_t, omega_t, vdot_t, omegadot_t.
+        ``valid`` (B, N) bool: which robots measured the target this step (None: all); the others
+        predict only."""
         meas = np.asarray(meas, dtype=float)
         own_vel = np.asarray(own_vel, dtype=float)
         if meas.shape[:2] != (self.B, self.N) or meas.shape[-1] < 3:
             raise ValueError(f"meas must have shape ({self.B}, {self.N}, 7), got {meas.shape}")
         if own_vel.shape != (self.B, self.N, 2):
             raise ValueError(f"own_vel must have shape ({self.B}, {self.N}, 2), got {own_vel.shape}")
-        fresh = self._fresh.copy()
-        if mask_reset is not None:
-            fresh |= np.asarray(mask_reset, dtype=bool)
+        restart = np.zeros(self.B, dtype=bool) if mask_reset is None else np.asarray(mask_reset, dtype=bool)
+        env_new = restart | self._fresh.all(axis=1)  # envs whose odometry restarts at the origin
+        self._fresh[restart] = True
+        ok = np.ones((self.B, self.N), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+        fresh = self._fresh & ok  # robots whose filters start at this measurement
         cfg = self.cfg
         # 1. odometry (a fresh env restarts at its own origin with no motion yet)
         o = self.odo[-1]
         x, y, phi = unicycle_step(o[..., 0], o[..., 1], o[..., 2], own_vel[..., 0], own_vel[..., 1], self.dt)
         new = np.stack([x, y, wrap_angle(phi)], axis=-1)
-        new[fresh] = 0.0
+        new[env_new] = 0.0
         self.odo[:-1] = self.odo[1:]
         self.odo[-1] = new
-        self.odo[:, fresh] = 0.0
+        self.odo[:, env_new] = 0.0
         pose = self.odo[0]  # the pose the (possibly delayed) measurement was taken from
         # 2. measurement in the odometry frame
         beta, rng, relh = meas[..., 0], meas[..., 1], meas[..., 2]
@@ -143,15 +160,24 @@ class TargetVelocityEstimator:
         if np.any(fresh):
             for f, z in enumerate((zx, zy, zphi)):
                 X[f][fresh] = 0.0
-                X[f][fresh, :, 0] = z[fresh]
+                X[f][fresh, 0] = z[fresh]
             P[:, fresh] = np.diag([0.0, _PRIOR_STD[0] ** 2, _PRIOR_STD[1] ** 2])
-            P[0, fresh, :, 0, 0] = r_pos[fresh]
-            P[1, fresh, :, 0, 0] = r_pos[fresh]
-            P[2, fresh, :, 0, 0] = self.r_phi
+            P[0, fresh, 0, 0] = r_pos[fresh]
+            P[1, fresh, 0, 0] = r_pos[fresh]
+            P[2, fresh, 0, 0] = self.r_phi
         for f, (z, r) in enumerate(((zx, r_pos), (zy, r_pos), (zphi, np.full_like(zx, self.r_phi)))):
-            X[f], P[f] = self._correct(X[f], P[f], z, r)
+            xc, pc = self._correct(X[f], P[f], z, r)
+            if valid is None:
+                X[f], P[f] = xc, pc
+            else:
+                xb, pb = X[f].copy(), P[f].copy()  # blind: predicted, accelerations decaying
+                xb[..., 2] *= self._decay
+                pb[..., 2, :] *= self._decay
+                pb[..., :, 2] *= self._decay
+                X[f] = np.where(ok[..., None], xc, xb)
+                P[f] = np.where(ok[..., None, None], pc, pb)
         X[2, ..., 0] = wrap_angle(X[2, ..., 0])
-        self._fresh[:] = False
+        self._fresh &= ~ok
         # 4. unicycle velocities
         c, s = np.cos(X[2, ..., 0]), np.sin(X[2, ..., 0])
         out = np.stack(
@@ -163,4 +189,5 @@ class TargetVelocityEstimator:
             ],
             axis=-1,
         )
+        out[self._fresh] = 0.0  # never measured: no estimate yet
         return np.where(np.isfinite(out), out, 0.0)

@@ -13,7 +13,7 @@ import gymnasium
 import numpy as np
 
 from .config import EnvConfig
-from .core import OBS_CLIP, OBS_DIM, EncloseCore
+from .core import OBS_CLIP, EncloseCore
 from .parallel_env import INFO_FIELDS, resolve_config, resolve_expert
 
 ENV_ID = "Enclose-v0"
@@ -36,8 +36,8 @@ class EncloseGymEnv(gymnasium.Env):
 
     ## Observation Space
 
-    ``Box(-10, 10, (19 N,), float32)``: the N robots' local observations (``OBS_FIELDS``, 19 each,
-    table in ``EncloseParallelEnv``) concatenated, robot-major.
+    ``Box(-10, 10, (D N,), float32)``: the N robots' local observations (``core.obs_fields``,
+    D = 22 + 2 ``preview_steps`` each, table in ``EncloseParallelEnv``) concatenated, robot-major.
 
     ## Rewards
 
@@ -55,8 +55,8 @@ class EncloseGymEnv(gymnasium.Env):
 
     ## Info
 
-    Per-robot arrays (N,): ``beta``, ``in_fov``, ``fov_margin``, ``d``, ``theta``, ``scale_error``,
-    ``angle_error``, ``slot_distance``, ``collision``, ``rewards``; ``expert_action`` (2 N,) float32
+    Per-robot arrays (N,): ``bearing``, ``in_fov``, ``fov_margin``, ``d``, ``theta``, ``scale_error``,
+    ``angle_error``, ``slot_distance``, ``collision``, ``target_visible``, ``rewards``; ``expert_action`` (2 N,) float32
     when built with ``expert=``.
 
     ## Arguments
@@ -70,7 +70,7 @@ class EncloseGymEnv(gymnasium.Env):
     >>> env = gymnasium.make("Enclose-v0", horizon=20)
     >>> obs, info = env.reset(seed=0)
     >>> obs.shape
-    (95,)
+    (110,)
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     """
 
@@ -94,7 +94,7 @@ class EncloseGymEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.reward_reduction = reward_reduction
         n = self.config.n_robots
-        self.observation_space = gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (n * OBS_DIM,), np.float32)
+        self.observation_space = gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (n * self.core.obs_dim,), np.float32)
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
         self.expert = resolve_expert(expert)
         self._core_seeded = False

@@ -14,7 +14,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from .config import EnvConfig
-from .core import INFO_KEYS, OBS_CLIP, OBS_DIM, EncloseCore
+from .core import INFO_KEYS, OBS_CLIP, EncloseCore, observation_table
 
 #: info entries returned per agent (python scalars), all from the core's info arrays
 INFO_FIELDS = INFO_KEYS
@@ -75,35 +75,29 @@ class EncloseParallelEnv(ParallelEnv):
 
     ## Observation Space
 
-    ``Box(-10, 10, (19,), float32)`` per agent, in the robot's own frame, everything a robot can know
-    (its camera, a range estimate, the target's told or estimated velocity, its own slot). Every entry
-    is clipped to [-OBS_CLIP, OBS_CLIP] = [-10, 10]; the typical range is in the third column.
+    ``Box(-10, 10, (22 + 2 K,), float32)`` per agent (K = ``preview_steps``, default 0: 22), in the
+    robot's own frame, what a robot can know: its camera, a range estimate, the target's told or
+    estimated velocity, its own slot. Every entry is clipped to [-OBS_CLIP, OBS_CLIP] = [-10, 10];
+    the typical range is in the third column.
 
-    | # | name | typical range | meaning |
-    |---|------|---------------|---------|
-    | 0 | beta | [-1, 1) | target's angle in the image beta_ti / pi (eq. 14) |
-    | 1 | fov_margin | [-1 - pi/beta, 1] | (beta_usable - abs(beta_ti)) / beta; < 0 outside the FOV |
-    | 2 | range | [0, 10] | distance to the target / observation_scale (20 m) |
-    | 3 | target_fx | [-10, 10] | target position, robot frame x / observation_scale |
-    | 4 | target_fy | [-10, 10] | target position, robot frame y / observation_scale |
-    | 5 | target_cos_heading | [-1, 1] | cos(phi_t - phi_i) |
-    | 6 | target_sin_heading | [-1, 1] | sin(phi_t - phi_i) |
-    | 7 | target_v | [-10, 10] | target speed v_t / max_speed |
-    | 8 | target_omega | [-10, 10] | target turn rate omega_t / max_turn_rate |
-    | 9 | target_vdot | [-10, 10] | vdot_t / max_speed (per s) |
-    | 10 | target_omegadot | [-10, 10] | omegadot_t / max_turn_rate (per s) |
-    | 11 | last_v | [-1, 1] | own last normalised command v |
-    | 12 | last_omega | [-1, 1] | own last normalised command omega |
-    | 13 | slot_fx | [-10, 10] | own formation slot relative to itself, robot frame x / observation_scale |
-    | 14 | slot_fy | [-10, 10] | same, y |
-    | 15 | slot_cos_angle | [-1, 1] | cos(theta_0i) |
-    | 16 | slot_sin_angle | [-1, 1] | sin(theta_0i) |
-    | 17 | slot_radius | (0, 10] | d_0i / observation_scale |
-    | 18 | time_fraction | [0, 1] | step k / horizon |
+{OBS_TABLE}
 
-    Entries 0-10 come from the camera, the range estimate and the velocity source
-    (``velocity_source='exact'``: told; ``'estimated'``: the robot's own estimator) and carry the
-    configured measurement noise and latency (Section IV-E).
+    Sensing (``sensing``). ``'camera'`` (default): the camera-masked fields are measured only while
+    the target is in the robot's usable FOV (the test of ``info['in_fov']``, the target's size
+    included) and, with ``camera_range`` set, within that range; otherwise they hold the robot's last
+    measurement unchanged, ``target_visible`` = 0 and ``target_age`` counts the seconds since it was
+    taken (/ 10 s, clipped at 10). A robot that has never measured the target reads the unknown value:
+    those fields 0 except ``target_cos_heading`` = 1, ``target_age`` = 10, ``target_shared`` = 0.
+    With ``communication='share'`` a robot that does not see the target gets the team's
+    measurement while any teammate sees it (the mean target position and heading of the seeing
+    robots, in its own frame), with ``target_shared`` = 1. ``'full'``: every robot measures the
+    target at every step (the paper's and our earlier assumption; for ablation).
+    The velocity fields follow ``velocity_source``: ``'exact'`` told (never masked), ``'estimated'``
+    each robot's own Kalman estimate from its camera measurements, predicted through dropouts.
+    Noise and latency (Section IV-E) apply to the measurements before the camera model; with
+    latency the detection is delayed with its measurement. Preview fields (``preview_steps`` = K > 0):
+    the target's (v_t, omega_t), told, at ``config.preview_offsets`` steps ahead = j 10 s / K for
+    j = 1..K (the information an offline plan uses).
 
     ## Rewards
 
@@ -111,12 +105,13 @@ class EncloseParallelEnv(ParallelEnv):
 
         r_i = - w_fov        [1.0]  * 1[|beta_ti| > beta_usable]
               - w_fov_excess [1.0]  * min((|beta_ti| - beta_usable)^+ / beta_usable, 10)
-              - w_formation  [0.1]  * min(|p_i - slot_i| / d_0i, 10)
+              - w_formation  [0.5]  * min(|p_i - slot_i| / d_0i, 10)
               - w_control    [0.01] * |a_i|^2          (a_i the normalised action)
               - w_collision  [10.0] * 1[collision_i]
 
-    beta_usable = beta - asin(R / d_i) with a target of radius R (Section IV-F), else beta. Rewards
-    are python floats; 0 is the best possible.
+    beta_usable = beta - asin(R / d_i) with a target of radius R (Section IV-F), else beta.
+    Collision (Section IV-F): d_i < R_r + R_t or another robot closer than 2 R_r, with the default
+    safety radii R_r = R_t = 0.5 m. Rewards are python floats; 0 is the best possible.
 
     ## Starting State
 
@@ -136,9 +131,10 @@ class EncloseParallelEnv(ParallelEnv):
 
     ## Info
 
-    Per agent, python scalars: ``beta`` (rad), ``in_fov`` (bool), ``fov_margin`` (rad), ``d`` (m),
+    Per agent, python scalars: ``bearing`` (rad), ``in_fov`` (bool), ``fov_margin`` (rad), ``d`` (m),
     ``theta`` (rad, achieved polar angle in the target frame), ``scale_error`` d_i - d_0i (m),
-    ``angle_error`` wrap(theta_i - theta_0i) (rad), ``slot_distance`` (m), ``collision`` (bool);
+    ``angle_error`` wrap(theta_i - theta_0i) (rad), ``slot_distance`` (m), ``collision`` (bool),
+    ``target_visible`` (bool: the robot's camera measured the target, the latency included);
     with ``expert=...`` also ``expert_action`` (2,) float32: what that policy would command in the
     state just observed (for imitation learning).
 
@@ -161,6 +157,8 @@ class EncloseParallelEnv(ParallelEnv):
     ...     obs, rewards, terminations, truncations, infos = env.step(actions)
     >>> env.close()
     """
+
+    __doc__ = __doc__.replace("{OBS_TABLE}", "\n".join("    " + row for row in observation_table().split("\n")))
 
     metadata = {
         "name": "enclose_v0",
@@ -185,15 +183,16 @@ class EncloseParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        dim = self.core.obs_dim  # OBS_DIM + 2 preview_steps
         self.observation_spaces = {
-            a: gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32) for a in self.possible_agents
+            a: gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32) for a in self.possible_agents
         }
         self.action_spaces = {a: gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
         self.state_space = gymnasium.spaces.Box(
-            -OBS_CLIP, OBS_CLIP, (self.config.n_robots * OBS_DIM,), np.float32
+            -OBS_CLIP, OBS_CLIP, (self.config.n_robots * dim,), np.float32
         )
         self.expert = resolve_expert(expert)
-        self._obs = np.zeros((1, self.config.n_robots, OBS_DIM), dtype=np.float32)
+        self._obs = np.zeros((1, self.config.n_robots, dim), dtype=np.float32)
         self._renderer = None
         if render_mode is not None:
             from .rendering import Renderer  # matplotlib itself loads at the first frame
@@ -202,7 +201,7 @@ class EncloseParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ spaces (cached: same object)
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), float32); the same object on every call."""
+        """Box(-OBS_CLIP, OBS_CLIP, (core.obs_dim,), float32); the same object on every call."""
         if agent not in self.observation_spaces:
             raise ValueError(f"agent = {agent!r} is not one of {self.possible_agents}")
         return self.observation_spaces[agent]
@@ -285,7 +284,7 @@ class EncloseParallelEnv(ParallelEnv):
 
     def state(self) -> np.ndarray:
         """Global state for centralised critics: every robot's observation, concatenated
-        (N * OBS_DIM,) float32, robot-major; within ``state_space``."""
+        (N * core.obs_dim,) float32, robot-major; within ``state_space``."""
         return self._obs[0].reshape(-1).copy()
 
     def render(self):

@@ -51,7 +51,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 from enclose_env.config import EnvConfig
-from enclose_env.core import OBS_CLIP, OBS_DIM, EncloseCore
+from enclose_env.core import OBS_CLIP, EncloseCore
 
 _EMPTY: dict[str, Any] = {}
 
@@ -89,7 +89,7 @@ class EncloseVecEnv(VecEnv):
         self.n_envs, self.n_robots = self.core.B, self.core.N
         self.render_mode = render_mode
         self.expert = expert
-        obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), dtype=np.float32)
+        obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.core.obs_dim,), dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         super().__init__(self.n_envs * self.n_robots, obs_space, act_space)
         self.metadata = {"render_modes": ["rgb_array"]}
@@ -127,7 +127,7 @@ class EncloseVecEnv(VecEnv):
         self._clear_infos()
         self.last_info = info
         self._started = True
-        flat = obs.reshape(self.num_envs, OBS_DIM)
+        flat = obs.reshape(self.num_envs, self.core.obs_dim)
         if self.expert is not None:
             self.expert.reset(self.core)
             self.expert_actions = self._expert_predict(flat)
@@ -164,7 +164,7 @@ class EncloseVecEnv(VecEnv):
         done_env = term | trunc  # (B,)
         dones = np.repeat(done_env, N)  # (B * N,)
         self._clear_infos()
-        flat = obs.reshape(self.num_envs, OBS_DIM)
+        flat = obs.reshape(self.num_envs, self.core.obs_dim)
         if done_env.any():
             # Only finished envs get dicts with keys; fresh dicts (never mutated afterwards), so an
             # info a caller keeps stays valid.
@@ -176,7 +176,7 @@ class EncloseVecEnv(VecEnv):
             self._dirty = slots
             reset_obs, reset_info = self.core.reset(env_mask=done_env)
             flat = flat.copy()
-            flat[slots] = reset_obs.reshape(self.num_envs, OBS_DIM)[slots]
+            flat[slots] = reset_obs.reshape(self.num_envs, self.core.obs_dim)[slots]
             for key, val in reset_info.items():  # the info of the state the returned obs describes
                 info[key] = np.where(done_env.reshape((B,) + (1,) * (val.ndim - 1)), val, info[key])
             if self.expert is not None:

@@ -163,32 +163,98 @@ def numpy_reference(core, prev, acts):
     ).clip(-10, 10)
     rw = cfg.reward
     excess = np.maximum(-margin, 0) / usable
+    # collisions (Section IV-F) by brute force over every pair
+    col = d < cfg.robot_safety_radius + cfg.target_safety_radius
+    for i in range(core.N):
+        for j in range(core.N):
+            if i != j:
+                col[:, i] |= np.hypot(x[:, i] - x[:, j], y[:, i] - y[:, j]) < 2 * cfg.robot_safety_radius
     reward = (
         -rw.fov * (margin < 0) - rw.fov_excess * np.minimum(excess, 10)
-        - rw.formation * np.minimum(sdist / core.radii, 10) - rw.control * (a**2).sum(-1)
+        - rw.formation * np.minimum(sdist / core.radii, 10) - rw.control * (a**2).sum(-1) - rw.collision * col
     )
-    return np.stack([x, y, phi], -1), obs, reward, dict(bearing=beta, fov_margin=margin, d=d, theta=theta, slot_distance=sdist)
+    info = dict(bearing=beta, fov_margin=margin, d=d, theta=theta, slot_distance=sdist, collision=col)
+    return np.stack([x, y, phi], -1), obs, reward, info
 
 
-@pytest.mark.parametrize("radius", [0.0, 0.8])
-def test_compiled_step_matches_numpy_transcription(radius):
-    cfg = EnvConfig(target="random", horizon=40, init_position_noise=1.0, init_heading_noise=0.5, target_radius=radius)
+class CameraReference:
+    """The camera model written apart from the kernel: what each robot holds (numpy, per step)."""
+
+    def __init__(self, core):
+        self.core = core
+        self.held = np.zeros((core.B, core.N, 7))
+        self.seen = np.full((core.B, core.N), -1)
+        self.shared = np.zeros((core.B, core.N))
+
+    def apply(self, true_obs, visible):
+        """true_obs (B, N, 19) as if every camera saw the target -> the camera-sensing obs (B, N, 22)."""
+        cfg, k = self.core.cfg, self.core.step_count
+        share = cfg.communication == "share"
+        out = np.concatenate([true_obs, np.zeros(true_obs.shape[:2] + (3,))], axis=-1)
+        for b in range(self.core.B):
+            team = visible[b].any() and share
+            for i in range(self.core.N):
+                if visible[b, i] or team:  # noiseless: the team's fused position is the true one
+                    self.held[b, i] = true_obs[b, i, :7]
+                    self.seen[b, i], self.shared[b, i] = k[b], float(not visible[b, i])
+                elif self.seen[b, i] >= 0:
+                    out[b, i, :7] = self.held[b, i]
+                else:
+                    out[b, i, :7] = [0, 0, 0, 0, 0, 1, 0]
+                out[b, i, 19] = float(visible[b, i])
+                out[b, i, 20] = 10.0 if self.seen[b, i] < 0 else min((k[b] - self.seen[b, i]) * cfg.dt / 10.0, 10.0)
+                out[b, i, 21] = 0.0 if self.seen[b, i] < 0 else self.shared[b, i]
+        return out
+
+
+@pytest.mark.parametrize(
+    "radius, sensing",
+    [(0.0, {"sensing": "full"}), (0.8, {"sensing": "full", "robot_safety_radius": 2.0, "target_safety_radius": 3.0}),
+     (0.0, {}), (0.8, {"communication": "share"}), (0.0, {"camera_range": 4.9, "communication": "share"})],
+)
+def test_compiled_step_matches_numpy_transcription(radius, sensing):
+    cfg = EnvConfig(target="random", horizon=40, init_position_noise=1.0, init_heading_noise=0.5, target_radius=radius,
+                    **sensing)
     core = EncloseCore(cfg, 6)
-    core.reset(seeds=3)
+    obs, _ = core.reset(seeds=3)
+    cam = CameraReference(core)
+    _, obs0, _, info0 = numpy_reference(core, core.robots, np.zeros((6, cfg.n_robots, 2)))  # a zero step stays put
+    vis0 = (info0["fov_margin"] >= 0) & (info0["d"] <= (cfg.camera_range or np.inf))
+    if cfg.sensing == "camera":
+        np.testing.assert_allclose(obs, cam.apply(obs0, vis0), atol=2e-6)
     rng = np.random.default_rng(1)
+    n_hidden = n_shared = n_col = 0
     for _ in range(40):
         prev = core.robots.copy()
         acts = rng.uniform(-1.3, 1.3, (6, cfg.n_robots, 2))
         obs, r, _, _, info = core.step(acts)
         pose, obs_ref, r_ref, info_ref = numpy_reference(core, prev, acts)
+        visible = info_ref["fov_margin"] >= 0
+        if cfg.camera_range is not None:
+            visible &= info_ref["d"] <= cfg.camera_range
+        if cfg.sensing == "camera":
+            obs_ref = cam.apply(obs_ref, visible)
+            n_hidden += int((~visible).sum())
+            n_shared += int((obs_ref[..., 21] > 0).sum())
+        else:
+            visible[:] = True
+            obs_ref = np.concatenate([obs_ref, np.broadcast_to([1.0, 0.0, 0.0], obs_ref.shape[:2] + (3,))], axis=-1)
         np.testing.assert_allclose(core.robots, pose, atol=1e-12)
         np.testing.assert_allclose(obs, obs_ref, atol=2e-6)  # float32 observations
+        np.testing.assert_array_equal(info["target_visible"], visible)
         np.testing.assert_allclose(r, r_ref, atol=1e-10)
+        n_col += int(info_ref["collision"].sum())
+        np.testing.assert_array_equal(info.pop("collision"), info_ref.pop("collision"))
         for k, ref in info_ref.items():
             diff = info[k] - ref
             if k in ("bearing", "theta"):
                 diff = (diff + np.pi) % (2 * np.pi) - np.pi
             assert np.max(np.abs(diff)) < 1e-10, k
+    if cfg.sensing == "camera":
+        assert n_hidden > 50  # the test exercises the hold (and, with share, the team's measurement)
+        assert n_shared > 20 or cfg.communication == "none"
+    if cfg.robot_safety_radius > 1:
+        assert n_col > 20  # the collision term is exercised
 
 
 def test_set_poses_places_masked_envs_and_validates():

@@ -28,7 +28,8 @@ def _run(cfg, steps, batch=1, seed=0, policy="constant-scale"):
 
 @pytest.mark.parametrize("target", ["paper-ellipse", "random"])
 def test_zero_noise_converges_to_truth(target):
-    est, true = _run(EnvConfig(target=target, horizon=600, velocity_source="estimated"), 600)
+    # sensing="full": the estimator's accuracy with a measurement every step (dropouts: below)
+    est, true = _run(EnvConfig(target=target, horizon=600, velocity_source="estimated", sensing="full"), 600)
     err = np.abs(est - true)[100:].max(axis=(0, 1, 2))  # after 10 s
     # stated bounds: 1 mm/s, 1e-4 rad/s, 2 mm/s^2, 1e-3 rad/s^2 (float32 observations included)
     assert err[0] < 1e-3 and err[1] < 1e-4 and err[2] < 2e-3 and err[3] < 1e-3, err
@@ -36,7 +37,8 @@ def test_zero_noise_converges_to_truth(target):
 
 
 def test_with_noise_stays_bounded():
-    cfg = EnvConfig(horizon=1200, velocity_source="estimated", bearing_noise_std=np.radians(0.5), range_noise_std=0.05)
+    cfg = EnvConfig(horizon=1200, velocity_source="estimated", bearing_noise_std=np.radians(0.5), range_noise_std=0.05,
+                    sensing="full")
     est, true = _run(cfg, 1200)
     e = (est - true)[200:]
     rms = np.sqrt((e**2).mean(axis=(0, 1, 2)))
@@ -93,3 +95,67 @@ def test_bad_input():
     est = TargetVelocityEstimator(cfg, 1)
     with pytest.raises(ValueError, match="own_vel"):
         est.update(np.zeros((1, 5, 7)), np.zeros((1, 5, 3)))
+
+
+def _arc_measurements(steps, vdot=0.01, omega=0.05, v0=0.5):
+    """A target on a spiral (v = v0 + vdot t, constant omega) seen from a robot at rest at the origin
+    with heading 0: exact (beta, range, rel_heading) and the true (v, omega, vdot, omegadot)."""
+    cfg = EnvConfig(n_robots=1, formation_angles=(np.pi,), velocity_source="estimated")
+    dt = cfg.dt
+    x, y, phi = 5.0, 0.0, 0.0
+    meas, true = [], []
+    for k in range(steps):
+        v = v0 + vdot * k * dt
+        d = np.hypot(x, y)
+        beta = np.arctan2(y, x) - 0.0  # camera of theta_0 = pi sits at wrap(pi + pi) = 0
+        meas.append([beta, d, phi, 0, 0, 0, 0])
+        true.append([v, omega, vdot, 0.0])
+        x += v * dt * np.cos(phi + 0.5 * omega * dt)  # exact enough at this dt for the test's bounds
+        y += v * dt * np.sin(phi + 0.5 * omega * dt)
+        phi += omega * dt
+    return cfg, np.array(meas)[:, None, None, :], np.array(true)
+
+
+def test_dropout_predicts_through_and_recovers():
+    cfg, meas, true = _arc_measurements(400)
+    est = TargetVelocityEstimator(cfg, 1)
+    still = np.zeros((1, 1, 2))
+    out = []
+    gap = range(200, 240)  # 4 s without a measurement
+    for k in range(400):
+        out.append(est.update(meas[k], still, None, np.array([[k not in gap]]))[0, 0].copy())
+    out = np.array(out)
+    before = out[199]
+    assert abs(before[0] - true[199, 0]) < 0.01
+    # during the gap the speed estimate keeps growing with the last acceleration (not frozen) ...
+    assert out[239, 0] > before[0] + 0.5 * 0.01 * 2.0
+    # ... and stays near the truth; after the gap the filter is back on it
+    assert np.max(np.abs(out[list(gap), 0] - true[list(gap), 0])) < 0.03
+    assert np.max(np.abs(out[300:, :2] - true[300:, :2])) < 0.01
+
+
+def test_never_measured_robot_reports_no_estimate_and_starts_at_its_first_measurement():
+    cfg, meas, true = _arc_measurements(120)
+    est = TargetVelocityEstimator(cfg, 1)
+    still = np.zeros((1, 1, 2))
+    for k in range(20):
+        assert np.all(est.update(meas[k], still, None, np.array([[False]])) == 0.0)
+    for k in range(20, 120):
+        out = est.update(meas[k], still, None, np.array([[True]]))
+    assert np.max(np.abs(out[0, 0, :2] - true[-1, :2])) < 0.01
+
+
+def test_camera_dropouts_in_the_core_keep_estimates_finite_and_bounded():
+    # robots turning on the spot lose the target again and again; estimates stay finite and bounded
+    cfg = EnvConfig(horizon=300, velocity_source="estimated", bearing_noise_std=0.005)
+    core = EncloseCore(cfg, 2)
+    core.reset(seeds=0)
+    seen = []
+    for k in range(300):
+        a = np.zeros((2, 5, 2))
+        a[..., 1] = 0.3 * np.sin(0.05 * k)
+        obs, _, _, _, info = core.step(a)
+        seen.append(info["target_visible"].copy())
+        assert np.all(np.isfinite(obs)) and np.all(np.abs(obs[..., 7:11]) < 10)
+    seen = np.array(seen)
+    assert seen.any() and not seen.all()

@@ -15,7 +15,9 @@ from enclose_env.config import EnvConfig
 
 torch.set_num_threads(1)
 
-CFG = EnvConfig(target="random", horizon=60, init_position_noise=0.3, init_heading_noise=0.1)
+# sensing="full": the expert's labels are then a function of the observation alone (under camera
+# sensing it also dead-reckons a lost target), which is what these tests of the BC machinery need
+CFG = EnvConfig(target="random", horizon=60, init_position_noise=0.3, init_heading_noise=0.1, sensing="full")
 
 
 def _venv(n_envs: int = 2) -> EncloseVecEnv:

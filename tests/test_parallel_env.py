@@ -133,7 +133,9 @@ def test_info_fields_are_python_scalars():
     for info in infos.values():
         assert set(info) == set(INFO_FIELDS)
         assert isinstance(info["in_fov"], bool) and isinstance(info["collision"], bool)
-        assert all(isinstance(info[k], float) for k in INFO_FIELDS if k not in ("in_fov", "collision"))
+        assert isinstance(info["target_visible"], bool)
+        flags = ("in_fov", "collision", "target_visible")
+        assert all(isinstance(info[k], float) for k in INFO_FIELDS if k not in flags)
 
 
 def test_bad_actions():
@@ -258,7 +260,7 @@ def test_docstring_example_runs():
 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
-from baselines.policies import rigid_formation_policy
+from baselines.policies import rigid_formation_policy  # noqa: E402
 
 
 @settings(max_examples=20, deadline=None, derandomize=True, database=None,

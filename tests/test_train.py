@@ -19,6 +19,7 @@ from stable_baselines3 import PPO
 
 from agents.evaluate import load_model_policy
 from agents.model_format import read_description
+from enclose_env.core import OBS_DIM
 from agents.train import atomic_save_model, latest_checkpoint, load_config, train
 
 torch.set_num_threads(1)
@@ -139,7 +140,7 @@ def test_save_load_identical_deterministic_actions(tmp_path: Path, smoke_config:
     assert path == tmp_path / "r" / "model.safetensors"
     a = load_model_policy(path)  # ours, no pickle
     model = PPO.load(path.with_suffix(".zip"), device="cpu")  # SB3's, beside it
-    obs = np.random.default_rng(0).uniform(-1, 1, (40, 19)).astype(np.float32)
+    obs = np.random.default_rng(0).uniform(-1, 1, (40, OBS_DIM)).astype(np.float32)
     atomic_save_model(model, tmp_path / "again.zip")
     with pytest.warns(UserWarning, match="pickle"):
         b = load_model_policy(tmp_path / "again.zip", algo="ppo", trust_pickle=True)
