@@ -5,11 +5,12 @@ Two tables are generated, each between a pair of HTML comment markers that stay 
 * ``<!-- cli-commands -->`` (README.md, docs/cli.md): every ``enclose`` subcommand registered in
   ``enclose_cli.main.SUBCOMMANDS`` (with a group's own subcommands) and its click help summary;
 * ``<!-- obs-fields -->`` (docs/environment.md): the per-robot observation layout,
-  ``enclose_env.core.OBS_FIELDS`` in order, with the description of each field in ``OBS_DOCS`` below.
+  ``enclose_env.core.OBS_FIELDS`` in order, with the description of each field in
+  ``enclose_env.core.OBS_DOCS`` (``enclose_env.core.observation_table``).
 
 Run ``python docs/build_docs.py`` after changing either; ``tests/test_readme.py`` fails while a page
 is stale and names this command. Adding an observation field means adding its line to ``OBS_DOCS``
-(the build refuses a field without one, so the table can never silently lose a row).
+(the core refuses to import without one, so the table can never silently lose a row).
 """
 
 from __future__ import annotations
@@ -23,29 +24,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
-
-#: observation field -> (range it takes in practice, meaning). Every entry is clipped to the Box bound.
-OBS_DOCS: dict[str, tuple[str, str]] = {
-    "bearing": ("[-1, 1)", "target's angle in the image beta_ti / pi (eq. 14)"),
-    "fov_margin": ("[-1 - pi/beta, 1]", "(beta_usable - \\|beta_ti\\|) / beta; < 0 outside the FOV"),
-    "range": ("[0, 10]", "distance to the target / observation_scale (20 m)"),
-    "target_fx": ("[-10, 10]", "target position in the robot frame, forward / observation_scale"),
-    "target_fy": ("[-10, 10]", "target position in the robot frame, left / observation_scale"),
-    "target_cos_heading": ("[-1, 1]", "cos(phi_t - phi_i)"),
-    "target_sin_heading": ("[-1, 1]", "sin(phi_t - phi_i)"),
-    "target_v": ("[-10, 10]", "target's v_t / max_speed (told or estimated, see `velocity_source`)"),
-    "target_omega": ("[-10, 10]", "target's omega_t / max_turn_rate (told or estimated)"),
-    "target_vdot": ("[-10, 10]", "dv_t/dt / max_speed (per s)"),
-    "target_omegadot": ("[-10, 10]", "d omega_t/dt / max_turn_rate (per s)"),
-    "last_v": ("[-1, 1]", "own last normalised speed command"),
-    "last_omega": ("[-1, 1]", "own last normalised turn-rate command"),
-    "slot_fx": ("[-10, 10]", "own formation slot relative to itself, robot frame, forward / observation_scale"),
-    "slot_fy": ("[-10, 10]", "own formation slot relative to itself, robot frame, left / observation_scale"),
-    "slot_cos_angle": ("[-1, 1]", "cos(theta_0i) of its slot"),
-    "slot_sin_angle": ("[-1, 1]", "sin(theta_0i) of its slot"),
-    "slot_radius": ("(0, 10]", "d_0i / observation_scale"),
-    "time_fraction": ("[0, 1]", "step k / horizon"),
-}
 
 #: page (relative to the repository root) -> the generated blocks it holds
 PAGES: dict[str, tuple[str, ...]] = {
@@ -84,19 +62,16 @@ def cli_table() -> str:
 
 
 def obs_table() -> str:
-    from enclose_env.core import OBS_CLIP, OBS_FIELDS
+    from enclose_env.core import OBS_CLIP, observation_table
 
-    missing = [f for f in OBS_FIELDS if f not in OBS_DOCS]
-    if missing:
-        raise SystemExit(f"docs/build_docs.py: add a line to OBS_DOCS for the observation field(s) {missing}")
     lines = [
         f"Every entry is clipped to [-{OBS_CLIP:g}, {OBS_CLIP:g}] (the Box bound); the third column is the "
-        "range it takes in practice.",
+        "range it takes in practice; *held*: with camera sensing the field keeps the robot's last "
+        "measurement while its camera does not see the target (see below). Preview rows exist only with "
+        "`preview_steps` = K > 0 (j = 1..K).",
         "",
-        "| # | name | typical range | meaning |",
-        "| --- | --- | --- | --- |",
+        observation_table(),
     ]
-    lines += [f"| {i} | `{f}` | {OBS_DOCS[f][0]} | {OBS_DOCS[f][1]} |" for i, f in enumerate(OBS_FIELDS)]
     return "\n".join(lines)
 
 

@@ -46,47 +46,46 @@ MASKED_FIELDS = OBS_FIELDS[:N_MEASURED]
 #: the unknown value of the masked fields (and target_age = OBS_CLIP, target_visible = target_shared = 0)
 UNKNOWN_TARGET = {"bearing": 0.0, "fov_margin": 0.0, "range": 0.0, "target_fx": 0.0, "target_fy": 0.0,
                   "target_cos_heading": 1.0, "target_sin_heading": 0.0}
-#: field -> (typical range, meaning); the documentation's observation table is generated from it
-OBS_DOCS = {
+#: field -> (range it takes in practice, meaning), markdown; the observation tables of the docstrings
+#: and of docs/environment.md (``python docs/build_docs.py``) are generated from it
+OBS_DOCS: dict[str, tuple[str, str]] = {
     "bearing": ("[-1, 1)", "target's angle in the image beta_ti / pi (eq. 14)"),
-    "fov_margin": ("[-1 - pi/beta, 1]", "(beta_usable - abs(beta_ti)) / beta; < 0 outside the FOV"),
-    "range": ("[0, 10]", "distance to the target / observation_scale"),
-    "target_fx": ("[-10, 10]", "target position, robot frame x / observation_scale"),
-    "target_fy": ("[-10, 10]", "target position, robot frame y / observation_scale"),
+    "fov_margin": ("[-1 - pi/beta, 1]", "(beta_usable - \\|beta_ti\\|) / beta; < 0 outside the FOV"),
+    "range": ("[0, 10]", "distance to the target / observation_scale (20 m)"),
+    "target_fx": ("[-10, 10]", "target position in the robot frame, forward / observation_scale"),
+    "target_fy": ("[-10, 10]", "target position in the robot frame, left / observation_scale"),
     "target_cos_heading": ("[-1, 1]", "cos(phi_t - phi_i)"),
     "target_sin_heading": ("[-1, 1]", "sin(phi_t - phi_i)"),
-    "target_v": ("[-10, 10]", "target speed v_t / max_speed (per velocity_source)"),
-    "target_omega": ("[-10, 10]", "target turn rate omega_t / max_turn_rate (per velocity_source)"),
-    "target_vdot": ("[-10, 10]", "vdot_t / max_speed (per s)"),
-    "target_omegadot": ("[-10, 10]", "omegadot_t / max_turn_rate (per s)"),
-    "last_v": ("[-1, 1]", "own last normalised command v"),
-    "last_omega": ("[-1, 1]", "own last normalised command omega"),
-    "slot_fx": ("[-10, 10]", "own formation slot relative to itself, robot frame x / observation_scale"),
-    "slot_fy": ("[-10, 10]", "same, y"),
-    "slot_cos_angle": ("[-1, 1]", "cos(theta_0i)"),
-    "slot_sin_angle": ("[-1, 1]", "sin(theta_0i)"),
+    "target_v": ("[-10, 10]", "target's v_t / max_speed (told or estimated, see `velocity_source`)"),
+    "target_omega": ("[-10, 10]", "target's omega_t / max_turn_rate (told or estimated)"),
+    "target_vdot": ("[-10, 10]", "dv_t/dt / max_speed (per s)"),
+    "target_omegadot": ("[-10, 10]", "d omega_t/dt / max_turn_rate (per s)"),
+    "last_v": ("[-1, 1]", "own last normalised speed command"),
+    "last_omega": ("[-1, 1]", "own last normalised turn-rate command"),
+    "slot_fx": ("[-10, 10]", "own formation slot relative to itself, robot frame, forward / observation_scale"),
+    "slot_fy": ("[-10, 10]", "own formation slot relative to itself, robot frame, left / observation_scale"),
+    "slot_cos_angle": ("[-1, 1]", "cos(theta_0i) of its slot"),
+    "slot_sin_angle": ("[-1, 1]", "sin(theta_0i) of its slot"),
     "slot_radius": ("(0, 10]", "d_0i / observation_scale"),
     "time_fraction": ("[0, 1]", "step k / horizon"),
-    "target_visible": ("{0, 1}", "1 when the robot's own camera measures the target this step"),
-    "target_age": ("[0, 10]", "seconds since the measurement held was taken / 10 s (10: none yet)"),
-    "target_shared": ("{0, 1}", "1 when the measurement held came from teammates (communication='share')"),
+    "target_visible": ("{0, 1}", "1 when the robot's own camera measures the target (this step's detection)"),
+    "target_age": ("[0, 10]", "age of the target measurement held, s / 10 s (10: none yet, or older than 100 s)"),
+    "target_shared": ("{0, 1}", "1 when the measurement held came from teammates (`communication='share'`)"),
 }
 assert tuple(OBS_DOCS) == OBS_FIELDS
 
 
 def observation_table() -> str:
-    """The observation table (markdown) from OBS_FIELDS, OBS_DOCS and MASKED_FIELDS, preview rows
-    included: the one source of the tables in the docstrings and the documentation."""
-    rows = ["| # | name | typical range | camera-masked | meaning |", "|---|------|---------------|---|---------|"]
+    """The observation table (markdown) from OBS_FIELDS, OBS_DOCS and MASKED_FIELDS, the preview rows
+    included: the one source of the tables in the docstrings and in docs/environment.md."""
+    rows = ["| # | name | typical range | camera | meaning |", "| --- | --- | --- | --- | --- |"]
     for k, name in enumerate(OBS_FIELDS):
         rng, meaning = OBS_DOCS[name]
-        rows.append(f"| {k} | {name} | {rng} | {'yes' if name in MASKED_FIELDS else ''} | {meaning} |")
+        rows.append(f"| {k} | `{name}` | {rng} | {'held' if name in MASKED_FIELDS else ''} | {meaning} |")
     n = len(OBS_FIELDS)
+    rows.append(f"| {n} + 2 (j - 1) | `preview_v_j` | [-10, 10] | | target's v_t / max_speed at preview offset j (told) |")
     rows.append(
-        f"| {n} + 2 (j - 1) | preview_v_j | [-10, 10] | | target speed v_t / max_speed at offset j ahead (told) |"
-    )
-    rows.append(
-        f"| {n + 1} + 2 (j - 1) | preview_omega_j | [-10, 10] | | target turn rate omega_t / max_turn_rate at offset j ahead |"
+        f"| {n + 1} + 2 (j - 1) | `preview_omega_j` | [-10, 10] | | target's omega_t / max_turn_rate at preview offset j |"
     )
     return "\n".join(rows)
 

@@ -3,7 +3,7 @@
 ``EncloseVecEnv(cfg, n_envs=B)`` runs ``EncloseCore(cfg, B)`` and exposes its B envs x N robots as
 ``num_envs = B * N`` agent slots of ONE robot each (row = b * N + i, env-major, the layout of
 :mod:`baselines.policies`), so one SB3 policy is shared by every robot. ``observation_space`` and
-``action_space`` are one robot's: ``Box(-10, 10, (19,))`` (``enclose_env.core.OBS_FIELDS``) and
+``action_space`` are one robot's: ``Box(-10, 10, (core.obs_dim,))`` (``core.obs_fields``: 22 + 2 preview_steps) and
 ``Box(-1, 1, (2,))`` (v / max_speed, omega / max_turn_rate).
 
 SB3 conventions, as ``DummyVecEnv`` has them:
@@ -118,7 +118,7 @@ class EncloseVecEnv(VecEnv):
         return [int(seed) + k // self.n_robots for k in range(self.num_envs)]
 
     def reset(self) -> VecEnvObs:
-        """Reset every env (with the seeds of the last :meth:`seed` call, once) -> obs (B * N, 19)."""
+        """Reset every env (with the seeds of the last :meth:`seed` call, once) -> obs (B * N, core.obs_dim)."""
         t0 = time.perf_counter()
         obs, info = self.core.reset(seeds=self._pending_seed)
         self._pending_seed = None
