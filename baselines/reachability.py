@@ -48,8 +48,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
 
+from enclose_env.compiled import njit_cached
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import TargetMotion
 
@@ -60,7 +60,7 @@ from .plan import FormationPlan
 #: deviations |theta - theta_0| considered (rad); the FOV set is one interval per thetadot inside it
 WINDOW = 0.5 * math.pi
 #: refinement levels: r = R0 * 2**level rows per acceleration step, sigma = SIGMA0 / 2**level
-R0 = 2
+R0 = 1
 SIGMA0 = 4e-4
 MAX_LEVEL = 2
 #: most thetadot rows (memory bound: 3 (T, rows) float arrays per pass)
@@ -96,7 +96,7 @@ def fov_rows(v: np.ndarray, w: np.ndarray, d: float, theta0: float, usable: floa
     return lo, hi
 
 
-@njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def _fov_rows(v, w, d, cl, cu, u, t1, t2, window, lo, hi):
     for k in range(v.size):
         for j in range(t1.size):
@@ -124,7 +124,7 @@ def _fov_rows(v, w, d, cl, cu, u, t1, t2, window, lo, hi):
             lo[k, j], hi[k, j] = a, b
 
 
-@njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def _merge(los, his, n, flo, fhi, hull):
     """Intersect the union of n intervals with [flo, fhi]: the hull (outer) or the longest
     connected piece (inner, so every point kept belongs to the union). Returns (lo, hi)."""
@@ -156,7 +156,7 @@ def _merge(los, his, n, flo, fhi, hull):
     return best_lo, best_hi
 
 
-@njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def propagate(flo, fhi, thd, h, reach, widen, backward, hull, band=np.inf):
     """Forward (or backward) propagation of the per-row x intervals through the FOV rows.
 
@@ -218,7 +218,7 @@ def propagate(flo, fhi, thd, h, reach, widen, backward, hull, band=np.inf):
     return lo, hi, -1
 
 
-@njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def extract(blo, bhi, tube_lo, tube_hi, thd, h, reach, accel, start_row, x0):
     """A path through the viable sets (blo, bhi) (T, R), tracking clip(0, tube) with a
     time-optimal braking law (desired thd = sign(e) sqrt(accel |e|)), each step chosen among the
@@ -350,8 +350,8 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
     band_lo = float(np.max(np.abs(r)))
     band = band_lo * (1 + 1e-9) + 1e-12
     sets = propagate(flo, fhi, thd, h, reach, zero, True, False, band)
-    if sets[2] >= 0:  # widen by 0.5, 1, 2, ... deg until viable, then one bisection step
-        lo_b, hi_b, step = band, band, math.radians(0.5)
+    if sets[2] >= 0:  # widen by 2, 4, 8, ... deg until viable, then one bisection step
+        lo_b, hi_b, step = band, band, math.radians(2.0)
         while True:
             hi_b = min(band + step, WINDOW)
             trial = propagate(flo, fhi, thd, h, reach, zero, True, False, hi_b)
@@ -359,13 +359,10 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
                 break
             lo_b, step = hi_b, 2.0 * step
         sets = trial if trial[2] < 0 else (blo, bhi, -1)
-        for _ in range(1):
-            mid = 0.5 * (lo_b + hi_b)
-            trial = propagate(flo, fhi, thd, h, reach, zero, True, False, mid)
-            if trial[2] >= 0:
-                lo_b = mid
-            else:
-                sets, hi_b = trial, mid
+        mid = 0.5 * (lo_b + hi_b)
+        trial = propagate(flo, fhi, thd, h, reach, zero, True, False, mid)
+        if trial[2] < 0:
+            sets, hi_b = trial, mid
         band = hi_b
     blo, bhi = sets[0], sets[1]
     ok = blo <= bhi
@@ -389,6 +386,8 @@ THETADOT_CAP = 0.1
 THETADDOT_CAP = 0.1
 #: 1 / (the share of the turn-rate headroom left to thetaddot); see derived_bounds
 TURN_SHARE_INV = 4.0
+#: width of the moving average that makes theta C2, in samples
+SMOOTH_SAMPLES = 2
 
 
 def derived_bounds(v: np.ndarray, w: np.ndarray, d: float, max_speed: float, max_turn_rate: float,
@@ -451,17 +450,20 @@ def _check_path(path: RobotPath, i: int, sf, tf, radii, angles, usable: float, m
 def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angles: np.ndarray, beta: float, *,
                    target_radius: float = 0.0, fov_margin: float = 0.0, max_speed: float = 1.5,
                    max_turn_rate: float = 1.0, thetadot_max: float | None = None,
-                   thetaddot_max: float | None = None, strategy: str = "reachable-angles"):
+                   thetaddot_max: float | None = None, strategy: str = "reachable-angles", evaluate=None):
     """Plan every robot on the samples ``t`` and check the plan on the grid 4x finer.
 
     Returns (plan, info); raises :class:`InfeasiblePlanError` naming the robots and the time at
     which their set of reachable angles empties (proven), or at which no path was found at the
-    finest grid (``proven`` False in the message), or where the unicycle limits fail.
+    finest grid (``proven`` False in the message), or where the unicycle limits fail. ``evaluate``
+    (default ``motion.evaluate``) gives the target's state at given times (a memoising one saves
+    the caller evaluating the fine grid again).
     """
+    evaluate = motion.evaluate if evaluate is None else evaluate
     t = np.ascontiguousarray(t, dtype=float)
-    st = motion.evaluate(t)
+    st = evaluate(t)
     tf = fine_grid(t)
-    sf = motion.evaluate(tf)
+    sf = evaluate(tf)
     n = angles.size
     usable = C.effective_fov(beta, target_radius, radii, fov_margin)  # (N,)
     if np.any(usable >= 0.5 * math.pi) or np.any(usable <= 0):
@@ -476,7 +478,7 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
             "max_abs_deviation": [0.0] * n}
     proven: dict[int, float] = {}
     unsure: dict[int, float] = {}
-    hs = float(np.min(np.diff(t)))  # the moving average that makes theta C2
+    hs = SMOOTH_SAMPLES * float(np.min(np.diff(t)))  # the moving average that makes theta C2
 
     def solve_one(i: int):
         """(path or None, W, A, None or (proven, time))."""

@@ -33,7 +33,7 @@ from baselines.policies import rigid_formation_policy
 from enclose_env.config import EnvConfig
 from enclose_env.core import EncloseCore
 
-STRATEGIES = ("rigid",) + R.PAPER_STRATEGIES + ("combined",)
+STRATEGIES = ("rigid",) + R.PAPER_STRATEGIES + ("combined", "reachable-angles")
 
 
 def _episode(core, policy, on_plan):

@@ -37,7 +37,7 @@ from enclose_env.references import FormationState, compute_references
 from enclose_env.target import paper_ellipse
 
 GOALS_S = {"constant-scale": 0.010, "constant-angles": 0.010, "variable-scale": 0.1, "variable-angles": 0.1,
-           "combined": 0.1}
+           "combined": 0.1, "reachable-angles": 0.2}
 
 
 def _median_time(fn, repeats: int, clock=time.perf_counter) -> float:

@@ -39,7 +39,8 @@ def make_reachable_angles(target: SampledTarget | None, radii: np.ndarray, angle
         t = t[::2]  # the knots, when the planner interleaved midpoints
     plan, info = RA.plan_reachable(target.motion, t, radii, angles, beta, target_radius=target_radius,
                                    fov_margin=fov_margin, max_speed=max_speed, max_turn_rate=max_turn_rate,
-                                   thetadot_max=thetadot_max, thetaddot_max=thetaddot_max, strategy=STRATEGY)
+                                   thetadot_max=thetadot_max, thetaddot_max=thetaddot_max, strategy=STRATEGY,
+                                   evaluate=target.at)
     t4 = RA.fine_grid(t)
     margin = check_plan(plan, STRATEGY, t4, target.at(t4), radii, beta, target_radius, fov_margin,
                         robot_safety_radius, target_safety_radius, angles)
