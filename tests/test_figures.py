@@ -235,3 +235,13 @@ def test_index_has_one_distinct_caption_per_figure():
     ours = [c[2] for c in paper_figs.CAPTIONS.values()]
     assert len(set(papers)) == len(papers) and len(set(ours)) == len(ours)
     assert len({c[0] for c in paper_figs.CAPTIONS.values()}) == len(paper_figs.CAPTIONS)
+
+
+def test_latency_figure_synthetic(tmp_path, drawn):
+    from baselines.figures.latency import plot_latency
+
+    rows = [{"compensation": arm, "strategy": s, "latency_s": tau, "time_in_fov": 1 - 0.01 * k * tau,
+             "worst_robot_time_in_fov": 1 - 0.02 * k * tau}
+            for arm in ("off", "on") for k, s in enumerate(robust_figs.PAPER_STRATEGIES, 1) for tau in (0.0, 1.0, 2.0)]
+    p = plot_latency(rows, tmp_path / "latency.png")
+    _check(p, drawn[p.name], None)
