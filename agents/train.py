@@ -25,39 +25,61 @@ import copy
 import json
 import os
 import platform
-import re
 import shutil
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 import yaml
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from enclose_env.atomic import atomic_path, write_text_atomic
 from enclose_env.config import EnvConfig
-from .model_format import (
-    ACTIVATIONS,
-    SUFFIX,
-    TimeMaskedExtractor,
-    load_into,
-    read_description,
-    require_trust,
-    save_policy,
+
+from .callbacks import (
+    VALIDATION_SEED_BASE,
+    AtomicCheckpointCallback,
+    BCRegularizerCallback,
+    CriticWarmupCallback,
+    TqdmCallback,
+    ValidationCallback,
+)
+from .model_format import ACTIVATIONS, SUFFIX, TimeMaskedExtractor, load_into, read_description, require_trust
+from .run_files import (
+    checkpoints,
+    first_missing,
+    command_history,
+    holds_run,
+    atomic_save_model,
+    atomic_write_text,
+    latest_checkpoint,
+    resume_source,
 )
 from .vec_env import EncloseVecEnv
+
+__all__ = [
+    "ALGOS",
+    "DEMO_SEED_OFFSET",
+    "HYPERPARAMS_DIR",
+    "TRAIN_SEED_LIMIT",
+    "VALIDATION_SEED_BASE",
+    "TimeMaskedExtractor",
+    "atomic_save_model",
+    "latest_checkpoint",
+    "load_config",
+    "make_vec_env",
+    "resume_source",
+    "train",
+    "warm_start",
+]
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 #: seeds used by training envs must stay below this; the evaluation bank starts at EVAL_SEED_BASE
 TRAIN_SEED_LIMIT = 1_000_000
 DEMO_SEED_OFFSET = 400_000
-#: validation episodes (best-model selection) use seeds from here up, below TRAIN_SEED_LIMIT
-VALIDATION_SEED_BASE = 900_000
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 
 
@@ -103,306 +125,6 @@ def _policy_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
 def make_vec_env(cfg: dict[str, Any], expert: Any | None = None, n_envs: int | None = None) -> EncloseVecEnv:
     env_cfg = EnvConfig.from_dict(cfg.get("env", {}))
     return EncloseVecEnv(env_cfg, n_envs=int(n_envs or cfg.get("n_envs", 8)), expert=expert)
-
-
-# ---------------------------------------------------------------------------------------- io
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    write_text_atomic(path, text)
-
-
-def atomic_save_model(model: BaseAlgorithm, path: str | os.PathLike, training: dict[str, Any] | None = None) -> Path:
-    """Save ``model`` twice, each atomically: SB3's zip at ``path`` (for SB3 users; it holds pickle)
-    and our pickle-free ``.safetensors`` beside it (weights, optimiser state and the description with
-    ``training``), which is what every loader of the project reads by default."""
-    with atomic_path(path, suffix=".zip") as tmp:
-        model.save(tmp)
-    save_policy(model, Path(path).with_suffix(SUFFIX), config=training)
-    return Path(path)
-
-
-_CK = re.compile(r"model_(\d+)_steps\.(zip|safetensors)")
-
-
-def _checkpoints(run_dir: str | os.PathLike, suffix: str) -> list[tuple[int, Path]]:
-    out = []
-    for p in (Path(run_dir) / "checkpoints").glob(f"model_*_steps{suffix}"):
-        m = _CK.fullmatch(p.name)
-        if m:
-            out.append((int(m.group(1)), p))
-    return sorted(out)
-
-
-def latest_checkpoint(run_dir: str | os.PathLike, suffix: str = SUFFIX) -> Path | None:
-    """The checkpoint with the most steps in ``run_dir/checkpoints`` (ours by default; or None)."""
-    ck = _checkpoints(run_dir, suffix)
-    return ck[-1][1] if ck else None
-
-
-def _zip_steps(path: Path) -> int:
-    """``num_timesteps`` of an SB3 zip from its ``data`` JSON (a plain value: nothing is unpickled)."""
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(path) as zf:
-            return int(json.loads(zf.read("data").decode())["num_timesteps"])
-    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile):
-        return -1
-
-
-def resume_source(run_dir: str | os.PathLike, trust_pickle: bool = False) -> Path:
-    """The file to resume ``run_dir`` from: the newest of its checkpoints and its final model (by
-    step count), in our format; SB3 zips only when there is none of ours and ``trust_pickle``."""
-    run = Path(run_dir)
-    ours = [(s, p) for s, p in _checkpoints(run, SUFFIX)]
-    final = run / f"model{SUFFIX}"
-    if final.is_file():
-        ours.append((int(read_description(final).get("num_timesteps", -1)), final))
-    if ours:
-        return max(ours, key=lambda sp: (sp[0], sp[1] == final))[1]
-    zips = [(s, p) for s, p in _checkpoints(run, ".zip")]
-    if (run / "model.zip").is_file():
-        zips.append((_zip_steps(run / "model.zip"), run / "model.zip"))
-    if not zips:
-        raise ValueError(
-            f"resume = {str(run_dir)!r} holds no model to resume from (model{SUFFIX}, model.zip or"
-            f" checkpoints/model_<steps>_steps{SUFFIX})"
-        )
-    best = max(zips, key=lambda sp: sp[0])[1]
-    if not trust_pickle:
-        raise ValueError(
-            f"resume = {str(run_dir)!r} holds only SB3 .zip models ({best.name}), whose loading can run code from the"
-            f" file (pickle); resume a run that has model{SUFFIX} or checkpoints/*{SUFFIX} (the pickle-free format"
-            " enclose train writes), or pass --trust-pickle (trust_pickle=True in Python) if you trust these files"
-        )
-    return best
-
-
-# ---------------------------------------------------------------------------------------- callbacks
-class AtomicCheckpointCallback(BaseCallback):
-    """Save ``checkpoints/model_<steps>_steps.{safetensors,zip}`` once ``save_freq`` more time steps
-    have passed (atomic writes). The check runs when a rollout starts and when training ends, i.e.
-    after the update of the previous rollout: a checkpoint holds the weights that its step count
-    has trained, and there is at most one per rollout however small ``save_freq`` is."""
-
-    def __init__(self, save_freq: int, save_path: str | os.PathLike, training: dict[str, Any] | None = None):
-        super().__init__()
-        if save_freq < 1:
-            raise ValueError(f"checkpoint_freq = {save_freq!r} is outside the allowed range [1, inf)")
-        self.save_freq, self.save_path, self.training = int(save_freq), Path(save_path), training
-        self._next = None
-
-    def _on_training_start(self) -> None:
-        self.save_path.mkdir(parents=True, exist_ok=True)
-        self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
-
-    def _maybe_save(self) -> None:
-        if self.num_timesteps >= self._next:
-            atomic_save_model(self.model, self.save_path / f"model_{self.num_timesteps}_steps.zip", self.training)
-            self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
-
-    def _on_rollout_start(self) -> None:
-        self._maybe_save()
-
-    def _on_training_end(self) -> None:
-        self._maybe_save()
-
-    def _on_step(self) -> bool:
-        return True
-
-
-class TqdmCallback(BaseCallback):
-    """A tqdm progress bar over time steps (SB3's own bar needs ``rich``)."""
-
-    def __init__(self, total: int, initial: int = 0, disable: bool = False):
-        super().__init__()
-        self.total, self.initial, self.disable = int(total), int(initial), disable
-        self.bar = None
-
-    def _on_training_start(self) -> None:
-        from tqdm.auto import tqdm
-
-        self.bar = tqdm(
-            total=self.total, initial=self.initial, unit="step", disable=self.disable, dynamic_ncols=True, desc="train"
-        )
-
-    def _on_step(self) -> bool:
-        self.bar.n = min(self.num_timesteps, self.total)
-        self.bar.refresh() if self.num_timesteps % (50 * self.training_env.num_envs) == 0 else None
-        return True
-
-    def _on_training_end(self) -> None:
-        if self.bar is not None:
-            self.bar.n = min(self.num_timesteps, self.total)
-            self.bar.close()
-
-
-class CriticWarmupCallback(BaseCallback):
-    """Freeze the actor for the first ``rollouts`` PPO updates after a warm start, so the critic
-    catches up with the cloned policy before policy gradients (whose advantages come from the critic)
-    may move it. Frozen parameters get no gradient, so Adam leaves them untouched."""
-
-    def __init__(self, rollouts: int):
-        super().__init__()
-        self.rollouts = int(rollouts)
-        self.seen = 0
-        self._frozen: list[torch.nn.Parameter] = []
-
-    def _actor_params(self) -> list[torch.nn.Parameter]:
-        pol = self.model.policy
-        params = list(pol.action_net.parameters()) + list(pol.mlp_extractor.policy_net.parameters())
-        if hasattr(pol, "log_std"):
-            params.append(pol.log_std)
-        return params
-
-    def _on_training_start(self) -> None:
-        if self.rollouts > 0:
-            self._frozen = self._actor_params()
-            for p in self._frozen:
-                p.requires_grad_(False)
-
-    def _on_rollout_start(self) -> None:
-        # called before each collection: the update of the previous rollout is done by now
-        self.seen += 1
-        if self._frozen and self.seen > self.rollouts:
-            self._unfreeze()
-
-    def _unfreeze(self) -> None:
-        for p in self._frozen:
-            p.requires_grad_(True)
-        self._frozen = []
-
-    def _on_training_end(self) -> None:
-        self._unfreeze()
-
-    def _on_step(self) -> bool:
-        return True
-
-
-class BCRegularizerCallback(BaseCallback):
-    """Keep RL fine-tuning anchored to the demonstrations (in the spirit of DAPG, Rajeswaran et al.
-    2018): after every PPO/SAC update, ``steps`` minibatch steps of the behaviour-cloning loss on the
-    expert data, with a learning rate that decays by ``decay`` per update. RL can then improve on the
-    expert where its reward says so, without the early noisy advantages undoing the cloned policy."""
-
-    def __init__(
-        self,
-        demos,
-        steps: int = 10,
-        batch_size: int = 512,
-        learning_rate: float = 1e-4,
-        decay: float = 0.97,
-        seed: int = 0,
-    ):
-        super().__init__()
-        if steps < 0:
-            raise ValueError(f"finetune.bc_steps = {steps!r} is outside the allowed range [0, inf)")
-        if not 0 < decay <= 1:
-            raise ValueError(f"finetune.bc_decay = {decay!r} is outside the allowed range (0, 1]")
-        self.demos, self.steps, self.batch_size = demos, int(steps), int(batch_size)
-        self.lr, self.decay = float(learning_rate), float(decay)
-        self.gen = torch.Generator().manual_seed(int(seed))
-        self.updates = 0
-        self.opt = None
-
-    def _on_training_start(self) -> None:
-        from .imitation import policy_actions
-
-        self._policy_actions = policy_actions
-        pol = self.model.policy
-        params = (
-            list(pol.actor.parameters())
-            if hasattr(pol, "actor")
-            else [
-                p
-                for n, p in pol.named_parameters()
-                if not n.startswith(("value_net", "mlp_extractor.value_net", "log_std"))
-            ]
-        )
-        self.opt = torch.optim.Adam(params, lr=self.lr)
-        self.obs = torch.as_tensor(self.demos.obs)
-        self.act = torch.as_tensor(self.demos.actions)
-
-    def _bc_steps(self) -> None:
-        lr = self.lr * self.decay**self.updates
-        self.updates += 1
-        if self.steps == 0 or lr < 1e-7:
-            return
-        if not any(p.requires_grad for g in self.opt.param_groups for p in g["params"]):
-            return  # the actor is frozen (critic warm-up): nothing to regularise yet
-        for g in self.opt.param_groups:
-            g["lr"] = lr
-        pol = self.model.policy
-        pol.set_training_mode(True)
-        for _ in range(self.steps):
-            idx = torch.randint(0, self.obs.shape[0], (self.batch_size,), generator=self.gen)
-            loss = torch.mean((self._policy_actions(pol, self.obs[idx]) - self.act[idx]) ** 2)
-            self.opt.zero_grad()
-            loss.backward()
-            self.opt.step()
-        pol.set_training_mode(False)
-
-    def _on_rollout_start(self) -> None:
-        if self.num_timesteps > 0:  # the first call comes before any update
-            self._bc_steps()
-
-    def _on_step(self) -> bool:
-        return True
-
-
-class ValidationCallback(BaseCallback):
-    """Every ``freq`` time steps, roll the deterministic policy out on fixed validation episodes of
-    the training distribution (seeds from VALIDATION_SEED_BASE, disjoint from training, demonstration
-    and evaluation seeds), log the mean return and time-in-FOV to TensorBoard and validation.json, and
-    keep the best one as ``best_model.zip`` (rl-zoo's convention). The evaluation bank is never used
-    for this selection."""
-
-    def __init__(self, env_cfg: EnvConfig, n_envs: int, freq: int, out: Path, training: dict[str, Any] | None = None):
-        super().__init__()
-        self.training = training
-        if n_envs < 1 or freq < 1:
-            raise ValueError(f"validation n_envs = {n_envs!r} and freq = {freq!r} must be integers in [1, inf)")
-        self.env_cfg, self.n_envs, self.freq, self.out = env_cfg, int(n_envs), int(freq), Path(out)
-        self.best = -np.inf
-        self.history: list[dict[str, float]] = []
-        self._next = None
-
-    def _on_training_start(self) -> None:
-        self._next = (self.num_timesteps // self.freq + 1) * self.freq
-        log = self.out / "validation.json"
-        if log.exists():  # resumed run: keep the best so far
-            old = json.loads(log.read_text())
-            self.history = old.get("history", [])
-            self.best = max([h["return"] for h in self.history], default=-np.inf)
-
-    def validate(self) -> dict[str, float]:
-        from enclose_env.core import EncloseCore
-
-        core = EncloseCore(self.env_cfg, self.n_envs)
-        obs, _ = core.reset(seeds=[VALIDATION_SEED_BASE + j for j in range(self.n_envs)])
-        B, N = core.B, core.N
-        ret, fov = 0.0, 0.0
-        for _ in range(core.horizon):
-            act, _ = self.model.predict(obs.reshape(B * N, -1), deterministic=True)
-            obs, rew, _, _, info = core.step(np.asarray(act, dtype=np.float64).reshape(B, N, 2))
-            ret += float(rew.mean())
-            fov += float(info["in_fov"].mean())
-        return {"timesteps": int(self.num_timesteps), "return": ret, "time_in_fov": 100.0 * fov / core.horizon}
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self._next:
-            self._next = (self.num_timesteps // self.freq + 1) * self.freq
-            res = self.validate()
-            self.history.append(res)
-            self.logger.record("validation/return", res["return"])
-            self.logger.record("validation/time_in_fov", res["time_in_fov"])
-            if res["return"] > self.best:
-                self.best = res["return"]
-                atomic_save_model(self.model, self.out / "best_model.zip", self.training)
-            best = max(self.history, key=lambda h: h["return"])
-            atomic_write_text(
-                self.out / "validation.json", json.dumps({"best": best, "history": self.history}, indent=2)
-            )
-        return True
 
 
 # ---------------------------------------------------------------------------------------- warm start
@@ -466,28 +188,6 @@ def _chunk(model: BaseAlgorithm, env: EncloseVecEnv) -> tuple[int, str]:
     return env.num_envs, f"one vector step (n_envs {env.n_envs} x {env.n_robots} robots)"
 
 
-def _history(path: Path) -> list[dict[str, Any]]:
-    """The command history of a run (older runs wrote one object, not a list)."""
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return []
-    return old if isinstance(old, list) else [old]
-
-
-def _holds_run(d: Path) -> bool:
-    return any((d / n).exists() for n in ("model.zip", f"model{SUFFIX}", "checkpoints"))
-
-
-def _first_missing(p: Path) -> Path | None:
-    """The outermost folder of ``p`` that does not exist yet (what a failed run removes), or None."""
-    if p.exists():
-        return None
-    while not p.parent.exists():
-        p = p.parent
-    return p
-
-
 def train(
     algo: str,
     config: str | os.PathLike,
@@ -524,7 +224,7 @@ def train(
     if cfg.get("algo", algo) != algo:
         raise ValueError(f"config {config} is for algo {cfg['algo']!r}, not {algo!r}")
     out = Path(out)
-    if resume is None and _holds_run(out):
+    if resume is None and holds_run(out):
         raise ValueError(f"out = {str(out)!r} already holds a run; continue it with --resume {out} or choose another --out")
     if resume is not None and warm_start_expert:
         raise ValueError(f"warm start = {warm_start_expert!r} applies to a new run; a resumed run keeps its policy")
@@ -631,13 +331,13 @@ def train(
             "stable_baselines3": stable_baselines3.__version__,
             "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
-        history = _history(Path(resume) / "command.json") if resume is not None else []
+        history = command_history(Path(resume) / "command.json") if resume is not None else []
     except BaseException:
         env.close()
         raise
 
     # everything is checked (and the warm start done): only now does the run folder appear
-    new_folder = _first_missing(out)
+    new_folder = first_missing(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
         if warm_log is not None:
@@ -665,7 +365,7 @@ def train(
         atomic_write_text(out / "timing.json", json.dumps(timing, indent=2))
     except BaseException:
         # a run with a checkpoint can be resumed; one without leaves nothing behind
-        if new_folder is not None and not _checkpoints(out, SUFFIX):
+        if new_folder is not None and not checkpoints(out, SUFFIX):
             shutil.rmtree(new_folder, ignore_errors=True)
         raise
     finally:
