@@ -1,7 +1,7 @@
 """Evaluation of any ``predict()`` policy (SB3 models, experts, feed-forward plans) on one fixed bank
 of episodes, against the planned references of the paper's strategies.
 
-The bank (:class:`EvalBank`) is the paper scenario (``shared/paper/README.md``: the ellipse, N = 5,
+The bank (:class:`EvalBank`) is the paper scenario (the paper's ellipse, N = 5,
 beta = 30 deg, d_0 = 5 m, 200 s) plus ``n_random`` seeded smooth random targets whose seeds
 (``EVAL_SEED_BASE + 10000 * seed + j``) are disjoint from every training seed (training seeds are
 checked to stay below ``agents.train.TRAIN_SEED_LIMIT``). Every policy starts from identical initial

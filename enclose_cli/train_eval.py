@@ -25,7 +25,8 @@ def _usage(exc: ValueError) -> click.UsageError:
     "--timesteps",
     type=click.IntRange(min=1),
     required=True,
-    help="Total time steps, counted per robot slot (one vector step = n_envs * N).",
+    help="Total time steps, counted per robot slot (one vector step = n_envs * N); PPO trains whole rollouts"
+    " of n_steps * n_envs * N (at least one).",
 )
 @click.option(
     "--out",
