@@ -23,6 +23,7 @@ do instead.
 from __future__ import annotations
 
 import json
+import math
 import os
 import warnings
 from pathlib import Path
@@ -95,6 +96,20 @@ def _json_native(value: Any, where: str) -> Any:
         return json.loads(json.dumps(value, allow_nan=False))
     except (TypeError, ValueError):
         raise ModelFileError(f"{where} = {value!r} cannot be written to a model description (not plain JSON)") from None
+
+
+def plain_json(value: Any) -> Any:
+    """A record for a description: dicts, lists and finite numbers as they are; anything else (a
+    non-finite float, a date from YAML, an object) as its text, so the record never fails to write."""
+    if isinstance(value, dict):
+        return {str(k): plain_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_json(v) for v in value]
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    return str(value)
 
 
 def encode_policy_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -229,7 +244,7 @@ def describe_model(model: Any, config: dict[str, Any] | None = None, extra: dict
         },
         "num_timesteps": int(model.num_timesteps),
         "n_updates": int(getattr(model, "_n_updates", 0)),
-        "training": _json_native(config or {}, "training config"),
+        "training": plain_json(config or {}),
         "versions": {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__},
         **(_json_native(extra, "extra") if extra else {}),
     }

@@ -47,7 +47,15 @@ from .callbacks import (
     TqdmCallback,
     ValidationCallback,
 )
-from .model_format import ACTIVATIONS, SUFFIX, TimeMaskedExtractor, load_into, read_description, require_trust
+from .model_format import (
+    ACTIVATIONS,
+    SUFFIX,
+    TimeMaskedExtractor,
+    load_into,
+    plain_json,
+    read_description,
+    require_trust,
+)
 from .run_files import (
     checkpoints,
     first_missing,
@@ -234,19 +242,18 @@ def train(
     finetune = dict(cfg.get("finetune", {}) or {})
     critic_warmup = int(finetune.pop("critic_warmup_rollouts", 0))
     bc_reg = {k: finetune.pop(f"bc_{k}") for k in ("steps", "batch_size", "learning_rate", "decay") if f"bc_{k}" in finetune}
-    if warm_start_expert:
-        algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy (see the YAML)
     training = {
         "algo": algo,
         "seed": int(seed),
         "warm_start": warm_start_expert,
         "dagger": bool(use_dagger),
-        "algo_kwargs": algo_kwargs,
-        "config": cfg,
+        "config": plain_json(cfg),
     }
     if src is not None and src.suffix == SUFFIX:
-        training = dict(read_description(src).get("training") or training)
-        algo_kwargs = dict(training.get("algo_kwargs", algo_kwargs))  # what the run was built with
+        training = dict(read_description(src).get("training") or training)  # the run's own record
+    if training.get("warm_start"):
+        algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy (see the YAML)
+    training["algo_kwargs"] = plain_json(algo_kwargs)
     env = make_vec_env(cfg)
     cls = ALGOS[algo]
     tb = str(out / "tb")

@@ -59,6 +59,8 @@ def _usage(exc: ValueError) -> click.UsageError:
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="torch CPU threads.")
 def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, trust_pickle, no_progress, threads):
     """Train a parameter-sharing SB3 agent on randomised targets."""
+    if not no_progress:  # torch and SB3 take seconds to import on a busy machine
+        click.echo("train: loading torch and Stable-Baselines3, building the envs and the model ...", err=True)
     import torch
 
     from agents.train import HYPERPARAMS_DIR
