@@ -106,8 +106,8 @@ def load_model_policy(
     from .model_format import SUFFIX, load_policy, load_sb3_zip
 
     p = Path(path)
-    if p.is_dir():
-        p = p / f"model{SUFFIX}"
+    if p.is_dir():  # a run directory: ours, or (refused unless trusted) an older run's SB3 zip
+        p = p / f"model{SUFFIX}" if (p / f"model{SUFFIX}").is_file() or not (p / "model.zip").is_file() else p / "model.zip"
     if not p.exists():
         raise FileNotFoundError(f"policy = {str(path)!r}: no such model file")
     if p.suffix == SUFFIX:

@@ -163,9 +163,28 @@ def _space_from_json(d: dict[str, Any], where: str) -> spaces.Box:
     return spaces.Box(low, high, shape, dtype=np.dtype(d["dtype"]))
 
 
-def observation_layout() -> dict[str, Any]:
-    """The observation layout this package produces (recorded in, and checked against, model files)."""
-    return {"fields": list(_core.OBS_FIELDS), "version": getattr(_core, "OBS_VERSION", 1), "clip": float(_core.OBS_CLIP)}
+def layout_version() -> str:
+    """The version of the observation layout: the core's ``OBS_VERSION`` where it defines one, else a
+    digest of ``OBS_FIELDS`` (it changes whenever a field is added, removed or moved)."""
+    import hashlib
+
+    v = getattr(_core, "OBS_VERSION", None)
+    return str(v) if v is not None else "fields-" + hashlib.sha256(",".join(_core.OBS_FIELDS).encode()).hexdigest()[:12]
+
+
+def _preview_fields(k: int) -> list[str]:
+    return [f"preview_{q}_{j}" for j in range(1, k + 1) for q in ("v", "omega")]
+
+
+def observation_layout(width: int | None = None) -> dict[str, Any]:
+    """The observation layout this package produces for observations of ``width`` entries (default
+    ``OBS_FIELDS`` alone; wider ones carry the target preview, two fields per step). Recorded in,
+    and checked against, model files."""
+    base = list(_core.OBS_FIELDS)
+    width = len(base) if width is None else int(width)
+    k, rest = divmod(width - len(base), 2)
+    fields = base + _preview_fields(k) if k >= 0 and rest == 0 else None
+    return {"fields": fields, "version": layout_version(), "clip": float(_core.OBS_CLIP)}
 
 
 def _state_tensors(prefix: str, sd: dict[str, torch.Tensor], tensors: dict[str, torch.Tensor]) -> None:
@@ -235,7 +254,7 @@ def describe_model(model: Any, config: dict[str, Any] | None = None, extra: dict
         "policy_kwargs": encode_policy_kwargs(kwargs),
         "observation_space": _space_json(model.observation_space),
         "action_space": _space_json(model.action_space),
-        "observation": observation_layout(),
+        "observation": observation_layout(int(np.prod(model.observation_space.shape))),
         "normalisation": {
             "observation": "none beyond the env's own: every entry is scaled as OBS_FIELDS documents and clipped"
             " to [-clip, clip]; no running statistics",
@@ -328,13 +347,14 @@ def read_description(path: str | os.PathLike) -> dict[str, Any]:
         )
     if desc.get("algorithm") not in ALGORITHMS:
         raise ModelFileError(f"model file {str(p)!r}: algorithm {desc.get('algorithm')!r} is not one of {list(ALGORITHMS)}")
-    layout = observation_layout()
-    rec = desc.get("observation", {})
-    if rec.get("fields") != layout["fields"]:
+    rec = desc.get("observation") or {}
+    width = desc.get("observation_space", {}).get("shape", [0])
+    layout = observation_layout(int(np.prod(width)) if isinstance(width, list) and width else 0)
+    if rec.get("fields") != layout["fields"] or layout["fields"] is None:
         raise ModelFileError(
             f"model file {str(p)!r} was trained on observation layout version {rec.get('version')!r} with fields "
-            f"{rec.get('fields')}, but this package produces version {layout['version']!r} with {layout['fields']}; "
-            "retrain the policy on this version"
+            f"{rec.get('fields')}, but this package produces version {layout['version']!r} with "
+            f"{list(_core.OBS_FIELDS)} (+ 2 preview fields per preview step); retrain the policy on this version"
         )
     return desc
 

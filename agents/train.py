@@ -232,7 +232,7 @@ def train(
     if cfg.get("algo", algo) != algo:
         raise ValueError(f"config {config} is for algo {cfg['algo']!r}, not {algo!r}")
     out = Path(out)
-    if resume is None and holds_run(out):
+    if (resume is None or out.resolve() != Path(resume).resolve()) and holds_run(out):
         raise ValueError(f"out = {str(out)!r} already holds a run; continue it with --resume {out} or choose another --out")
     if resume is not None and warm_start_expert:
         raise ValueError(f"warm start = {warm_start_expert!r} applies to a new run; a resumed run keeps its policy")

@@ -197,6 +197,8 @@ def test_the_crafted_zip_runs_nothing_by_default(crafted, tmp_path: Path):
     path, marker = crafted
     with pytest.raises(UnsafeModelError, match="--trust-pickle"):
         load_model_policy(path)
+    with pytest.raises(UnsafeModelError, match="--trust-pickle"):
+        load_model_policy(path.parent)  # an older run directory that has only SB3's zip
     runner = CliRunner()
     cases = {
         "simulate": ["simulate", "--policy", str(path), "--horizon", "5"],
@@ -211,3 +213,16 @@ def test_the_crafted_zip_runs_nothing_by_default(crafted, tmp_path: Path):
         assert "pickle" in text and "--trust-pickle" in text and "run code" in text, (name, text)
         assert "safetensors" in text and "Traceback" not in text, (name, text)
     assert not (tmp_path / "rep").exists()
+
+
+def test_the_layout_with_a_target_preview_is_recorded_and_checked(tmp_path: Path):
+    env = EncloseVecEnv(EnvConfig(target="random", horizon=20, preview_steps=2), n_envs=1)
+    model = PPO("MlpPolicy", env, seed=0, device="cpu", n_steps=8, batch_size=20, policy_kwargs={"net_arch": [8]})
+    path = save_policy(model, tmp_path / "p.safetensors")
+    desc = read_description(path)
+    assert desc["observation"]["fields"] == [*OBS_FIELDS, "preview_v_1", "preview_omega_1", "preview_v_2", "preview_omega_2"]
+    assert desc["observation"]["fields"] == list(env.core.obs_fields)  # what the env really produces
+    obs = np.random.default_rng(2).uniform(-2, 2, (10, env.core.obs_dim)).astype(np.float32)
+    np.testing.assert_array_equal(load_policy(path).predict(obs)[0], np.clip(model.predict(obs, deterministic=True)[0], -1, 1))
+    with pytest.raises(ModelFileError, match="observation layout"):
+        load_policy(_rewrite(path, tmp_path / "q.safetensors", lambda d: d["observation"]["fields"].reverse()))
