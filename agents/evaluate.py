@@ -32,7 +32,7 @@ import numpy as np
 from enclose_env.atomic import atomic_path
 from enclose_env.config import EnvConfig
 from enclose_env.core import EncloseCore
-from enclose_env.metrics import EpisodeRecorder
+from enclose_env.rollout import rollout
 
 from .plots import draw_report_figures
 
@@ -214,28 +214,14 @@ class EvalResult:
 def _rollout(
     policy: Any, cfg: EnvConfig, seeds: list[int]
 ) -> tuple[list[dict[str, Any]], dict[str, np.ndarray], EncloseCore]:
-    core = EncloseCore(cfg, len(seeds))
-    obs, info = core.reset(seeds=list(seeds))
-    if callable(getattr(policy, "reset", None)):
-        policy.reset(core)
-    B, N = core.B, core.N
-    rec = EpisodeRecorder(B, N, core.dt)
-    rec.record_reset(info, core.robots)
-    targets = [core.target_state()[:, :2].copy()]
-    ret = np.zeros(B)
-    for _ in range(core.horizon):
-        act, _ = policy.predict(obs.reshape(B * N, -1), deterministic=True)
-        act = np.asarray(act, dtype=np.float64).reshape(B, N, 2)
-        obs, rew, _, _, info = core.step(act)
-        ret += rew.mean(axis=1)
-        rec.record_step(act, info, core.robots)
-        targets.append(core.target_state()[:, :2].copy())
-    arrays = rec.arrays()
-    arrays["target_xy"] = np.stack(targets)  # (T, B, 2)
-    rows = rec.summarize(core.radii, core.speed_scale, theta0=core.theta0)
+    res = rollout(EncloseCore(cfg, len(seeds)), policy, list(seeds))
+    arrays = dict(res.arrays)
+    arrays["target_xy"] = arrays.pop("target")[..., :2]  # (T, B, 2)
+    del arrays["reward"]  # the return below is what the report keeps
+    rows = res.summarize()
     for b, r in enumerate(rows):
-        r["return"] = float(ret[b])
-    return rows, arrays, core
+        r["return"] = float(res.returns[b])
+    return rows, arrays, res.core
 
 
 def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None, progress: bool = False) -> EvalResult:

@@ -384,38 +384,3 @@ def start_on_plan(core: EncloseCore, policy: ExpertPolicy,
     if perturbation is not None:
         poses += np.asarray(perturbation, dtype=float)
     return core.set_poses(poses)
-
-
-def rollout(
-    core: EncloseCore, policy, seed: int | None = 0, steps: int | None = None, on_plan: bool = False,
-    perturbation: np.ndarray | None = None,
-) -> dict[str, np.ndarray]:
-    """Closed-loop episode of ``policy`` on every env of ``core``: reset with ``seed`` (then, with
-    ``on_plan``, :func:`start_on_plan` with ``perturbation``), step ``steps`` times (default the
-    horizon). Returns stacked info arrays (T + 1, B, N) plus ``robots`` (T + 1, B, N, 3),
-    ``target`` (T + 1, B, 7) and ``actions`` (T, B, N, 2)."""
-    obs, info = core.reset(seeds=seed)
-    if hasattr(policy, "reset"):
-        policy.reset(core)
-    if on_plan:
-        obs, info = start_on_plan(core, policy, perturbation)
-    steps = core.horizon if steps is None else int(steps)
-    keys = ("bearing", "in_fov", "fov_margin", "scale_error", "angle_error", "slot_distance")
-    rec: dict[str, list] = {k: [info[k].copy()] for k in keys}
-    robots = [core.robots.copy()]
-    target = [core.target_state().copy()]
-    actions = []
-    for _ in range(steps):
-        act, _ = policy.predict(obs.reshape(core.B * core.N, -1), deterministic=True)
-        act = np.asarray(act, dtype=np.float64).reshape(core.B, core.N, 2)
-        obs, _, _, _, info = core.step(act)
-        for k in keys:
-            rec[k].append(info[k].copy())
-        robots.append(core.robots.copy())
-        target.append(core.target_state().copy())
-        actions.append(act)
-    out = {k: np.stack(v) for k, v in rec.items()}
-    out["robots"] = np.stack(robots)
-    out["target"] = np.stack(target)
-    out["actions"] = np.stack(actions)
-    return out

@@ -9,16 +9,14 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from pathlib import Path
 from typing import Any
 
 import click
-import numpy as np
 
 from enclose_env.config import TARGET_SOURCES, VELOCITY_SOURCES, EnvConfig
-from enclose_env.geometry import wrap_angle
-from enclose_env.metrics import EpisodeRecorder, format_intervals, summarize
+from enclose_env.metrics import format_intervals
+from enclose_env.rollout import reset_perturbation, run_episode
 
 DEFAULT_DURATION = 200.0  #: s, the paper's scenario length (every built-in target)
 
@@ -65,89 +63,16 @@ def _build_config(opts: dict[str, Any]) -> EnvConfig:
     )
 
 
-def _move_onto_plan(core, policy):
-    """Robots onto the policy's plan at t = 0 plus the perturbation the seeded reset drew."""
-    from baselines.expert import start_on_plan
-    from baselines.plan import rigid_plan
+def plan_start(core, policy):
+    """The ``start`` hook of ``--start-on-plan``: a policy that follows a plan (it has ``plans`` after
+    ``reset``, like the experts) starts its robots on that plan's reference poses at t = 0, the paper's
+    assumption, keeping the seeded start perturbation of the reset; other policies keep the reset's
+    rigid formation (the same thing for the rigid policy)."""
+    if getattr(policy, "core", None) is core and getattr(policy, "plans", None):
+        from baselines.expert import start_on_plan
 
-    rigid = rigid_plan(core.radii, core.theta0, core.cfg.fov_half_angle)
-    nominal = rigid.references(core.target_motion(0), np.array([0.0])).pose  # (1, N, 3)
-    pert = core.robots - nominal
-    pert[..., 2] = wrap_angle(pert[..., 2])
-    return start_on_plan(core, policy, pert)
-
-
-def run_episode(
-    cfg: EnvConfig,
-    policy,
-    seed: int,
-    video: Path | None = None,
-    video_fps: float = 20.0,
-    video_speed: float = 10.0,
-    progress: bool | None = None,
-    start_on_plan: bool = True,
-) -> dict[str, Any]:
-    """One episode of ``policy`` on a B = 1 core; returns the metrics dict of :func:`summarize` plus
-    ``wall_time_s`` (the episode loop, policy included, rendering excluded) and ``video``.
-
-    ``start_on_plan``: a policy that follows a plan (it has ``plans`` after ``reset``, like the experts)
-    starts its robots on that plan's reference poses at t = 0, the paper's assumption, keeping the
-    seeded start perturbation; the core alone starts them on the rigid formation (the same thing for
-    the rigid policy)."""
-    from tqdm import tqdm
-
-    from enclose_env.core import EncloseCore
-
-    core = EncloseCore(cfg, batch_size=1)
-    obs, info = core.reset(seeds=[seed])
-    if callable(getattr(policy, "reset", None)):
-        policy.reset(core)
-        if start_on_plan and getattr(policy, "core", None) is core and getattr(policy, "plans", None):
-            obs, info = _move_onto_plan(core, policy)
-    rec = EpisodeRecorder(1, core.N, core.dt)
-    rec.record_reset(info, core.robots)
-    renderer, frames, every = None, [], 1
-    if video is not None:
-        from enclose_env.rendering import Renderer
-
-        renderer = Renderer(core)
-        renderer.reset()
-        every = max(1, int(round(video_speed / (video_fps * core.dt))))  # steps per video frame
-        frames.append(renderer.rgb_array())
-    wall = 0.0
-    render_time = 0.0
-    with tqdm(total=core.horizon, desc="simulate", unit="step", disable=None if progress is None else not progress, leave=False) as bar:
-        for k in range(core.horizon):
-            t0 = time.perf_counter()
-            actions, _ = policy.predict(obs.reshape(core.B * core.N, -1), deterministic=True)
-            a = np.asarray(actions, dtype=float).reshape(core.B, core.N, 2)
-            obs, _, terminated, truncated, info = core.step(a)
-            wall += time.perf_counter() - t0
-            rec.record_step(a, info, core.robots)
-            if renderer is not None:
-                t1 = time.perf_counter()
-                renderer.record()
-                done = bool(terminated[0] or truncated[0])
-                if (k + 1) % every == 0 or done:
-                    frames.append(renderer.rgb_array())
-                render_time += time.perf_counter() - t1
-            bar.update(1)
-            if terminated[0] or truncated[0]:
-                break
-    summary = summarize(rec.arrays(), dt=core.dt, radii=core.radii, speed_scale=core.speed_scale, theta0=core.theta0)[0]
-    summary["wall_time_s"] = wall
-    summary["steps_per_s"] = summary["n_steps"] / wall if wall > 0 else 0.0
-    summary["terminated"] = bool(terminated[0])
-    summary["video"] = None
-    if renderer is not None:
-        from enclose_env.rendering import write_video
-
-        written = write_video(frames, video, fps=video_fps)
-        summary["video"] = str(written)
-        summary["video_frames"] = len(frames)
-        summary["render_time_s"] = render_time
-        renderer.close()
-    return summary
+        return start_on_plan(core, policy, reset_perturbation(core))
+    return None
 
 
 def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: int) -> str:
@@ -240,9 +165,9 @@ def simulate(**opts: Any) -> None:
     except (ValueError, FileNotFoundError) as exc:
         raise click.BadParameter(str(exc), param_hint="--policy") from None
     try:
-        summary = run_episode(
-            cfg, policy, opts["seed"], video=Path(video) if video else None, video_fps=opts["video_fps"],
-            video_speed=opts["video_speed"], progress=opts["progress"], start_on_plan=opts["start_on_plan"],
+        summary, _ = run_episode(
+            cfg, policy, opts["seed"], start=plan_start if opts["start_on_plan"] else None,
+            video=video, video_fps=opts["video_fps"], video_speed=opts["video_speed"], progress=opts["progress"],
         )
     except ValueError as exc:
         if _is_infeasible(exc):  # the CLI's documented exit status for an infeasible plan

@@ -12,13 +12,13 @@ from baselines.expert import (
     ExpertPolicy,
     expert_action,
     make_expert,
-    rollout,
     start_on_plan,
 )
 from enclose_cli.policies import make_policy
 from baselines.strategies import STRATEGIES
 from enclose_env.config import EnvConfig
 from enclose_env.core import OBS_DIM, EncloseCore
+from enclose_env.rollout import rollout
 
 SHORT = 1000  # 100 s: the ellipse's first curvature peak (t = 50 s) and the flat part after it
 
@@ -40,7 +40,7 @@ PLANNED = [s for s in ALL if s != "rigid"]
 @pytest.mark.parametrize("strategy", PLANNED)
 def test_paper_scenario_full_episode_in_fov(strategy):
     core = EncloseCore(EnvConfig(), 1)
-    rec = rollout(core, make_expert(strategy), seed=0, on_plan=True)
+    rec = rollout(core, make_expert(strategy), 0, start=start_on_plan)
     assert rec["in_fov"].all(), f"{strategy}: out of view at {np.argwhere(~rec['in_fov'])[:3]}"
     assert rec["fov_margin"].min() >= 0.0
     assert np.abs(rec["actions"]).max() <= 1.0
@@ -49,7 +49,7 @@ def test_paper_scenario_full_episode_in_fov(strategy):
 def test_rigid_expert_reproduces_fig3_fov_loss():
     # the rigid formation (no FOV handling) loses the target around the curvature peaks (Fig. 3)
     core = EncloseCore(EnvConfig(horizon=SHORT), 1)
-    rec = rollout(core, make_expert("rigid"), seed=0)
+    rec = rollout(core, make_expert("rigid"), 0)
     frac = rec["in_fov"][:, 0].mean(axis=0)
     assert frac.min() < 0.95 and frac.max() == 1.0
     assert rec["slot_distance"].max() < 1e-2  # it still holds the formation
@@ -102,10 +102,10 @@ def test_fov_edge_margin():
     # closed loop ends within the stated tolerance of 1e-3 deg of it, on either side (measured -3e-5
     # deg: time-stepping can cross by a hair); the default 0.25 deg margin keeps it well inside.
     core = EncloseCore(EnvConfig(horizon=SHORT), 1)
-    edge = rollout(core, make_expert("constant-angles", fov_margin=0.0), seed=0, on_plan=True)
+    edge = rollout(core, make_expert("constant-angles", fov_margin=0.0), 0, start=start_on_plan)
     m0 = math.degrees(edge["fov_margin"].min())
     assert abs(m0) < 1e-3
-    safe = rollout(core, make_expert("constant-angles"), seed=0, on_plan=True)
+    safe = rollout(core, make_expert("constant-angles"), 0, start=start_on_plan)
     assert math.degrees(safe["fov_margin"].min()) > 0.2
     assert math.isclose(DEFAULT_FOV_MARGIN, math.radians(0.25))
 
@@ -128,10 +128,10 @@ def test_batched_equals_single_and_expert_action():
     single = []
     for b in range(2):
         c = EncloseCore(cfg, 1)
-        single.append(rollout(c, make_expert("constant-scale"), seed=7 + b)["robots"][:, 0])
+        single.append(rollout(c, make_expert("constant-scale"), 7 + b)["poses"][:, 0])
     core = EncloseCore(cfg, 2)
     pol = make_policy("expert:constant-scale")
-    batched = rollout(core, pol, seed=7)["robots"]
+    batched = rollout(core, pol, 7)["poses"]
     np.testing.assert_array_equal(batched[:, 0], single[0])
     np.testing.assert_array_equal(batched[:, 1], single[1])
     obs, _ = core.reset(seeds=7)
@@ -143,7 +143,7 @@ def test_batched_equals_single_and_expert_action():
 def test_closed_loop_with_estimated_velocities():
     # no noise, velocities estimated by each robot's filter: still 100 % in view after the filter settles
     core = EncloseCore(EnvConfig(horizon=SHORT, velocity_source="estimated"), 1)
-    rec = rollout(core, make_expert("constant-angles"), seed=0, on_plan=True)
+    rec = rollout(core, make_expert("constant-angles"), 0, start=start_on_plan)
     assert rec["in_fov"][20:].all()
 
 
@@ -166,7 +166,7 @@ def test_open_loop_feed_forward_does_not_drift():
     # without feedback the expert's feed-forward alone (mid-step references from the observed
     # velocities and their derivatives) must hold the rigid formation: < 1 mm after 200 s
     core = EncloseCore(EnvConfig(), 1)
-    rec = rollout(core, make_expert("rigid", feedback=False), seed=0)
+    rec = rollout(core, make_expert("rigid", feedback=False), 0)
     assert rec["slot_distance"].max() < 1e-3
 
 
@@ -187,7 +187,7 @@ def test_partial_reset_rebuilds_only_that_env():
         act, _ = pol.predict(obs.reshape(10, -1))
         obs, *_ = core.step(act.reshape(2, 5, 2))
         got.append(core.robots[1].copy())
-    ref = rollout(EncloseCore(cfg, 1), make_expert("variable-scale"), seed=7, steps=30)["robots"][1:, 0]
+    ref = rollout(EncloseCore(cfg, 1), make_expert("variable-scale"), 7, steps=30)["poses"][1:, 0]
     np.testing.assert_array_equal(np.array(got), ref)
 
 

@@ -13,9 +13,9 @@ import numpy as np
 
 from enclose_env import plotstyle as ps
 from enclose_env.core import EncloseCore
+from enclose_env.rollout import rollout
 
 from .. import robustness as R
-from ..expert import rollout
 from ..policies import rigid_formation_policy
 from .planner import draw_planner_figures, motion_panel
 from .robustness import DELAY_MARGIN_DEG, run_delay, run_noise
@@ -39,9 +39,9 @@ def draw_fig3(outdir: str | Path) -> Path:
     target."""
     cfg = R.paper_config()
     core = EncloseCore(cfg, 1)
-    rec = rollout(core, rigid_formation_policy(), seed=0)
+    rec = rollout(core, rigid_formation_policy(), 0)
     t = np.arange(rec["bearing"].shape[0]) * cfg.dt
-    robots, target = rec["robots"][:, 0], rec["target"][:, 0]  # (T + 1, N, 3), (T + 1, 7)
+    robots, target = rec["poses"][:, 0], rec["target"][:, 0]  # (T + 1, N, 3), (T + 1, 7)
     vel = rec["actions"][:, 0] * core.speed_scale  # (T, N, 2)
     beta_deg = math.degrees(cfg.fov_half_angle)
     d0 = float(np.max(core.radii))

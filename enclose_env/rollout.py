@@ -1,0 +1,212 @@
+"""The one rollout loop: any ``predict()`` policy on an :class:`~enclose_env.core.EncloseCore`.
+
+Every episode the project runs (``enclose simulate``, the experts' closed-loop runs, the evaluation of
+trained agents, Fig. 3) goes through :func:`rollout`, so metrics, episode files and figures all see the
+same samples. The loop:
+
+1. ``core.reset(seeds=seeds)``, then ``policy.reset(core, None)`` when the policy has a ``reset``;
+2. ``start(core, policy)`` when given: a hook that may move the robots (e.g. onto the policy's own plan
+   at t = 0) and returns the fresh ``(observations, info)``, or None to keep the reset's;
+3. up to ``steps`` times (default: the horizon): ``policy.predict`` on the (B * N, OBS_DIM)
+   observations, ``core.step``, record. An env that ends (terminated or truncated) while others still
+   run is reset (its generator continues), ``policy.reset(core, env_mask)`` is called for it, and its
+   later samples are recorded as not ``valid``. The loop stops when every env has ended once.
+
+Recording is :class:`~enclose_env.metrics.EpisodeRecorder` (sample 0 is the state after reset, sample
+k the state after step k), plus the target's state and the rewards.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .core import EncloseCore
+from .geometry import wrap_angle
+from .metrics import EpisodeRecorder, summarize
+from .references import FormationState, compute_references
+from .target import TargetState
+
+#: ``start(core, policy) -> (observations, info) | None``, called after the reset
+StartHook = Callable[[EncloseCore, Any], "tuple[np.ndarray, dict[str, np.ndarray]] | None"]
+#: ``callback(k, core, info, done)`` after step k (1-based) was recorded; ``done`` (B,) bool
+StepCallback = Callable[[int, EncloseCore, dict[str, np.ndarray], np.ndarray], None]
+
+
+@dataclass
+class Rollout:
+    """What :func:`rollout` recorded, with a leading time axis of T + 1 samples (T steps).
+
+    ``arrays``: every ``core.INFO_KEYS`` entry (T + 1, B, N), ``valid`` (T + 1, B), ``poses``
+    (T + 1, B, N, 3) robot x, y, phi, ``actions`` (T, B, N, 2) normalised and clipped as executed,
+    ``action_valid`` (T, B), ``target`` (T + 1, B, 7) in ``core.TABLE_COLUMNS`` order, ``reward``
+    (T, B, N) and ``times`` (T + 1,) s. ``returns`` (B,): the sum over steps of the robots' mean
+    reward. ``wall_time_s``: time spent in ``predict`` and ``step`` only (recording and callbacks
+    excluded).
+    """
+
+    core: EncloseCore
+    arrays: dict[str, np.ndarray]
+    returns: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    wall_time_s: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.arrays["actions"].shape[0])
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.arrays[key]
+
+    def summarize(self) -> list[dict[str, Any]]:
+        """:func:`enclose_env.metrics.summarize` per env (time in FOV, formation errors, commands)."""
+        core = self.core
+        return summarize(self.arrays, dt=core.dt, radii=core.radii, speed_scale=core.speed_scale, theta0=core.theta0)
+
+
+def reset_perturbation(core: EncloseCore) -> np.ndarray:
+    """The seeded start perturbation (B, N, 3) of the current poses from the rigid formation's
+    reference poses at t = 0 (what ``core.reset`` drew with ``init_position_noise`` and
+    ``init_heading_noise``; heading part wrapped). Call right after the reset."""
+    tgt0 = core.target_table[core.target_index, 0]  # (B, 7)
+    f = FormationState.constant(core.radii, core.theta0, core.B)
+    nominal = compute_references(TargetState(*tgt0.T), f, core.theta0).pose  # (B, N, 3)
+    pert = core.robots - nominal
+    pert[..., 2] = wrap_angle(pert[..., 2])
+    return pert
+
+
+def _bar(progress: bool | None, total: int, desc: str):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", leave=False, disable=None if progress is None else not progress)
+
+
+def rollout(
+    core: EncloseCore,
+    policy: Any,
+    seeds: Sequence[int | None] | int | None = None,
+    *,
+    steps: int | None = None,
+    start: StartHook | None = None,
+    callback: StepCallback | None = None,
+    progress: bool | None = False,
+    desc: str = "rollout",
+) -> Rollout:
+    """Run ``policy`` on every env of ``core`` (see the module docstring for the loop).
+
+    ``seeds`` goes to ``core.reset`` (an int gives env b the seed + b). ``progress``: a tqdm bar over
+    the steps (None: only on a terminal)."""
+    n_max = core.horizon if steps is None else int(steps)
+    if n_max < 0:
+        raise ValueError(f"steps = {steps!r} is outside the allowed range [0, inf)")
+    B, N = core.B, core.N
+    obs, info = core.reset(seeds=seeds)
+    has_reset = callable(getattr(policy, "reset", None))
+    if has_reset:
+        policy.reset(core, None)
+    if start is not None:
+        fresh = start(core, policy)
+        if fresh is not None:
+            obs, info = fresh
+    rec = EpisodeRecorder(B, N, core.dt)
+    rec.record_reset(info, core.robots)
+    targets = [core.target_state().copy()]
+    rewards: list[np.ndarray] = []
+    ret = np.zeros(B)
+    active = np.ones(B, dtype=bool)
+    terminated = np.zeros(B, dtype=bool)
+    truncated = np.zeros(B, dtype=bool)
+    wall = 0.0
+    with _bar(progress, n_max, desc) as bar:
+        for k in range(1, n_max + 1):
+            t0 = time.perf_counter()
+            act, _ = policy.predict(obs.reshape(B * N, -1), deterministic=True)
+            a = np.asarray(act, dtype=np.float64).reshape(B, N, 2)
+            obs, rew, term, trunc, info = core.step(a)
+            wall += time.perf_counter() - t0
+            rec.record_step(a, info, core.robots, active=active)
+            targets.append(core.target_state().copy())
+            rewards.append(rew.copy())
+            ret += np.where(active, rew.mean(axis=1), 0.0)
+            ended = active & (term | trunc)
+            terminated |= ended & term
+            truncated |= ended & trunc & ~term
+            active = active & ~ended
+            if callback is not None:
+                callback(k, core, info, ~active)
+            bar.update(1)
+            if not active.any():
+                break
+            restart = term | trunc  # envs that ended now, for the first time or again after a restart
+            if restart.any():  # the rest of the batch runs on: restart them, unrecorded
+                obs, info = core.reset(env_mask=restart)
+                if has_reset:
+                    policy.reset(core, restart)
+    arrays = rec.arrays()
+    arrays["target"] = np.stack(targets)
+    arrays["reward"] = np.stack(rewards) if rewards else np.zeros((0, B, N))
+    return Rollout(core, arrays, ret, terminated, truncated, wall)
+
+
+def run_episode(
+    cfg,
+    policy: Any,
+    seed: int,
+    *,
+    start: StartHook | None = None,
+    video: str | None = None,
+    video_fps: float = 20.0,
+    video_speed: float = 10.0,
+    progress: bool | None = None,
+) -> tuple[dict[str, Any], Rollout]:
+    """One episode of ``policy`` on a B = 1 core for ``cfg`` (an EnvConfig) with ``seed``, optionally
+    rendered to ``video`` (.mp4 or .gif; ``video_speed`` simulated seconds per video second).
+
+    Returns the metrics dict of :func:`~enclose_env.metrics.summarize` plus ``wall_time_s`` (the loop,
+    policy included, rendering excluded), ``steps_per_s``, ``terminated`` and ``video`` (the path
+    written, or None), and the :class:`Rollout` itself (for :func:`enclose_env.episode.save_episode`)."""
+    core = EncloseCore(cfg, batch_size=1)
+    renderer, frames, callback = None, [], None
+    render_time = [0.0]
+    if video is not None:
+        from .rendering import Renderer
+
+        every = max(1, int(round(video_speed / (video_fps * core.dt))))  # steps per video frame
+
+        def callback(k, core_, info, done):
+            t1 = time.perf_counter()
+            renderer.record()
+            if k % every == 0 or done[0]:
+                frames.append(renderer.rgb_array())
+            render_time[0] += time.perf_counter() - t1
+
+        def start_and_render(core_, pol):
+            fresh = start(core_, pol) if start is not None else None
+            renderer.reset()  # after the start hook: the first frame shows where the robots begin
+            frames.append(renderer.rgb_array())
+            return fresh
+
+        renderer = Renderer(core)
+    res = rollout(core, policy, [seed], start=start_and_render if renderer is not None else start,
+                  callback=callback, progress=progress, desc="simulate")
+    summary = res.summarize()[0]
+    summary["wall_time_s"] = res.wall_time_s
+    summary["steps_per_s"] = summary["n_steps"] / res.wall_time_s if res.wall_time_s > 0 else 0.0
+    summary["terminated"] = bool(res.terminated[0])
+    summary["video"] = None
+    if renderer is not None:
+        from .rendering import write_video
+
+        written = write_video(frames, video, fps=video_fps)
+        summary["video"] = str(written)
+        summary["video_frames"] = len(frames)
+        summary["render_time_s"] = render_time[0]
+        renderer.close()
+    return summary, res
