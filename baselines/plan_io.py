@@ -72,3 +72,23 @@ def save_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> P
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
     return Path(path)
+
+
+def plan_summary(plan: FormationPlan, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The figures a user reads first about a plan (``enclose plan --json``): strategy, whether it is
+    online, feasibility, kappa_L and d_c (scale strategies), theta_ci (deg), the minimum FOV margin (deg)
+    and the solve time; JSON-able (non-finite numbers become None)."""
+    from .strategies import ONLINE
+
+    meta = json.loads(str(arrays["meta"]))
+    return jsonable({
+        "strategy": plan.strategy,
+        "online": ONLINE.get(plan.strategy),
+        "feasible": bool(plan.feasible),
+        "n_robots": plan.n_robots,
+        "kappa_L": meta.get("kappa_L"),
+        "d_c": meta.get("d_c"),
+        "theta_c_deg": [math.degrees(x) for x in wrap_angle(np.asarray(meta.get("theta_c", plan.formation_angles)))],
+        "min_fov_margin_deg": math.degrees(meta["min_fov_margin"]),
+        "solve_time_s": meta.get("solve_time_s"),
+    })

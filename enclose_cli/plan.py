@@ -11,36 +11,17 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
 
 import click
-import numpy as np
 
-from enclose_env.geometry import default_formation_angles, wrap_angle
+from enclose_env.geometry import default_formation_angles
 from enclose_env.target import GENERATORS, from_csv
 
 from baselines.figures.planner import draw_plan, draw_planner_figures
-from baselines.plan import FormationPlan
-from baselines.plan_io import jsonable, plan_arrays, save_npz_atomic
+from baselines.plan_io import plan_arrays, plan_summary, save_npz_atomic
 from baselines.strategies import ONLINE, STRATEGIES, InfeasiblePlanError, make_plan
 
 SCENARIOS = tuple(GENERATORS)
-
-
-def summary(plan: FormationPlan, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
-    """The one-line JSON summary of ``enclose plan --json``."""
-    meta = json.loads(str(arrays["meta"]))
-    return jsonable({
-        "strategy": plan.strategy,
-        "online": ONLINE.get(plan.strategy),
-        "feasible": bool(plan.feasible),
-        "n_robots": plan.n_robots,
-        "kappa_L": meta.get("kappa_L"),
-        "d_c": meta.get("d_c"),
-        "theta_c_deg": [math.degrees(x) for x in wrap_angle(np.asarray(meta.get("theta_c", plan.formation_angles)))],
-        "min_fov_margin_deg": math.degrees(meta["min_fov_margin"]),
-        "solve_time_s": meta.get("solve_time_s"),
-    })
 
 
 # ---------------------------------------------------------------------- click commands
@@ -111,7 +92,7 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)
     arrays = plan_arrays(p, target)
-    info = summary(p, arrays)
+    info = plan_summary(p, arrays)
     if out:
         save_npz_atomic(out, arrays)
     if plot_dir:
