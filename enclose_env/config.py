@@ -15,8 +15,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from .geometry import default_formation_angles
+from .target import TARGETS
 
-TARGET_SOURCES = ("paper-ellipse", "line", "circle", "figure-eight", "random", "csv")
 VELOCITY_SOURCES = ("exact", "estimated")
 SENSING_MODES = ("camera", "full")
 COMMUNICATION_MODES = ("none", "share")
@@ -24,6 +24,9 @@ COMMUNICATION_MODES = ("none", "share")
 MAX_PREVIEW_STEPS = 50
 #: the preview looks this far ahead (s): offset j of K is j * PREVIEW_HORIZON / K
 PREVIEW_HORIZON = 10.0
+#: the largest length a config accepts, m: far beyond any robot scene, and small enough that squared
+#: distances and reference speeds (omega_t d) stay finite in float64
+MAX_LENGTH = 1e6
 
 
 def _check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False) -> None:
@@ -79,7 +82,7 @@ class EnvConfig:
     horizon: int = 2000  #: steps per episode (truncation)
     max_speed: float = 1.5  #: |v_i| limit, m/s (action +-1 maps to +-max_speed)
     max_turn_rate: float = 1.0  #: |omega_i| limit, rad/s
-    target: str = "paper-ellipse"  #: one of TARGET_SOURCES
+    target: str = "paper-ellipse"  #: a name of the target registry, enclose_env.target.TARGETS
     target_csv: str | None = None  #: CSV path (header t,v,omega) when target == "csv"
     random_speed_range: tuple[float, float] = (0.3, 0.8)  #: m/s, for target == "random"
     random_kappa_max: float = math.pi / 20  #: 1/m, curvature bound for target == "random"
@@ -104,7 +107,7 @@ class EnvConfig:
         if self.n_robots < 1:
             raise ValueError(f"n_robots = {self.n_robots!r} is outside the allowed range [1, inf)")
         _check_range("fov_half_angle", self.fov_half_angle, 0.0, math.pi, lo_open=True, hi_open=True)
-        _check_range("formation_radius", self.formation_radius, 0.0, lo_open=True)
+        _check_range("formation_radius", self.formation_radius, 0.0, MAX_LENGTH, lo_open=True)
         for name in ("formation_radii", "formation_angles"):
             val = getattr(self, name)
             if val is None:
@@ -114,11 +117,11 @@ class EnvConfig:
             object.__setattr__(self, name, tuple(float(x) for x in val))
             for k, x in enumerate(val):
                 if name == "formation_radii":
-                    _check_range(f"{name}[{k}]", x, 0.0, lo_open=True)
+                    _check_range(f"{name}[{k}]", x, 0.0, MAX_LENGTH, lo_open=True)
                 else:
                     _check_range(f"{name}[{k}]", x, -math.pi, math.pi)
         for name in ("target_radius", "robot_safety_radius", "target_safety_radius"):
-            _check_range(name, getattr(self, name), 0.0)
+            _check_range(name, getattr(self, name), 0.0, MAX_LENGTH)
         if self.target_radius > 0 and self.target_radius >= float(np.min(self.radii)):
             raise ValueError(
                 f"target_radius = {self.target_radius!r} must be smaller than every formation radius "
@@ -131,9 +134,9 @@ class EnvConfig:
             raise ValueError(f"horizon = {self.horizon!r} is outside the allowed range [1, inf)")
         _check_range("max_speed", self.max_speed, 0.0, lo_open=True)
         _check_range("max_turn_rate", self.max_turn_rate, 0.0, lo_open=True)
-        if self.target not in TARGET_SOURCES:
-            raise ValueError(f"target = {self.target!r} is not one of {list(TARGET_SOURCES)}")
-        if self.target == "csv" and not self.target_csv:
+        if self.target not in TARGETS:
+            raise ValueError(f"target = {self.target!r} is not one of {list(TARGETS)}")
+        if TARGETS[self.target].from_file and not self.target_csv:
             raise ValueError("target_csv must name a CSV file (header t,v,omega) when target = 'csv'")
         lo, hi = self.random_speed_range
         _check_range("random_speed_range[0]", lo, 0.0, lo_open=True)

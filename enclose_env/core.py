@@ -99,24 +99,12 @@ def obs_fields(cfg: EnvConfig) -> tuple[str, ...]:
 
 
 def make_target(cfg: EnvConfig, rng: np.random.Generator | None = None) -> TargetMotion:
-    """The target motion a config asks for, on the control grid (K + 1 = horizon + 1 samples)."""
+    """The target motion a config asks for (``target_mod.TARGETS``), on the control grid (K + 1 =
+    horizon + 1 samples); a CSV target is resampled onto it and must last the horizon."""
     dur = cfg.duration
-    if cfg.target == "paper-ellipse":
-        tm = target_mod.paper_ellipse(dt=cfg.dt, duration=dur)
-    elif cfg.target == "line":
-        tm = target_mod.straight_line(duration=dur, dt=cfg.dt)
-    elif cfg.target == "circle":
-        tm = target_mod.circle(duration=dur, dt=cfg.dt)
-    elif cfg.target == "figure-eight":
-        tm = target_mod.figure_eight(duration=dur, dt=cfg.dt)
-    elif cfg.target == "random":
-        if rng is None:
-            raise ValueError("a random target needs a generator (seeded through reset)")
-        tm = target_mod.smooth_random(
-            rng, duration=dur, dt=cfg.dt, speed_range=cfg.random_speed_range, kappa_max=cfg.random_kappa_max
-        )
-    else:  # csv
-        tm = target_mod.from_csv(cfg.target_csv)
+    tm = target_mod.make_target(cfg.target, dt=cfg.dt, duration=dur, rng=rng, target_csv=cfg.target_csv,
+                                random_speed_range=cfg.random_speed_range, random_kappa_max=cfg.random_kappa_max)
+    if target_mod.TARGETS[cfg.target].from_file:
         if tm.duration + 1e-9 < dur:
             raise ValueError(
                 f"horizon = {cfg.horizon} steps of dt = {cfg.dt} s ({dur} s) is longer than the CSV "
@@ -148,7 +136,7 @@ class EncloseCore:
         self.radii = cfg.radii  # (N,)
         self.camera = camera_angles(self.theta0)  # (N,)
         self.speed_scale = np.array([cfg.max_speed, cfg.max_turn_rate])  # (2,)
-        self.shared_target = cfg.target != "random"
+        self.shared_target = not target_mod.TARGETS[cfg.target].seeded  # one motion for every env
         n_samples = cfg.horizon + 1
         if self.shared_target:
             tm = make_target(cfg)

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -478,9 +479,64 @@ def from_csv(path: str | Path) -> TargetMotion:
     return TargetMotion.from_velocity_profile(arr[:, 0], arr[:, 1], arr[:, 2], name=path.stem)
 
 
-GENERATORS = {
-    "paper-ellipse": paper_ellipse,
-    "line": straight_line,
-    "circle": circle,
-    "figure-eight": figure_eight,
+# ---------------------------------------------------------------------- the registry
+@dataclass(frozen=True)
+class TargetSource:
+    """One kind of target motion a config can name (``EnvConfig.target``).
+
+    ``make(dt, duration, rng, options)`` returns the motion on a grid of step ``dt`` over ``duration``
+    s; ``rng`` is the env's generator (used only when ``seeded``), ``options`` the config's
+    ``random_speed_range``, ``random_kappa_max`` and ``target_csv``. ``scenario``: a fixed built-in
+    motion (needs neither a generator nor a file), offered by ``enclose plan --scenario``."""
+
+    name: str
+    make: Callable[[float, float, "np.random.Generator | None", Mapping[str, Any]], TargetMotion]
+    description: str
+    seeded: bool = False
+    from_file: bool = False
+
+    @property
+    def scenario(self) -> bool:
+        return not (self.seeded or self.from_file)
+
+
+def _random(dt, duration, rng, options):
+    if rng is None:
+        raise ValueError("a random target needs a generator (seeded through reset)")
+    return smooth_random(rng, duration=duration, dt=dt, speed_range=tuple(options.get("random_speed_range", (0.3, 0.8))),
+                         kappa_max=float(options.get("random_kappa_max", np.pi / 20)))
+
+
+def _csv(dt, duration, rng, options):
+    path = options.get("target_csv")
+    if not path:
+        raise ValueError("target_csv must name a CSV file (header t,v,omega) when target = 'csv'")
+    return from_csv(path)
+
+
+#: every target source by name: the one list that the config's validation, the core and the CLI read
+TARGETS: dict[str, TargetSource] = {
+    s.name: s
+    for s in (
+        TargetSource("paper-ellipse", lambda dt, dur, rng, o: paper_ellipse(dt=dt, duration=dur),
+                     "the paper's ellipse (a 200 s lap)"),
+        TargetSource("line", lambda dt, dur, rng, o: straight_line(duration=dur, dt=dt), "a straight line at 0.5 m/s"),
+        TargetSource("circle", lambda dt, dur, rng, o: circle(duration=dur, dt=dt), "a circle of radius 20 m at 0.5 m/s"),
+        TargetSource("figure-eight", lambda dt, dur, rng, o: figure_eight(duration=dur, dt=dt),
+                     "a figure eight of size 30 m"),
+        TargetSource("random", _random, "a seeded smooth random motion of bounded curvature", seeded=True),
+        TargetSource("csv", _csv, "a velocity profile from a CSV file (header t,v,omega)", from_file=True),
+    )
 }
+TARGET_NAMES = tuple(TARGETS)  #: the names a config may give as ``target``
+SCENARIOS = tuple(n for n, s in TARGETS.items() if s.scenario)  #: the fixed built-in motions
+
+
+def make_target(name: str, dt: float = 0.1, duration: float = 200.0, rng: np.random.Generator | None = None,
+                **options: Any) -> TargetMotion:
+    """The motion of target source ``name`` (see :data:`TARGETS`) on a grid of step ``dt`` over
+    ``duration`` s (a CSV keeps its own grid); ``options`` as in :class:`TargetSource`."""
+    source = TARGETS.get(name)
+    if source is None:
+        raise ValueError(f"target = {name!r} is not one of {list(TARGETS)}")
+    return source.make(dt, duration, rng, options)
