@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import click
+
+from .errors import CliError
 
 #: benchmark name -> script in benchmarks/
 SCRIPTS = {
@@ -15,6 +18,22 @@ SCRIPTS = {
     "experts": "bench_experts.py",
     "training": "bench_training.py",
 }
+
+
+#: benchmark name -> the packages of the ``bench`` extra its baselines need
+NEEDS = {
+    "core": ("mpe2", "vmas"),
+    "planner": (),
+    "experts": (),
+    "training": ("supersuit",),
+}
+EXTRA_HINT = 'pip install "enclose-env[bench]"'
+
+
+def missing_packages(names: list[str]) -> list[str]:
+    """The packages of the ``bench`` extra that the benchmarks ``names`` need and that are not installed."""
+    needed = dict.fromkeys(p for n in names for p in NEEDS.get(n, ()))
+    return [p for p in needed if importlib.util.find_spec(p) is None]
 
 
 def benchmarks_dir() -> Path:
@@ -28,7 +47,8 @@ def benchmarks_dir() -> Path:
     return here
 
 
-@click.command(context_settings={"ignore_unknown_options": True})
+@click.command(context_settings={"ignore_unknown_options": True},
+               short_help="Run a benchmark (core, planner, experts, training or all).")
 @click.argument("name", type=click.Choice([*SCRIPTS, "all"]))
 @click.argument("script_args", nargs=-1, type=click.UNPROCESSED)
 def bench(name: str, script_args: tuple[str, ...]) -> None:
@@ -36,6 +56,10 @@ def bench(name: str, script_args: tuple[str, ...]) -> None:
     or --json FILE go to the script. Figures are ratios against baselines run in the same process."""
     folder = benchmarks_dir()
     names = list(SCRIPTS) if name == "all" else [name]
+    missing = [p for p in missing_packages(names) if not (p == "vmas" and "--no-vmas" in script_args)]
+    if missing:
+        raise CliError("missing packages", f"enclose bench {name}",
+                       f"the baselines it compares with need {', '.join(missing)} (the bench extra)", EXTRA_HINT)
     status = 0
     for n in names:
         script = folder / SCRIPTS[n]

@@ -1,15 +1,19 @@
 """The ``enclose`` command: one click group whose subcommands live in their own modules and load lazily
 (so ``enclose plan`` never imports torch).
 
-Exit status: 0 success, 2 bad arguments (click's usage errors and our ValueErrors), 3 an infeasible
-plan (``baselines.strategies.InfeasiblePlanError``).
+Exit status: 0 success, 2 bad arguments or an expected failure (one line on stderr, see
+:mod:`enclose_cli.errors`), 3 an infeasible plan. ``enclose --debug`` or ``ENCLOSE_DEBUG=1`` shows the
+traceback of an expected failure.
 """
 
 from __future__ import annotations
 
 import importlib
+import sys
 
 import click
+
+from .errors import error_boundary, usage_error_line
 
 #: subcommand name -> "module:attribute" of a click.Command
 SUBCOMMANDS = {
@@ -42,28 +46,36 @@ class LazyGroup(click.Group):
         return getattr(mod, attr)
 
     def invoke(self, ctx):
-        try:
+        with error_boundary(ctx):
             return super().invoke(ctx)
-        except ValueError as exc:  # our validation errors: name, value, allowed range
-            if _is_infeasible(exc):
-                click.echo(f"infeasible: {exc}", err=True)
-                ctx.exit(3)
-            click.echo(f"Error: {exc}", err=True)
-            ctx.exit(2)
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        """click's standalone main, except that a usage error is one line (``error: ...``), exit 2."""
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except click.exceptions.NoArgsIsHelpError as exc:  # bare `enclose`: the help, as click shows it
+            exc.show()
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            click.echo(usage_error_line(exc), err=True)
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("Aborted!", err=True)
+            sys.exit(1)
+        except BrokenPipeError:  # output piped into `head`: not an error of ours
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
 
-def _is_infeasible(exc: BaseException) -> bool:
-    try:
-        from baselines.constraints import InfeasiblePlanError
-    except ImportError:  # pragma: no cover - the planner is part of the distribution
-        return False
-    return isinstance(exc, InfeasiblePlanError)
-
-
-@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(name="enclose", cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="enclose-env")
-def main():
+@click.option("--debug", is_flag=True, help="Show the traceback of a failure (also: ENCLOSE_DEBUG=1).")
+@click.pass_context
+def main(ctx: click.Context, debug: bool) -> None:
     """Multi-robot target enclosing under camera field-of-view limits (López-Nicolás et al.)."""
+    ctx.meta["enclose.debug"] = debug
 
 
 if __name__ == "__main__":  # pragma: no cover

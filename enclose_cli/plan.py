@@ -7,21 +7,22 @@ Exit status: 0 success, 2 bad arguments, 3 infeasible plan (nothing is written t
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 from pathlib import Path
 
 import click
 
+from enclose_env.config import MAX_LENGTH
 from enclose_env.geometry import default_formation_angles
-from enclose_env.target import GENERATORS, from_csv
+from enclose_env.target import SCENARIOS, from_csv, make_target
 
 from baselines.figures.planner import draw_plan, draw_planner_figures
 from baselines.plan_io import plan_arrays, plan_summary, save_npz_atomic
-from baselines.strategies import ONLINE, STRATEGIES, InfeasiblePlanError, make_plan
+from baselines.strategies import ONLINE, STRATEGIES, make_plan
 
-SCENARIOS = tuple(GENERATORS)
+from .errors import check_writable
+from .output import json_line
+
 
 
 # ---------------------------------------------------------------------- click commands
@@ -40,7 +41,7 @@ def _nonneg(ctx, param, value):
     return value
 
 
-@click.command("plan", help=(
+@click.command("plan", short_help="Plan a formation with one of the paper's strategies.", help=(
     "Plan the formation with one of the paper's strategies (Section IV) and check it.\n\n"
     "Online strategies need only the curvature bound kappa_t_max; offline ones need the target's "
     f"whole future motion (Section IV-G): {_STRATEGY_HELP}.\n\n"
@@ -55,7 +56,7 @@ def _nonneg(ctx, param, value):
 @click.option("--n-robots", type=click.IntRange(min=1), default=5, show_default=True)
 @click.option("--fov-deg", type=click.FloatRange(min=0, max=180, min_open=True, max_open=True), default=30.0,
               show_default=True, help="camera half-angle beta, degrees")
-@click.option("--d0", type=float, default=5.0, show_default=True, callback=_positive,
+@click.option("--d0", type=click.FloatRange(0, MAX_LENGTH, min_open=True), default=5.0, show_default=True, callback=_positive,
               help="prescribed formation radius d_0, m")
 @click.option("--alpha", type=click.FloatRange(0.0, 1.0), default=0.5, show_default=True,
               help="eq. 43 weight (combined): 0 gives variable-scale, 1 gives variable-angles")
@@ -78,19 +79,15 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
          target_safety_radius, fov_margin_deg, kappa_max, out, as_json, plot_dir):
     if scenario is not None and target_csv is not None:
         raise click.UsageError("give either --scenario or --target-csv, not both")
-    try:
-        target = from_csv(target_csv) if target_csv else GENERATORS[scenario or "paper-ellipse"]()
-        angles = default_formation_angles(n_robots)
-        p = make_plan(strategy, target, formation_radii=d0, formation_angles=angles,
-                      fov_half_angle=math.radians(fov_deg), kappa_max=kappa_max, target_radius=target_radius,
-                      robot_safety_radius=robot_safety_radius, target_safety_radius=target_safety_radius,
-                      alpha=alpha, fov_margin=math.radians(fov_margin_deg))
-    except InfeasiblePlanError as exc:
-        click.echo(f"infeasible: {exc}", err=True)
-        sys.exit(3)
-    except ValueError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+    check_writable(out, "--out")
+    check_writable(plot_dir, "--plot", folder=True)
+    # an infeasible plan raises InfeasiblePlanError: exit 3 through the error boundary, nothing written
+    target = from_csv(target_csv) if target_csv else make_target(scenario or "paper-ellipse")
+    angles = default_formation_angles(n_robots)
+    p = make_plan(strategy, target, formation_radii=d0, formation_angles=angles,
+                  fov_half_angle=math.radians(fov_deg), kappa_max=kappa_max, target_radius=target_radius,
+                  robot_safety_radius=robot_safety_radius, target_safety_radius=target_safety_radius,
+                  alpha=alpha, fov_margin=math.radians(fov_margin_deg))
     arrays = plan_arrays(p, target)
     info = plan_summary(p, arrays)
     if out:
@@ -98,7 +95,7 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
     if plot_dir:
         draw_plan(p, target, Path(plot_dir) / f"plan_{strategy}.png", arrays)
     if as_json:
-        click.echo(json.dumps(info, separators=(",", ":")))
+        click.echo(json_line(info))
     else:
         click.echo(f"strategy        {info['strategy']} ({'online' if info['online'] else 'offline'})")
         click.echo(f"target          {target.name}, T = {target.t.size}, N = {n_robots}")
@@ -112,9 +109,10 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
             click.echo(f"wrote           {out}")
 
 
-@click.command("figures", help="Draw the paper's Fig. 4-8 (ellipse scenario, N = 5, beta = 30 deg, d_0 = 5 m) as PNGs into OUTDIR.")
+@click.command("figures", short_help="Draw the paper's Fig. 4-8 (the planner) as PNGs.", help="Draw the paper's Fig. 4-8 (ellipse scenario, N = 5, beta = 30 deg, d_0 = 5 m) as PNGs into OUTDIR.")
 @click.argument("outdir", type=click.Path(file_okay=False))
 @click.option("--no-progress", is_flag=True, help="hide the progress bar")
 def figures(outdir, no_progress):
+    check_writable(outdir, "OUTDIR", folder=True)
     for p in draw_planner_figures(outdir, progress=not no_progress):
         click.echo(str(p))

@@ -6,8 +6,12 @@ one.
 
 from __future__ import annotations
 
+import pickle
+import zipfile
 from pathlib import Path
 from typing import Any
+
+from .errors import CliError
 
 
 def make_policy(spec: str, trust_pickle: bool = False, **kwargs: Any):
@@ -25,7 +29,17 @@ def make_policy(spec: str, trust_pickle: bool = False, **kwargs: Any):
     if spec.endswith((".safetensors", ".zip")) or Path(spec).is_dir():
         from agents.evaluate import load_model_policy
 
-        return load_model_policy(spec, trust_pickle=trust_pickle, **kwargs)
+        from agents.model_format import UnsafeModelError
+
+        try:
+            return load_model_policy(spec, trust_pickle=trust_pickle, **kwargs)
+        except (OSError, MemoryError, UnsafeModelError):  # said as they are by the error boundary
+            raise
+        except (ValueError, zipfile.BadZipFile, KeyError, EOFError, pickle.UnpicklingError, AttributeError,
+                RuntimeError) as exc:
+            # what a truncated, foreign or damaged file raises inside the loaders
+            raise CliError("the model file is damaged or not a model", spec, f"{type(exc).__name__}: {exc}",
+                           "give a model written by `enclose train`") from exc
     raise ValueError(
         f"policy = {spec!r} is not known; use 'rigid', 'expert:<strategy>' or a trained model"
         " (RUNDIR/model.safetensors or its run directory)"

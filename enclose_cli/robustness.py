@@ -14,6 +14,7 @@ from baselines.figures.latency import run_latency
 from baselines.figures.robustness import DELAY_MARGIN_DEG, run_delay, run_noise
 from baselines.strategies import STRATEGIES
 
+from .errors import check_writable
 
 
 def _progress_bar(total: int, desc: str):
@@ -39,10 +40,6 @@ def _common_options(f, margin_default: float = 0.0):
     return f
 
 
-def _bad(exc: ValueError):
-    raise click.BadParameter(str(exc))
-
-
 def _parse_grid(text: str) -> tuple[float, ...] | None:
     if text.strip().lower() in ("", "none"):
         return None
@@ -53,12 +50,12 @@ def _parse_grid(text: str) -> tuple[float, ...] | None:
     return grid
 
 
-@click.group()
+@click.group(short_help="The paper's robustness study: noise (Fig. 9), latency (Fig. 10).")
 def robustness():
     """The paper's robustness study (Section IV-E): noise (Fig. 9) and latency (Fig. 10)."""
 
 
-@robustness.command()
+@robustness.command(short_help="Fig. 9: planning under noisy target velocities.")
 @_common_options
 @_strategies_option
 @click.option("--reps", type=click.IntRange(min=1), default=100, show_default=True, help="repetitions per sigma")
@@ -74,20 +71,19 @@ def noise(outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max, ma
     fig9_margins.md (which planning margin keeps the target in view at each noise level)."""
     sigmas = tuple(range(sigma_max + 1))
     grid = _parse_grid(margin_grid)
+    check_writable(outdir, "--out", folder=True)
     t0 = time.perf_counter()
     bar = _progress_bar(R.noise_task_count(sigmas, reps, grid, strategies), "Fig. 9 noise")
     try:
         out = run_noise(outdir, reps=reps, seed=seed, fov_margin_deg=fov_margin_deg, workers=workers,
-                          strategies=strategies, sigmas=sigmas, progress=bar.update, margin_grid_deg=grid)
-    except ValueError as exc:
-        _bad(exc)
+                        strategies=strategies, sigmas=sigmas, progress=bar.update, margin_grid_deg=grid)
     finally:
         bar.close()
     click.echo(f"Fig. 9 in {time.perf_counter() - t0:.1f} s: {out.csv}, {out.png}, {out.report}")
     click.echo(Path(out.report).read_text())
 
 
-@robustness.command()
+@robustness.command(short_help="Fig. 10: latency of the target velocity estimates.")
 @(lambda f: _common_options(f, DELAY_MARGIN_DEG))
 @_strategies_option
 @click.option("--tau-max", type=click.IntRange(min=0), default=10, show_default=True, help="tau = 0..tau_max s")
@@ -99,19 +95,18 @@ def delay(outdir, workers, fov_margin_deg, strategies, tau_max, modes):
     Writes fig10_delay.csv (quartiles of beta_ri(0) - beta_ri(tau), max |beta_ri|, time in FOV) and
     fig10_delay.png."""
     taus = tuple(float(x) for x in range(tau_max + 1))
+    check_writable(outdir, "--out", folder=True)
     t0 = time.perf_counter()
     bar = _progress_bar(len(strategies) * len(modes), "Fig. 10 delay")
     try:
         csv_path, png = run_delay(outdir, fov_margin_deg=fov_margin_deg, workers=workers, strategies=strategies,
-                                   taus=taus, progress=bar.update, modes=modes)
-    except ValueError as exc:
-        _bad(exc)
+                                  taus=taus, progress=bar.update, modes=modes)
     finally:
         bar.close()
     click.echo(f"Fig. 10 in {time.perf_counter() - t0:.1f} s: {csv_path}, {png}")
 
 
-@robustness.command()
+@robustness.command(short_help="Closed loop under measurement latency, every strategy.")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="worker processes (default: every core); results do not depend on it")
 @click.option("--out", "outdir", type=click.Path(file_okay=False), default="robustness", show_default=True,
@@ -132,21 +127,20 @@ def latency(workers, outdir, strategies, latencies, arms):
     except ValueError:
         raise click.BadParameter(f"latency = {latencies!r} must be comma-separated seconds, e.g. 0,1,2") from None
     strategies = tuple(strategies) or None
+    check_writable(outdir, "--out", folder=True)
     t0 = time.perf_counter()
     n = latency_task_count(strategies or STRATEGIES, taus, arms)
     bar = _progress_bar(n, "latency")
     try:
         out = run_latency(outdir, strategies=strategies, latencies=taus, compensation=arms, workers=workers,
                           progress=bar.update)
-    except ValueError as exc:
-        _bad(exc)
     finally:
         bar.close()
     click.echo(f"latency study in {time.perf_counter() - t0:.1f} s: {out.csv}, {out.png}, {out.report}")
     click.echo(Path(out.report).read_text())
 
 
-@click.command()
+@click.command(short_help="Regenerate the paper's Fig. 3-10 into OUTDIR, with an index.")
 @click.argument("outdir", type=click.Path(file_okay=False))
 @click.option("--quick", is_flag=True, help="5 repetitions per sigma and sigma, tau in {0, 5, 10} (for tests)")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="worker processes (default: every core)")
@@ -154,6 +148,7 @@ def reproduce(outdir, quick, workers):
     """Regenerate the paper's figures (Fig. 3-10) into OUTDIR, with an index.md."""
     from tqdm.auto import tqdm
 
+    check_writable(outdir, "OUTDIR", folder=True)
     t0 = time.perf_counter()
     with tqdm(total=5, desc="reproduce", unit="stage") as bar:
         def step(name):

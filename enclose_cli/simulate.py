@@ -7,16 +7,20 @@ time, others lose it around t = 50 s and t = 150 s, where the ellipse's curvatur
 
 from __future__ import annotations
 
-import json
+import importlib.util
 import math
 from pathlib import Path
 from typing import Any
 
 import click
 
-from enclose_env.config import TARGET_SOURCES, VELOCITY_SOURCES, EnvConfig
+from enclose_env.config import MAX_LENGTH, VELOCITY_SOURCES, EnvConfig
 from enclose_env.metrics import format_intervals
+from enclose_env.target import TARGETS
 from enclose_env.rollout import reset_perturbation, run_episode
+
+from .errors import check_writable
+from .output import json_line, round_floats
 
 DEFAULT_DURATION = 200.0  #: s, the paper's scenario length (every built-in target)
 
@@ -29,11 +33,6 @@ def _default_horizon(target: str, target_csv: str | None, dt: float) -> int:
 
         duration = from_csv(target_csv).duration
     return max(1, int(math.floor(duration / dt + 1e-9)))
-
-
-def _is_infeasible(exc: BaseException) -> bool:
-    # by name: baselines.constraints is optional at import time and InfeasiblePlanError is a ValueError
-    return any(c.__name__ == "InfeasiblePlanError" for c in type(exc).__mro__)
 
 
 def _build_config(opts: dict[str, Any]) -> EnvConfig:
@@ -89,7 +88,7 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
     ]
     for i in range(n):
         lines.append(
-            f"{i:>5} {summary['theta0_deg'][i]:>9.2f} {summary['time_in_fov'][i]:>7.2f} "
+            f"{i + 1:>5} {summary['theta0_deg'][i]:>9.2f} {summary['time_in_fov'][i]:>7.2f} "
             f"{summary['min_fov_margin_deg'][i]:>10.2f} "
             f"{summary['scale_error_mean'][i]:>7.3f} / {summary['scale_error_max'][i]:<6.3f} "
             f"{summary['angle_error_mean_deg'][i]:>8.2f} / {summary['angle_error_max_deg'][i]:<7.2f}  "
@@ -109,22 +108,24 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
         f"wall time {summary['wall_time_s']:.3f} s ({summary['steps_per_s']:.0f} steps/s)"
         + (f"; video {summary['video']} ({summary['video_frames']} frames)" if summary.get("video") else ""),
     ]
+    if summary.get("episode_file"):
+        lines.append(f"episode file {summary['episode_file']}")
     return "\n".join(lines)
 
 
-@click.command("simulate")
+@click.command("simulate", short_help="Run one episode and print time in FOV and formation errors.")
 @click.option("--policy", default="rigid", show_default=True,
               help="'rigid', 'expert:<strategy>' or a trained model (RUNDIR/model.safetensors or RUNDIR).")
 @click.option("--trust-pickle", is_flag=True,
               help="Allow an SB3 .zip model: loading one can run code from the file; only for files you trust.")
-@click.option("--target", type=click.Choice(TARGET_SOURCES), default="paper-ellipse", show_default=True)
+@click.option("--target", type=click.Choice(tuple(TARGETS)), default="paper-ellipse", show_default=True)
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
               help="CSV with header t,v,omega (with --target csv).")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--n-robots", type=click.IntRange(min=1), default=5, show_default=True)
 @click.option("--fov-deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=30.0, show_default=True, help="FOV half-angle beta (deg).")
-@click.option("--d0", type=click.FloatRange(0, min_open=True), default=5.0, show_default=True, help="Formation radius d_0 (m).")
-@click.option("--target-radius", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Target size R (m), Sec. IV-F.")
+@click.option("--d0", type=click.FloatRange(0, MAX_LENGTH, min_open=True), default=5.0, show_default=True, help="Formation radius d_0 (m).")
+@click.option("--target-radius", type=click.FloatRange(0, MAX_LENGTH), default=0.0, show_default=True, help="Target size R (m), Sec. IV-F.")
 @click.option("--dt", type=click.FloatRange(0, min_open=True), default=0.1, show_default=True, help="Control period (s).")
 @click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps [default: the target's 200 s, or the CSV's length].")
 @click.option("--max-speed", type=click.FloatRange(0, min_open=True), default=1.5, show_default=True, help="Robot speed limit (m/s).")
@@ -139,43 +140,58 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 @click.option("--velocity-noise", type=(float, float), default=(0.0, 0.0), show_default=True,
               metavar="SIGMA_V SIGMA_OMEGA_DEG", help="Noise std on the told target (v m/s, omega deg/s).")
 @click.option("--latency-steps", type=click.IntRange(min=0), default=0, show_default=True, help="Measurement delay (steps).")
-@click.option("--video", type=click.Path(dir_okay=False, writable=True), default=None,
-              help="Write the episode to a .mp4 (imageio-ffmpeg) or .gif file.")
+@click.option("--video", type=click.Path(dir_okay=False), default=None,
+              help="Write the episode to a .mp4 (imageio-ffmpeg, the render extra) or .gif file.")
 @click.option("--video-fps", type=click.FloatRange(0, 120, min_open=True), default=20.0, show_default=True)
 @click.option("--video-speed", type=click.FloatRange(0, 1000, min_open=True), default=10.0, show_default=True,
               help="Simulated seconds per video second.")
 @click.option("--start-on-plan/--start-on-rigid", default=True, show_default=True,
               help="Start a plan-following policy's robots on its plan at t = 0 (the paper's assumption) "
                    "or on the rigid formation.")
+@click.option("--save", type=click.Path(dir_okay=False), default=None,
+              help="Write the episode (poses, actions, bearings, in-FOV flags, config) to an .npz file "
+                   "(format: docs/file-formats.md).")
 @click.option("--json", "as_json", is_flag=True, help="Print one line of JSON instead of the table.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: only on a terminal].")
 def simulate(**opts: Any) -> None:
-    """Run one episode of a policy on a target and print per-robot time-in-FOV and formation errors."""
-    try:
-        cfg = _build_config(opts)
-    except ValueError as exc:
-        raise click.UsageError(str(exc)) from None
-    video = opts["video"]
-    if video is not None and Path(video).suffix.lower() not in (".mp4", ".gif"):
-        raise click.BadParameter(f"{video!r} must end with .mp4 or .gif", param_hint="--video")
+    """Run one episode of a policy on a target and print per-robot time-in-FOV and formation errors
+    (robots numbered 1..N as in the paper); ``--save`` keeps every step in an episode file."""
+    cfg = _build_config(opts)
+    video = _video_path(opts["video"])
+    save = opts["save"]
+    if save is not None and Path(save).suffix.lower() != ".npz":
+        raise click.BadParameter(f"{save!r} must end with .npz", param_hint="--save")
+    check_writable(save, "--save")
     from enclose_cli.policies import make_policy
 
-    try:
-        policy = make_policy(opts["policy"], **({"trust_pickle": True} if opts["trust_pickle"] else {}))
-    except (ValueError, FileNotFoundError) as exc:
-        raise click.BadParameter(str(exc), param_hint="--policy") from None
-    try:
-        summary, _ = run_episode(
-            cfg, policy, opts["seed"], start=plan_start if opts["start_on_plan"] else None,
-            video=video, video_fps=opts["video_fps"], video_speed=opts["video_speed"], progress=opts["progress"],
-        )
-    except ValueError as exc:
-        if _is_infeasible(exc):  # the CLI's documented exit status for an infeasible plan
-            click.echo(f"Error: infeasible plan: {exc}", err=True)
-            raise SystemExit(3) from None
-        raise click.UsageError(str(exc)) from None
+    policy = make_policy(opts["policy"], **({"trust_pickle": True} if opts["trust_pickle"] else {}))
+    summary, res = run_episode(
+        cfg, policy, opts["seed"], start=plan_start if opts["start_on_plan"] else None,
+        video=video, video_fps=opts["video_fps"], video_speed=opts["video_speed"], progress=opts["progress"],
+    )
+    if save is not None:
+        from enclose_env.episode import save_episode
+
+        summary["episode_file"] = str(save_episode(save, res, policy=opts["policy"], seed=opts["seed"]))
     if opts["as_json"]:
-        record = {"policy": opts["policy"], "seed": opts["seed"], "config": cfg.to_dict(), "metrics": summary}
-        click.echo(json.dumps(record, allow_nan=False, separators=(",", ":")))
+        # the config exactly (it must rebuild the run), the measured figures without float noise
+        record = {"policy": opts["policy"], "seed": opts["seed"], "config": cfg.to_dict(), "metrics": round_floats(summary)}
+        click.echo(json_line(record, digits=None))
     else:
         click.echo(format_report(summary, cfg, opts["policy"], opts["seed"]))
+
+
+def _video_path(video: str | None) -> str | None:
+    """The video file that will be written, checked before the episode runs. Without imageio-ffmpeg an
+    .mp4 becomes a .gif beside it; that is said on stderr in one line."""
+    if video is None:
+        return None
+    path = Path(video)
+    if path.suffix.lower() not in (".mp4", ".gif"):
+        raise click.BadParameter(f"{video!r} must end with .mp4 or .gif", param_hint="--video")
+    if path.suffix.lower() == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
+        path = path.with_suffix(".gif")
+        click.echo(f"note: imageio-ffmpeg is not installed, so the video is written as a GIF: {path} "
+                   '(for MP4: pip install "enclose-env[render]")', err=True)
+    check_writable(path, "--video")
+    return str(path)

@@ -8,11 +8,9 @@ from pathlib import Path
 import click
 
 
-def _usage(exc: ValueError) -> click.UsageError:
-    return click.UsageError(str(exc))
+from .errors import check_writable
 
-
-@click.command("train")
+@click.command("train", short_help="Train a parameter-sharing SB3 agent (PPO or SAC).")
 @click.option("--algo", type=click.Choice(["ppo", "sac"]), required=True, help="RL algorithm.")
 @click.option(
     "--config",
@@ -76,26 +74,24 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, tru
     if config_path is None and resume is not None and (Path(resume) / "config.yml").is_file():
         config_path = str(Path(resume) / "config.yml")  # a resumed run keeps its own settings
     config_path = config_path or str(HYPERPARAMS_DIR / f"{algo}.yml")
-    try:
-        path = run_train(
-            algo,
-            config_path,
-            timesteps,
-            out_dir or resume,
-            seed=seed,
-            warm_start_expert=warm,
-            use_dagger=dagger,
-            resume=resume,
-            progress=not no_progress,
-            argv=["enclose", *sys.argv[1:]],
-            trust_pickle=trust_pickle,
-        )
-    except ValueError as exc:
-        raise _usage(exc) from exc
+    check_writable(out_dir or resume, "--out", folder=True)
+    path = run_train(
+        algo,
+        config_path,
+        timesteps,
+        out_dir or resume,
+        seed=seed,
+        warm_start_expert=warm,
+        use_dagger=dagger,
+        resume=resume,
+        progress=not no_progress,
+        argv=["enclose", *sys.argv[1:]],
+        trust_pickle=trust_pickle,
+    )
     click.echo(f"model: {path}")
 
 
-@click.command("evaluate")
+@click.command("evaluate", short_help="Compare policies on one fixed bank of episodes.")
 @click.option(
     "--policy",
     "policies",
@@ -143,19 +139,14 @@ def evaluate(policies, out_dir, n_random, seed, horizon, trust_pickle):
         real = real or spec
         if name in named:
             raise click.UsageError(f"--policy {name!r} is given twice")
-        try:
-            if real.startswith("expert:"):  # infeasible plans fall back to the rigid formation, reported
-                from agents.imitation import make_demo_expert
+        if real.startswith("expert:"):  # infeasible plans fall back to the rigid formation, reported
+            from agents.imitation import make_demo_expert
 
-                named[name] = make_demo_expert(real)
-            else:
-                named[name] = make_policy(real, trust_pickle=trust_pickle)
-        except (ValueError, FileNotFoundError) as exc:
-            raise _usage(ValueError(str(exc))) from exc
-    try:
-        bank = EvalBank(n_random=n_random, seed=seed, horizon=horizon)
-        result = evaluate_policies(named, bank, progress=True)
-        path = write_report(result, out_dir)
-    except ValueError as exc:
-        raise _usage(exc) from exc
+            named[name] = make_demo_expert(real)
+        else:
+            named[name] = make_policy(real, trust_pickle=trust_pickle)
+    check_writable(out_dir, "--out", folder=True)
+    bank = EvalBank(n_random=n_random, seed=seed, horizon=horizon)
+    result = evaluate_policies(named, bank, progress=True)
+    path = write_report(result, out_dir)
     click.echo(f"report: {path}")

@@ -11,7 +11,6 @@ from click.testing import CliRunner
 
 from baselines.figures.planner import draw_planner_figures, fov_time_fraction
 from baselines.plan_io import NPZ_KEYS
-from enclose_cli.plan import figures, plan
 from enclose_cli.main import main
 from enclose_env.geometry import camera_angles, default_formation_angles
 from enclose_env.references import projection_angle
@@ -39,7 +38,7 @@ def test_plan_json_paper_numbers(runner):
 
 def test_plan_npz_contract(runner, tmp_path):
     out = tmp_path / "sub" / "plan.npz"
-    res = runner.invoke(plan, ["--strategy", "variable-angles", "--out", str(out), "--plot", str(tmp_path / "png")])
+    res = runner.invoke(main, ["plan", "--strategy", "variable-angles", "--out", str(out), "--plot", str(tmp_path / "png")])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "png" / "plan_variable-angles.png").stat().st_size > 10_000
     assert [p.name for p in out.parent.iterdir()] == ["plan.npz"]  # no temporary left behind
@@ -70,7 +69,7 @@ def test_plan_npz_contract(runner, tmp_path):
 
 def test_infeasible_exit_3_no_file(runner, tmp_path):
     out = tmp_path / "plan.npz"
-    res = runner.invoke(plan, ["--strategy", "constant-angles", "--d0", "8", "--out", str(out)])
+    res = runner.invoke(main, ["plan", "--strategy", "constant-angles", "--d0", "8", "--out", str(out)])
     assert res.exit_code == 3
     assert "robot 3" in res.output and "remedies" in res.output
     assert not out.exists() and list(tmp_path.iterdir()) == []
@@ -82,28 +81,30 @@ def test_infeasible_exit_3_no_file(runner, tmp_path):
     ["--target-csv", "/nonexistent/file.csv"], ["--target-radius", "6"],
 ])
 def test_bad_arguments_exit_2(runner, args):
-    res = runner.invoke(plan, args)
+    res = runner.invoke(main, ["plan", *args])
     assert res.exit_code == 2, res.output
+    assert len(res.stderr.strip().splitlines()) == 1 and res.stderr.startswith("error: ")
+    assert "Traceback" not in res.output
 
 
 def test_plan_from_csv(runner, tmp_path):
     tm = paper_ellipse(dt=0.5)
     csv = tmp_path / "target.csv"
     csv.write_text("t,v,omega\n" + "\n".join(f"{a},{b},{c}" for a, b, c in zip(tm.t, tm.v, tm.omega)))
-    res = runner.invoke(plan, ["--target-csv", str(csv), "--strategy", "constant-scale", "--json"])
+    res = runner.invoke(main, ["plan", "--target-csv", str(csv), "--strategy", "constant-scale", "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.output)["d_c"] == pytest.approx(10 / math.pi, rel=1e-6)
 
 
 @pytest.mark.parametrize("strategy", ["constant-scale", "constant-angles", "variable-angles", "combined"])
 def test_plan_straight_line(runner, strategy):
-    res = runner.invoke(plan, ["--scenario", "line", "--strategy", strategy])
+    res = runner.invoke(main, ["plan", "--scenario", "line", "--strategy", strategy])
     assert res.exit_code == 0, res.output
     assert "-108.00 -36.00 36.00 108.00 -180.00" in res.output  # nothing needs to change
 
 
 def test_help_says_online_offline(runner):
-    res = runner.invoke(plan, ["--help"])
+    res = runner.invoke(main, ["plan", "--help"])
     assert res.exit_code == 0
     assert "constant-scale (online)" in res.output and "variable-angles (offline)" in res.output
 
@@ -124,7 +125,7 @@ def test_fig4_rigid_formation_matches_paper_text():
 
 
 def test_figures_command(runner, tmp_path):
-    res = runner.invoke(figures, [str(tmp_path), "--no-progress"])
+    res = runner.invoke(main, ["figures", str(tmp_path), "--no-progress"])
     assert res.exit_code == 0, res.output
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == ["fig4_fov_time_vs_d0.png", "fig5_kappa.png", "fig6_theta_bounds.png",
