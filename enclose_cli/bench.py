@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from .errors import CliError
+from .errors import CliError, GuardedCommand
 
 #: benchmark name -> script in benchmarks/
 SCRIPTS = {
@@ -47,7 +47,7 @@ def benchmarks_dir() -> Path:
     return here
 
 
-@click.command(context_settings={"ignore_unknown_options": True},
+@click.command(cls=GuardedCommand, context_settings={"ignore_unknown_options": True},
                short_help="Run a benchmark (core, planner, experts, training or all).")
 @click.argument("name", type=click.Choice([*SCRIPTS, "all"]))
 @click.argument("script_args", nargs=-1, type=click.UNPROCESSED)

@@ -134,14 +134,36 @@ def error_boundary(ctx: click.Context) -> Iterator[None]:
     except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit, KeyboardInterrupt):
         raise
     except Exception as exc:
-        sub = ctx.invoked_subcommand or (ctx.protected_args[0] if getattr(ctx, "protected_args", None) else "")
-        where = " ".join(x for x in ("enclose", sub) if x)
+        path = ctx.command_path.split()
+        if not path or path[0] != "enclose":  # a command invoked on its own (tests, embedding)
+            path = ["enclose", *path[1:]] if path and path[0] in ("main", "cli") else ["enclose", *path]
+        if isinstance(ctx.command, click.Group) and ctx.invoked_subcommand:
+            path.append(ctx.invoked_subcommand)
+        where = " ".join(path)
         found = describe(exc, where)
         if found is None or debug_enabled(ctx):
             raise
         message, code = found
         click.echo(message, err=True)
         sys.exit(code)
+
+
+class GuardedCommand(click.Command):
+    """A command that applies the error boundary itself, so it behaves the same when invoked on its own."""
+
+    def invoke(self, ctx: click.Context):
+        with error_boundary(ctx):
+            return super().invoke(ctx)
+
+
+class GuardedGroup(click.Group):
+    """A group (and, by default, its subcommands) under the error boundary."""
+
+    command_class = GuardedCommand
+
+    def invoke(self, ctx: click.Context):
+        with error_boundary(ctx):
+            return super().invoke(ctx)
 
 
 def check_writable(path: str | os.PathLike | None, option: str, *, folder: bool = False) -> Path | None:

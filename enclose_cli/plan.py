@@ -20,7 +20,7 @@ from baselines.figures.planner import draw_plan, draw_planner_figures
 from baselines.plan_io import plan_arrays, plan_summary, save_npz_atomic
 from baselines.strategies import ONLINE, STRATEGIES, make_plan
 
-from .errors import check_writable
+from .errors import GuardedCommand, check_writable
 from .output import json_line
 
 
@@ -41,7 +41,7 @@ def _nonneg(ctx, param, value):
     return value
 
 
-@click.command("plan", short_help="Plan a formation with one of the paper's strategies.", help=(
+@click.command("plan", cls=GuardedCommand, short_help="Plan a formation with one of the paper's strategies.", help=(
     "Plan the formation with one of the paper's strategies (Section IV) and check it.\n\n"
     "Online strategies need only the curvature bound kappa_t_max; offline ones need the target's "
     f"whole future motion (Section IV-G): {_STRATEGY_HELP}.\n\n"
@@ -109,7 +109,7 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
             click.echo(f"wrote           {out}")
 
 
-@click.command("figures", short_help="Draw the paper's Fig. 4-8 (the planner) as PNGs.", help="Draw the paper's Fig. 4-8 (ellipse scenario, N = 5, beta = 30 deg, d_0 = 5 m) as PNGs into OUTDIR.")
+@click.command("figures", cls=GuardedCommand, short_help="Draw the paper's Fig. 4-8 (the planner) as PNGs.", help="Draw the paper's Fig. 4-8 (ellipse scenario, N = 5, beta = 30 deg, d_0 = 5 m) as PNGs into OUTDIR.")
 @click.argument("outdir", type=click.Path(file_okay=False))
 @click.option("--no-progress", is_flag=True, help="hide the progress bar")
 def figures(outdir, no_progress):

@@ -14,7 +14,7 @@ from baselines.figures.latency import run_latency
 from baselines.figures.robustness import DELAY_MARGIN_DEG, run_delay, run_noise
 from baselines.strategies import STRATEGIES
 
-from .errors import check_writable
+from .errors import GuardedCommand, GuardedGroup, check_writable
 
 
 def _progress_bar(total: int, desc: str):
@@ -50,7 +50,7 @@ def _parse_grid(text: str) -> tuple[float, ...] | None:
     return grid
 
 
-@click.group(short_help="The paper's robustness study: noise (Fig. 9), latency (Fig. 10).")
+@click.group(cls=GuardedGroup, short_help="The paper's robustness study: noise (Fig. 9), latency (Fig. 10).")
 def robustness():
     """The paper's robustness study (Section IV-E): noise (Fig. 9) and latency (Fig. 10)."""
 
@@ -140,7 +140,7 @@ def latency(workers, outdir, strategies, latencies, arms):
     click.echo(Path(out.report).read_text())
 
 
-@click.command(short_help="Regenerate the paper's Fig. 3-10 into OUTDIR, with an index.")
+@click.command(cls=GuardedCommand, short_help="Regenerate the paper's Fig. 3-10 into OUTDIR, with an index.")
 @click.argument("outdir", type=click.Path(file_okay=False))
 @click.option("--quick", is_flag=True, help="5 repetitions per sigma and sigma, tau in {0, 5, 10} (for tests)")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="worker processes (default: every core)")

@@ -19,7 +19,7 @@ from enclose_env.metrics import format_intervals
 from enclose_env.target import TARGETS
 from enclose_env.rollout import reset_perturbation, run_episode
 
-from .errors import check_writable
+from .errors import GuardedCommand, check_writable
 from .output import json_line, round_floats
 
 DEFAULT_DURATION = 200.0  #: s, the paper's scenario length (every built-in target)
@@ -113,7 +113,7 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
     return "\n".join(lines)
 
 
-@click.command("simulate", short_help="Run one episode and print time in FOV and formation errors.")
+@click.command("simulate", cls=GuardedCommand, short_help="Run one episode and print time in FOV and formation errors.")
 @click.option("--policy", default="rigid", show_default=True,
               help="'rigid', 'expert:<strategy>' or a trained model (RUNDIR/model.safetensors or RUNDIR).")
 @click.option("--trust-pickle", is_flag=True,

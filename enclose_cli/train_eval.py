@@ -8,9 +8,9 @@ from pathlib import Path
 import click
 
 
-from .errors import check_writable
+from .errors import GuardedCommand, check_writable
 
-@click.command("train", short_help="Train a parameter-sharing SB3 agent (PPO or SAC).")
+@click.command("train", cls=GuardedCommand, short_help="Train a parameter-sharing SB3 agent (PPO or SAC).")
 @click.option("--algo", type=click.Choice(["ppo", "sac"]), required=True, help="RL algorithm.")
 @click.option(
     "--config",
@@ -91,7 +91,7 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, tru
     click.echo(f"model: {path}")
 
 
-@click.command("evaluate", short_help="Compare policies on one fixed bank of episodes.")
+@click.command("evaluate", cls=GuardedCommand, short_help="Compare policies on one fixed bank of episodes.")
 @click.option(
     "--policy",
     "policies",

@@ -225,3 +225,18 @@ def test_json_has_no_float_noise():
     sim = invoke("simulate", "--horizon", "30", "--json")
     rec = json.loads(sim.stdout)
     assert rec["config"]["fov_half_angle"] == np.pi / 6  # the config keeps every digit: it rebuilds the run
+
+
+def test_every_command_carries_the_boundary_itself():
+    """Invoked on its own (as a library user or a test may), a command still fails in one line."""
+    from enclose_cli.errors import GuardedCommand, GuardedGroup
+    from enclose_cli.simulate import simulate
+
+    for name in SUBCOMMANDS:
+        cmd = main.get_command(None, name)
+        assert isinstance(cmd, (GuardedCommand, GuardedGroup)), name
+        for sub in getattr(cmd, "commands", {}).values():
+            assert isinstance(sub, GuardedCommand), (name, sub.name)
+    res = CliRunner().invoke(simulate, ["--policy", "nope"])
+    line = assert_one_line(res)
+    assert line.startswith("error: invalid input (enclose simulate): policy = 'nope'")
