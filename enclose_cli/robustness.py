@@ -50,7 +50,7 @@ def _parse_grid(text: str) -> tuple[float, ...] | None:
     return grid
 
 
-@click.group(cls=GuardedGroup, short_help="The paper's robustness study: noise (Fig. 9), latency (Fig. 10).")
+@click.group(cls=GuardedGroup, short_help="Robustness studies: noise (Fig. 9), delay (Fig. 10), latency.")
 def robustness():
     """The paper's robustness study (Section IV-E): noise (Fig. 9) and latency (Fig. 10)."""
 
