@@ -43,15 +43,16 @@ def latency_task(strategy: str, latency_s: float, compensation: str, cfg: EnvCon
                  fov_margin: float | None = None) -> dict[str, Any]:
     """One closed-loop episode with measurement latency ``latency_s`` (rounded to whole steps)."""
     from enclose_env.core import EncloseCore
+    from enclose_env.rollout import rollout
 
-    from .expert import DEFAULT_FOV_MARGIN, make_expert, rollout
+    from .expert import DEFAULT_FOV_MARGIN, make_expert, start_on_plan
 
     cfg = paper_config() if cfg is None else cfg
     steps = round(float(latency_s) / cfg.dt)
     core = EncloseCore(cfg.replace(latency_steps=steps), 1)
     pol = make_expert(strategy, fov_margin=DEFAULT_FOV_MARGIN if fov_margin is None else fov_margin,
                       delay_compensation=(compensation == "on"))
-    rec = rollout(core, pol, seed=0, on_plan=True)
+    rec = rollout(core, pol, 0, start=start_on_plan)
     in_fov = rec["in_fov"][:, 0]  # (T + 1, N)
     per_robot = in_fov.mean(axis=0)
     return {

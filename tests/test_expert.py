@@ -217,7 +217,7 @@ def test_one_sided_curvature_keeps_its_signed_range(tmp_path, sign):
     for strategy in ("constant-angles", "constant-scale"):
         core = EncloseCore(cfg, 1)
         pol = make_expert(strategy)
-        rec = rollout(core, pol, seed=0, on_plan=True)
+        rec = rollout(core, pol, 0, start=start_on_plan)
         assert rec["in_fov"].all(), f"{strategy}: out of view at {np.argwhere(~rec['in_fov'])[:3]}"
         if strategy == "constant-angles":
             np.testing.assert_allclose(pol.plans[0].meta["theta_c"], offline.meta["theta_c"], atol=1e-12)
@@ -236,14 +236,14 @@ def test_delay_compensation_keeps_the_target_in_view_under_latency(strategy):
     # 1.5 s of latency on every measurement (15 steps at dt = 0.1 s): tracked as if current, the
     # loop goes unstable (it does from 7 steps on); compensated, every robot keeps the target in view
     cfg = EnvConfig(latency_steps=15, horizon=SHORT)
-    on = rollout(EncloseCore(cfg, 1), make_expert(strategy), seed=0, on_plan=True)
-    off = rollout(EncloseCore(cfg, 1), make_expert(strategy, delay_compensation=False), seed=0, on_plan=True)
+    on = rollout(EncloseCore(cfg, 1), make_expert(strategy), 0, start=start_on_plan)
+    off = rollout(EncloseCore(cfg, 1), make_expert(strategy, delay_compensation=False), 0, start=start_on_plan)
     assert on["in_fov"].all(), f"{strategy}: out of view at {np.argwhere(~on['in_fov'])[:3]}"
     assert off["in_fov"].mean() < 0.6
     # without latency the switch changes nothing
     cfg0 = EnvConfig(horizon=100)
-    a = rollout(EncloseCore(cfg0, 1), make_expert(strategy), seed=0, on_plan=True)["robots"]
-    b = rollout(EncloseCore(cfg0, 1), make_expert(strategy, delay_compensation=False), seed=0, on_plan=True)["robots"]
+    a = rollout(EncloseCore(cfg0, 1), make_expert(strategy), 0, start=start_on_plan)["poses"]
+    b = rollout(EncloseCore(cfg0, 1), make_expert(strategy, delay_compensation=False), 0, start=start_on_plan)["poses"]
     np.testing.assert_array_equal(a, b)
 
 
@@ -266,5 +266,5 @@ def test_delay_compensation_history_restarts_with_a_partial_reset():
         act, _ = pol.predict(obs.reshape(10, -1))
         obs, *_ = core.step(act.reshape(2, 5, 2))
         got.append(core.robots[1].copy())
-    ref = rollout(EncloseCore(cfg, 1), make_expert("constant-scale"), seed=7, steps=30)["robots"][1:, 0]
+    ref = rollout(EncloseCore(cfg, 1), make_expert("constant-scale"), 7, steps=30)["poses"][1:, 0]
     np.testing.assert_array_equal(np.array(got), ref)
