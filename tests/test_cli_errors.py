@@ -31,8 +31,11 @@ def invoke(*args, env=None):
 def assert_one_line(res, code=2, start="error: "):
     assert res.exit_code == code, (res.exit_code, res.output, res.exception)
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(start), res.stderr
+    # the failure is one line, the last (a command may have said what it started before it failed)
+    assert lines and lines[-1].startswith(start), res.stderr
+    assert sum(ln.startswith(("error:", "infeasible:")) for ln in lines) == 1, res.stderr
     assert "Traceback" not in res.output
+    lines = lines[-1:]
     if start == "error: ":  # error: <what> (<where>): <why>; <what to do>
         head, _, rest = lines[0][len("error: "):].partition(": ")
         assert head.endswith(")") and " (" in head and rest and "; " in rest, lines[0]
