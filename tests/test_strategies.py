@@ -380,3 +380,23 @@ def test_deterministic(ellipse):
     for x, y in zip(p1.formation(tt), p2.formation(tt)):
         assert np.array_equal(x, y)
     assert isinstance(p1, GaussianFormationPlan)
+
+
+def test_gaussian_sum_on_its_grid_matches_the_direct_sum():
+    """A plan's Gaussian sums on a uniform grid holding its centres (FFT path) equal the sum over
+    every centre written out directly, with its derivatives."""
+    from baselines.strategies.common import with_midpoints
+    from baselines.strategies.gaussian import Basis, GaussianSum
+
+    t = with_midpoints(paper_ellipse().t)
+    basis = Basis(t)
+    w = np.random.default_rng(1).normal(size=basis.centers.size)
+    for c in (basis.spacing, 7.0, 40.0):
+        g = GaussianSum(basis.centers, w, c)
+        for tt in (t, t[::2], t[100:3001]):
+            dt = tt[:, None] - basis.centers[None, :]
+            e = np.exp(-0.5 * dt * dt / c**2) * w
+            ref = (e.sum(1), (-dt / c**2 * e).sum(1), ((dt * dt / c**4 - 1 / c**2) * e).sum(1))
+            got = g(tt)
+            for k in range(3):
+                assert np.max(np.abs(got[k] - ref[k])) <= 1e-12 * np.max(np.abs(ref[k])) + 1e-300

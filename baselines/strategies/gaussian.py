@@ -39,6 +39,10 @@ class GaussianSum:
         step = (b[-1] - b[0]) / (m - 1) if m > 1 else 0.0
         uniform = m > 2 and np.allclose(np.diff(b), step, rtol=1e-9, atol=1e-12)
         span = 10.0 * c  # exp(-50) ~ 2e-22: terms beyond are below rounding
+        if uniform and t.size >= 256:
+            on_grid = self._on_grid(t, step, span, inv)
+            if on_grid is not None:
+                return tuple(x.reshape(shape) for x in on_grid)
         if uniform and 2 * span / step + 2 < m:
             # only the centres within 10 c of each time contribute: gather a band of them
             width = int(math.ceil(2 * span / step)) + 2
@@ -55,6 +59,42 @@ class GaussianSum:
         m1 = np.einsum("ij,ij->i", e, dt)  # sum (t - b) G w
         m2 = np.einsum("ij,ij,ij->i", e, dt, dt)  # sum (t - b)^2 G w
         return f0.reshape(shape), (-inv * m1).reshape(shape), (inv * inv * m2 - inv * f0).reshape(shape)
+
+    def _on_grid(self, t, step, span, inv):
+        """The sums on a uniform grid that holds every centre (the planning grid and its refinements
+        by whole factors: the plan's own samples, the final checks): one FFT convolution of the
+        weights placed on the grid with the kernel and its derivatives, O(T log T) instead of the
+        band's T x 20 c / spacing terms. None when the grid is not uniform or misses the centres."""
+        T = t.size
+        h = (t[-1] - t[0]) / (T - 1)
+        if not (h > 0) or not np.allclose(np.diff(t), h, rtol=1e-9, atol=1e-12 * max(1.0, abs(float(t[-1])))):
+            return None
+        r, o = step / h, (self.centers[0] - t[0]) / h
+        ri, oi = int(round(r)), int(round(o))
+        if ri < 1 or abs(r - ri) > 1e-6 or abs(o - oi) > 1e-6:
+            return None
+        L = int(math.ceil(span / h))
+        pos = oi + ri * np.arange(self.centers.size)
+        keep = (pos > -L - 1) & (pos < T + L)
+        if not np.any(keep):
+            z = np.zeros(T)
+            return z, z.copy(), z.copy()
+        pos, wk = pos[keep], self.weights[keep]
+        p0 = int(pos[0])
+        u = np.zeros(int(pos[-1]) - p0 + 1)
+        u[pos - p0] = wk
+        tau = h * np.arange(-L, L + 1)
+        g = np.exp(-0.5 * inv * tau * tau)
+        kern = np.stack([g, -inv * tau * g, (inv * inv * tau * tau - inv) * g])  # (3, 2L+1)
+        n = u.size + kern.shape[1] - 1
+        nfft = 1 << (n - 1).bit_length()
+        full = np.fft.irfft(np.fft.rfft(u, nfft)[None, :] * np.fft.rfft(kern, nfft, axis=1), nfft, axis=1)
+        # grid sample k sits at index k - p0 + L of the full convolution
+        k = np.arange(T) - p0 + L
+        inside = (k >= 0) & (k < n)
+        out = np.zeros((3, T))
+        out[:, inside] = full[:, k[inside]]
+        return out[0], out[1], out[2]
 
 
 @dataclass(frozen=True, eq=False)
