@@ -307,7 +307,8 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
     h = np.diff(t)
     if not (0 < usable < 0.5 * math.pi):
         raise ValueError(f"usable half-angle = {usable!r} rad must be in (0, pi/2) for reachable-angles")
-    W, A = float(thetadot_max), float(thetaddot_max)
+    W_t = np.broadcast_to(np.asarray(thetadot_max, dtype=float), t.shape)  # (T,) per-sample bound
+    W, A = float(W_t.max()), float(thetaddot_max)
     hmin, hmax = float(h.min()), float(h.max())
     if W > 0 and A > 0:
         eps = A * hmin / (R0 * 2**level)
@@ -325,6 +326,8 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
     zero = np.zeros_like(h)
     sigma = slack_scale * SIGMA0 / 2**level + extra_slack
     flo, fhi = fov_rows(v, w, d, theta0, usable - sigma, thd, thd)
+    # rows faster than the sample's bound are empty (for cells: when all of the cell is)
+    flo[np.abs(thd)[None, :] > W_t[:, None] * (1 + 1e-12)] = np.inf
     blo, bhi, bempty = propagate(flo, fhi, thd, h, reach, zero, True, False)
     if bempty >= 0:
         # outer: cells around the rows covering [-W, W] (the end cells reach +-W), drift widened
@@ -332,6 +335,8 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
         c_lo, c_hi = thd - 0.5 * eps, thd + 0.5 * eps
         c_lo[0], c_hi[-1] = -W, W
         olo, ohi = fov_rows(v, w, d, theta0, usable, c_lo, c_hi)
+        slowest = np.where((c_lo <= 0) & (c_hi >= 0), 0.0, np.minimum(np.abs(c_lo), np.abs(c_hi)))
+        olo[slowest[None, :] > W_t[:, None] * (1 + 1e-12)] = np.inf
         owiden = eps * h + 0.25 * A * h * h + 1e-12
         _, _, oempty = propagate(olo, ohi, thd, h, oreach, owiden, False, True)
         if oempty >= 0:
@@ -391,20 +396,21 @@ SMOOTH_SAMPLES = 2
 
 
 def derived_bounds(v: np.ndarray, w: np.ndarray, d: float, max_speed: float, max_turn_rate: float,
-                   thetadot_cap: float = THETADOT_CAP, thetaddot_cap: float = THETADDOT_CAP) -> tuple[float, float]:
+                   thetadot_cap: float = THETADOT_CAP, thetaddot_cap: float = THETADDOT_CAP) -> tuple[np.ndarray, float]:
     """|thetadot| <= W and |thetaddot| <= A chosen so the reference stays unicycle-feasible.
 
-    W: |v_ri| = |p'| <= v_t + d |omega_t + thetadot| (eq. 12), so W = (max_speed - max_t(v_t + d
-    |omega_t|)) / d keeps v_ri <= max_speed everywhere (a sufficient bound). A: thetaddot enters
+    W (T,), per sample: |v_ri| = |p'| <= v_t + d |omega_t + thetadot| (eq. 12), so W = (max_speed -
+    v_t - d |omega_t|) / d keeps v_ri <= max_speed at every sample (a sufficient bound; 0 where the
+    target alone already reaches the limit). A: thetaddot enters
     omega_ri (eq. 13) as d thetaddot v_t cos(theta) / |p'|^2 ~ d thetaddot / v_t, so A = (max_turn_rate
     - max |omega_t|) min(v_t) / (4 d) leaves a quarter of the turn-rate headroom to it (more makes
     omega_ri swing by tenths of rad/s for a target turning at hundredths); the plan's v_ri and
     omega_ri are then checked on the fine grid and A halved until they hold. Both capped, >= 0.
     """
     v, w = np.abs(np.asarray(v, float)), np.abs(np.asarray(w, float))
-    W = (max_speed - float(np.max(v + d * w))) / d
+    W = (max_speed - (v + d * w)) / d
     A = (max_turn_rate - float(np.max(w))) * float(np.min(v)) / (TURN_SHARE_INV * d)
-    return float(np.clip(W, 0.0, thetadot_cap)), float(np.clip(A, 0.0, thetaddot_cap))
+    return np.clip(W, 0.0, thetadot_cap), float(np.clip(A, 0.0, thetaddot_cap))
 
 
 def fine_grid(t: np.ndarray, factor: int = 4) -> np.ndarray:
@@ -518,7 +524,7 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
             continue
         paths[i] = path
         dev = np.abs(path(t)[0] - angles[i])
-        info["thetadot_max"][i], info["thetaddot_max"][i] = W, A
+        info["thetadot_max"][i], info["thetaddot_max"][i] = float(np.max(W)), A
         info["grid_level"][i], info["slack"][i] = path.level, path.slack
         info["smoothing_s"][i] = path.smooth
         info["deviation_area"][i] = float(np.sum(0.5 * (dev[1:] + dev[:-1]) * np.diff(t)))
