@@ -291,7 +291,6 @@ def step_observe(
     in_kernel = par[P_SENSE_IN_KERNEL] != 0.0
     share = par[P_SHARE] != 0.0
     inv_age = par[P_INV_AGE_SCALE]
-    heading = np.empty((N, 2))  # cos, sin of the blind robots' headings (communication = 'share')
     inv_beta = 1.0 / beta_max
     last = table.shape[1] - 1
     K = preview.shape[0]
@@ -307,12 +306,10 @@ def step_observe(
         tv0, tv1 = tgt[T_V] * par[P_INV_MAX_SPEED], tgt[T_OMEGA] * par[P_INV_MAX_TURN_RATE]
         tv2, tv3 = tgt[T_VDOT] * par[P_INV_MAX_SPEED_DOT], tgt[T_OMEGADOT] * par[P_INV_MAX_TURN_RATE_DOT]
         tf = step_count[b] / horizon
-        n_vis = 0
-        px = py = hx = hy = 0.0
         for i in range(N):
-            rc = robot_const[i]
-            cam_c, cam_s, th0, rad = rc[RC_CAMERA_COS], rc[RC_CAMERA_SIN], rc[RC_THETA0], rc[RC_D0]
-            slot_x, slot_y = rc[RC_SLOT_X], rc[RC_SLOT_Y]
+            cam_c, cam_s = robot_const[i, RC_CAMERA_COS], robot_const[i, RC_CAMERA_SIN]
+            th0, rad = robot_const[i, RC_THETA0], robot_const[i, RC_D0]
+            slot_x, slot_y = robot_const[i, RC_SLOT_X], robot_const[i, RC_SLOT_Y]
             x, y, phi = robots[b, i, 0], robots[b, i, 1], robots[b, i, 2]
             a0 = min(max(actions[b, i, 0], -1.0), 1.0)
             a1 = min(max(actions[b, i, 1], -1.0), 1.0)
@@ -373,45 +370,11 @@ def step_observe(
             o[O_LAST_OMEGA] = la1
             o[O_SLOT_FX] = _clip((ch * sdx + s_h * sdy) * inv_scale, clip)
             o[O_SLOT_FY] = _clip((ch * sdy - s_h * sdx) * inv_scale, clip)
-            o[O_SLOT_COS_ANGLE] = rc[RC_SLOT_COS]
-            o[O_SLOT_SIN_ANGLE] = rc[RC_SLOT_SIN]
-            o[O_SLOT_RADIUS] = min(rc[RC_SLOT_RADIUS_OBS], clip)
+            o[O_SLOT_COS_ANGLE] = robot_const[i, RC_SLOT_COS]
+            o[O_SLOT_SIN_ANGLE] = robot_const[i, RC_SLOT_SIN]
+            o[O_SLOT_RADIUS] = min(robot_const[i, RC_SLOT_RADIUS_OBS], clip)
             o[O_TIME_FRACTION] = min(tf, clip)
-            for j in range(K):
-                pv = table[target_index[b], min(step_count[b] + preview[j], last)]
-                o[O_PREVIEW + 2 * j] = _clip(pv[T_V] * par[P_INV_MAX_SPEED], clip)
-                o[O_PREVIEW + 2 * j + 1] = _clip(pv[T_OMEGA] * par[P_INV_MAX_TURN_RATE], clip)
-            if in_kernel:  # the camera model of _sense_env, written out: helpers cost 30 % here
-                if not camera:
-                    o[O_TARGET_VISIBLE], o[O_TARGET_AGE], o[O_TARGET_SHARED] = 1.0, 0.0, 0.0
-                elif visible[b, i]:
-                    for c in range(N_MEASURED):
-                        held[b, i, c] = o[c]
-                    held[b, i, H_SHARED] = 0.0
-                    seen_step[b, i] = step_count[b]
-                    o[O_TARGET_VISIBLE], o[O_TARGET_AGE], o[O_TARGET_SHARED] = 1.0, 0.0, 0.0
-                    if share:  # this robot's measurement of the target, world frame
-                        n_vis += 1
-                        px += x + ch * fx - s_h * fy
-                        py += y + s_h * fx + ch * fy
-                        hx += ch * o[O_TARGET_COS_HEADING] - s_h * o[O_TARGET_SIN_HEADING]
-                        hy += s_h * o[O_TARGET_COS_HEADING] + ch * o[O_TARGET_SIN_HEADING]
-                elif share:
-                    heading[i, 0], heading[i, 1] = ch, s_h  # the team's measurement comes after the loop
-                else:
-                    seen = seen_step[b, i]
-                    o[O_TARGET_VISIBLE] = 0.0
-                    if seen >= 0:
-                        for c in range(N_MEASURED):
-                            o[c] = held[b, i, c]
-                        o[O_TARGET_AGE] = min((step_count[b] - seen) * dt * inv_age, clip)
-                        o[O_TARGET_SHARED] = held[b, i, H_SHARED]
-                    else:
-                        for c in range(N_MEASURED):
-                            o[c] = 0.0
-                        o[O_TARGET_COS_HEADING] = 1.0
-                        o[O_TARGET_AGE] = clip
-                        o[O_TARGET_SHARED] = 0.0
+            o[O_TARGET_VISIBLE], o[O_TARGET_AGE], o[O_TARGET_SHARED] = 1.0, 0.0, 0.0  # 'full'; see below
             r = -w_form * min(sdist / rad, clip) - w_ctrl * (la0 * la0 + la1 * la1)
             if margin < 0.0:
                 r -= w_fov + w_exc * min(-margin / max(usable, 1e-6), clip)
@@ -428,31 +391,72 @@ def step_observe(
             for i in range(N):
                 if collision[b, i]:
                     rewards[b, i] -= w_col
-        if in_kernel and camera and share:
+        for j in range(K):  # the preview is the same for every robot of the env
+            pv = table[target_index[b], min(step_count[b] + preview[j], last)]
+            pv_v, pv_w = _clip(pv[T_V] * par[P_INV_MAX_SPEED], clip), _clip(pv[T_OMEGA] * par[P_INV_MAX_TURN_RATE], clip)
+            for i in range(N):
+                obs[b, i, O_PREVIEW + 2 * j] = pv_v
+                obs[b, i, O_PREVIEW + 2 * j + 1] = pv_w
+        if in_kernel and camera:
+            # The camera model of _sense_env, written out in a second pass over the env's robots:
+            # inside the loop above (or as helper calls) it slowed the whole step by 10-30 %.
+            k_now = step_count[b]
+            n_vis = 0
+            px = py = hx = hy = 0.0
+            for i in range(N):
+                o, h = obs[b, i], held[b, i]
+                if visible[b, i]:
+                    for c in range(N_MEASURED):
+                        h[c] = o[c]
+                    h[H_SHARED] = 0.0
+                    seen_step[b, i] = k_now
+                    if share:  # this robot's measurement of the target, in the world frame
+                        n_vis += 1
+                        c_i, s_i = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
+                        fx, fy = o[O_TARGET_FX] / inv_scale, o[O_TARGET_FY] / inv_scale
+                        hc, hs = o[O_TARGET_COS_HEADING], o[O_TARGET_SIN_HEADING]
+                        px += robots[b, i, 0] + c_i * fx - s_i * fy
+                        py += robots[b, i, 1] + s_i * fx + c_i * fy
+                        hx += c_i * hc - s_i * hs
+                        hy += s_i * hc + c_i * hs
+                elif not share:  # hold (with share: after the team's measurement is known, below)
+                    o[O_TARGET_VISIBLE] = 0.0
+                    seen = seen_step[b, i]
+                    if seen >= 0:
+                        for c in range(N_MEASURED):
+                            o[c] = h[c]
+                        o[O_TARGET_AGE] = min((k_now - seen) * dt * inv_age, clip)
+                        o[O_TARGET_SHARED] = h[H_SHARED]
+                    else:
+                        for c in range(N_MEASURED):
+                            o[c] = 0.0
+                        o[O_TARGET_COS_HEADING] = 1.0
+                        o[O_TARGET_AGE] = clip
+            if not share:
+                continue
             for i in range(N):
                 if visible[b, i]:
                     continue
                 o = obs[b, i]
                 o[O_TARGET_VISIBLE] = 0.0
                 if n_vis > 0:
-                    _team(o, px, py, hx, hy, n_vis, robots[b, i, 0], robots[b, i, 1], heading[i, 0], heading[i, 1],
-                          robot_const[i], par)
+                    c_i, s_i = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
+                    _team(o, px, py, hx, hy, n_vis, robots[b, i, 0], robots[b, i, 1], c_i, s_i, robot_const[i], par)
                     for c in range(N_MEASURED):
                         held[b, i, c] = o[c]
                     held[b, i, H_SHARED] = 1.0
-                    seen_step[b, i] = step_count[b]
-                    o[O_TARGET_AGE], o[O_TARGET_SHARED] = 0.0, 1.0
+                    seen_step[b, i] = k_now
+                    o[O_TARGET_SHARED] = 1.0
                     continue
                 seen = seen_step[b, i]
                 if seen >= 0:
                     for c in range(N_MEASURED):
                         o[c] = held[b, i, c]
-                    o[O_TARGET_AGE] = min((step_count[b] - seen) * dt * inv_age, clip)
+                    o[O_TARGET_AGE] = min((k_now - seen) * dt * inv_age, clip)
                     o[O_TARGET_SHARED] = held[b, i, H_SHARED]
                 else:
                     for c in range(N_MEASURED):
                         o[c] = 0.0
                     o[O_TARGET_COS_HEADING] = 1.0
                     o[O_TARGET_AGE] = clip
-                    o[O_TARGET_SHARED] = 0.0
     return 0
