@@ -12,7 +12,11 @@
 Goals: ParallelEnv >= 30x MPE; core at B = 4096 >= 35x VMAS and >= 25% of the bare kernel's speed;
 camera sensing at most 10 % slower than full sensing at B = 1 and B = 4096.
 Timings interleave the contenders in rounds and keep each one's median, because these machines are
-noisy. Usage: ``python benchmarks/bench_core.py [--quick] [--json out.json]``.
+noisy. ``--clock thread`` (the default) times each contender by the CPU time of the calling thread
+(``time.thread_time``; every contender runs on that one thread: numpy, numba, torch with one thread),
+which other processes on a shared machine do not inflate; ``--clock wall`` times wall-clock seconds
+(what a user waits for on an idle machine). Usage:
+``python benchmarks/bench_core.py [--quick] [--clock thread|wall] [--json out.json]``.
 """
 
 from __future__ import annotations
@@ -37,12 +41,16 @@ from enclose_env import EncloseCore, EnvConfig  # noqa: E402
 N = 5
 
 
+CLOCK = {"thread": time.thread_time, "wall": time.perf_counter}
+_clock = time.thread_time
+
+
 def per_step(fn, steps: int) -> float:
     """Seconds per call of ``fn`` averaged over ``steps`` calls."""
-    t0 = time.perf_counter()
+    t0 = _clock()
     for _ in range(steps):
         fn()
-    return (time.perf_counter() - t0) / steps
+    return (_clock() - t0) / steps
 
 
 def rounds(contenders: dict, steps: dict, n_rounds: int) -> dict:
@@ -108,7 +116,10 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer rounds and steps (a smoke run)")
     ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     ap.add_argument("--no-vmas", action="store_true", help="skip VMAS (slow to build at large B)")
+    ap.add_argument("--clock", choices=sorted(CLOCK), default="thread", help="thread CPU time or wall-clock time")
     args = ap.parse_args()
+    global _clock
+    _clock = CLOCK[args.clock]
     try:
         import torch
 
@@ -121,6 +132,8 @@ def main() -> None:
         "versions": {p: version(p) for p in ("enclose-env", "numpy", "pettingzoo", "mpe2", "vmas", "torch")},
         "python": platform.python_version(),
         "cpu_count": os.cpu_count(),
+        "clock": args.clock,
+        "load_average": os.getloadavg(),
     }
     # ParallelEnv vs MPE
     pe = {"mpe": make_mpe(), "ours": make_ours_parallel(), "ours_full": make_ours_parallel("full")}
