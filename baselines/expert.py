@@ -7,7 +7,10 @@ What an expert uses, per robot and step (nothing else):
   (``target_fx``, ``target_fy``), the target's heading relative to its own (``target_cos_heading``,
   ``target_sin_heading``), the target's velocities as the robot knows them (``target_v``,
   ``target_omega``, ``target_vdot``, ``target_omegadot``: told exactly, noisy, delayed or estimated,
-  whatever the env's ``velocity_source`` gives) and the step (``time_fraction``);
+  whatever the env's ``velocity_source`` gives) and the step (``time_fraction``); under camera
+  sensing also ``target_visible``, ``target_age`` and its own last command (``last_v``,
+  ``last_omega``), to dead-reckon the target while it holds a stale measurement
+  (:meth:`ExpertPolicy._dead_reckon`);
 * the plan: d_i(t), theta_i(t) and their derivatives, built at reset. Offline strategies (B, D,
   combined) are planned from the target's known future (``core.target_motion(b)``), online ones
   (A, C) from the curvature bound alone (``cfg.random_kappa_max`` for random targets, the scenario's
