@@ -105,3 +105,81 @@ def latency_table(rows: list[dict[str, Any]], key: str = "time_in_fov") -> str:
             lines.append(f"| {tau:g} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- noise: the planning margin
+#: bearing noise levels (deg) of the closed-loop margin table
+NOISE_SIGMAS_DEG = (0.5, 1.0, 2.0, 5.0)
+#: planning margins tried, as multiples k of the equivalent noise sigma (margin = 0.25 deg + k sigma)
+MARGIN_MULTIPLES = (0.0, 0.5, 1.0, 1.5, 2.0)
+#: seeded noise draws per cell (one batched core)
+NOISE_SEEDS = 8
+NOISE_MARGIN_FIELDS = ("strategy", "sigma_deg", "k", "fov_margin_deg", "feasible", "time_in_fov",
+                       "worst_robot_time_in_fov", "min_fov_margin_deg")
+
+
+def noise_margin_task(strategy: str, cfg: EnvConfig, k: float, seeds: int = NOISE_SEEDS) -> dict[str, Any]:
+    """Closed loop of ``strategy`` under the noise of ``cfg``, planned with the margin
+    0.25 deg + k sigma_eq (:func:`baselines.expert.auto_fov_margin` with multiple k): time in FOV
+    over ``seeds`` noise draws (seeds 0..seeds-1, one batched core)."""
+    from enclose_env.core import EncloseCore
+
+    from .constraints import InfeasiblePlanError
+    from .expert import auto_fov_margin, make_expert, rollout
+
+    margin = auto_fov_margin(cfg, k=k)
+    row = {"strategy": strategy, "sigma_deg": round(math.degrees(cfg.bearing_noise_std), 9), "k": float(k),
+           "fov_margin_deg": math.degrees(margin), "feasible": 0, "time_in_fov": "",
+           "worst_robot_time_in_fov": "", "min_fov_margin_deg": ""}
+    core = EncloseCore(cfg, int(seeds))
+    try:
+        rec = rollout(core, make_expert(strategy, fov_margin=margin), seed=0, on_plan=True)
+    except InfeasiblePlanError:
+        return row
+    per_robot = rec["in_fov"].mean(axis=0)  # (B, N)
+    row.update(feasible=1, time_in_fov=float(per_robot.mean()), worst_robot_time_in_fov=float(per_robot.min()),
+               min_fov_margin_deg=float(np.degrees(rec["fov_margin"].min())))
+    return row
+
+
+def noise_margin_sweep(strategies: Sequence[str] | None = None, sigmas_deg: Sequence[float] = NOISE_SIGMAS_DEG,
+                       multiples: Sequence[float] = MARGIN_MULTIPLES, seeds: int = NOISE_SEEDS,
+                       workers: int | None = None, progress: Callable[[int], None] | None = None,
+                       cfg: EnvConfig | None = None) -> list[dict[str, Any]]:
+    """The table behind ``--fov-margin auto``: every (strategy, bearing noise, margin multiple) run
+    closed loop on the paper scenario; rows of :data:`NOISE_MARGIN_FIELDS`."""
+    cfg = paper_config() if cfg is None else cfg
+    strategies = _default_strategies() if strategies is None else tuple(strategies)
+    _check_strategies(strategies)
+    if isinstance(seeds, bool) or int(seeds) != seeds or seeds < 1:
+        raise ValueError(f"seeds = {seeds!r} is outside the allowed range [1, inf) (an integer)")
+    for k in multiples:
+        if not (math.isfinite(float(k)) and float(k) >= 0):
+            raise ValueError(f"k = {k!r} is outside the allowed range [0, inf)")
+    cfgs = [cfg.replace(bearing_noise_std=math.radians(float(s))) for s in sigmas_deg]
+    tasks = [(s, c, float(k), int(seeds)) for s in strategies for c in cfgs for k in multiples]
+    return _run_tasks(noise_margin_task, tasks, workers, progress)
+
+
+def noise_margin_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown: time in FOV (%, mean over robots and draws) per bearing noise and multiple k, the
+    worst strategy in each cell (its name), and the smallest k that keeps every strategy >= 99.9 %."""
+    sigmas = sorted({r["sigma_deg"] for r in rows})
+    ks = sorted({r["k"] for r in rows})
+    lines = ["Worst strategy's time in FOV, % (mean over robots and noise draws), planning margin "
+             "0.25 deg + k sigma", "", "| sigma (deg) | " + " | ".join(f"k = {k:g}" for k in ks) + " | smallest k >= 99.9 % |",
+             "| --- | " + " | ".join("---" for _ in ks) + " | --- |"]
+    for sig in sigmas:
+        cells, best = [], None
+        for k in ks:
+            cell = [r for r in rows if r["sigma_deg"] == sig and r["k"] == k]
+            if any(not r["feasible"] for r in cell):
+                bad = [r["strategy"] for r in cell if not r["feasible"]]
+                cells.append("infeasible: " + ", ".join(bad))
+                continue
+            worst = min(cell, key=lambda r: r["time_in_fov"])
+            cells.append(f"{100 * worst['time_in_fov']:.3f} ({worst['strategy']})")
+            if best is None and worst["time_in_fov"] >= 0.999:
+                best = k
+        lines.append(f"| {sig:g} | " + " | ".join(cells) + f" | {'-' if best is None else f'{best:g}'} |")
+    return "\n".join(lines) + "\n"

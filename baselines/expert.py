@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from enclose_env.config import EnvConfig
 from enclose_env.core import OBS_FIELDS, TARGET_AGE_SCALE, EncloseCore
 from enclose_env.geometry import wrap_angle
 from enclose_env.references import (
@@ -65,6 +66,60 @@ def expert_strategies() -> tuple[str, ...]:
 DEFAULT_FOV_MARGIN = math.radians(0.25)
 
 _COL = {name: k for k, name in enumerate(OBS_FIELDS)}
+
+#: the multiple k of the ``--fov-margin auto`` rule (:func:`auto_fov_margin`): the smallest k of the
+#: closed-loop table of ``enclose robustness noise --closed-loop`` that keeps every strategy >= 99.9 %
+#: time in FOV at every bearing noise level of the table (docs/experts.md gives the table)
+AUTO_MARGIN_K = 1.0
+
+
+def noise_sigma(cfg: EnvConfig) -> float:
+    """The equivalent bearing noise sigma_eq (rad) of a configuration's measurement noise: what the
+    closed loop turns into jitter of the target's true image angle.
+
+    sigma_eq^2 = sigma_b^2 + (sigma_r / d_min)^2 + sigma_omega^2 dt / (2 k_phi) + (sigma_v / d_min)^2 dt / (2 k_x)
+
+    with sigma_b the bearing noise (it is also on the relative heading, which the heading feedback
+    turns 1:1 into a turn of the camera), a range error sigma_r seen across the nearest slot d_min,
+    and the told velocity noise integrated by the tracking loop over its time constants 1/k_phi and
+    1/k_x (a white rate error of std s held for dt in a loop of gain g leaves a state error of std
+    s sqrt(dt / (2 g))). With ``velocity_source = "estimated"`` the velocities come from each robot's
+    filter of the same noisy bearings and ranges; the rule does not cover that case (measured in
+    docs/experts.md: the estimate lags at the curvature peaks and no margin up to 5 deg restores
+    99.9 %)."""
+    g = TrackingGains()
+    d = float(np.min(cfg.radii))
+    sv, sw = cfg.velocity_noise_std
+    s2 = (cfg.bearing_noise_std ** 2 + (cfg.range_noise_std / d) ** 2
+          + sw * sw * cfg.dt / (2 * g.k_phi) + (sv / d) ** 2 * cfg.dt / (2 * g.k_x))
+    return math.sqrt(s2)
+
+
+def resolve_fov_margin(value: str | float, cfg: EnvConfig) -> float:
+    """A planning margin given as degrees or ``"auto"`` (:func:`auto_fov_margin`), in rad; ValueError
+    naming the value and the allowed range otherwise."""
+    beta = math.degrees(cfg.fov_half_angle)
+    if isinstance(value, str) and value.strip().lower() == "auto":
+        return auto_fov_margin(cfg)
+    try:
+        deg = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"fov_margin = {value!r} must be 'auto' or degrees in [0, {beta:g})") from None
+    if not (math.isfinite(deg) and 0 <= deg < beta):
+        raise ValueError(f"fov_margin = {value!r} deg is outside the allowed range [0, {beta:g}) (or 'auto')")
+    return math.radians(deg)
+
+
+def auto_fov_margin(cfg: EnvConfig, k: float = AUTO_MARGIN_K) -> float:
+    """The planning margin (rad) of ``--fov-margin auto`` for a configuration's noise:
+    :data:`DEFAULT_FOV_MARGIN` + k sigma_eq (:func:`noise_sigma`), capped at half the FOV half-angle.
+
+    Latency adds nothing: the experts' delay compensation (on by default) keeps every strategy at
+    100 % time in FOV up to 2 s of latency on the paper's scenario (``enclose robustness latency``);
+    without compensation no margin saves the loop past about 0.7 s."""
+    if not (math.isfinite(float(k)) and float(k) >= 0):
+        raise ValueError(f"k = {k!r} is outside the allowed range [0, inf)")
+    return min(DEFAULT_FOV_MARGIN + float(k) * noise_sigma(cfg), 0.5 * cfg.fov_half_angle)
 
 
 def curvature_bound(core: EncloseCore, env: int = 0) -> tuple[float, float] | None:
