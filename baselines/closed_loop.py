@@ -115,7 +115,7 @@ MARGIN_MULTIPLES = (0.0, 0.5, 1.0, 1.5, 2.0)
 #: seeded noise draws per cell (one batched core)
 NOISE_SEEDS = 8
 NOISE_MARGIN_FIELDS = ("strategy", "sigma_deg", "k", "fov_margin_deg", "feasible", "time_in_fov",
-                       "worst_robot_time_in_fov", "min_fov_margin_deg")
+                       "worst_robot_time_in_fov", "min_fov_margin_deg", "scale_change_m", "angle_change_deg")
 
 
 def noise_margin_task(strategy: str, cfg: EnvConfig, k: float, seeds: int = NOISE_SEEDS) -> dict[str, Any]:
@@ -130,16 +130,34 @@ def noise_margin_task(strategy: str, cfg: EnvConfig, k: float, seeds: int = NOIS
     margin = auto_fov_margin(cfg, k=k)
     row = {"strategy": strategy, "sigma_deg": round(math.degrees(cfg.bearing_noise_std), 9), "k": float(k),
            "fov_margin_deg": math.degrees(margin), "feasible": 0, "time_in_fov": "",
-           "worst_robot_time_in_fov": "", "min_fov_margin_deg": ""}
+           "worst_robot_time_in_fov": "", "min_fov_margin_deg": "", "scale_change_m": "", "angle_change_deg": ""}
     core = EncloseCore(cfg, int(seeds))
+    pol = make_expert(strategy, fov_margin=margin)
     try:
-        rec = rollout(core, make_expert(strategy, fov_margin=margin), seed=0, on_plan=True)
+        rec = rollout(core, pol, seed=0, on_plan=True)
     except InfeasiblePlanError:
         return row
     per_robot = rec["in_fov"].mean(axis=0)  # (B, N)
     row.update(feasible=1, time_in_fov=float(per_robot.mean()), worst_robot_time_in_fov=float(per_robot.min()),
                min_fov_margin_deg=float(np.degrees(rec["fov_margin"].min())))
+    row.update(zip(("scale_change_m", "angle_change_deg"), margin_price(core, pol.plans[0], strategy)))
     return row
+
+
+def margin_price(core: Any, plan: Any, strategy: str) -> tuple[float, float]:
+    """What a plan pays for its margin against the same strategy's plan with the default margin, on
+    the control grid: the largest shrink of a robot's distance max_{t,i} (d_i(t; default) - d_i(t))
+    (m) and the largest angle change max_{t,i} |theta_i(t) - theta_i(t; default)| (deg)."""
+    from enclose_env.geometry import wrap_angle
+
+    from .expert import plan_for_env
+
+    t = np.arange(core.horizon + 1) * core.dt
+    ref = plan_for_env(core, 0, strategy).formation(t)
+    got = plan.formation(t)
+    d0, d1 = np.broadcast_arrays(np.asarray(ref.d, float), np.asarray(got.d, float))
+    th0, th1 = np.broadcast_arrays(np.asarray(ref.theta, float), np.asarray(got.theta, float))
+    return float(np.max(d0 - d1)), float(np.degrees(np.max(np.abs(wrap_angle(th1 - th0)))))
 
 
 def noise_margin_sweep(strategies: Sequence[str] | None = None, sigmas_deg: Sequence[float] = NOISE_SIGMAS_DEG,
@@ -183,3 +201,47 @@ def noise_margin_table(rows: list[dict[str, Any]]) -> str:
                 best = k
         lines.append(f"| {sig:g} | " + " | ".join(cells) + f" | {'-' if best is None else f'{best:g}'} |")
     return "\n".join(lines) + "\n"
+
+
+def noise_price_table(rows: list[dict[str, Any]], k: float) -> str:
+    """Markdown: per strategy and bearing noise, at multiple ``k``: the margin, the time in FOV and
+    the price against the default-margin plan (largest distance shrink, largest angle change)."""
+    strategies = list(dict.fromkeys(r["strategy"] for r in rows))
+    sigmas = sorted({r["sigma_deg"] for r in rows})
+    lines = [f"At k = {k:g}: time in FOV, % (mean / worst robot) and the price against the plan with the "
+             "default 0.25 deg margin (largest shrink of a robot's distance, m; largest angle change, deg)", "",
+             "| strategy | sigma (deg) | margin (deg) | time in FOV (%) | shrink (m) | angle change (deg) |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for s in strategies:
+        for sig in sigmas:
+            r = next((r for r in rows if r["strategy"] == s and r["sigma_deg"] == sig and r["k"] == k), None)
+            if r is None:
+                continue
+            if not r["feasible"]:
+                lines.append(f"| {s} | {sig:g} | {r['fov_margin_deg']:.2f} | infeasible | - | - |")
+                continue
+            lines.append(f"| {s} | {sig:g} | {r['fov_margin_deg']:.2f} | {100 * r['time_in_fov']:.3f} / "
+                         f"{100 * r['worst_robot_time_in_fov']:.2f} | {r['scale_change_m']:.3f} | "
+                         f"{r['angle_change_deg']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def run_noise_margin(outdir: Any, *, strategies: Sequence[str] | None = None,
+                     sigmas_deg: Sequence[float] = NOISE_SIGMAS_DEG, multiples: Sequence[float] = MARGIN_MULTIPLES,
+                     seeds: int = NOISE_SEEDS, workers: int | None = None,
+                     progress: Callable[[int], None] | None = None) -> tuple[Any, Any]:
+    """The closed-loop margin table end to end: ``noise_margin.csv`` and ``noise_margin.md`` in
+    ``outdir`` (the table, the smallest k per noise level, the price at the rule's k)."""
+    from pathlib import Path
+
+    from .expert import AUTO_MARGIN_K
+    from .robustness import write_csv, write_text
+
+    rows = noise_margin_sweep(strategies, sigmas_deg, multiples, seeds, workers, progress)
+    k = AUTO_MARGIN_K if AUTO_MARGIN_K in {r["k"] for r in rows} else max(r["k"] for r in rows)
+    text = ("# Closed loop under bearing noise: which planning margin keeps the target in view\n\n"
+            f"Paper scenario, 200 s, {seeds} seeded noise draws per cell; the bearing noise is on the "
+            "bearing and on the relative heading; margin = 0.25 deg + k sigma.\n\n"
+            + noise_margin_table(rows) + "\n" + noise_price_table(rows, k))
+    out = Path(outdir)
+    return write_csv(out / "noise_margin.csv", rows, NOISE_MARGIN_FIELDS), write_text(out / "noise_margin.md", text)

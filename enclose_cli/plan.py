@@ -12,10 +12,11 @@ from pathlib import Path
 
 import click
 
-from enclose_env.config import MAX_LENGTH
+from enclose_env.config import MAX_LENGTH, EnvConfig
 from enclose_env.geometry import default_formation_angles
 from enclose_env.target import SCENARIOS, from_csv, make_target
 
+from baselines.expert import resolve_fov_margin
 from baselines.figures.planner import draw_plan, draw_planner_figures
 from baselines.plan_io import plan_arrays, plan_summary, save_npz_atomic
 from baselines.strategies import ONLINE, STRATEGIES, make_plan
@@ -66,8 +67,15 @@ def _nonneg(ctx, param, value):
               help="R_r, m (eq. 45-46)")
 @click.option("--target-safety-radius", type=float, default=0.0, show_default=True, callback=_nonneg,
               help="R_t, m (eq. 45)")
-@click.option("--fov-margin-deg", type=float, default=0.0, show_default=True, callback=_nonneg,
-              help="plan with beta - margin (safety margin of Section IV-E), degrees")
+@click.option("--fov-margin-deg", "--fov-margin", "fov_margin_deg", default="0", show_default=True, metavar="DEG|auto",
+              help="plan with beta - margin (safety margin of Section IV-E), degrees; 'auto' derives it from "
+                   "the noise options below (baselines.expert.auto_fov_margin)")
+@click.option("--bearing-noise-deg", type=click.FloatRange(0, 180), default=0.0, show_default=True,
+              help="camera bearing noise std, degrees (for --fov-margin auto)")
+@click.option("--range-noise", type=click.FloatRange(min=0), default=0.0, show_default=True,
+              help="range noise std, m (for --fov-margin auto)")
+@click.option("--velocity-noise", type=(float, float), default=(0.0, 0.0), show_default=True,
+              metavar="SIGMA_V SIGMA_OMEGA_DEG", help="noise std on the told target velocities (for --fov-margin auto)")
 @click.option("--kappa-max", type=float, default=None, callback=_nonneg,
               help="curvature bound kappa_t_max, 1/m (online strategies; default: measured on the target)")
 @click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
@@ -76,7 +84,8 @@ def _nonneg(ctx, param, value):
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
               help="draw the plan (motion, kappa/theta, beta, v, omega) as PNG into this folder")
 def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_radius, robot_safety_radius,
-         target_safety_radius, fov_margin_deg, kappa_max, out, as_json, plot_dir):
+         target_safety_radius, fov_margin_deg, bearing_noise_deg, range_noise, velocity_noise, kappa_max, out,
+         as_json, plot_dir):
     if scenario is not None and target_csv is not None:
         raise click.UsageError("give either --scenario or --target-csv, not both")
     check_writable(out, "--out")
@@ -84,10 +93,14 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
     # an infeasible plan raises InfeasiblePlanError: exit 3 through the error boundary, nothing written
     target = from_csv(target_csv) if target_csv else make_target(scenario or "paper-ellipse")
     angles = default_formation_angles(n_robots)
+    margin = resolve_fov_margin(fov_margin_deg, EnvConfig(
+        n_robots=n_robots, fov_half_angle=math.radians(fov_deg), formation_radius=d0,
+        bearing_noise_std=math.radians(bearing_noise_deg), range_noise_std=range_noise,
+        velocity_noise_std=(velocity_noise[0], math.radians(velocity_noise[1]))), strategy)
     p = make_plan(strategy, target, formation_radii=d0, formation_angles=angles,
                   fov_half_angle=math.radians(fov_deg), kappa_max=kappa_max, target_radius=target_radius,
                   robot_safety_radius=robot_safety_radius, target_safety_radius=target_safety_radius,
-                  alpha=alpha, fov_margin=math.radians(fov_margin_deg))
+                  alpha=alpha, fov_margin=margin)
     arrays = plan_arrays(p, target)
     info = plan_summary(p, arrays)
     if out:
@@ -103,7 +116,8 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
             d_c = "inf (straight target)" if info["d_c"] is None else f"{info['d_c']:.4f} m"
             click.echo(f"kappa_L         {info['kappa_L']:.4f} 1/m   d_c = {d_c}")
         click.echo("theta_c (deg)   " + " ".join(f"{x:.2f}" for x in info["theta_c_deg"]))
-        click.echo(f"min FOV margin  {info['min_fov_margin_deg']:.4f} deg")
+        click.echo(f"min FOV margin  {info['min_fov_margin_deg']:.4f} deg (planned with a margin of "
+                   f"{math.degrees(margin):.4f} deg{', auto' if str(fov_margin_deg).lower() == 'auto' else ''})")
         click.echo(f"solve time      {info['solve_time_s'] * 1e3:.1f} ms")
         if out:
             click.echo(f"wrote           {out}")

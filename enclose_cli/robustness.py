@@ -64,11 +64,20 @@ def robustness():
 @click.option("--margin-grid", default=",".join(f"{g:g}" for g in R.MARGIN_GRID_DEG), show_default=True,
               help="planning margins (deg, comma-separated) searched for the one that keeps the target in view; "
                    "'none' skips the search")
-def noise(outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max, margin_grid):
+@click.option("--closed-loop", is_flag=True,
+              help="instead of Fig. 9: the experts closed loop under bearing noise (0.5-5 deg), planning margin "
+                   "0.25 deg + k sigma for k = 0..2 (every strategy unless --strategy): the table behind "
+                   "--fov-margin auto; writes noise_margin.csv and noise_margin.md")
+@click.pass_context
+def noise(ctx, outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max, margin_grid, closed_loop):
     """Fig. 9: noise sigma_v = sigma/1e3 m/s, sigma_omega = sigma/1e4 rad/s on the target's velocities.
 
     Writes fig9_noise.csv (every repetition), fig9_noise.png, fig9_margin_search.csv and
-    fig9_margins.md (which planning margin keeps the target in view at each noise level)."""
+    fig9_margins.md (which planning margin keeps the target in view at each noise level).
+    With --closed-loop, the closed-loop margin table instead (see the option)."""
+    if closed_loop:
+        _noise_closed_loop(ctx, outdir, workers, strategies)
+        return
     sigmas = tuple(range(sigma_max + 1))
     grid = _parse_grid(margin_grid)
     check_writable(outdir, "--out", folder=True)
@@ -81,6 +90,22 @@ def noise(outdir, workers, fov_margin_deg, strategies, reps, seed, sigma_max, ma
         bar.close()
     click.echo(f"Fig. 9 in {time.perf_counter() - t0:.1f} s: {out.csv}, {out.png}, {out.report}")
     click.echo(Path(out.report).read_text())
+
+
+def _noise_closed_loop(ctx, outdir, workers, strategies):
+    from baselines.closed_loop import MARGIN_MULTIPLES, NOISE_SIGMAS_DEG, run_noise_margin
+
+    given = ctx.get_parameter_source("strategies") != click.core.ParameterSource.DEFAULT
+    chosen = tuple(strategies) if given else tuple(STRATEGIES)
+    check_writable(outdir, "--out", folder=True)
+    t0 = time.perf_counter()
+    bar = _progress_bar(len(chosen) * len(NOISE_SIGMAS_DEG) * len(MARGIN_MULTIPLES), "noise, closed loop")
+    try:
+        csv_path, report = run_noise_margin(outdir, strategies=chosen, workers=workers, progress=bar.update)
+    finally:
+        bar.close()
+    click.echo(f"closed-loop noise table in {time.perf_counter() - t0:.1f} s: {csv_path}, {report}")
+    click.echo(Path(report).read_text())
 
 
 @robustness.command(short_help="Fig. 10: latency of the target velocity estimates.")

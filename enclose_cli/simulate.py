@@ -140,6 +140,11 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 @click.option("--velocity-noise", type=(float, float), default=(0.0, 0.0), show_default=True,
               metavar="SIGMA_V SIGMA_OMEGA_DEG", help="Noise std on the told target (v m/s, omega deg/s).")
 @click.option("--latency-steps", type=click.IntRange(min=0), default=0, show_default=True, help="Measurement delay (steps).")
+@click.option("--fov-margin", "fov_margin", default=None, metavar="DEG|auto",
+              help="Expert planning margin on the FOV (deg), or 'auto' to derive it from the noise options "
+                   "(baselines.expert.auto_fov_margin)  [default: 0.25].")
+@click.option("--delay-compensation/--no-delay-compensation", default=True, show_default=True,
+              help="Experts: move each delayed measurement to the present before tracking (with --latency-steps).")
 @click.option("--video", type=click.Path(dir_okay=False), default=None,
               help="Write the episode to a .mp4 (imageio-ffmpeg, the render extra) or .gif file.")
 @click.option("--video-fps", type=click.FloatRange(0, 120, min_open=True), default=20.0, show_default=True)
@@ -164,7 +169,17 @@ def simulate(**opts: Any) -> None:
     check_writable(save, "--save")
     from enclose_cli.policies import make_policy
 
-    policy = make_policy(opts["policy"], **({"trust_pickle": True} if opts["trust_pickle"] else {}))
+    kw: dict[str, Any] = {"trust_pickle": True} if opts["trust_pickle"] else {}
+    if opts["policy"].startswith("expert:"):
+        from baselines.expert import resolve_fov_margin
+
+        kw["delay_compensation"] = opts["delay_compensation"]
+        if opts["fov_margin"] is not None:
+            try:
+                kw["fov_margin"] = resolve_fov_margin(opts["fov_margin"], cfg, opts["policy"].split(":", 1)[1])
+            except ValueError as exc:
+                raise click.BadParameter(str(exc), param_hint="--fov-margin") from None
+    policy = make_policy(opts["policy"], **kw)
     summary, res = run_episode(
         cfg, policy, opts["seed"], start=plan_start if opts["start_on_plan"] else None,
         video=video, video_fps=opts["video_fps"], video_speed=opts["video_speed"], progress=opts["progress"],

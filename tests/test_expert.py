@@ -268,3 +268,35 @@ def test_delay_compensation_history_restarts_with_a_partial_reset():
         got.append(core.robots[1].copy())
     ref = rollout(EncloseCore(cfg, 1), make_expert("constant-scale"), 7, steps=30)["poses"][1:, 0]
     np.testing.assert_array_equal(np.array(got), ref)
+
+
+def test_auto_fov_margin_rule():
+    from baselines.expert import AUTO_MARGIN_K, auto_fov_margin, noise_sigma, resolve_fov_margin
+
+    cfg = EnvConfig()
+    assert auto_fov_margin(cfg) == DEFAULT_FOV_MARGIN  # no noise: the default margin
+    b2 = cfg.replace(bearing_noise_std=math.radians(2.0))
+    assert math.isclose(auto_fov_margin(b2), DEFAULT_FOV_MARGIN + AUTO_MARGIN_K * math.radians(2.0))
+    # a range error of 0.1 m seen across the 5 m slot is an angle of 0.02 rad, added in quadrature
+    br = b2.replace(range_noise_std=0.1)
+    assert math.isclose(noise_sigma(br), math.hypot(math.radians(2.0), 0.1 / 5.0))
+    assert auto_fov_margin(br) > auto_fov_margin(b2)
+    assert auto_fov_margin(cfg.replace(bearing_noise_std=1.0)) == 0.5 * cfg.fov_half_angle  # capped
+    assert resolve_fov_margin("auto", b2) == auto_fov_margin(b2)
+    assert math.isclose(resolve_fov_margin("1.5", cfg), math.radians(1.5))
+    for bad in ("x", "-1", "30", "nan"):
+        with pytest.raises(ValueError, match="fov_margin"):
+            resolve_fov_margin(bad, cfg)
+
+
+def test_auto_margin_keeps_the_target_in_view_under_bearing_noise():
+    # 2 deg of bearing noise (on the bearing and the relative heading): the default 0.25 deg margin
+    # loses the target about 0.7 % of the time, the auto margin keeps >= 99.9 %
+    from baselines.expert import auto_fov_margin
+
+    cfg = EnvConfig(bearing_noise_std=math.radians(2.0))
+    fracs = {}
+    for name, margin in (("default", DEFAULT_FOV_MARGIN), ("auto", auto_fov_margin(cfg))):
+        rec = rollout(EncloseCore(cfg, 2), make_expert("constant-angles", fov_margin=margin), seed=0, on_plan=True)
+        fracs[name] = rec["in_fov"].mean()
+    assert fracs["default"] < 0.999 <= fracs["auto"], fracs

@@ -169,3 +169,30 @@ def test_latency_sweep_compensation_and_cli(tmp_path):
     assert (tmp_path / "latency.png").stat().st_size > 10_000 and "compensation on" in (tmp_path / "latency.md").read_text()
     res = CliRunner().invoke(robustness, ["latency", "--out", str(tmp_path), "--latency", "-1"])
     assert res.exit_code == 2 and "latency" in res.output
+
+
+def test_fov_margin_auto_in_plan_and_simulate():
+    from enclose_cli.plan import plan
+    from enclose_cli.simulate import simulate
+
+    run = CliRunner().invoke
+    res = run(plan, ["--strategy", "constant-scale", "--fov-margin", "auto", "--bearing-noise-deg", "2"])
+    assert res.exit_code == 0, res.output
+    assert "margin of 2.2500 deg, auto" in res.output
+    res = run(plan, ["--fov-margin", "nope"])
+    assert res.exit_code == 2 and "fov_margin" in res.output
+    res = run(simulate, ["--policy", "expert:constant-angles", "--bearing-noise-deg", "2", "--fov-margin", "auto",
+                         "--horizon", "600", "--json", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    res = run(simulate, ["--policy", "expert:constant-angles", "--fov-margin", "31", "--no-progress"])
+    assert res.exit_code == 2 and "fov_margin" in res.output
+
+
+def test_fig9_progress_counts_every_task(tmp_path):
+    from baselines.figures.robustness import run_noise
+
+    calls = []
+    grid = (0.0, 1.0)
+    run_noise(tmp_path, reps=2, workers=1, strategies=("constant-scale",), sigmas=(0, 1), progress=calls.append,
+              margin_grid_deg=grid)
+    assert len(calls) == R.noise_task_count((0, 1), 2, grid, ("constant-scale",))
