@@ -180,47 +180,56 @@ def noise_margin_sweep(strategies: Sequence[str] | None = None, sigmas_deg: Sequ
 
 
 def noise_margin_table(rows: list[dict[str, Any]]) -> str:
-    """Markdown: time in FOV (%, mean over robots and draws) per bearing noise and multiple k, the
-    worst strategy in each cell (its name), and the smallest k that keeps every strategy >= 99.9 %."""
+    """Markdown: per strategy and bearing noise, the smallest multiple k whose margin keeps the
+    strategy >= 99.9 % time in FOV (mean over robots and draws), with that time; ``-`` when none of
+    the table's k does (the best time then, or why)."""
+    strategies = list(dict.fromkeys(r["strategy"] for r in rows))
     sigmas = sorted({r["sigma_deg"] for r in rows})
     ks = sorted({r["k"] for r in rows})
-    lines = ["Worst strategy's time in FOV, % (mean over robots and noise draws), planning margin "
-             "0.25 deg + k sigma", "", "| sigma (deg) | " + " | ".join(f"k = {k:g}" for k in ks) + " | smallest k >= 99.9 % |",
-             "| --- | " + " | ".join("---" for _ in ks) + " | --- |"]
-    for sig in sigmas:
-        cells, best = [], None
-        for k in ks:
-            cell = [r for r in rows if r["sigma_deg"] == sig and r["k"] == k]
-            if any(not r["feasible"] for r in cell):
-                bad = [r["strategy"] for r in cell if not r["feasible"]]
-                cells.append("infeasible: " + ", ".join(bad))
-                continue
-            worst = min(cell, key=lambda r: r["time_in_fov"])
-            cells.append(f"{100 * worst['time_in_fov']:.3f} ({worst['strategy']})")
-            if best is None and worst["time_in_fov"] >= 0.999:
-                best = k
-        lines.append(f"| {sig:g} | " + " | ".join(cells) + f" | {'-' if best is None else f'{best:g}'} |")
+    lines = ["Smallest k (of " + ", ".join(f"{k:g}" for k in ks) + ") with >= 99.9 % time in FOV, and that "
+             "time (%); the last column is k = 0, the default 0.25 deg margin", "",
+             "| strategy | " + " | ".join(f"sigma = {s:g} deg" for s in sigmas) + " | at k = 0 |",
+             "| --- | " + " | ".join("---" for _ in sigmas) + " | --- |"]
+    for st in strategies:
+        cells, base = [], []
+        for sig in sigmas:
+            cell = sorted((r for r in rows if r["strategy"] == st and r["sigma_deg"] == sig), key=lambda r: r["k"])
+            ok = [r for r in cell if r["feasible"] and r["time_in_fov"] >= 0.999]
+            if ok:
+                cells.append(f"{ok[0]['k']:g} ({100 * ok[0]['time_in_fov']:.3f})")
+            else:
+                feas = [r for r in cell if r["feasible"]]
+                best = max(feas, key=lambda r: r["time_in_fov"]) if feas else None
+                cells.append("- (infeasible)" if best is None else
+                             f"- (best {100 * best['time_in_fov']:.3f} at k = {best['k']:g}"
+                             + (", infeasible above)" if len(feas) < len(cell) else ")"))
+            zero = next((r for r in cell if r["k"] == 0 and r["feasible"]), None)
+            base.append("-" if zero is None else f"{100 * zero['time_in_fov']:.2f}")
+        lines.append(f"| {st} | " + " | ".join(cells) + " | " + ", ".join(base) + " |")
     return "\n".join(lines) + "\n"
 
 
-def noise_price_table(rows: list[dict[str, Any]], k: float) -> str:
-    """Markdown: per strategy and bearing noise, at multiple ``k``: the margin, the time in FOV and
-    the price against the default-margin plan (largest distance shrink, largest angle change)."""
+def noise_price_table(rows: list[dict[str, Any]], k: Callable[[str], float]) -> str:
+    """Markdown: per strategy and bearing noise, at the multiple ``k(strategy)``: the margin, the time
+    in FOV and the price against the default-margin plan (largest distance shrink, largest angle
+    change)."""
     strategies = list(dict.fromkeys(r["strategy"] for r in rows))
     sigmas = sorted({r["sigma_deg"] for r in rows})
-    lines = [f"At k = {k:g}: time in FOV, % (mean / worst robot) and the price against the plan with the "
-             "default 0.25 deg margin (largest shrink of a robot's distance, m; largest angle change, deg)", "",
-             "| strategy | sigma (deg) | margin (deg) | time in FOV (%) | shrink (m) | angle change (deg) |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = ["At the rule's k (`--fov-margin auto`): time in FOV, % (mean / worst robot) and the price against "
+             "the plan with the default 0.25 deg margin (largest shrink of a robot's distance, m; largest angle "
+             "change, deg)", "",
+             "| strategy | k | sigma (deg) | margin (deg) | time in FOV (%) | shrink (m) | angle change (deg) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for s in strategies:
         for sig in sigmas:
-            r = next((r for r in rows if r["strategy"] == s and r["sigma_deg"] == sig and r["k"] == k), None)
+            ks = k(s)
+            r = next((r for r in rows if r["strategy"] == s and r["sigma_deg"] == sig and r["k"] == ks), None)
             if r is None:
                 continue
             if not r["feasible"]:
-                lines.append(f"| {s} | {sig:g} | {r['fov_margin_deg']:.2f} | infeasible | - | - |")
+                lines.append(f"| {s} | {ks:g} | {sig:g} | {r['fov_margin_deg']:.2f} | infeasible | - | - |")
                 continue
-            lines.append(f"| {s} | {sig:g} | {r['fov_margin_deg']:.2f} | {100 * r['time_in_fov']:.3f} / "
+            lines.append(f"| {s} | {ks:g} | {sig:g} | {r['fov_margin_deg']:.2f} | {100 * r['time_in_fov']:.3f} / "
                          f"{100 * r['worst_robot_time_in_fov']:.2f} | {r['scale_change_m']:.3f} | "
                          f"{r['angle_change_deg']:.2f} |")
     return "\n".join(lines) + "\n"
@@ -234,14 +243,13 @@ def run_noise_margin(outdir: Any, *, strategies: Sequence[str] | None = None,
     ``outdir`` (the table, the smallest k per noise level, the price at the rule's k)."""
     from pathlib import Path
 
-    from .expert import AUTO_MARGIN_K
+    from .expert import auto_margin_k
     from .robustness import write_csv, write_text
 
     rows = noise_margin_sweep(strategies, sigmas_deg, multiples, seeds, workers, progress)
-    k = AUTO_MARGIN_K if AUTO_MARGIN_K in {r["k"] for r in rows} else max(r["k"] for r in rows)
     text = ("# Closed loop under bearing noise: which planning margin keeps the target in view\n\n"
             f"Paper scenario, 200 s, {seeds} seeded noise draws per cell; the bearing noise is on the "
             "bearing and on the relative heading; margin = 0.25 deg + k sigma.\n\n"
-            + noise_margin_table(rows) + "\n" + noise_price_table(rows, k))
+            + noise_margin_table(rows) + "\n" + noise_price_table(rows, auto_margin_k))
     out = Path(outdir)
     return write_csv(out / "noise_margin.csv", rows, NOISE_MARGIN_FIELDS), write_text(out / "noise_margin.md", text)

@@ -67,10 +67,13 @@ DEFAULT_FOV_MARGIN = math.radians(0.25)
 
 _COL = {name: k for k, name in enumerate(OBS_FIELDS)}
 
-#: the multiple k of the ``--fov-margin auto`` rule (:func:`auto_fov_margin`): the smallest k of the
-#: closed-loop table of ``enclose robustness noise --closed-loop`` that keeps every strategy >= 99.9 %
-#: time in FOV at every bearing noise level of the table (docs/experts.md gives the table)
+#: the multiple k of the ``--fov-margin auto`` rule (:func:`auto_fov_margin`): for each strategy the
+#: smallest k of the closed-loop table of ``enclose robustness noise --closed-loop`` that keeps it
+#: >= 99.9 % time in FOV at every bearing noise level of the table (0.5-5 deg; docs/experts.md gives
+#: the table). reachable-angles follows the FOV edge for long stretches, so it needs twice the margin
+#: (and reaches 99.9 % only up to 2 deg).
 AUTO_MARGIN_K = 1.0
+AUTO_MARGIN_K_BY_STRATEGY = {"reachable-angles": 2.0}
 
 
 def noise_sigma(cfg: EnvConfig) -> float:
@@ -95,12 +98,12 @@ def noise_sigma(cfg: EnvConfig) -> float:
     return math.sqrt(s2)
 
 
-def resolve_fov_margin(value: str | float, cfg: EnvConfig) -> float:
-    """A planning margin given as degrees or ``"auto"`` (:func:`auto_fov_margin`), in rad; ValueError
-    naming the value and the allowed range otherwise."""
+def resolve_fov_margin(value: str | float, cfg: EnvConfig, strategy: str | None = None) -> float:
+    """A planning margin given as degrees or ``"auto"`` (:func:`auto_fov_margin` for ``strategy``),
+    in rad; ValueError naming the value and the allowed range otherwise."""
     beta = math.degrees(cfg.fov_half_angle)
     if isinstance(value, str) and value.strip().lower() == "auto":
-        return auto_fov_margin(cfg)
+        return auto_fov_margin(cfg, strategy=strategy)
     try:
         deg = float(value)
     except (TypeError, ValueError):
@@ -110,13 +113,21 @@ def resolve_fov_margin(value: str | float, cfg: EnvConfig) -> float:
     return math.radians(deg)
 
 
-def auto_fov_margin(cfg: EnvConfig, k: float = AUTO_MARGIN_K) -> float:
+def auto_margin_k(strategy: str | None = None) -> float:
+    """The rule's multiple k for ``strategy`` (:data:`AUTO_MARGIN_K_BY_STRATEGY`, else
+    :data:`AUTO_MARGIN_K`)."""
+    return AUTO_MARGIN_K_BY_STRATEGY.get(strategy, AUTO_MARGIN_K) if strategy else AUTO_MARGIN_K
+
+
+def auto_fov_margin(cfg: EnvConfig, k: float | None = None, strategy: str | None = None) -> float:
     """The planning margin (rad) of ``--fov-margin auto`` for a configuration's noise:
-    :data:`DEFAULT_FOV_MARGIN` + k sigma_eq (:func:`noise_sigma`), capped at half the FOV half-angle.
+    :data:`DEFAULT_FOV_MARGIN` + k sigma_eq (:func:`noise_sigma`), capped at half the FOV half-angle;
+    k is :func:`auto_margin_k` of ``strategy`` unless given.
 
     Latency adds nothing: the experts' delay compensation (on by default) keeps every strategy at
     100 % time in FOV up to 2 s of latency on the paper's scenario (``enclose robustness latency``);
     without compensation no margin saves the loop past about 0.7 s."""
+    k = auto_margin_k(strategy) if k is None else k
     if not (math.isfinite(float(k)) and float(k) >= 0):
         raise ValueError(f"k = {k!r} is outside the allowed range [0, inf)")
     return min(DEFAULT_FOV_MARGIN + float(k) * noise_sigma(cfg), 0.5 * cfg.fov_half_angle)

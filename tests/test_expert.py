@@ -283,6 +283,8 @@ def test_auto_fov_margin_rule():
     assert auto_fov_margin(br) > auto_fov_margin(b2)
     assert auto_fov_margin(cfg.replace(bearing_noise_std=1.0)) == 0.5 * cfg.fov_half_angle  # capped
     assert resolve_fov_margin("auto", b2) == auto_fov_margin(b2)
+    # the strategy that follows the FOV edge for long stretches gets twice the multiple
+    assert math.isclose(resolve_fov_margin("auto", b2, "reachable-angles"), DEFAULT_FOV_MARGIN + 2 * math.radians(2.0))
     assert math.isclose(resolve_fov_margin("1.5", cfg), math.radians(1.5))
     for bad in ("x", "-1", "30", "nan"):
         with pytest.raises(ValueError, match="fov_margin"):
