@@ -4,6 +4,9 @@
   the rigid feed-forward policy's episode (``baselines.policies.rigid_formation_policy``) in the same
   core: the ratio is the expert's cost over the simplest policy loop. Goal: <= 0.5 s per episode
   (the 2000-step loop; the reset and planning time is printed beside it).
+* the delay compensation's cost: a constant-angles episode with 20 steps (2 s) of latency,
+  compensation on against off in the same process (the compensation integrates the window's arcs
+  every step).
 * Fig. 9 (4 strategies x 11 sigma x 100 repetitions x 2 rows, plus its box-plot figure), the
   margin search of its report (ideal-plan row re-run for every margin of MARGIN_GRID_DEG) and
   Fig. 10 (4 strategies x 11 tau x 2 modes, 200 s at dt 0.1 s) wall times with every core, each
@@ -76,6 +79,21 @@ def bench_episodes(rounds: int) -> dict[str, dict[str, float]]:
                 "ratio_vs_feed_forward": statistics.median(loop[k]) / base} for k in contenders}
 
 
+def bench_compensation(rounds: int, latency_steps: int = 20) -> dict[str, float]:
+    """The delay compensation's cost: a constant-angles episode with ``latency_steps`` of latency,
+    compensation on against off, interleaved in rounds (medians)."""
+    core = EncloseCore(EnvConfig(latency_steps=latency_steps), 1)
+    pols = {"off": make_expert("constant-angles", delay_compensation=False), "on": make_expert("constant-angles")}
+    for pol in pols.values():
+        _episode(core, pol, True)
+    loop: dict[str, list[float]] = {k: [] for k in pols}
+    for _ in range(rounds):
+        for k, pol in pols.items():
+            loop[k].append(_episode(core, pol, True)[1])
+    off, on = statistics.median(loop["off"]), statistics.median(loop["on"])
+    return {"latency_steps": latency_steps, "off_s": off, "on_s": on, "ratio_on_vs_off": on / off}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -90,6 +108,10 @@ def main() -> None:
         print(f"  {k:28s} loop {v['loop_s']:.3f} s  x{v['ratio_vs_feed_forward']:.2f} of feed-forward"
               f"   (+ reset and plan {v['plan_s']:.3f} s)")
     out["episodes"] = ep
+    comp = bench_compensation(rounds)
+    print(f"delay compensation, {comp['latency_steps']} steps of latency (constant-angles episode): "
+          f"on {comp['on_s']:.3f} s, off {comp['off_s']:.3f} s, x{comp['ratio_on_vs_off']:.2f}")
+    out["delay_compensation"] = comp
     base = ep["feed-forward (baseline)"]["loop_s"]
     strategies = tuple(s for s in R.PAPER_STRATEGIES if f"expert:{s}" in ep)
     reps = 10 if args.quick else 100
