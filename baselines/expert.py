@@ -192,6 +192,12 @@ class ExpertPolicy:
     before tracking, through the commands it applied since and the target's estimated motion
     (:mod:`baselines.prediction`); off, it tracks the stale measurement as if it were current (the
     loop then destabilises between 6 and 7 steps of latency at dt = 0.1 s). No effect without latency.
+    ``smoothing`` (0, 1]: with measurement noise (and no latency) each fresh measurement of the
+    target's relative pose corrects the estimate propagated from the previous step (both motions
+    over dt as exact arcs, see :meth:`_dead_reckon`) by this fixed gain instead of replacing it; the
+    propagation is exact up to the told velocities' errors, so the default 0.1 averages about 19
+    measurements (noise std x 0.23) at no visible lag. 1 takes every measurement as it is. Without
+    noise the measurements are always taken as they are.
     """
 
     def __init__(
@@ -204,6 +210,7 @@ class ExpertPolicy:
         plan_kwargs: dict[str, Any] | None = None,
         feedback: bool = True,
         delay_compensation: bool = True,
+        smoothing: float = 0.1,
     ):
         if plan_factory is None and strategy not in expert_strategies():
             raise ValueError(f"strategy = {strategy!r} is not one of {list(expert_strategies())}")
@@ -214,6 +221,9 @@ class ExpertPolicy:
         self.gains = TrackingGains() if gains is None else gains
         self.feedback = bool(feedback)
         self.delay_compensation = bool(delay_compensation)
+        if not (math.isfinite(smoothing) and 0 < smoothing <= 1):
+            raise ValueError(f"smoothing = {smoothing!r} is outside the allowed range (0, 1]")
+        self.smoothing = float(smoothing)
         self._cmd: np.ndarray | None = None  # (B, L + 1, N, 2) applied commands, ring over steps
         self._cmd_step: np.ndarray | None = None  # (B, L + 1) the step each ring slot holds
         self._plan_factory = plan_factory
@@ -314,6 +324,13 @@ class ExpertPolicy:
         d2 = np.where(ok, (cur - self._d_prev) / self.core.dt, 0.0)
         return d2[0], d2[1]
 
+    def _smoothing_gain(self) -> float:
+        """Gain of the measurement correction in :meth:`_dead_reckon`: 1 (take each measurement as it
+        is) without measurement noise or with latency, else ``self.smoothing``."""
+        cfg = self.core.cfg
+        noisy = cfg.bearing_noise_std > 0 or cfg.range_noise_std > 0
+        return float(self.smoothing) if noisy and cfg.latency_steps == 0 else 1.0
+
     def _dead_reckon(self, obs, k, fx, fy, rel, vt, wt):
         """The target's position and heading in each robot's frame, (B, N) each. With camera sensing
         a robot that does not see the target holds its last measurement, which goes stale as both
@@ -340,6 +357,14 @@ class ExpertPolicy:
         c2, s2 = np.cos(2 * h), np.sin(2 * h)
         prop = np.stack([c2 * px + s2 * py, c2 * py - s2 * px, wrap_angle(st[..., 2] + 2 * ht - 2 * h)], axis=-1)
         cur = np.stack([fx, fy, rel], axis=-1)
+        gain = self._smoothing_gain()
+        if gain < 1.0:  # a noisy fresh measurement corrects the propagated estimate by a fixed gain
+            blend = (k == self._dr_k + 1)[:, None] & fresh
+            inno = cur - prop
+            inno[..., 2] = wrap_angle(inno[..., 2])
+            smooth = prop + gain * inno
+            smooth[..., 2] = wrap_angle(smooth[..., 2])
+            cur = np.where(blend[..., None], smooth, cur)
         est = np.where(same[..., None], st[..., :3], np.where(follow[..., None], prop, cur))
         self._dr = np.concatenate([est, np.stack([vt, wt], axis=-1)], axis=-1)
         self._dr_k = k.copy()

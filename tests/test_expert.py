@@ -302,3 +302,34 @@ def test_auto_margin_keeps_the_target_in_view_under_bearing_noise():
         rec = rollout(EncloseCore(cfg, 2), make_expert("constant-angles", fov_margin=margin), seed=0, on_plan=True)
         fracs[name] = rec["in_fov"].mean()
     assert fracs["default"] < 0.999 <= fracs["auto"], fracs
+
+
+def test_smoothing_averages_noisy_measurements_and_changes_nothing_without_noise():
+    # with bearing noise the expert's estimate of the target's position in its frame (the measurement
+    # corrected against the propagated estimate by the gain) is closer to the truth than the raw
+    # measurement; without noise the gain is never used
+    cfg = EnvConfig(bearing_noise_std=math.radians(2.0), horizon=300)
+    errs = {}
+    for gain in (1.0, 0.1):
+        core = EncloseCore(cfg, 1)
+        pol = make_expert("constant-scale", smoothing=gain)
+        inner, seen = pol._dead_reckon, []
+
+        def spy(obs, k, fx, fy, rel, vt, wt, inner=inner, seen=seen, core=core):
+            ex, ey, _ = inner(obs, k, fx, fy, rel, vt, wt)
+            r, t = core.robots[0], core.target_state()[0]
+            c, s = np.cos(r[:, 2]), np.sin(r[:, 2])
+            dx, dy = t[0] - r[:, 0], t[1] - r[:, 1]
+            seen.append(np.hypot(ex[0] - (c * dx + s * dy), ey[0] - (-s * dx + c * dy)))
+            return ex, ey, _
+
+        pol._dead_reckon = spy
+        rollout(core, pol, seed=0, on_plan=True)
+        errs[gain] = float(np.sqrt(np.mean(np.square(seen[50:]))))
+    assert errs[0.1] < 0.5 * errs[1.0], errs
+    clean = EnvConfig(horizon=100)
+    a = rollout(EncloseCore(clean, 1), make_expert("constant-angles"), seed=0, on_plan=True)["robots"]
+    b = rollout(EncloseCore(clean, 1), make_expert("constant-angles", smoothing=1.0), seed=0, on_plan=True)["robots"]
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="smoothing"):
+        make_expert("rigid", smoothing=0.0)
