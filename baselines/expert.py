@@ -70,8 +70,7 @@ _COL = {name: k for k, name in enumerate(OBS_FIELDS)}
 #: the multiple k of the ``--fov-margin auto`` rule (:func:`auto_fov_margin`): for each strategy the
 #: smallest k of the closed-loop table of ``enclose robustness noise --closed-loop`` that keeps it
 #: >= 99.9 % time in FOV at every bearing noise level of the table (0.5-5 deg; docs/experts.md gives
-#: the table). reachable-angles follows the FOV edge for long stretches, so it needs twice the margin
-#: (and reaches 99.9 % only up to 2 deg).
+#: the table). reachable-angles follows the FOV edge for long stretches, so it needs twice the margin.
 AUTO_MARGIN_K = 1.0
 AUTO_MARGIN_K_BY_STRATEGY = {"reachable-angles": 2.0}
 
