@@ -125,7 +125,9 @@ def noise_margin_task(strategy: str, cfg: EnvConfig, k: float, seeds: int = NOIS
     from enclose_env.core import EncloseCore
 
     from .constraints import InfeasiblePlanError
-    from .expert import auto_fov_margin, make_expert, rollout
+    from enclose_env.rollout import rollout
+
+    from .expert import auto_fov_margin, make_expert, start_on_plan
 
     margin = auto_fov_margin(cfg, k=k)
     row = {"strategy": strategy, "sigma_deg": round(math.degrees(cfg.bearing_noise_std), 9), "k": float(k),
@@ -134,7 +136,7 @@ def noise_margin_task(strategy: str, cfg: EnvConfig, k: float, seeds: int = NOIS
     core = EncloseCore(cfg, int(seeds))
     pol = make_expert(strategy, fov_margin=margin)
     try:
-        rec = rollout(core, pol, seed=0, on_plan=True)
+        rec = rollout(core, pol, 0, start=start_on_plan)
     except InfeasiblePlanError:
         return row
     per_robot = rec["in_fov"].mean(axis=0)  # (B, N)

@@ -299,7 +299,7 @@ def test_auto_margin_keeps_the_target_in_view_under_bearing_noise():
     cfg = EnvConfig(bearing_noise_std=math.radians(2.0))
     fracs = {}
     for name, margin in (("default", DEFAULT_FOV_MARGIN), ("auto", auto_fov_margin(cfg))):
-        rec = rollout(EncloseCore(cfg, 2), make_expert("constant-angles", fov_margin=margin), seed=0, on_plan=True)
+        rec = rollout(EncloseCore(cfg, 2), make_expert("constant-angles", fov_margin=margin), 0, start=start_on_plan)
         fracs[name] = rec["in_fov"].mean()
     assert fracs["default"] < 0.999 <= fracs["auto"], fracs
 
@@ -324,12 +324,12 @@ def test_smoothing_averages_noisy_measurements_and_changes_nothing_without_noise
             return ex, ey, _
 
         pol._dead_reckon = spy
-        rollout(core, pol, seed=0, on_plan=True)
+        rollout(core, pol, 0, start=start_on_plan)
         errs[gain] = float(np.sqrt(np.mean(np.square(seen[50:]))))
     assert errs[0.1] < 0.5 * errs[1.0], errs
     clean = EnvConfig(horizon=100)
-    a = rollout(EncloseCore(clean, 1), make_expert("constant-angles"), seed=0, on_plan=True)["robots"]
-    b = rollout(EncloseCore(clean, 1), make_expert("constant-angles", smoothing=1.0), seed=0, on_plan=True)["robots"]
+    a = rollout(EncloseCore(clean, 1), make_expert("constant-angles"), 0, start=start_on_plan)["poses"]
+    b = rollout(EncloseCore(clean, 1), make_expert("constant-angles", smoothing=1.0), 0, start=start_on_plan)["poses"]
     np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="smoothing"):
         make_expert("rigid", smoothing=0.0)
