@@ -25,6 +25,7 @@ SUBCOMMANDS = {
     "train": "enclose_cli.train_eval:train",
     "evaluate": "enclose_cli.train_eval:evaluate",
     "bench": "enclose_cli.bench:bench",
+    "view": "enclose_cli.view:view",
 }
 
 

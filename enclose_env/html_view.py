@@ -1,0 +1,249 @@
+"""A saved episode as one self-contained HTML page (``enclose view``): a player that opens anywhere.
+
+The page holds everything it needs inline (no network access when opened): the episode's arrays as
+little-endian base64 (poses float64, so the drawn poses are the saved ones exactly; plotted series
+float32), the plans resampled onto the episode's times, and a small hand-written canvas player
+(``templates/viewer.html``). The player is hand-written rather than built on a plotting library
+because every such library would have to be inlined (hundreds of KB to MB per file, against a 2 MB
+budget for a 2,000-step episode) and none gives the linked world view + time cursor + FOV-wedge
+state the page needs; about 300 lines of plain JavaScript do.
+
+What is drawn, at the sample nearest the chosen time: the target (black) and the robots (the
+project's robot colour key, :func:`enclose_env.plotstyle.robot_color`) as oriented triangles, each
+robot's FOV wedge (half-angle beta about its camera axis) green when the saved ``in_fov`` flag says
+the target is in view and red when not, the trails so far, the planned reference slots of each plan,
+obstacles when the episode's meta lists them (``obstacles``: ``{"type": "circle", "x", "y", "r"}`` or
+``{"type": "polygon", "points": [[x, y], ...]}``) and, when the episode holds an ``occluded`` (T+1, N)
+array, each blocked line of sight as a dashed line; under it beta_ti(t) with the +-beta band, d_i(t)
+and theta_i(t) against the plans, with a cursor at the current time.
+
+The page's state is scriptable (``window.enclosePlayer``: ``seek(t)``, ``time``, ``drawnPoses()``,
+``wedgeState()``, ``worldToPage(x, y)``, ``stats()``), which is how the browser test checks it.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import zipfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .atomic import write_text_atomic
+from .plotstyle import robot_colors
+
+#: keys of a plan file (``enclose plan --out``) the page uses
+PLAN_KEYS = ("t", "ref_pose", "d", "theta", "bearing", "meta")
+#: episode keys the page needs
+EPISODE_KEYS = ("t", "robot_pose", "target_pose", "in_fov", "bearing", "d", "theta", "fov_margin", "valid")
+
+
+@dataclass(frozen=True)
+class PlanTrack:
+    """A plan read from its NPZ: ``arrays`` by key (:data:`PLAN_KEYS` less meta), ``meta`` and a display name."""
+
+    name: str
+    arrays: dict[str, np.ndarray]
+    meta: dict[str, Any]
+
+
+def load_plan(path: str | os.PathLike) -> PlanTrack:
+    """Read a plan file written by ``enclose plan --out`` (never unpickles; checks keys and shapes)."""
+    path = Path(path)
+    name = str(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in PLAN_KEYS if k not in z.files]
+            if missing:
+                raise ValueError(f"plan file {name!r} lacks the key(s) {missing}; is it a file of 'enclose plan --out'?")
+            arrays = {k: np.asarray(z[k]) for k in PLAN_KEYS if k != "meta"}
+            meta_raw = str(z["meta"])
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise ValueError(f"plan file {name!r} does not exist") from None
+        raise ValueError(f"plan file {name!r} is not an .npz file ({exc})") from None
+    except ValueError as exc:
+        if "pickle" in str(exc).lower():
+            raise ValueError(f"plan file {name!r} holds pickled objects, which are never loaded") from None
+        raise
+    try:
+        meta = json.loads(meta_raw)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"plan file {name!r}: meta is not JSON ({exc})") from None
+    t = arrays["t"]
+    if t.ndim != 1 or t.size < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError(f"plan file {name!r}: t must be a non-empty, increasing, finite (T,) array")
+    ref = arrays["ref_pose"]
+    if ref.ndim != 3 or ref.shape[0] != t.size or ref.shape[2] != 3:
+        raise ValueError(f"plan file {name!r}: ref_pose has shape {ref.shape}, expected ({t.size}, N, 3)")
+    for k in ("d", "theta", "bearing"):
+        if arrays[k].shape != ref.shape[:2]:
+            raise ValueError(f"plan file {name!r}: {k} has shape {arrays[k].shape}, expected {ref.shape[:2]}")
+    label = str(meta.get("strategy") or path.stem) if isinstance(meta, dict) else path.stem
+    return PlanTrack(label, arrays, meta if isinstance(meta, dict) else {})
+
+
+def _b64(a: np.ndarray, kind: str) -> list[str]:
+    dtype = {"f8": "<f8", "f4": "<f4", "u1": "u1"}[kind]
+    return [kind, base64.b64encode(np.ascontiguousarray(a, dtype=dtype).tobytes()).decode("ascii")]
+
+
+def _interp_angle(t: np.ndarray, tp: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """Angles (tp, N) sampled at t, interpolated along the shorter way, wrapped to (-pi, pi]."""
+    un = np.unwrap(ang, axis=0)
+    out = np.stack([np.interp(t, tp, un[:, i]) for i in range(un.shape[1])], axis=-1)
+    return np.arctan2(np.sin(out), np.cos(out))
+
+
+def _resample_plan(plan: PlanTrack, t: np.ndarray, n: int) -> dict[str, list[str]]:
+    a = plan.arrays
+    if a["ref_pose"].shape[1] != n:
+        raise ValueError(f"plan {plan.name!r} has {a['ref_pose'].shape[1]} robots; the episode has {n}")
+    tp = a["t"]
+    lin = lambda x: np.stack([np.interp(t, tp, x[:, i]) for i in range(n)], axis=-1)  # noqa: E731
+    ref = np.stack([lin(a["ref_pose"][..., 0]), lin(a["ref_pose"][..., 1]), _interp_angle(t, tp, a["ref_pose"][..., 2])], axis=-1)
+    return {"ref_pose": _b64(ref, "f4"), "d": _b64(lin(a["d"]), "f4"),
+            "theta": _b64(_interp_angle(t, tp, a["theta"]), "f4"), "bearing": _b64(lin(a["bearing"]), "f4")}
+
+
+def _episode_parts(episode: Any) -> tuple[Mapping[str, np.ndarray], dict[str, Any]]:
+    if isinstance(episode, (str, os.PathLike)):
+        from .episode import load_episode
+
+        episode = load_episode(episode)
+    arrays, meta = episode.arrays, dict(episode.meta)
+    missing = [k for k in EPISODE_KEYS if k not in arrays]
+    if missing:
+        raise ValueError(f"episode lacks the array(s) {missing}")
+    return arrays, meta
+
+
+def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
+    if isinstance(v, float):
+        return f"{v:.{digits}g}{unit}"
+    return f"{v}{unit}"
+
+
+def _header(arrays: Mapping[str, np.ndarray], meta: dict[str, Any], n: int) -> dict[str, Any]:
+    valid = np.asarray(arrays["valid"], dtype=bool)
+    in_fov = np.asarray(arrays["in_fov"], dtype=bool)[valid]
+    margin = np.asarray(arrays["fov_margin"], dtype=float)[valid]
+    cfg = meta.get("config") or {}
+    beta = float(meta["fov_half_angle"])
+    radii = meta.get("formation_radii") or [cfg.get("d0")]
+    d0 = max((float(r) for r in radii if r is not None), default=float("nan"))
+    lines = [
+        f"policy {meta.get('policy') or 'unknown'} · seed {meta.get('seed')} · target {meta.get('target') or cfg.get('target')}"
+        f" · {n} robots · {meta.get('n_steps')} steps of dt = {_fmt(float(meta['dt']), ' s')}",
+        f"FOV half-angle \u03b2 = {math.degrees(beta):.1f}\u00b0 · d\u2080 = {_fmt(d0, ' m')} · target radius R = "
+        f"{_fmt(float(meta.get('target_radius') or 0.0), ' m')} · max speed {_fmt(meta.get('max_speed'), ' m/s')}"
+        f" · {'terminated' if meta.get('terminated') else 'truncated' if meta.get('truncated') else 'ran to the horizon'}",
+    ]
+    if in_fov.size:
+        all_in = 100.0 * float(np.mean(np.all(in_fov, axis=1)))
+        lines.append(f"time in FOV, mean over robots {100.0 * float(np.mean(in_fov)):.2f} % · all robots at once {all_in:.2f} %"
+                     f" · worst robot {100.0 * float(np.min(np.mean(in_fov, axis=0))):.2f} %")
+    extra = {k: v for k, v in cfg.items() if k not in ("target",) and not isinstance(v, (list, dict))}
+    if extra:
+        lines.append("config: " + ", ".join(f"{k}={_fmt(v)}" for k, v in sorted(extra.items())))
+    robots = []
+    for i in range(n):
+        fov = f"{100.0 * float(np.mean(in_fov[:, i])):.1f} %" if in_fov.size else "-"
+        mrg = f"{math.degrees(float(np.min(margin[:, i]))):.1f}\u00b0" if margin.size else "-"
+        robots.append({"name": f"robot {i + 1}", "fov": fov, "margin": mrg})
+    return {"lines": lines, "robots": robots}
+
+
+def episode_page_data(episode: Any, plans: Sequence[PlanTrack] = (), *, title: str | None = None) -> dict[str, Any]:
+    """The JSON object embedded in the page (arrays as base64, see the module docstring)."""
+    arrays, meta = _episode_parts(episode)
+    t = np.asarray(arrays["t"], dtype=float)
+    pose = np.asarray(arrays["robot_pose"], dtype=float)
+    tgt = np.asarray(arrays["target_pose"], dtype=float)
+    S, n = pose.shape[0], pose.shape[1]
+    if S < 1 or t.shape != (S,) or tgt.shape != (S, 3):
+        raise ValueError(f"episode arrays do not match: t {t.shape}, robot_pose {pose.shape}, target_pose {tgt.shape}")
+    beta = float(meta["fov_half_angle"])
+    cam = [float(c) for c in (meta.get("camera_angle") or [0.0] * n)]
+    radii = [float(r) for r in (meta.get("formation_radii") or [])] or [float(np.nanmax(arrays["d"]))]
+    wedge = 1.15 * max(radii)
+    tracks = [(p, _resample_plan(p, t, n)) for p in plans]
+    xs = [pose[..., 0].ravel(), tgt[:, 0]]
+    ys = [pose[..., 1].ravel(), tgt[:, 1]]
+    for p, _ in tracks:
+        xs.append(p.arrays["ref_pose"][..., 0].ravel())
+        ys.append(p.arrays["ref_pose"][..., 1].ravel())
+    obstacles = list(meta.get("obstacles") or [])
+    for o in obstacles:
+        if o.get("type") == "circle":
+            xs.append(np.array([o["x"] - o["r"], o["x"] + o["r"]]))
+            ys.append(np.array([o["y"] - o["r"], o["y"] + o["r"]]))
+        elif o.get("type") == "polygon":
+            q = np.asarray(o["points"], dtype=float).reshape(-1, 2)
+            xs.append(q[:, 0])
+            ys.append(q[:, 1])
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    pad = 0.5 * wedge
+    bounds = [float(np.min(x) - pad), float(np.max(x) + pad), float(np.min(y) - pad), float(np.max(y) + pad)]
+    d_all = [np.asarray(arrays["d"], dtype=float)] + [p.arrays["d"] for p, _ in tracks]
+    d_max = float(max(np.nanmax(d) for d in d_all)) * 1.1 or 1.0
+    bearing = np.asarray(arrays["bearing"], dtype=float)
+    b_lim = min(math.pi, max(1.3 * beta, 1.05 * float(np.nanmax(np.abs(bearing))) if bearing.size else 0.0))
+    data_arrays = {
+        "t": _b64(t, "f8"),
+        "robot_pose": _b64(pose, "f8"),
+        "target_pose": _b64(tgt, "f8"),
+        "in_fov": _b64(np.asarray(arrays["in_fov"], dtype=bool), "u1"),
+        "bearing": _b64(bearing, "f4"),
+        "d": _b64(arrays["d"], "f4"),
+        "theta": _b64(arrays["theta"], "f4"),
+    }
+    if "occluded" in arrays:
+        data_arrays["occluded"] = _b64(np.asarray(arrays["occluded"], dtype=bool), "u1")
+    if title is None:
+        title = f"Episode: {meta.get('policy') or 'policy'} on {meta.get('target') or 'target'}, seed {meta.get('seed')}"
+    return {
+        "title": title,
+        "n_samples": int(S),
+        "n_robots": int(n),
+        "fov_half_angle": beta,
+        "camera_angle": cam,
+        "colors": robot_colors(n),
+        "wedge_range": wedge,
+        "follow_half_width": 1.6 * max(radii) + 1.0,
+        "bounds": bounds,
+        "d_max": d_max,
+        "bearing_limit": b_lim,
+        "obstacles": obstacles,
+        "header": _header(arrays, meta, n),
+        "arrays": data_arrays,
+        "plans": [{"name": p.name, "arrays": a} for p, a in tracks],
+    }
+
+
+def episode_html(episode: Any, plans: Sequence[PlanTrack] = (), *, title: str | None = None) -> str:
+    """The page as a string: ``episode`` is an :class:`enclose_env.episode.Episode` (or anything with
+    ``arrays`` and ``meta``) or the path of an episode file; ``plans`` are :func:`load_plan` results."""
+    data = episode_page_data(episode, plans, title=title)
+    template = resources.files("enclose_env").joinpath("templates/viewer.html").read_text(encoding="utf-8")
+    # "</" would end the <script> element early; JSON allows the escaped form
+    payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    import html
+
+    return template.replace("__ENCLOSE_TITLE__", html.escape(data["title"])).replace("__ENCLOSE_DATA__", payload)
+
+
+def write_episode_html(path: str | os.PathLike, episode: Any, plans: Sequence[PlanTrack] = (), *,
+                       title: str | None = None) -> Path:
+    """Write the page of ``episode`` (see :func:`episode_html`) to ``path`` atomically; returns the path."""
+    path = Path(path)
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"output {str(path)!r} must end with .html")
+    return write_text_atomic(path, episode_html(episode, plans, title=title))
