@@ -227,3 +227,27 @@ def test_browser_plot_click_and_playback(browser, tmp_path):
     moved = browser.execute_script("return window.enclosePlayer.index")
     browser.execute_script("window.enclosePlayer.pause()")
     assert moved > 0
+
+
+def test_cli_views_a_simulated_episode_with_its_plan(tmp_path):
+    from click.testing import CliRunner
+
+    from enclose_cli.main import main
+    from enclose_env.episode import load_episode
+
+    ep_file, plan_file, out = tmp_path / "ep.npz", tmp_path / "plan.npz", tmp_path / "ep.html"
+    r = CliRunner()
+    assert r.invoke(main, ["simulate", "--horizon", "40", "--save", str(ep_file)]).exit_code == 0
+    assert r.invoke(main, ["plan", "--out", str(plan_file)]).exit_code == 0
+    res = r.invoke(main, ["view", str(ep_file), str(plan_file), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    text = out.read_text()
+    data = json.loads(text.split('id="enclose-data">', 1)[1].split("</script>", 1)[0])
+    saved = load_episode(ep_file)
+    np.testing.assert_array_equal(_decode(data["arrays"]["robot_pose"]).reshape(saved["robot_pose"].shape),
+                                  saved["robot_pose"])
+    assert data["n_robots"] == 5 and len(data["plans"]) == 1
+    # not an episode: one line, exit 2, nothing written
+    bad = r.invoke(main, ["view", str(plan_file), "-o", str(tmp_path / "bad.html")])
+    assert bad.exit_code == 2 and "episode file" in bad.output and not (tmp_path / "bad.html").exists()
+    assert r.invoke(main, ["view", str(ep_file), "-o", str(tmp_path / "x.png")]).exit_code == 2
