@@ -194,7 +194,8 @@ def test_browser_draws_the_saved_state(browser, tmp_path):
 
     for i, (x, y, phi) in enumerate(ep.arrays["robot_pose"][25]):
         assert np.abs(pixel(x, y) - _hex(robot_color(i + 1))).max() < 40, f"robot {i + 1} not drawn in its colour"
-        r, g, _ = pixel(x + 0.45 * 1.15 * D0 * math.cos(phi), y + 0.45 * 1.15 * D0 * math.sin(phi))
+        reach = 0.45 * wedges[i]["range"]  # a point on the camera axis, inside the wedge
+        r, g, _ = pixel(x + reach * math.cos(phi), y + reach * math.sin(phi))
         if i == 1:
             assert r > g + 25, f"robot 2's wedge should be red (out of view), got {r, g}"
         else:
