@@ -181,6 +181,9 @@ class EvalResult:
     target_xy: np.ndarray | None = None  # (T, 2) paper scenario target path
     policy_plan: dict[str, str] = field(default_factory=dict)  # policy -> name of its own plan, if any
     fallbacks: dict[str, int] = field(default_factory=dict)  # expert -> episodes planned by its fallback
+    # policy -> {"paper": Episode, "worst": Episode} for the HTML players; "paper_plan": policy -> PlanTrack
+    pages: dict[str, dict[str, Any]] = field(default_factory=dict)
+    paper_plan: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> list[dict[str, Any]]:
         """Per policy: mean over the whole bank, over the random targets and on the paper scenario."""
@@ -213,7 +216,7 @@ class EvalResult:
 
 def _rollout(
     policy: Any, cfg: EnvConfig, seeds: list[int]
-) -> tuple[list[dict[str, Any]], dict[str, np.ndarray], EncloseCore]:
+) -> tuple[list[dict[str, Any]], dict[str, np.ndarray], EncloseCore, Any]:
     res = rollout(EncloseCore(cfg, len(seeds)), policy, list(seeds))
     arrays = dict(res.arrays)
     arrays["target_xy"] = arrays.pop("target")[..., :2]  # (T, B, 2)
@@ -221,7 +224,7 @@ def _rollout(
     rows = res.summarize()
     for b, r in enumerate(rows):
         r["return"] = float(res.returns[b])
-    return rows, arrays, res.core
+    return rows, arrays, res.core, res
 
 
 def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None, progress: bool = False) -> EvalResult:
@@ -241,11 +244,14 @@ def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None,
     paper: dict[str, dict[str, np.ndarray]] = {}
     plans: dict[str, dict[str, np.ndarray]] = {}
     policy_plan: dict[str, str] = {}
+    pages: dict[str, dict[str, Any]] = {}
+    paper_plan: dict[str, Any] = {}
     target_xy = None
     bar = tqdm(total=len(policies) * len(groups), desc="evaluate", disable=not progress, unit="rollout")
     for name, pol in policies.items():
         for gname, cfg, seeds in groups:
-            rows, arrays, core = _rollout(pol, cfg, seeds)
+            rows, arrays, core, res = _rollout(pol, cfg, seeds)
+            _keep_pages(pages.setdefault(name, {}), res, rows, name, gname, seeds)
             for b, r in enumerate(rows):
                 ep = "paper" if gname == "paper" else f"random_{b:02d}"
                 row = {"policy": name, "group": gname, "episode": ep, "seed": int(seeds[b])}
@@ -272,10 +278,59 @@ def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None,
                             "d": np.broadcast_to(np.asarray(f.d, float), (t.size, N)).copy(),
                             "theta": np.broadcast_to(np.asarray(f.theta, float), (t.size, N)).copy(),
                         }
+                    paper_plan[name] = _plan_track(strategy, pl[0], core, arrays["times"])
             bar.update(1)
     bar.close()
     fallbacks = {n: int(p.fallbacks) for n, p in policies.items() if getattr(p, "fallbacks", 0)}
-    return EvalResult(bank, episodes, paper, plans, target_xy, policy_plan, fallbacks)
+    return EvalResult(bank, episodes, paper, plans, target_xy, policy_plan, fallbacks, pages, paper_plan)
+
+
+def _keep_pages(kept: dict[str, Any], res: Any, rows: list[dict[str, Any]], policy: str, group: str,
+                seeds: list[int]) -> None:
+    """Keep, as episode-file content, the paper episode and the policy's worst episode so far."""
+    from enclose_env.episode import Episode, episode_arrays, episode_meta
+
+    def ep(b: int) -> Episode:
+        return Episode(episode_arrays(res, b), episode_meta(res, b, policy=policy, seed=int(seeds[b])))
+
+    if group == "paper":
+        kept["paper"] = ep(0)
+    b = int(np.argmin([r["time_in_fov_mean"] for r in rows]))
+    if "worst" not in kept or rows[b]["time_in_fov_mean"] < kept["worst_value"]:
+        kept.update(worst=ep(b), worst_value=float(rows[b]["time_in_fov_mean"]),
+                    worst_name="paper" if group == "paper" else f"random_{b:02d}")
+
+
+def _plan_track(strategy: str, plan: Any, core: EncloseCore, t: np.ndarray) -> Any:
+    from enclose_env.html_view import PlanTrack
+
+    ref = plan.references(core.target_motion(0), t)
+    f = plan.formation(t)
+    shape = (t.size, core.N)
+    return PlanTrack(strategy, {"t": np.asarray(t, float), "ref_pose": np.asarray(ref.pose),
+                                "d": np.broadcast_to(np.asarray(f.d, float), shape),
+                                "theta": np.broadcast_to(np.asarray(f.theta, float), shape),
+                                "bearing": np.asarray(ref.bearing)}, {"strategy": strategy})
+
+
+def _write_pages(result: EvalResult, out: Path) -> list[tuple[str, str, str]]:
+    """One HTML player per policy for the paper scenario and for its worst episode: (policy, what, file)."""
+    import re
+
+    from enclose_env.html_view import write_episode_html
+
+    links = []
+    for pol, kept in result.pages.items():
+        stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", pol)
+        for what in ("paper", "worst"):
+            if what not in kept:
+                continue
+            rel = f"episodes/{stem}-{what}.html"
+            plans = [result.paper_plan[pol]] if pol in result.paper_plan and (what == "paper" or kept["worst_name"] == "paper") else []
+            label = "paper scenario" if what == "paper" else f"worst episode ({kept['worst_name']}, {kept['worst_value']:.2f} % in FOV)"
+            write_episode_html(out / rel, kept[what], plans, title=f"{pol}: {label}")
+            links.append((pol, label, rel))
+    return links
 
 
 # ---------------------------------------------------------------------------------------- report
@@ -299,8 +354,9 @@ def _fmt_csv(v: Any) -> Any:
     return v
 
 
-def write_report(result: EvalResult, out_dir: str | os.PathLike, plots: bool = True) -> Path:
-    """Write report.md, episodes.csv, summary.csv, summary.json and the PNGs into ``out_dir``."""
+def write_report(result: EvalResult, out_dir: str | os.PathLike, plots: bool = True, html: bool = True) -> Path:
+    """Write report.md, episodes.csv, summary.csv, summary.json, the PNGs and (``html``) one HTML
+    player per policy for the paper scenario and for its worst episode (``episodes/``) into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     N = len(result.episodes[0]["time_in_fov"])
@@ -327,11 +383,13 @@ def write_report(result: EvalResult, out_dir: str | os.PathLike, plots: bool = T
         out / "summary.json", json.dumps({"bank": result.bank.describe(), "summary": summ}, indent=2).encode()
     )
     files = draw_report_figures(result, out) if plots else []
-    _atomic_bytes(out / "report.md", _markdown(result, summ, files, N).encode())
+    links = _write_pages(result, out) if html else []
+    _atomic_bytes(out / "report.md", _markdown(result, summ, files, N, links).encode())
     return out / "report.md"
 
 
-def _markdown(result: EvalResult, summ: list[dict[str, Any]], files: list[str], N: int) -> str:
+def _markdown(result: EvalResult, summ: list[dict[str, Any]], files: list[str], N: int,
+              links: list[tuple[str, str, str]] = ()) -> str:
     b = result.bank.describe()
     lines = ["# Evaluation report", ""]
     seeds = b["random_seeds"]
@@ -372,6 +430,10 @@ def _markdown(result: EvalResult, summ: list[dict[str, Any]], files: list[str], 
         ),
         "",
     ]
+    if links:
+        lines += ["Episodes to play in a browser (`enclose view` pages, offline):", ""]
+        lines += [f"- {pol}, {label}: [{rel}]({rel})" for pol, label, rel in links]
+        lines.append("")
     for f in files:
         lines += [f"![{f}]({f})", ""]
     return "\n".join(lines)

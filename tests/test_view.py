@@ -252,3 +252,24 @@ def test_cli_views_a_simulated_episode_with_its_plan(tmp_path):
     bad = r.invoke(main, ["view", str(plan_file), "-o", str(tmp_path / "bad.html")])
     assert bad.exit_code == 2 and "episode file" in bad.output and not (tmp_path / "bad.html").exists()
     assert r.invoke(main, ["view", str(ep_file), "-o", str(tmp_path / "x.png")]).exit_code == 2
+
+
+def test_evaluation_report_links_the_paper_and_worst_episodes(tmp_path):
+    from agents.evaluate import EvalBank, evaluate_policies, write_report
+    from enclose_cli.policies import make_policy
+
+    pols = {"rigid": make_policy("rigid"), "expert:constant-scale": make_policy("expert:constant-scale")}
+    result = evaluate_policies(pols, EvalBank(n_random=2, horizon=60))
+    report = write_report(result, tmp_path, plots=False).read_text()
+    for pol in pols:
+        rows = [r for r in result.episodes if r["policy"] == pol]
+        worst = min(rows, key=lambda r: r["time_in_fov_mean"])
+        stem = pol.replace(":", "_")
+        assert f"(episodes/{stem}-paper.html)" in report and f"(episodes/{stem}-worst.html)" in report
+        assert f"worst episode ({worst['episode']}, {worst['time_in_fov_mean']:.2f} % in FOV)" in report
+        page = (tmp_path / "episodes" / f"{stem}-worst.html").read_text()
+        data = json.loads(page.split('id="enclose-data">', 1)[1].split("</script>", 1)[0])
+        fov = _decode(data["arrays"]["in_fov"]).reshape(-1, 5).astype(bool)
+        assert 100 * fov.mean() == pytest.approx(worst["time_in_fov_mean"], abs=1e-9)
+    expert_paper = (tmp_path / "episodes" / "expert_constant-scale-paper.html").read_text()
+    assert '"plans":[{"name":"constant-scale"' in expert_paper
