@@ -216,7 +216,15 @@ class EvalResult:
 
 def _rollout(
     policy: Any, cfg: EnvConfig, seeds: list[int]
+) -> tuple[list[dict[str, Any]], dict[str, np.ndarray], EncloseCore]:
+    rows, arrays, core, _ = _rollout_kept(policy, cfg, seeds)
+    return rows, arrays, core
+
+
+def _rollout_kept(
+    policy: Any, cfg: EnvConfig, seeds: list[int]
 ) -> tuple[list[dict[str, Any]], dict[str, np.ndarray], EncloseCore, Any]:
+    """:func:`_rollout` and the Rollout itself (for the episodes kept as HTML players)."""
     res = rollout(EncloseCore(cfg, len(seeds)), policy, list(seeds))
     arrays = dict(res.arrays)
     arrays["target_xy"] = arrays.pop("target")[..., :2]  # (T, B, 2)
@@ -250,7 +258,7 @@ def evaluate_policies(policies: Mapping[str, Any], bank: EvalBank | None = None,
     bar = tqdm(total=len(policies) * len(groups), desc="evaluate", disable=not progress, unit="rollout")
     for name, pol in policies.items():
         for gname, cfg, seeds in groups:
-            rows, arrays, core, res = _rollout(pol, cfg, seeds)
+            rows, arrays, core, res = _rollout_kept(pol, cfg, seeds)
             _keep_pages(pages.setdefault(name, {}), res, rows, name, gname, seeds)
             for b, r in enumerate(rows):
                 ep = "paper" if gname == "paper" else f"random_{b:02d}"
