@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from .compiled import njit_cached
+from .obstacles import obstacles_env
 
 from .sensing import usable_half_angle_scalar
 
@@ -255,6 +256,9 @@ def step_observe(
     flags: np.ndarray,  # (3, B, N) bool out: in_fov; visible (the camera detects the target: in_fov and
     # within camera_range); collision
     rewards: np.ndarray,  # (B, N) out
+    obstacles: tuple,  # enclose_env.obstacles.pack(...): circles, vertices, boxes, offsets
+    opar: np.ndarray,  # (len(obstacles.OPAR),): obstacles_env runs when opar[0] (active) != 0
+    reason: np.ndarray,  # (B, N) int8 out: unseen_reason (obstacles.UNSEEN_REASONS)
 ) -> int:
     """One step of every robot and its sensing.
 
@@ -265,6 +269,8 @@ def step_observe(
     (Section IV-F); margin = usable - |beta_ti|. Formation coordinates actually achieved, in the
     target frame: d_i = |p_i - p_t| and theta_i = angle of p_i - p_t from phi_t.
     Collisions (Section IV-F): d_i < R_r + R_t, or two robots closer than 2 R_r.
+    Obstacles and occlusion (when active): :func:`enclose_env.obstacles.obstacles_env`, per env, after
+    the collision test and before the camera model.
     Returns 0, or without touching anything 1 (a NaN or inf action) or 2 (an env needs a reset).
     Reward = -w_fov [out of view] - w_excess min(excess, clip) - w_form min(|slot - p_i| / d_0i, clip)
     - w_ctrl |a|^2 - w_col [collision], excess = -margin / usable when out of view.
@@ -292,6 +298,8 @@ def step_observe(
     share = par[P_SHARE] != 0.0
     inv_age = par[P_INV_AGE_SCALE]
     inv_beta = 1.0 / beta_max
+    obst_on = opar[0] != 0.0
+    circles, verts, boxes, offsets = obstacles
     last = table.shape[1] - 1
     K = preview.shape[0]
     for b in range(B):
@@ -352,7 +360,9 @@ def step_observe(
             info[I_ANGLE_ERROR, b, i] = aerr
             info[I_SLOT_DISTANCE, b, i] = sdist
             in_fov[b, i] = margin >= 0.0
-            visible[b, i] = (margin >= 0.0 and rng <= cam_range) or not camera
+            vis = (margin >= 0.0 and rng <= cam_range) or not camera
+            visible[b, i] = vis
+            reason[b, i] = 0 if vis else (1 if margin < 0.0 else 3)
             la0, la1 = last_action[b, i, 0], last_action[b, i, 1]
             o = obs[b, i]
             o[O_BEARING] = _clip(beta * (1.0 / math.pi), clip)
@@ -391,6 +401,8 @@ def step_observe(
             for i in range(N):
                 if collision[b, i]:
                     rewards[b, i] -= w_col
+        if obst_on:
+            obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, opar, visible, collision, rewards, reason)
         for j in range(K):  # the preview is the same for every robot of the env
             pv = table[target_index[b], min(step_count[b] + preview[j], last)]
             pv_v, pv_w = _clip(pv[T_V] * par[P_INV_MAX_SPEED], clip), _clip(pv[T_OMEGA] * par[P_INV_MAX_TURN_RATE], clip)

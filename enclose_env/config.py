@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .geometry import default_formation_angles
+from .obstacles import MAX_OBSTACLES, Circle, Polygon, obstacle_from
 from .target import TARGETS
 
 VELOCITY_SOURCES = ("exact", "estimated")
@@ -100,6 +101,12 @@ class EnvConfig:
     camera_range: float | None = None  #: m; with "camera", no detection beyond it (None: unlimited)
     communication: str = "none"  #: "none" or "share" (seeing robots share the target with the team)
     preview_steps: int = 0  #: K future (v_t, omega_t) samples in the observation, 0..MAX_PREVIEW_STEPS
+    #: static obstacles in world coordinates (enclose_env.obstacles.Circle / Polygon, or mappings
+    #: with kind 'circle' / 'polygon'); robots collide with them
+    obstacles: tuple[Circle | Polygon, ...] = ()
+    #: with camera sensing: obstacles and other robots' discs (radius robot_safety_radius) block the
+    #: line of sight to the target
+    occlusion: bool = False
 
     def __post_init__(self):
         if isinstance(self.n_robots, bool) or not isinstance(self.n_robots, (int, np.integer)):
@@ -171,6 +178,14 @@ class EnvConfig:
             raise ValueError(
                 f"preview_steps = {self.preview_steps!r} is outside the allowed range [0, {MAX_PREVIEW_STEPS}]"
             )
+
+        if not isinstance(self.obstacles, (tuple, list)):
+            raise ValueError(f"obstacles must be a list of circles and polygons, got {type(self.obstacles).__name__}")
+        if len(self.obstacles) > MAX_OBSTACLES:
+            raise ValueError(f"obstacles has {len(self.obstacles)} entries; allowed range [0, {MAX_OBSTACLES}]")
+        object.__setattr__(self, "obstacles", tuple(obstacle_from(o) for o in self.obstacles))
+        if not isinstance(self.occlusion, (bool, np.bool_)):
+            raise ValueError(f"occlusion must be true or false, got {self.occlusion!r}")
 
     # ------------------------------------------------------------------ derived
     @property

@@ -24,6 +24,7 @@ from ._kernels import (
 )
 from ._kernels import TABLE_COLUMNS as TABLE_COLUMNS  # columns of target_table (re-exported)
 from .geometry import camera_angles, wrap_angle
+from .obstacles import OPAR, pack
 from .references import FormationState, compute_references
 from .sensing import usable_half_angle
 from .target import TargetMotion
@@ -37,7 +38,7 @@ TARGET_AGE_SCALE = 10.0
 #: the keys of the info dict that reset and step return, each a (B, N) array
 INFO_KEYS = (
     "bearing", "in_fov", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance", "collision",
-    "target_visible",
+    "target_visible", "unseen_reason",
 )
 #: the observation fields a camera measures: with ``sensing='camera'`` they hold the last measurement
 #: while the robot does not see the target (with ``communication='share'``: the team's, when a
@@ -181,6 +182,13 @@ class EncloseCore:
         self._held = np.zeros((self.B, self.N, N_MEASURED + 1), dtype=np.float32)  # last measurement
         self._seen_step = np.full((self.B, self.N), -1, dtype=np.int64)  # its step, -1: none
         self._measured_path = self._noise or cfg.latency_steps > 0 or self._estimator is not None
+        # Obstacles or occlusion: enclose_env.obstacles.obstacles_env, called by the kernel per env
+        self._obstacle_path = bool(cfg.obstacles) or (cfg.occlusion and cfg.sensing == "camera")
+        self._obstacles = pack(cfg.obstacles)
+        opar = {"active": float(self._obstacle_path), "robot_safety_radius": cfg.robot_safety_radius,
+                "w_collision": w.collision, "camera": float(cfg.sensing == "camera"),
+                "occlude": float(cfg.occlusion and cfg.sensing == "camera")}
+        self._opar = np.array([opar[name] for name in OPAR], dtype=float)
         par = {
             "max_speed": cfg.max_speed, "max_turn_rate": cfg.max_turn_rate, "dt": cfg.dt,
             "inv_observation_scale": 1.0 / cfg.observation_scale, "fov_half_angle": cfg.fov_half_angle,
@@ -335,10 +343,11 @@ class EncloseCore:
         flags = np.empty((3, B, N), dtype=bool)  # in_fov, visible, collision
         rewards = np.empty((B, N))
         truncated = np.empty(B, dtype=bool)
+        reason = np.empty((B, N), dtype=np.int8)
         code = step_observe(
             do_step, self.robots, actions, self.last_action, self.target_table, self.target_index,
             self.step_count, self._needs_reset, truncated, self._robot_const, self._par, self._preview,
-            self._held, self._seen_step, obs, block, flags, rewards,
+            self._held, self._seen_step, obs, block, flags, rewards, self._obstacles, self._opar, reason,
         )
         if code == 1:
             raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
@@ -350,6 +359,7 @@ class EncloseCore:
         if self._measured_path:
             visible = self._observe_measured(obs, info, visible, self.target_state(), mask_reset)
         info["target_visible"] = visible
+        info["unseen_reason"] = reason
         self.last_info = info
         return obs, info, rewards, truncated
 

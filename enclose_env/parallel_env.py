@@ -134,7 +134,9 @@ class EncloseParallelEnv(ParallelEnv):
     Per agent, python scalars: ``bearing`` (rad), ``in_fov`` (bool), ``fov_margin`` (rad), ``d`` (m),
     ``theta`` (rad, achieved polar angle in the target frame), ``scale_error`` d_i - d_0i (m),
     ``angle_error`` wrap(theta_i - theta_0i) (rad), ``slot_distance`` (m), ``collision`` (bool),
-    ``target_visible`` (bool: the robot's camera measured the target, the latency included);
+    ``target_visible`` (bool: the robot's camera measured the target, the latency included),
+    ``unseen_reason`` (int: 0 visible, 1 outside the FOV, 2 occluded, 3 beyond ``camera_range``; this
+    step's detection, before any latency);
     with ``expert=...`` also ``expert_action`` (2,) float32: what that policy would command in the
     state just observed (for imitation learning).
 

@@ -3,7 +3,9 @@
 Drawn as in the paper's Fig. 1: each robot is an oriented triangle with its FOV wedge (half-angle
 beta around the camera axis, fixed at wrap(theta_0i + pi) from the heading; lightly filled in the
 robot's colour while the target is inside, dark grey while it is outside, as the core's ``in_fov`` says),
-its trail, and its formation slot (x). Robot i has the colour of the shared key
+its trail, and its formation slot (x). Obstacles (``EnvConfig.obstacles``) are grey shapes, walls thick
+black lines; a robot whose camera has the target in view but blocked (``unseen_reason`` 2, occluded)
+shows its line of sight dotted red. Robot i has the colour of the shared key
 (:func:`enclose_env.plotstyle.robot_color`), as in every figure. The target is a black triangle
 on its whole trajectory (dashed). The world frame is FIXED: it is computed once per episode from the
 target's whole trajectory plus the formation's size, so nothing jitters or zooms.
@@ -37,6 +39,9 @@ if TYPE_CHECKING:  # pragma: no cover
 VIDEO_SUFFIXES = (".mp4", ".gif")
 #: wedge colour while the target is out of the camera's view (dark: tells in from out without hue)
 _OUT_OF_VIEW = "#333333"
+#: obstacle fill, and the dotted line of sight of a robot whose view of the target is occluded
+_OBSTACLE = "#b9b9b9"
+_OCCLUDED = "#d62728"
 _LOG = logging.getLogger(__name__)
 
 
@@ -162,6 +167,9 @@ class Renderer:
         for i in range(c.N):
             (tr,) = ax.plot([], [], "-", color=colors[i], lw=1.0, alpha=0.8)
             self._trails.append(tr)
+        self._draw_obstacles(ax)
+        # the line of sight of a robot whose camera has the target in view but blocked (occluded)
+        self._los = [ax.plot([], [], color=_OCCLUDED, lw=1.2, ls=(0, (1, 1.5)), zorder=3.5)[0] for _ in range(c.N)]
         self._layers = [self._make_layer(ax, colors, Polygon, Wedge)]
         if self.inset:
             ins = fig.add_axes((0.68, 0.65, 0.27, 0.27))
@@ -180,11 +188,28 @@ class Renderer:
         self._inset_ax = self._layers[1]["ax"] if self.inset else None
         # blitting: moving artists are drawn by hand over a cached background of everything static
         by_z = lambda arts: sorted(arts, key=lambda a: a.get_zorder())  # noqa: E731  (stable: keeps order)
-        self._dynamic_world = by_z([*self._trails, *self._layer_artists(self._layers[0]), self._text])
+        self._dynamic_world = by_z([*self._trails, *self._los, *self._layer_artists(self._layers[0]), self._text])
         self._dynamic_inset = by_z(self._layer_artists(self._layers[1])) if self.inset else []
         for a in self._dynamic_world + self._dynamic_inset:
             a.set_animated(True)
         self._apply_static()
+
+    def _draw_obstacles(self, ax) -> None:
+        """The config's static obstacles (world frame), once: part of the cached background."""
+        from matplotlib.patches import Circle as CirclePatch
+        from matplotlib.patches import Polygon as PolygonPatch
+
+        from .obstacles import Circle
+
+        for o in self.core.cfg.obstacles:
+            if isinstance(o, Circle):
+                ax.add_patch(CirclePatch(o.center, o.radius, facecolor=_OBSTACLE, edgecolor="k", lw=0.6, zorder=2))
+            elif len(o.vertices) == 2:  # a wall segment
+                (x0, y0), (x1, y1) = o.vertices
+                ax.plot([x0, x1], [y0, y1], color="k", lw=2.5, solid_capstyle="butt", zorder=2)
+            else:
+                ax.add_patch(PolygonPatch(np.asarray(o.vertices), closed=True, facecolor=_OBSTACLE, edgecolor="k",
+                                          lw=0.6, zorder=2))
 
     @staticmethod
     def _layer_artists(layer) -> list:
@@ -255,6 +280,9 @@ class Renderer:
         trail = self._trail[start : self._n_trail]
         for i in range(c.N):
             self._trails[i].set_data(trail[:, i, 0], trail[:, i, 1])
+        occluded = np.zeros(c.N, dtype=bool) if info is None else np.asarray(info["unseen_reason"][b]) == 2
+        for i in range(c.N):
+            self._los[i].set_data(*(([robots[i, 0], tgt[0]], [robots[i, 1], tgt[1]]) if occluded[i] else ([], [])))
         self._draw_layer(self._layers[0], robots, tgt[:3], slots, inside, size)
         if self.inset:
             # target frame: translate to the target, rotate by -phi_t (slots are then fixed points)
@@ -265,7 +293,8 @@ class Renderer:
             self._draw_layer(self._layers[1], rel, np.zeros(3), slot_rel, inside, 0.12 * float(np.max(c.radii)))
         n_in = int(inside.sum())
         t = float(c.step_count[b] * c.dt)
-        self._text.set_text(f"t = {t:6.1f} s   in FOV {n_in}/{c.N}")
+        extra = f"   occluded {int(occluded.sum())}" if occluded.any() else ""
+        self._text.set_text(f"t = {t:6.1f} s   in FOV {n_in}/{c.N}{extra}")
 
     def rgb_array(self) -> np.ndarray:
         """The current frame, (H, W, 3) uint8 with H = W = ``size_px``."""

@@ -87,7 +87,7 @@ def test_recorder_gives_the_same_summary_as_the_arrays():
     a = synthetic()
     rec = EpisodeRecorder(2, 2, DT)
     first = {k: a[k][0] for k in ("in_fov", "fov_margin", "scale_error", "angle_error", "collision")}
-    filler = {k: np.zeros((2, 2)) for k in ("bearing", "d", "theta", "slot_distance", "target_visible")}
+    filler = {k: np.zeros((2, 2)) for k in ("bearing", "d", "theta", "slot_distance", "target_visible", "unseen_reason")}
     rec.record_reset({**first, **filler}, poses=np.zeros((2, 2, 3)))
     for k in range(3):
         info = {key: a[key][k + 1] for key in first}

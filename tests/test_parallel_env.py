@@ -134,7 +134,8 @@ def test_info_fields_are_python_scalars():
         assert set(info) == set(INFO_FIELDS)
         assert isinstance(info["in_fov"], bool) and isinstance(info["collision"], bool)
         assert isinstance(info["target_visible"], bool)
-        flags = ("in_fov", "collision", "target_visible")
+        assert isinstance(info["unseen_reason"], int) and info["unseen_reason"] in (0, 1, 2, 3)
+        flags = ("in_fov", "collision", "target_visible", "unseen_reason")
         assert all(isinstance(info[k], float) for k in INFO_FIELDS if k not in flags)
 
 
