@@ -257,3 +257,31 @@ def obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, opar, visib
         if hidden:
             visible[b, i] = False
             reason[b, i] = OCCLUDED
+
+
+@njit_cached(nogil=True)
+def _ray_limits(poses, dirs, circles, verts, boxes, offsets, rr, step, d_hi, out) -> None:
+    for k in range(poses.shape[0]):
+        x, y, c, s = poses[k, 0], poses[k, 1], math.cos(poses[k, 2]), math.sin(poses[k, 2])
+        for i in range(dirs.shape[0]):
+            ux, uy = c * dirs[i, 0] - s * dirs[i, 1], s * dirs[i, 0] + c * dirs[i, 1]
+            d = 0.0
+            while d + step <= d_hi and not _hits(circles, verts, boxes, offsets, x + (d + step) * ux,
+                                                   y + (d + step) * uy, rr):
+                d += step
+            out[k, i] = d if d + step <= d_hi else d_hi
+
+
+def ray_clearance(obstacles, poses: np.ndarray, angles: np.ndarray, robot_safety_radius: float, *,
+                  step: float = 0.01, d_hi: float = 100.0) -> np.ndarray:
+    """(T, N) distance, m, that robot i can sit from the target along its formation ray (angle
+    theta_i from the target's heading) before its disc (radius robot_safety_radius) touches an
+    obstacle, for target poses (T, 3) x, y, phi: the largest multiple of ``step`` up to which every
+    point of the ray keeps the disc clear (so the line of sight along the ray is clear too), capped
+    at ``d_hi``. 0 when the target itself is within robot_safety_radius of an obstacle."""
+    poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, 3)
+    dirs = np.stack([np.cos(angles), np.sin(angles)], axis=-1).astype(float)
+    circles, verts, boxes, offsets = pack(tuple(obstacles))
+    out = np.empty((poses.shape[0], dirs.shape[0]))
+    _ray_limits(poses, dirs, circles, verts, boxes, offsets, float(robot_safety_radius), float(step), float(d_hi), out)
+    return out

@@ -56,6 +56,29 @@ def _pillars() -> dict[str, Any]:
     return {"target": "paper-ellipse", "obstacles": tuple(obs), "occlusion": True}
 
 
+#: the corridor: x knots (m) along the target's straight path (enclose_env.target "line": 0.5 m/s
+#: along +x from the origin) and the passage's full width w(s) there (m), linear in between
+CORRIDOR_KNOTS = (30.0, 42.0, 58.0, 70.0)
+CORRIDOR_WIDTHS = (18.0, 8.0, 8.0, 18.0)
+
+
+def corridor_walls(knots=CORRIDOR_KNOTS, widths=CORRIDOR_WIDTHS) -> tuple[Polygon, ...]:
+    """Wall segments at y = +-w(s)/2 between consecutive knots (a passage centred on y = 0)."""
+    if len(knots) != len(widths) or len(knots) < 2 or np.any(np.diff(knots) <= 0) or min(widths) <= 0:
+        raise ValueError(f"corridor knots {knots!r} must increase and widths {widths!r} be > 0, one per knot")
+    walls = []
+    for side in (1.0, -1.0):
+        for k in range(len(knots) - 1):
+            walls.append(Polygon(((knots[k], side * widths[k] / 2), (knots[k + 1], side * widths[k + 1] / 2))))
+    return tuple(walls)
+
+
+def _corridor() -> dict[str, Any]:
+    """The target drives straight through a passage that narrows from 18 m to 8 m and widens again;
+    the rigid pentagon (d_0 = 5 m: 9.5 m wide, 10.5 m with its 0.5 m safety discs) does not fit."""
+    return {"target": "line", "obstacles": corridor_walls(), "occlusion": True}
+
+
 #: every scenario by name
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
@@ -63,6 +86,7 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario("open", "the paper's open plane: no obstacles", lambda: {"obstacles": (), "occlusion": False}),
         Scenario("pillars", "the paper's ellipse with 8 pillars (circles and squares) inside the formation's "
                  "ring, occluding cameras", _pillars),
+        Scenario("corridor", "a straight target path through a passage narrowing from 18 m to 8 m (walls)", _corridor),
     )
 }
 SCENARIO_NAMES = tuple(SCENARIOS)
