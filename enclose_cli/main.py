@@ -26,6 +26,7 @@ SUBCOMMANDS = {
     "evaluate": "enclose_cli.train_eval:evaluate",
     "bench": "enclose_cli.bench:bench",
     "view": "enclose_cli.view:view",
+    "study": "enclose_cli.study:study",
 }
 
 

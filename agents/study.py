@@ -1,0 +1,550 @@
+"""The learned-vs-planned study: learners x training seeds and every expert, on one fixed, versioned
+bank of episodes under three sensing conditions, with camera sensing.
+
+A study is a list of *units*; each unit is one call of :func:`run_trial` (train one learner with one
+seed, then evaluate it; or evaluate one expert) and writes ``units/<id>/result.json`` and then the
+marker ``units/<id>/done``, both atomically (:mod:`enclose_env.atomic`). A rerun skips every unit
+whose marker exists, so a stopped study resumes where it stopped; a unit that was cut off is run
+again from its start (it is deterministic for its seed). :func:`run_trial` is a pure function of its
+spec (a JSON-able dict) and a folder, so any engine that can call a function can run the units.
+
+Learners (PPO on the parameter-sharing VecEnv, :mod:`agents.train`):
+
+* ``ppo-warm``: behaviour cloning + DAgger from the online constant-scale expert, then PPO;
+* ``ppo-scratch``: PPO from a random policy;
+* ``ppo-preview``: ``EnvConfig.preview_steps`` > 0 (the target's future motion in the observation),
+  warm-started from the offline variable-scale expert (which plans from that future);
+* ``recurrent-ppo``: ``sb3_contrib.RecurrentPPO`` with an LSTM policy, from scratch: memory instead
+  of preview.
+
+Experts: every strategy's online expert (planned from the curvature range, the information of a
+policy without preview) where the strategy is online, and every strategy's offline expert (planned
+from the target's known future path, compared with the preview policy). Where a plan is infeasible
+the expert follows the rigid formation in that episode (counted as a fallback).
+
+The bank (:func:`bank_entries`, id :data:`BANK_ID`, version :data:`BANK_VERSION`): the paper
+scenario, ``n_random`` held-out seeded random targets (seeds from ``agents.evaluate.EVAL_SEED_BASE``,
+disjoint from training seeds) and three stress profiles (a one-sided slalom, a figure-eight and a
+path whose curvature reaches 0.95 of Assumption 1's bound 1 / max d_0i). Conditions
+(:data:`CONDITIONS`): nominal; bearing noise 2 deg + range noise 0.1 m; latency 0.5 s.
+
+Metrics per episode: time in FOV (% of samples, mean over robots), scale error / d_0, angle error
+(deg), control effort, collision steps (:func:`enclose_env.metrics.summarize`), target-lost events
+(a robot's target leaving its usable FOV, counted per robot and summed) and recovery time (mean
+duration, s, of the intervals out of view that ended inside the episode). Aggregation across seeds
+is in :mod:`agents.study_stats` (IQM, stratified bootstrap), the report in :mod:`agents.study_report`.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enclose_env.atomic import write_text_atomic
+from enclose_env.config import EnvConfig
+
+__all__ = [
+    "BANK_ID",
+    "BANK_VERSION",
+    "CONDITIONS",
+    "EXPERTS",
+    "LEARNERS",
+    "StudyConfig",
+    "bank_entries",
+    "evaluate_on_bank",
+    "run_study",
+    "run_trial",
+    "study_units",
+]
+
+BANK_ID = "enclose-study-bank"
+#: bump when an entry, a condition or a metric definition changes: results of two versions differ
+BANK_VERSION = "1"
+
+#: condition name -> EnvConfig overrides
+CONDITIONS: dict[str, dict[str, Any]] = {
+    "nominal": {},
+    "noise": {"bearing_noise_std": math.radians(2.0), "range_noise_std": 0.1},
+    "latency": {"latency_steps": 5},  # 0.5 s at dt = 0.1 s (set from dt in condition_config)
+}
+
+LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo")
+WARM_EXPERT = "expert:constant-scale"  # online: the information of a policy without preview
+PREVIEW_EXPERT = "expert:variable-scale"  # offline: plans from the future the preview shows
+
+
+def _experts() -> tuple[str, ...]:
+    from baselines.strategies import ONLINE, STRATEGIES
+
+    return tuple(f"online:{s}" for s in STRATEGIES if ONLINE[s]) + tuple(f"offline:{s}" for s in STRATEGIES)
+
+
+EXPERTS = _experts()
+
+
+# ---------------------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class StudyConfig:
+    """What a study runs. The defaults are the full study; :meth:`quick` the small version."""
+
+    seeds: int = 5
+    recurrent_seeds: int = 3
+    n_random: int = 50
+    horizon: int = 2000  #: evaluation steps per episode (200 s at dt = 0.1 s)
+    timesteps: int = 2_000_000  #: PPO time steps per training run (agent slots, as SB3 counts)
+    recurrent_timesteps: int = 500_000
+    n_envs: int = 16
+    n_steps: int = 128
+    batch_size: int = 2048
+    n_epochs: int = 5
+    train_horizon: int = 1000
+    bc_steps: int = 1000
+    dagger_iterations: int = 4
+    dagger_steps: int = 1000
+    bc_epochs: int = 30
+    critic_warmup_rollouts: int = 30
+    preview_steps: int = 5
+    stress: bool = True
+    learners: tuple[str, ...] = LEARNERS
+    experts: tuple[str, ...] = EXPERTS
+    conditions: tuple[str, ...] = tuple(CONDITIONS)
+
+    def __post_init__(self):
+        for name in ("seeds", "recurrent_seeds", "horizon", "timesteps", "recurrent_timesteps", "n_envs", "n_steps",
+                     "batch_size", "n_epochs", "train_horizon", "bc_steps", "dagger_steps", "bc_epochs"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name} = {v!r} is outside the allowed range [1, inf)")
+        for name in ("n_random", "dagger_iterations", "critic_warmup_rollouts", "preview_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"{name} = {v!r} is outside the allowed range [0, inf)")
+        if self.n_random > 10_000:
+            raise ValueError(f"n_random = {self.n_random!r} is outside the allowed range [0, 10000]")
+        for name, known in (("learners", LEARNERS), ("experts", EXPERTS), ("conditions", tuple(CONDITIONS))):
+            bad = [x for x in getattr(self, name) if x not in known]
+            if bad:
+                raise ValueError(f"{name} = {bad!r}: not among {list(known)}")
+
+    @classmethod
+    def quick(cls) -> StudyConfig:
+        """The small version (<= 10 min on 2 cores): 2 seeds per learner, 5 random targets,
+        300-step episodes, a few PPO rollouts per run, short BC / DAgger."""
+        return cls(seeds=2, recurrent_seeds=2, n_random=5, horizon=300, timesteps=5120, recurrent_timesteps=2560,
+                   n_envs=4, n_steps=64, batch_size=320, n_epochs=2, train_horizon=300, bc_steps=100,
+                   dagger_iterations=1, dagger_steps=50, bc_epochs=5, critic_warmup_rollouts=1)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        for k in ("learners", "experts", "conditions"):
+            d[k] = list(d[k])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> StudyConfig:
+        d = dict(d)
+        for k in ("learners", "experts", "conditions"):
+            if k in d:
+                d[k] = tuple(d[k])
+        return cls(**d)
+
+    def replace(self, **kw: Any) -> StudyConfig:
+        return replace(self, **kw)
+
+
+# ---------------------------------------------------------------------------------------- bank
+def _write_profile(path: Path, t: np.ndarray, v: np.ndarray, omega: np.ndarray) -> str:
+    buf = "t,v,omega\n" + "".join(f"{a:.12g},{b:.12g},{c:.12g}\n" for a, b, c in zip(t, v, omega, strict=True))
+    if not path.exists() or path.read_text() != buf:
+        write_text_atomic(path, buf)
+    return str(path)
+
+
+def stress_profiles(folder: str | os.PathLike, base: EnvConfig | None = None) -> dict[str, str]:
+    """Write the stress profiles' CSVs (header t,v,omega, 200 s at 0.1 s) into ``folder``; name -> path.
+
+    ``slalom``: turns left only, curvature 0.02..0.148 1/m with a 40 s period, speed 0.4..0.6 m/s;
+    ``near-bound``: curvature swinging to +-0.95 / max d_0i (Assumption 1: kappa_t_max < 1 / d_i)."""
+    base = base or EnvConfig()
+    folder = Path(folder)
+    t = np.round(np.arange(0.0, 200.0 + 1e-9, 0.1), 10)
+    v = 0.5 + 0.1 * np.sin(2 * np.pi * t / 50)
+    slalom = 0.084 - 0.064 * np.sin(2 * np.pi * t / 40)
+    bound = 1.0 / float(np.max(base.radii))
+    near = 0.95 * bound * np.sin(2 * np.pi * t / 60)
+    return {
+        "slalom": _write_profile(folder / "slalom.csv", t, v, v * slalom),
+        "near-bound": _write_profile(folder / "near-bound.csv", t, v, v * near),
+    }
+
+
+def bank_entries(cfg: StudyConfig, folder: str | os.PathLike) -> list[dict[str, Any]]:
+    """The bank's groups: dicts with ``group`` (a batch evaluated on one core), ``entries`` (one
+    name per env), ``seeds`` and the ``env`` overrides (target, horizon)."""
+    from .evaluate import EVAL_SEED_BASE
+
+    groups: list[dict[str, Any]] = [
+        {"group": "paper", "entries": ["paper"], "seeds": [EVAL_SEED_BASE - 1], "env": {"target": "paper-ellipse"}}
+    ]
+    if cfg.n_random:
+        groups.append({
+            "group": "random",
+            "entries": [f"random_{j:02d}" for j in range(cfg.n_random)],
+            "seeds": [EVAL_SEED_BASE + j for j in range(cfg.n_random)],
+            "env": {"target": "random"},
+        })
+    if cfg.stress:
+        csvs = stress_profiles(Path(folder) / "bank")
+        groups.append({"group": "figure-eight", "entries": ["figure-eight"], "seeds": [EVAL_SEED_BASE - 2],
+                       "env": {"target": "figure-eight"}})
+        for name, path in csvs.items():
+            groups.append({"group": name, "entries": [name], "seeds": [EVAL_SEED_BASE - 3],
+                           "env": {"target": "csv", "target_csv": path}})
+    for g in groups:
+        g["env"]["horizon"] = cfg.horizon
+    return groups
+
+
+def condition_config(base: EnvConfig, condition: str) -> EnvConfig:
+    over = dict(CONDITIONS[condition])
+    if "latency_steps" in over:
+        over["latency_steps"] = int(round(0.5 / base.dt))
+    return base.replace(**over)
+
+
+# ---------------------------------------------------------------------------------------- metrics
+def lost_and_recovery(in_fov: np.ndarray, valid: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per env: target-lost events (visible -> out of view transitions, summed over robots) and the
+    mean recovery time, s (length of the out-of-view intervals that ended in the episode; 0 if none).
+    ``in_fov`` (T, B, N) bool, ``valid`` (T, B) bool."""
+    T, B, N = in_fov.shape
+    events = np.zeros(B, dtype=int)
+    rec = np.zeros(B)
+    for b in range(B):
+        m = in_fov[valid[:, b], b, :]  # (T_b, N)
+        lost = m[:-1] & ~m[1:]
+        found = ~m[:-1] & m[1:]
+        events[b] = int(lost.sum())
+        durs = []
+        for i in range(N):
+            t_lost = np.flatnonzero(lost[:, i])
+            t_found = np.flatnonzero(found[:, i])
+            for k in t_lost:
+                later = t_found[t_found >= k + 1]
+                if later.size:
+                    durs.append((later[0] - k) * dt)
+        rec[b] = float(np.mean(durs)) if durs else 0.0
+    return events, rec
+
+
+EPISODE_METRICS = (
+    "time_in_fov", "scale_error", "angle_error_deg", "effort", "collision_steps", "lost_events", "recovery_s",
+)
+
+
+def evaluate_on_bank(policy: Any, base: EnvConfig, cfg: StudyConfig, folder: str | os.PathLike,
+                     keep_paths: bool = True) -> dict[str, Any]:
+    """Roll ``policy`` out on every bank entry under every condition of ``cfg``; returns
+    ``{"episodes": [row, ...], "paths": {condition: {entry: (T, N+1, 2) xy list}}}`` (paths of every
+    entry's robots and target, every 10th sample, for the trajectory plots)."""
+    from enclose_env.core import EncloseCore
+    from enclose_env.rollout import rollout
+
+    rows: list[dict[str, Any]] = []
+    paths: dict[str, dict[str, list]] = {}
+    for cond in cfg.conditions:
+        ccfg = condition_config(base.replace(terminate_on_collision=False), cond)
+        for g in bank_entries(cfg, folder):
+            core = EncloseCore(ccfg.replace(**g["env"]), len(g["seeds"]))
+            res = rollout(core, policy, list(g["seeds"]))
+            summ = res.summarize()
+            ev, recov = lost_and_recovery(np.asarray(res["in_fov"], bool), np.asarray(res["valid"], bool), core.dt)
+            for b, s in enumerate(summ):
+                rows.append({
+                    "condition": cond, "entry": g["entries"][b], "group": g["group"], "seed": int(g["seeds"][b]),
+                    "time_in_fov": float(s["time_in_fov_mean"]),
+                    "scale_error": float(s["scale_error_rel_mean_overall"]),
+                    "angle_error_deg": float(s["angle_error_mean_deg_overall"]),
+                    "effort": float(s["control_effort_overall"]),
+                    "collision_steps": int(s["collision_steps_overall"]),
+                    "lost_events": int(ev[b]),
+                    "recovery_s": float(recov[b]),
+                })
+                if keep_paths:
+                    xy = np.concatenate([res["poses"][::10, b, :, :2], res["target"][::10, b, None, :2]], axis=1)
+                    paths.setdefault(cond, {})[g["entries"][b]] = np.round(xy, 3).tolist()
+    return {"episodes": rows, "paths": paths}
+
+
+# ---------------------------------------------------------------------------------------- policies
+class RecurrentPolicy:
+    """A RecurrentPPO model behind the rollout's policy protocol: the LSTM state lives here and is
+    cleared for the robots of every env that (re)starts."""
+
+    def __init__(self, model: Any):
+        self.model = model
+        self.state = None
+        self.starts: np.ndarray | None = None
+        self.n = 1
+
+    def reset(self, core, env_mask=None) -> None:
+        self.n = core.N
+        if env_mask is None or self.starts is None or self.starts.size != core.B * core.N:
+            self.state, self.starts = None, np.ones(core.B * core.N, dtype=bool)
+        else:
+            self.starts |= np.repeat(np.asarray(env_mask, bool), core.N)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        obs = np.asarray(observation, dtype=np.float32)
+        starts = self.starts if self.starts is not None else np.ones(obs.shape[0], dtype=bool)
+        act, self.state = self.model.predict(obs, state=self.state, episode_start=starts, deterministic=True)
+        self.starts = np.zeros(obs.shape[0], dtype=bool)
+        return np.clip(np.asarray(act, dtype=np.float32), -1.0, 1.0), None
+
+
+def make_study_expert(name: str) -> Any:
+    """``online:<strategy>`` (planned from the curvature range) or ``offline:<strategy>`` (planned
+    from the target's future path); infeasible plans fall back to the rigid formation."""
+    from baselines.constraints import InfeasiblePlanError
+    from baselines.expert import DEFAULT_FOV_MARGIN, ExpertPolicy, plan_for_env
+    from baselines.strategies import ONLINE
+
+    mode, _, strategy = name.partition(":")
+    if name not in EXPERTS:
+        raise ValueError(f"expert = {name!r} is not one of {list(EXPERTS)}")
+
+    class _Expert(ExpertPolicy):
+        fallbacks = 0
+
+    def offline_plan(core, b):
+        """The online strategy planned from the path itself (its measured signed curvature range),
+        as plan_for_env plans it for a designed path, for random targets too."""
+        from baselines.strategies import make_plan
+
+        c = core.cfg
+        return make_plan(strategy, core.target_motion(b), formation_radii=core.radii, formation_angles=core.theta0,
+                         fov_half_angle=c.fov_half_angle, target_radius=c.target_radius,
+                         robot_safety_radius=c.robot_safety_radius, target_safety_radius=c.target_safety_radius,
+                         fov_margin=DEFAULT_FOV_MARGIN, max_speed=c.max_speed, max_turn_rate=c.max_turn_rate)
+
+    def factory(core, b):
+        try:
+            if ONLINE[strategy] and mode == "offline":
+                return offline_plan(core, b)
+            return plan_for_env(core, b, strategy, DEFAULT_FOV_MARGIN)
+        except InfeasiblePlanError:
+            pol.fallbacks += 1
+            return plan_for_env(core, b, "rigid", DEFAULT_FOV_MARGIN)
+
+    pol = _Expert(strategy, plan_factory=factory)
+    return pol
+
+
+# ---------------------------------------------------------------------------------------- training
+def _train_config(spec: dict[str, Any]) -> dict[str, Any]:
+    """The hyperparameter dict of :func:`agents.train.train` for a learner spec (from ppo.yml)."""
+    import yaml
+
+    from .train import HYPERPARAMS_DIR
+
+    c = spec["study"]
+    hp = yaml.safe_load((HYPERPARAMS_DIR / "ppo.yml").read_text())
+    hp = copy.deepcopy(hp)
+    hp.pop("algo", None)
+    hp.pop("validation", None)  # the bank is the evaluation; no best-model selection during training
+    hp["env"] = {**hp.get("env", {}), "horizon": c["train_horizon"], "preview_steps": spec.get("preview_steps", 0)}
+    hp["n_envs"] = c["n_envs"]
+    hp["algo_kwargs"].update(n_steps=c["n_steps"], batch_size=c["batch_size"], n_epochs=c["n_epochs"])
+    hp["bc"].update(n_envs=c["n_envs"], steps=c["bc_steps"], heldout_steps=max(c["bc_steps"] // 4, 1),
+                    epochs=c["bc_epochs"])
+    hp["dagger"].update(iterations=c["dagger_iterations"], steps=c["dagger_steps"],
+                        epochs=max(c["bc_epochs"] // 3, 1))
+    hp["finetune"]["critic_warmup_rollouts"] = c["critic_warmup_rollouts"]
+    hp["checkpoint_freq"] = 10 * int(spec["timesteps"])  # the unit, not checkpoints, is what resumes
+    return hp
+
+
+def _train_recurrent(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str, Any]]:
+    import torch
+    from sb3_contrib import RecurrentPPO
+
+    from .train import make_vec_env
+
+    hp = _train_config(spec)
+    env = make_vec_env(hp)
+    ak = {k: hp["algo_kwargs"][k] for k in ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma",
+                                             "gae_lambda", "clip_range", "ent_coef", "max_grad_norm")}
+    ak["batch_size"] = min(ak["batch_size"], ak["n_steps"] * env.num_envs)
+    model = RecurrentPPO("MlpLstmPolicy", env, seed=int(spec["seed"]), device="cpu", verbose=0,
+                         policy_kwargs={"net_arch": {"pi": [128, 128], "vf": [128, 128]}, "lstm_hidden_size": 64,
+                                        "log_std_init": -1.0},
+                         **ak)
+    env.env_time, env.env_steps = 0.0, 0
+    t0 = time.perf_counter()
+    model.learn(int(spec["timesteps"]))
+    wall = time.perf_counter() - t0
+    from safetensors.torch import save_file
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()}, str(run_dir / "policy.safetensors"))
+    timing = {"learn_wall_s": wall, "env_s": env.env_time, "env_fraction": env.env_time / wall if wall else 0.0,
+              "total_timesteps": int(model.num_timesteps), "torch_threads": torch.get_num_threads()}
+    env.close()
+    return RecurrentPolicy(model), timing
+
+
+def _train_ppo(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str, Any]]:
+    import yaml
+
+    from .evaluate import load_model_policy
+    from .train import train
+
+    hp = _train_config(spec)
+    cfg_path = run_dir.parent / "ppo.yml"
+    write_text_atomic(cfg_path, yaml.safe_dump({"algo": "ppo", **hp}, sort_keys=False))
+    if run_dir.exists():  # a unit cut off mid-training starts again (it is deterministic)
+        shutil.rmtree(run_dir)
+    warm = spec.get("warm_start")
+    model_path = train("ppo", cfg_path, int(spec["timesteps"]), run_dir, seed=int(spec["seed"]),
+                       warm_start_expert=warm, use_dagger=bool(warm), progress=False, argv=["enclose", "study"])
+    timing = json.loads((run_dir / "timing.json").read_text())
+    return load_model_policy(model_path), timing
+
+
+LEARNER_SPECS: dict[str, dict[str, Any]] = {
+    "ppo-warm": {"algo": "ppo", "warm_start": WARM_EXPERT},
+    "ppo-scratch": {"algo": "ppo"},
+    "ppo-preview": {"algo": "ppo", "warm_start": PREVIEW_EXPERT, "preview": True},
+    "recurrent-ppo": {"algo": "recurrent-ppo"},
+}
+
+
+# ---------------------------------------------------------------------------------------- units
+def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
+    """Every unit of the study, as the JSON-able spec :func:`run_trial` takes."""
+    c = cfg.to_dict()
+    units = []
+    for learner in cfg.learners:
+        ls = LEARNER_SPECS[learner]
+        rec = ls["algo"] == "recurrent-ppo"
+        for seed in range(cfg.recurrent_seeds if rec else cfg.seeds):
+            units.append({
+                "id": f"{learner}-seed{seed}", "kind": "learner", "policy": learner, "algo": ls["algo"],
+                "seed": seed, "warm_start": ls.get("warm_start"),
+                "preview_steps": cfg.preview_steps if ls.get("preview") else 0,
+                "timesteps": cfg.recurrent_timesteps if rec else cfg.timesteps, "study": c,
+            })
+    for name in cfg.experts:
+        units.append({"id": name.replace(":", "-"), "kind": "expert", "policy": name, "seed": 0,
+                      "preview_steps": 0, "study": c})
+    return units
+
+
+def run_trial(spec: dict[str, Any], outdir: str | os.PathLike) -> dict[str, Any]:
+    """Run one unit (train + evaluate a learner, or evaluate an expert) in folder ``outdir`` and
+    return its result: ``{"spec", "episodes", "paths", "timing", "fallbacks"}``. Deterministic for
+    the spec's seed; writes only inside ``outdir`` (the bank's CSVs go to ``outdir/bank``)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small networks: one thread is faster than two contended ones
+    try:
+        return _run_trial(spec, Path(outdir))
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_trial(spec: dict[str, Any], out: Path) -> dict[str, Any]:
+    import torch
+
+    torch.manual_seed(int(spec["seed"]))
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = StudyConfig.from_dict(spec["study"])
+    t0 = time.perf_counter()
+    timing: dict[str, Any] = {}
+    fallbacks = 0
+    if spec["kind"] == "learner":
+        trainer = _train_recurrent if spec["algo"] == "recurrent-ppo" else _train_ppo
+        policy, timing = trainer(spec, out / "run")
+    else:
+        policy = make_study_expert(spec["policy"])
+    base = EnvConfig(preview_steps=int(spec.get("preview_steps", 0)))
+    t1 = time.perf_counter()
+    ev = evaluate_on_bank(policy, base, cfg, out)
+    fallbacks = int(getattr(policy, "fallbacks", 0))
+    timing.update(unit_wall_s=time.perf_counter() - t0, eval_wall_s=time.perf_counter() - t1)
+    return {"spec": spec, "episodes": ev["episodes"], "paths": ev["paths"], "timing": timing, "fallbacks": fallbacks}
+
+
+# ---------------------------------------------------------------------------------------- runner
+TrialFn = Callable[[dict[str, Any], str | os.PathLike], dict[str, Any]]
+
+
+@dataclass
+class StudyRun:
+    outdir: Path
+    ran: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+def unit_done(outdir: str | os.PathLike, unit_id: str) -> bool:
+    return (Path(outdir) / "units" / unit_id / "done").is_file()
+
+
+def _check_spec(out: Path, cfg: StudyConfig) -> None:
+    path = out / "study.json"
+    want = {"bank_id": BANK_ID, "bank_version": BANK_VERSION, "config": cfg.to_dict()}
+    if path.exists():
+        have = json.loads(path.read_text())
+        if have != want:
+            diff = sorted(k for k in set(have.get("config", {})) | set(want["config"])
+                          if have.get("config", {}).get(k) != want["config"].get(k))
+            raise ValueError(f"outdir = {str(out)!r} holds a study with other settings ({', '.join(diff) or 'bank'});"
+                             " choose another OUTDIR or rerun with its settings")
+    else:
+        write_text_atomic(path, json.dumps(want, indent=2))
+
+
+def run_study(cfg: StudyConfig, outdir: str | os.PathLike, progress: bool = True,
+              trial_fn: TrialFn | None = None) -> StudyRun:
+    """Run every unit not yet done (see the module docstring), then write the report."""
+    from tqdm.auto import tqdm
+
+    from .study_report import write_study_report
+
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_spec(out, cfg)
+    fn = trial_fn or run_trial
+    run = StudyRun(out)
+    t0 = time.perf_counter()
+    units = study_units(cfg)
+    bar = tqdm(units, desc="study", unit="unit", disable=not progress)
+    for spec in bar:
+        udir = out / "units" / spec["id"]
+        if unit_done(out, spec["id"]):
+            run.skipped.append(spec["id"])
+            continue
+        bar.set_postfix_str(spec["id"])
+        res = fn(spec, udir)
+        write_text_atomic(udir / "result.json", json.dumps(res))
+        write_text_atomic(udir / "done", time.strftime("%Y-%m-%dT%H:%M:%SZ\n", time.gmtime()))
+        run.ran.append(spec["id"])
+    bar.close()
+    results = [json.loads((out / "units" / s["id"] / "result.json").read_text()) for s in units]
+    run.wall_s = time.perf_counter() - t0
+    bank = {"bank_id": BANK_ID, "bank_version": BANK_VERSION,
+            "entries": [e for g in bank_entries(cfg, out) for e in g["entries"]]}
+    write_study_report(cfg, results, out, bank, wall_s=run.wall_s)
+    return run

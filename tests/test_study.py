@@ -1,0 +1,142 @@
+"""The study: IQM / stratified bootstrap against brute force, the lost-target metric on known
+sequences, and a tiny study end to end that resumes without running anything again."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents import study as st
+from agents.study_stats import iqm, iqm_ci, performance_profile
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    rng = np.random.default_rng(1)
+    s = rng.normal(size=(5, 8))  # 40 scores: the middle 20 are sorted ranks 10..29
+    flat = np.sort(s.ravel())
+    assert iqm(s) == pytest.approx(flat[10:30].mean(), rel=1e-12)
+    assert iqm([1.0, 2.0, 3.0, 100.0]) == pytest.approx(2.5)
+
+
+def test_stratified_bootstrap_matches_a_brute_force_loop():
+    rng = np.random.default_rng(2)
+    s = rng.uniform(80, 100, size=(5, 6))
+    point, lo, hi = iqm_ci(s, n_resamples=4000, seed=3)
+    # brute force: resample the runs with replacement independently in each task (column)
+    gen = np.random.default_rng(7)
+    stats_ = []
+    for _ in range(4000):
+        idx = gen.integers(0, s.shape[0], size=s.shape)
+        stats_.append(iqm(np.take_along_axis(s, idx, axis=0)))
+    blo, bhi = np.percentile(stats_, [2.5, 97.5])
+    width = bhi - blo
+    assert point == pytest.approx(iqm(s))
+    assert lo == pytest.approx(blo, abs=0.1 * width) and hi == pytest.approx(bhi, abs=0.1 * width)
+    assert lo <= point <= hi
+    # an unstratified bootstrap (whole rows) is a different, wider procedure here: not what we compute
+    assert iqm_ci(s[:1]) == (iqm(s[:1]), iqm(s[:1]), iqm(s[:1]))  # one run: nothing to resample
+
+
+def test_performance_profile_counts_scores_above_each_threshold():
+    s = np.array([[10.0, 50.0], [90.0, 100.0]])
+    np.testing.assert_array_equal(performance_profile(s, [0, 10, 60, 100]), [1.0, 0.75, 0.5, 0.0])
+
+
+def test_lost_events_and_recovery_time():
+    # robot 1: lost at sample 2, back at 5 (3 samples = 0.3 s), lost again at 8 (never back);
+    # robot 2 always sees it
+    r1 = np.array([1, 1, 0, 0, 0, 1, 1, 1, 0, 0], bool)
+    in_fov = np.stack([r1, np.ones(10, bool)], axis=1)[:, None, :]
+    ev, rec = st.lost_and_recovery(in_fov, np.ones((10, 1), bool), 0.1)
+    assert ev.tolist() == [2] and rec[0] == pytest.approx(0.3)
+
+
+def test_bank_is_fixed_and_versioned(tmp_path):
+    cfg = st.StudyConfig()
+    groups = st.bank_entries(cfg, tmp_path)
+    names = [e for g in groups for e in g["entries"]]
+    assert names[0] == "paper" and {"slalom", "figure-eight", "near-bound"} <= set(names)
+    assert sum(n.startswith("random_") for n in names) == 50
+    from agents.evaluate import EVAL_SEED_BASE
+    from agents.train import TRAIN_SEED_LIMIT
+
+    assert min(s for g in groups for s in g["seeds"]) > TRAIN_SEED_LIMIT
+    assert st.bank_entries(cfg, tmp_path) == groups and st.BANK_VERSION
+    # the near-bound profile reaches 0.95 of Assumption 1's bound 1 / max d_0i, and no further
+    prof = np.loadtxt(tmp_path / "bank" / "near-bound.csv", delimiter=",", skiprows=1)
+    kappa = prof[:, 2] / prof[:, 1]
+    assert np.max(np.abs(kappa)) == pytest.approx(0.95 / 5.0, rel=1e-3)
+    slalom = np.loadtxt(tmp_path / "bank" / "slalom.csv", delimiter=",", skiprows=1)
+    assert (slalom[:, 2] > 0).all()  # one-sided
+    assert EVAL_SEED_BASE - 3 in [s for g in groups for s in g["seeds"]]
+
+
+def test_units_cover_learners_seeds_and_experts():
+    cfg = st.StudyConfig()
+    units = st.study_units(cfg)
+    ids = [u["id"] for u in units]
+    assert len(ids) == len(set(ids))
+    assert sum(u["policy"] == "recurrent-ppo" for u in units) == 3
+    assert all(sum(u["policy"] == p for u in units) == 5 for p in ("ppo-warm", "ppo-scratch", "ppo-preview"))
+    assert {u["policy"] for u in units if u["kind"] == "expert"} == set(st.EXPERTS)
+    assert next(u for u in units if u["policy"] == "ppo-preview")["preview_steps"] > 0
+    assert "online:constant-scale" in st.EXPERTS and "offline:variable-scale" in st.EXPERTS
+    json.dumps(units)  # specs are plain JSON: any engine can ship them
+
+
+def _tiny():
+    return st.StudyConfig.quick().replace(
+        seeds=2, recurrent_seeds=2, n_random=2, horizon=40, timesteps=640, recurrent_timesteps=320, n_envs=2,
+        n_steps=32, batch_size=64, n_epochs=1, train_horizon=40, bc_steps=20, dagger_steps=10, bc_epochs=1,
+        stress=False, learners=st.LEARNERS, experts=("online:constant-scale",),
+        conditions=("nominal", "latency"))
+
+
+def test_tiny_study_end_to_end_then_resumes_without_work(tmp_path):
+    cfg = _tiny()
+    run = st.run_study(cfg, tmp_path, progress=False)
+    assert len(run.ran) == 9 and not run.skipped
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["bank_id"] == st.BANK_ID and s["bank_version"] == st.BANK_VERSION
+    assert len(s["bank"]["entries"]) == 3
+    for name in (*st.LEARNERS, "online:constant-scale"):
+        for cond in ("nominal", "latency"):
+            d = s["policies"][name]["conditions"][cond]
+            assert d["ci_low"] <= d["time_in_fov_iqm"] <= d["ci_high"]
+            assert 0.0 <= d["time_in_fov_worst"] <= d["time_in_fov_mean"] <= 100.0
+    assert s["policies"]["ppo-warm"]["runs"] == 2 and s["policies"]["recurrent-ppo"]["runs"] == 2
+    for f in ("report.md", "plots/time_in_fov_ci.png", "plots/performance_profile.png", "plots/trajectories.png"):
+        assert (tmp_path / f).stat().st_size > 0
+    assert (tmp_path / "units/ppo-warm-seed0/run/warm_start.json").is_file()  # BC + DAgger happened
+    markers = {p: p.stat().st_mtime_ns for p in tmp_path.glob("units/*/done")}
+    assert len(markers) == 9
+
+    def no_work(spec, outdir):
+        raise AssertionError(f"unit {spec['id']} ran again")
+
+    again = st.run_study(cfg, tmp_path, progress=False, trial_fn=no_work)
+    assert again.skipped == run.ran and not again.ran
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("units/*/done")} == markers
+
+    # a unit whose marker is gone runs again (and only that one); other settings are refused
+    (tmp_path / "units/online-constant-scale/done").unlink()
+    third = st.run_study(cfg, tmp_path, progress=False)
+    assert third.ran == ["online-constant-scale"]
+    with pytest.raises(ValueError, match="seeds"):
+        st.run_study(cfg.replace(seeds=3), tmp_path, progress=False)
+
+
+def test_run_trial_is_deterministic_for_an_expert(tmp_path):
+    spec = next(u for u in st.study_units(_tiny()) if u["kind"] == "expert")
+    a = st.run_trial(spec, tmp_path / "a")
+    b = st.run_trial(spec, tmp_path / "b")
+    assert a["episodes"] == b["episodes"] and a["paths"] == b["paths"]
+
+
+def test_bad_settings_name_the_parameter():
+    with pytest.raises(ValueError, match="seeds = 0"):
+        st.StudyConfig(seeds=0)
+    with pytest.raises(ValueError, match="learners"):
+        st.StudyConfig(learners=("sac",))
