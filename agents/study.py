@@ -144,6 +144,13 @@ class StudyConfig:
                    n_envs=4, n_steps=64, batch_size=320, n_epochs=2, train_horizon=300, bc_steps=100,
                    dagger_iterations=1, dagger_steps=50, bc_epochs=5, critic_warmup_rollouts=1)
 
+    @classmethod
+    def short(cls) -> StudyConfig:
+        """The full bank and seeds with training budgets that fit a 2-core machine in well under an
+        hour: 40 960 PPO / 20 480 recurrent time steps per run, 200-step BC and 2 DAgger rounds."""
+        return cls(timesteps=40_960, recurrent_timesteps=20_480, bc_steps=200, dagger_iterations=2,
+                   dagger_steps=200, bc_epochs=10)
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         for k in ("learners", "experts", "conditions"):
@@ -369,7 +376,9 @@ def _train_config(spec: dict[str, Any]) -> dict[str, Any]:
                     epochs=c["bc_epochs"])
     hp["dagger"].update(iterations=c["dagger_iterations"], steps=c["dagger_steps"],
                         epochs=max(c["bc_epochs"] // 3, 1))
-    hp["finetune"]["critic_warmup_rollouts"] = c["critic_warmup_rollouts"]
+    rollouts = int(spec["timesteps"]) // (c["n_steps"] * c["n_envs"] * EnvConfig().n_robots)
+    # the actor stays frozen while the critic warms up: at most a third of a short run
+    hp["finetune"]["critic_warmup_rollouts"] = min(c["critic_warmup_rollouts"], rollouts // 3)
     hp["checkpoint_freq"] = 10 * int(spec["timesteps"])  # the unit, not checkpoints, is what resumes
     return hp
 

@@ -14,6 +14,9 @@ from .errors import GuardedCommand, check_writable
 @click.option("--quick", is_flag=True,
               help="Small version (<= 10 min on 2 cores): 2 seeds, 5 random targets, 300-step episodes, "
                    "a few PPO rollouts and short BC / DAgger per run.")
+@click.option("--budget", type=click.Choice(["quick", "short", "full"]), default=None,
+              help="Training budgets: quick (as --quick), short (full bank and seeds, 40 960 PPO steps per run) "
+                   "or full (2 M PPO / 500 k recurrent steps per run; the default).")
 @click.option("--seeds", type=click.IntRange(1, 100), default=None, help="Training seeds per learner.")
 @click.option("--recurrent-seeds", type=click.IntRange(1, 100), default=None, help="Training seeds of recurrent-ppo.")
 @click.option("--timesteps", type=click.IntRange(1), default=None, help="PPO time steps per training run.")
@@ -21,7 +24,7 @@ from .errors import GuardedCommand, check_writable
 @click.option("--n-random", type=click.IntRange(0, 10_000), default=None, help="Held-out random targets in the bank.")
 @click.option("--horizon", type=click.IntRange(1, 100_000), default=None, help="Evaluation steps per episode.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
-def study(outdir: str, quick: bool, seeds, recurrent_seeds, timesteps, recurrent_timesteps, n_random, horizon,
+def study(outdir: str, quick: bool, budget: str | None, seeds, recurrent_seeds, timesteps, recurrent_timesteps, n_random, horizon,
           no_progress: bool) -> None:
     """Train every learner with several seeds, evaluate them and every expert on one fixed bank under
     three conditions, and write OUTDIR/report.md, summary.json and plots/. Rerunning with the same
@@ -29,7 +32,10 @@ def study(outdir: str, quick: bool, seeds, recurrent_seeds, timesteps, recurrent
     check_writable(outdir, "OUTDIR", folder=True)
     from agents.study import StudyConfig, run_study
 
-    cfg = StudyConfig.quick() if quick else StudyConfig()
+    if quick and budget not in (None, "quick"):
+        raise click.UsageError(f"--quick and --budget {budget} contradict each other; give one")
+    budget = "quick" if quick else budget or "full"
+    cfg = {"quick": StudyConfig.quick, "short": StudyConfig.short, "full": StudyConfig}[budget]()
     over = {k: v for k, v in dict(seeds=seeds, recurrent_seeds=recurrent_seeds, timesteps=timesteps,
                                    recurrent_timesteps=recurrent_timesteps, n_random=n_random,
                                    horizon=horizon).items() if v is not None}
