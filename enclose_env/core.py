@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from . import budget
 from . import target as target_mod
 from .config import EnvConfig
 from ._kernels import (
@@ -131,6 +132,7 @@ class EncloseCore:
         if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
         cfg = self.cfg
+        budget.check_core(cfg, int(batch_size))  # refuse before allocating what cannot fit
         self.B, self.N = int(batch_size), cfg.n_robots
         self.dt, self.horizon = cfg.dt, cfg.horizon
         self.theta0 = cfg.angles  # (N,)

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from . import budget
 from .core import EncloseCore
 from .geometry import wrap_angle
 from .metrics import EpisodeRecorder, summarize
@@ -172,6 +173,7 @@ def run_episode(
     Returns the metrics dict of :func:`~enclose_env.metrics.summarize` plus ``wall_time_s`` (the loop,
     policy included, rendering excluded), ``steps_per_s``, ``terminated`` and ``video`` (the path
     written, or None), and the :class:`Rollout` itself (for :func:`enclose_env.episode.save_episode`)."""
+    budget.check_rollout(cfg, 1)  # the core and every step's records, before allocating them
     core = EncloseCore(cfg, batch_size=1)
     renderer, frames, callback = None, [], None
     render_time = [0.0]

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
+from array import array
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,9 +130,10 @@ class TargetMotion:
             raise ValueError(
                 f"t must be strictly increasing: t[{k}] = {t[k]!r} <= t[{k - 1}] = {t[k - 1]!r}"
             )
-        vdot = np.gradient(v, t, edge_order=2) if vdot is None else np.asarray(vdot, float)
+        edge = 2 if t.size >= 3 else 1  # second-order one-sided differences need 3 samples
+        vdot = np.gradient(v, t, edge_order=edge) if vdot is None else np.asarray(vdot, float)
         omegadot = (
-            np.gradient(omega, t, edge_order=2) if omegadot is None else np.asarray(omegadot, float)
+            np.gradient(omega, t, edge_order=edge) if omegadot is None else np.asarray(omegadot, float)
         )
         check_finite("vdot", vdot)
         check_finite("omegadot", omegadot)
@@ -232,18 +235,34 @@ class TargetMotion:
         )
 
 
+#: knot intervals integrated per block: the quadrature's (block, 8) temporaries stay a few MB however
+#: long the profile (a 2 M-sample CSV would otherwise need GBs of them); per-interval results, and so
+#: the poses, are the same bit for bit as in one block
+_POSE_BLOCK = 1 << 15
+
+
 def _integrate_pose(t, v, omega, vdot, omegadot, x0, y0, phi0):
     h = np.diff(t)  # (K-1,)
-    dphi = _hermite_integral(h, h, omega[:-1], omegadot[:-1], omega[1:], omegadot[1:])
+    dphi = np.empty_like(h)
+    dx = np.empty_like(h)
+    dy = np.empty_like(h)
+    for a in range(0, h.size, _POSE_BLOCK):
+        b = min(h.size, a + _POSE_BLOCK)
+        sl, nx = slice(a, b), slice(a + 1, b + 1)
+        dphi[sl] = _hermite_integral(h[sl], h[sl], omega[sl], omegadot[sl], omega[nx], omegadot[nx])
     phi = phi0 + np.concatenate([[0.0], np.cumsum(dphi)])
-    r = h[:, None] * _GL_NODES01  # (K-1, 8)
-    hh = h[:, None]
-    vr, _ = _hermite(r, hh, v[:-1, None], vdot[:-1, None], v[1:, None], vdot[1:, None])
-    pr = phi[:-1, None] + _hermite_integral(
-        r, hh, omega[:-1, None], omegadot[:-1, None], omega[1:, None], omegadot[1:, None]
-    )
-    dx = h * np.sum(_GL_WEIGHTS01 * vr * np.cos(pr), axis=1)
-    dy = h * np.sum(_GL_WEIGHTS01 * vr * np.sin(pr), axis=1)
+    for a in range(0, h.size, _POSE_BLOCK):
+        b = min(h.size, a + _POSE_BLOCK)
+        sl, nx = slice(a, b), slice(a + 1, b + 1)
+        hb = h[sl]
+        r = hb[:, None] * _GL_NODES01  # (block, 8)
+        hh = hb[:, None]
+        vr, _ = _hermite(r, hh, v[sl, None], vdot[sl, None], v[nx, None], vdot[nx, None])
+        pr = phi[sl, None] + _hermite_integral(
+            r, hh, omega[sl, None], omegadot[sl, None], omega[nx, None], omegadot[nx, None]
+        )
+        dx[sl] = hb * np.sum(_GL_WEIGHTS01 * vr * np.cos(pr), axis=1)
+        dy[sl] = hb * np.sum(_GL_WEIGHTS01 * vr * np.sin(pr), axis=1)
     x = x0 + np.concatenate([[0.0], np.cumsum(dx)])
     y = y0 + np.concatenate([[0.0], np.cumsum(dy)])
     return x, y, phi
@@ -398,6 +417,7 @@ PROFILE_MAX_SPAN = 1e6
 PROFILE_MIN_STEP = 1e-4
 PROFILE_MAX_SAMPLES = 2_000_000
 _UNITS = {"t": "s", "v": "m/s", "omega": "rad/s"}
+_CSV_COLS = ("t", "v", "omega")
 
 
 def _range_error(col: str, val: float, where: str) -> ValueError:
@@ -426,57 +446,130 @@ def check_profile_range(t, v, omega, where: str = "") -> None:
             raise ValueError(f"{where}column 't' has a step of {step:g} s, less than the allowed {PROFILE_MIN_STEP:g} s")
 
 
+def _csv_where(path: Path) -> str:
+    return f"target CSV {str(path)!r}"
+
+
+def _csv_error(exc: csv.Error) -> str:
+    if "field limit" in str(exc):
+        return f"a field is longer than {csv.field_size_limit()} characters (not a number of a profile)"
+    return str(exc)
+
+
+def _read_header(path: Path) -> tuple[list[str], int]:
+    """The stripped header fields and the number of physical lines they span."""
+    with path.open(newline="", encoding="utf-8-sig") as fh:
+        reader = csv.reader(fh)
+        header = [h.strip() for h in next(reader, [])]
+        return header, reader.line_num
+
+
+def _scan_rows(path: Path, cols: tuple[int, int, int], skip: int):
+    """The slow, exact path: parse row by row with the csv module, raising the first bad row's error
+    with its 1-based line number; returns (t, v, omega) in ``array('d')`` columns (24 B a row) when every
+    row is good. Used when the C parser refuses the file, and to find the line of a bad value."""
+    where = _csv_where(path)
+    out = (array("d"), array("d"), array("d"))
+    prev_t = None
+    with path.open(newline="", encoding="utf-8-sig") as fh:
+        reader = csv.reader(fh)
+        for _ in range(skip):
+            next(reader, None)
+        while True:
+            try:
+                row = next(reader)
+            except StopIteration:
+                break
+            except csv.Error as exc:
+                raise ValueError(f"{where} line {reader.line_num}: {_csv_error(exc)}") from None
+            if not row:  # blank lines carry no sample (the C parser skips them too)
+                continue
+            line = reader.line_num
+            vals = []
+            for col, j in zip(_CSV_COLS, cols):
+                raw = row[j] if j < len(row) else None
+                try:
+                    val = float(raw)
+                except (TypeError, ValueError):
+                    raise ValueError(f"{where} line {line}: column {col!r} is not a number ({raw!r})") from None
+                if not math.isfinite(val):
+                    raise ValueError(f"{where} line {line}: column {col!r} must be finite, got {raw!r}")
+                lo, hi = PROFILE_RANGES[col]
+                if not lo <= val <= hi:
+                    raise _range_error(col, val, f"{where} line {line}: ")
+                vals.append(val)
+            if prev_t is not None and vals[0] <= prev_t:
+                raise ValueError(
+                    f"{where} line {line}: t = {vals[0]!r} is not greater than the previous row's "
+                    f"t = {prev_t!r} (time must be strictly increasing)"
+                )
+            prev_t = vals[0]
+            for a, x in zip(out, vals):
+                a.append(x)
+            if len(out[0]) > PROFILE_MAX_SAMPLES:  # memory bounded before the arrays are built
+                raise ValueError(f"{where} has more than the allowed {PROFILE_MAX_SAMPLES} rows")
+    return tuple(np.frombuffer(a, dtype=float) if len(a) else np.zeros(0) for a in out)
+
+
+def _load_columns(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, v, omega) of a target CSV, validated row by row (see :func:`from_csv`).
+
+    numpy's C reader (``np.loadtxt``) parses the file at C speed into one (rows, 3) array, at most
+    PROFILE_MAX_SAMPLES + 1 rows (so memory is bounded by the limit, not by the file); any file it
+    refuses, and any row that fails a check, is re-scanned by the csv module to name the line.
+    """
+    path = Path(path)
+    where = _csv_where(path)
+    if not path.is_file():
+        raise ValueError(f"{where} does not exist")
+    try:
+        header, skip = _read_header(path)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{where} is not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8 CSV") from None
+    except csv.Error as exc:
+        raise ValueError(f"{where} line 1: {_csv_error(exc)}") from None
+    missing = [c for c in _CSV_COLS if c not in header]
+    if missing:
+        raise ValueError(
+            f"{where} lacks column(s) {missing}; the header must contain t,v,omega (got {header[:20]})"
+        )
+    cols = tuple(header.index(c) for c in _CSV_COLS)
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh, warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "no data" / blank-line notes: counted below
+            arr = np.loadtxt(fh, delimiter=",", usecols=cols, skiprows=skip, max_rows=PROFILE_MAX_SAMPLES + 1,
+                             comments=None, quotechar='"', dtype=float, ndmin=2)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{where} is not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8 CSV") from None
+    except ValueError:  # not a number, a short row, ...: the exact scan names the line
+        return _scan_rows(path, cols, skip)
+    if arr.shape[0] > PROFILE_MAX_SAMPLES:
+        raise ValueError(f"{where} has more than the allowed {PROFILE_MAX_SAMPLES} rows")
+    t, v, w = (np.ascontiguousarray(arr[:, k]) for k in range(3))
+    del arr
+    ok = np.isfinite(t) & np.isfinite(v) & np.isfinite(w)
+    for col, x in zip(_CSV_COLS, (t, v, w)):
+        lo, hi = PROFILE_RANGES[col]
+        ok &= (x >= lo) & (x <= hi)
+    ok[1:] &= t[1:] > t[:-1]
+    if not ok.all():
+        return _scan_rows(path, cols, skip)  # raises with the line of the first bad row
+    return t, v, w
+
+
 def from_csv(path: str | Path) -> TargetMotion:
-    """Load a profile from a CSV file with header ``t,v,omega`` (extra columns are ignored).
+    """Load a profile from a UTF-8 CSV file with header ``t,v,omega`` (a byte-order mark is accepted,
+    extra columns are ignored, blank lines skipped).
 
     Bad rows raise ValueError with their 1-based line number in the file; values outside
     :data:`PROFILE_RANGES` (and spans, steps and sizes outside :func:`check_profile_range`) too.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"target CSV {str(path)!r} does not exist")
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        header = [h.strip() for h in (reader.fieldnames or [])]
-        missing = [c for c in ("t", "v", "omega") if c not in header]
-        if missing:
-            raise ValueError(
-                f"target CSV {str(path)!r} lacks column(s) {missing}; the header must contain t,v,omega "
-                f"(got {header})"
-            )
-        reader.fieldnames = header
-        rows = []
-        for line, row in enumerate(reader, start=2):
-            vals = []
-            for col in ("t", "v", "omega"):
-                raw = row.get(col)
-                try:
-                    val = float(raw)
-                except (TypeError, ValueError):
-                    raise ValueError(
-                        f"target CSV {str(path)!r} line {line}: column {col!r} is not a number ({raw!r})"
-                    ) from None
-                if not math.isfinite(val):
-                    raise ValueError(
-                        f"target CSV {str(path)!r} line {line}: column {col!r} must be finite, got {raw!r}"
-                    )
-                lo, hi = PROFILE_RANGES[col]
-                if not lo <= val <= hi:
-                    raise _range_error(col, val, f"target CSV {str(path)!r} line {line}: ")
-                vals.append(val)
-            if rows and vals[0] <= rows[-1][0]:
-                raise ValueError(
-                    f"target CSV {str(path)!r} line {line}: t = {vals[0]!r} is not greater than the "
-                    f"previous row's t = {rows[-1][0]!r} (time must be strictly increasing)"
-                )
-            rows.append(vals)
-            if len(rows) > PROFILE_MAX_SAMPLES:  # memory bounded before the arrays are built
-                raise ValueError(f"target CSV {str(path)!r} has more than the allowed {PROFILE_MAX_SAMPLES} rows")
-    if len(rows) < 2:
-        raise ValueError(f"target CSV {str(path)!r} needs at least 2 data rows, got {len(rows)}")
-    arr = np.array(rows)
-    check_profile_range(arr[:, 0], arr[:, 1], arr[:, 2], f"target CSV {str(path)!r}: ")
-    return TargetMotion.from_velocity_profile(arr[:, 0], arr[:, 1], arr[:, 2], name=path.stem)
+    t, v, w = _load_columns(path)
+    if t.size < 2:
+        raise ValueError(f"{_csv_where(path)} needs at least 2 data rows, got {t.size}")
+    check_profile_range(t, v, w, f"{_csv_where(path)}: ")
+    return TargetMotion.from_velocity_profile(t, v, w, name=path.stem)
 
 
 # ---------------------------------------------------------------------- the registry

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from enclose_env import budget
 from enclose_env.config import EnvConfig
 from enclose_env.target import TargetMotion
 
@@ -111,6 +112,8 @@ def make_plan(
                                  kappa_max, target_radius, robot_safety_radius, target_safety_radius,
                                  alpha, fov_margin)
     spec = registry.get(strategy)
+    if target is not None:  # refuse before allocating what cannot fit (N x T references)
+        budget.check_plan(2 * (target.t.size if times is None else np.size(times)), len(angles))
     t0 = _time.perf_counter()
     sampled = None
     if target is not None:
