@@ -47,6 +47,7 @@ from .callbacks import (
     TqdmCallback,
     ValidationCallback,
 )
+from .config_check import validate_training_config
 from .model_format import (
     ACTIVATIONS,
     SUFFIX,
@@ -95,7 +96,11 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 def load_config(path: str | os.PathLike) -> dict[str, Any]:
     """Read a hyperparameter YAML (see ``agents/hyperparams/ppo.yml``) and check its keys."""
     with open(path) as fh:
-        cfg = yaml.safe_load(fh) or {}
+        try:
+            cfg = yaml.safe_load(fh) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path} is not valid YAML: {' '.join(str(exc).split())}") from None
+    validate_training_config(cfg, str(path))  # types of every section, the env's included
     known = {
         "algo",
         "env",
@@ -113,7 +118,6 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
     unknown = sorted(set(cfg) - known)
     if unknown:
         raise ValueError(f"unknown key(s) {unknown} in {path}; known keys: {sorted(known)}")
-    EnvConfig.from_dict(cfg.get("env", {}))  # validates the env section early
     return cfg
 
 

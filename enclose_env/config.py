@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import os
+import types
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -28,6 +32,77 @@ PREVIEW_HORIZON = 10.0
 #: the largest length a config accepts, m: far beyond any robot scene, and small enough that squared
 #: distances and reference speeds (omega_t d) stay finite in float64
 MAX_LENGTH = 1e6
+
+
+def _type_name(hint) -> str:
+    """The expected type of a field, in words, for error messages."""
+    if hint is float:
+        return "a finite real number"
+    if hint is int:
+        return "an integer"
+    if hint is bool:
+        return "true or false (a bool)"
+    if hint is str:
+        return "a string"
+    if hint is os.PathLike:
+        return "a path"
+    if hint is type(None):
+        return "None"
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in args)
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_type_name(args[0]).removeprefix('a ').removeprefix('an ')}s"
+        if len(set(args)) == 1:
+            return f"a list of {len(args)} {_type_name(args[0]).removeprefix('a ').removeprefix('an ')}s"
+        return f"a list of {len(args)} ({', '.join(_type_name(a) for a in args)})"
+    return getattr(hint, "__name__", str(hint))
+
+
+def _matches(hint, value) -> bool:
+    """Whether ``value`` has the type ``hint`` (the dataclass annotation) asks for; numbers must be
+    real and finite and never bool, booleans must be bool, tuples may come as lists (YAML)."""
+    if hint is float:
+        return (isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+                and math.isfinite(float(value)))
+    if hint is int:
+        return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if hint is bool:
+        return isinstance(value, (bool, np.bool_))
+    if hint is type(None):
+        return value is None
+    if hint is os.PathLike:
+        return isinstance(value, os.PathLike)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        return any(_matches(a, value) for a in args)
+    if origin is tuple:
+        if not isinstance(value, (tuple, list)):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(_matches(args[0], x) for x in value)
+        return len(value) == len(args) and all(_matches(a, x) for a, x in zip(args, value))
+    if isinstance(hint, type):
+        return isinstance(value, hint)
+    return True  # an annotation this checker does not know: left to the range checks
+
+
+def check_field_types(obj) -> None:
+    """ValueError naming the field, the value and the expected type unless every field of the
+    dataclass ``obj`` has the type its annotation asks for. Driven by the annotations, so new fields
+    are checked without code of their own; lists given for tuple fields become tuples."""
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        hint, value = hints[f.name], getattr(obj, f.name)
+        if not _matches(hint, value):
+            raise ValueError(
+                f"{f.name} must be {_type_name(hint)}, got {value!r} ({type(value).__name__})"
+            )
+        if isinstance(value, list):
+            object.__setattr__(obj, f.name, tuple(value))
+        elif isinstance(value, os.PathLike) and not isinstance(value, str):
+            object.__setattr__(obj, f.name, os.fspath(value))  # a plain string, as YAML and JSON keep it
 
 
 def _check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False) -> None:
@@ -58,6 +133,7 @@ class RewardWeights:
     collision: float = 10.0  #: penalty per step in collision (robot-target or robot-robot)
 
     def __post_init__(self):
+        check_field_types(self)
         for f in dataclasses.fields(self):
             _check_range(f"reward.{f.name}", getattr(self, f.name), lo=0.0)
 
@@ -84,7 +160,7 @@ class EnvConfig:
     max_speed: float = 1.5  #: |v_i| limit, m/s (action +-1 maps to +-max_speed)
     max_turn_rate: float = 1.0  #: |omega_i| limit, rad/s
     target: str = "paper-ellipse"  #: a name of the target registry, enclose_env.target.TARGETS
-    target_csv: str | None = None  #: CSV path (header t,v,omega) when target == "csv"
+    target_csv: str | os.PathLike | None = None  #: CSV path (header t,v,omega) when target == "csv"
     random_speed_range: tuple[float, float] = (0.3, 0.8)  #: m/s, for target == "random"
     random_kappa_max: float = math.pi / 20  #: 1/m, curvature bound for target == "random"
     init_position_noise: float = 0.0  #: std of the seeded start perturbation, m
@@ -109,6 +185,7 @@ class EnvConfig:
     occlusion: bool = False
 
     def __post_init__(self):
+        check_field_types(self)
         if isinstance(self.n_robots, bool) or not isinstance(self.n_robots, (int, np.integer)):
             raise ValueError(f"n_robots must be an integer >= 1, got {self.n_robots!r}")
         if self.n_robots < 1:
