@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 
 from enclose_env.atomic import atomic_path, write_text_atomic
+from enclose_env.processes import exit_with_parent
 from enclose_env.config import EnvConfig
 from enclose_env.geometry import wrap_angle
 from enclose_env.references import FormationState, compute_references
@@ -322,7 +323,9 @@ def _run_tasks(fn: Callable, tasks: list[tuple], workers: int | None, progress: 
             if progress:
                 progress(1)
         return results
-    with ProcessPoolExecutor(max_workers=min(workers, n)) as ex:
+    # workers end when this process dies (kill -9 included): no orphans waiting on a dead queue
+    with ProcessPoolExecutor(max_workers=min(workers, n), initializer=exit_with_parent,
+                             initargs=(os.getpid(),)) as ex:
         futs = {ex.submit(fn, *task): k for k, task in enumerate(tasks)}
         for fut in as_completed(futs):
             results[futs[fut]] = fut.result()

@@ -230,7 +230,7 @@ class EnvConfig:
         _check_range("init_heading_noise", self.init_heading_noise, 0.0, math.pi)
         if not isinstance(self.reward, RewardWeights):
             raise ValueError(f"reward must be a RewardWeights, got {type(self.reward).__name__}")
-        _check_range("observation_scale", self.observation_scale, 0.0, lo_open=True)
+        _check_range("observation_scale", self.observation_scale, 0.0, MAX_LENGTH, lo_open=True)
         _check_range("bearing_noise_std", self.bearing_noise_std, 0.0, math.pi)
         _check_range("range_noise_std", self.range_noise_std, 0.0)
         if len(self.velocity_noise_std) != 2:
@@ -246,7 +246,7 @@ class EnvConfig:
         if self.sensing not in SENSING_MODES:
             raise ValueError(f"sensing = {self.sensing!r} is not one of {list(SENSING_MODES)}")
         if self.camera_range is not None:
-            _check_range("camera_range", self.camera_range, 0.0, lo_open=True)
+            _check_range("camera_range", self.camera_range, 0.0, MAX_LENGTH, lo_open=True)
         if self.communication not in COMMUNICATION_MODES:
             raise ValueError(f"communication = {self.communication!r} is not one of {list(COMMUNICATION_MODES)}")
         if isinstance(self.preview_steps, bool) or not isinstance(self.preview_steps, (int, np.integer)):

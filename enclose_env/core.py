@@ -11,6 +11,7 @@ lookup; M = 1 when every env shares one target motion, M = B for random targets.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -100,6 +101,28 @@ def obs_fields(cfg: EnvConfig) -> tuple[str, ...]:
     return OBS_FIELDS + tuple(extra)
 
 
+def real_array(x, name: str = "actions") -> np.ndarray:
+    """``x`` as a float64 array, or ValueError (one line, naming ``name``) when it holds anything but
+    real numbers: strings, None, complex values (numpy would drop their imaginary part), ragged rows."""
+    if type(x) is np.ndarray and x.dtype.kind in "fiub":
+        return x.astype(float, copy=False)
+    try:
+        arr = np.asarray(x)
+    except (ValueError, TypeError):
+        raise ValueError(f"{name} must be an array of real numbers of one shape, got {x!r:.80}") from None
+    kind = arr.dtype.kind
+    if kind == "O":
+        bad = [v for v in arr.ravel() if isinstance(v, (str, bytes, bool, np.bool_)) or not isinstance(v, numbers.Real)]
+        if bad:
+            raise ValueError(f"{name} must hold real numbers, got {bad[0]!r} ({type(bad[0]).__name__})")
+        return arr.astype(float)
+    if kind not in "fiub":
+        what = {"c": "complex", "U": "str", "S": "bytes"}.get(kind, arr.dtype.name)
+        first = arr.ravel()[0].item() if arr.size else x
+        raise ValueError(f"{name} must hold real numbers, got {first!r} ({what})")
+    return arr.astype(float, copy=False)
+
+
 def make_target(cfg: EnvConfig, rng: np.random.Generator | None = None) -> TargetMotion:
     """The target motion a config asks for (``target_mod.TARGETS``), on the control grid (K + 1 =
     horizon + 1 samples); a CSV target is resampled onto it and must last the horizon."""
@@ -108,6 +131,11 @@ def make_target(cfg: EnvConfig, rng: np.random.Generator | None = None) -> Targe
                                 random_speed_range=cfg.random_speed_range, random_kappa_max=cfg.random_kappa_max)
     if target_mod.TARGETS[cfg.target].from_file:
         if tm.duration + 1e-9 < dur:
+            if tm.duration < cfg.dt:
+                raise ValueError(
+                    f"the CSV target lasts {tm.duration:g} s, less than one control period dt = {cfg.dt:g} s; "
+                    f"give a profile of at least horizon x dt = {dur:g} s"
+                )
             raise ValueError(
                 f"horizon = {cfg.horizon} steps of dt = {cfg.dt} s ({dur} s) is longer than the CSV "
                 f"target's {tm.duration} s; allowed range [1, {int(tm.duration / cfg.dt + 1e-9)}]"
@@ -316,7 +344,7 @@ class EncloseCore:
         rewards (B, N), terminated (B,), truncated (B,), info (dict of (B, N) or (B,) arrays).
         Envs already past their horizon must be reset first.
         """
-        a = actions if type(actions) is np.ndarray and actions.dtype == np.float64 else np.asarray(actions, dtype=float)
+        a = actions if type(actions) is np.ndarray and actions.dtype == np.float64 else real_array(actions)
         if a.shape != self._action_shape:
             raise ValueError(f"actions must have shape ({self.B}, {self.N}, 2), got {a.shape}")
         obs, info, rewards, truncated = self._run_kernel(True, a)

@@ -14,7 +14,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from .config import EnvConfig
-from .core import INFO_KEYS, OBS_CLIP, EncloseCore, observation_table
+from .core import INFO_KEYS, OBS_CLIP, EncloseCore, observation_table, real_array
 
 #: info entries returned per agent (python scalars), all from the core's info arrays
 INFO_FIELDS = INFO_KEYS
@@ -245,15 +245,13 @@ class EncloseParallelEnv(ParallelEnv):
                 raise ValueError(f"actions for unknown or finished agent(s) {unknown}; live agents: {agents}")
             missing = [ag for ag in agents if ag not in actions]
             raise ValueError(f"actions lack the live agent(s) {missing}; every live agent must act")
-        try:
-            a = np.array([actions[ag] for ag in agents], dtype=float)  # (N, 2) in agent order
-        except ValueError:  # ragged: find the culprit below
-            a = None
-        if a is None or a.shape != (len(agents), 2):
-            for ag in agents:
-                shape = np.shape(actions[ag])
-                if shape != (2,):
-                    raise ValueError(f"actions[{ag!r}] must have shape (2,), got {shape}")
+        rows = []
+        for ag in agents:
+            row = real_array(actions[ag], f"actions[{ag!r}]")  # strings, None, complex: one-line ValueError
+            if row.shape != (2,):
+                raise ValueError(f"actions[{ag!r}] must have shape (2,), got {row.shape}")
+            rows.append(row)
+        a = np.stack(rows)  # (N, 2) in agent order
         obs, rewards, terminated, truncated, info = self.core.step(a[None])
         self._obs = obs
         if self._renderer is not None:

@@ -9,6 +9,7 @@ from functools import cached_property
 
 import numpy as np
 
+from enclose_env.config import MAX_LENGTH
 from enclose_env.geometry import wrap_angle
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import PROFILE_MAX_SAMPLES, TargetMotion, TargetState, check_profile_range
@@ -112,16 +113,17 @@ def check_inputs(strategy, target, radii, angles, beta, kappa_max, target_radius
     if not np.all(np.isfinite(angles)) or np.any(np.abs(angles) > math.pi + 1e-12):
         raise ValueError(f"formation_angles must be finite and in [-pi, pi], got {angles.tolist()!r}")
     radii = np.broadcast_to(np.asarray(radii, dtype=float), angles.shape).astype(float)
-    if not np.all(np.isfinite(radii)) or np.any(radii <= 0):
-        raise ValueError(f"formation_radii must be finite and > 0, got {radii.tolist()!r}")
+    if not np.all(np.isfinite(radii)) or np.any(radii <= 0) or np.any(radii > MAX_LENGTH):
+        bad = radii[~(np.isfinite(radii) & (radii > 0) & (radii <= MAX_LENGTH))]
+        raise ValueError(f"formation radius d_0 = {float(bad[0])!r} is outside the allowed range (0, {MAX_LENGTH:g}] m")
     if not (0 < float(beta) < math.pi):
         raise ValueError(f"fov_half_angle = {beta!r} is outside the allowed range (0, pi)")
     if not (0 <= float(margin) < float(beta)):
         raise ValueError(f"fov_margin = {margin!r} is outside the allowed range [0, fov_half_angle = {beta!r})")
     for name, val in (("target_radius", target_radius), ("robot_safety_radius", rr),
                       ("target_safety_radius", rt)):
-        if not (math.isfinite(float(val)) and float(val) >= 0):
-            raise ValueError(f"{name} = {val!r} is outside the allowed range [0, inf)")
+        if not (math.isfinite(float(val)) and 0 <= float(val) <= MAX_LENGTH):
+            raise ValueError(f"{name} = {val!r} is outside the allowed range [0, {MAX_LENGTH:g}] m")
     if target_radius > 0 and target_radius >= float(radii.min()):
         raise ValueError(
             f"target_radius = {target_radius!r} must be smaller than every formation radius (min {float(radii.min())!r})"
