@@ -36,6 +36,8 @@ PLAN_BYTES_PER_SAMPLE_ROBOT = 1024
 #: table, the stacked arrays of the summary)
 ROLLOUT_BYTES_PER_STEP_ROBOT = 512
 PLAN_BYTES_PER_PAIR = 64
+#: what a plan needs whatever its size (grids of the angle searches, solver workspaces)
+PLAN_BASE_BYTES = 64 << 20
 
 
 class MemoryBudgetError(ValueError):
@@ -131,7 +133,7 @@ def estimate_core_bytes(n_robots: int, batch_size: int, horizon: int, latency_st
     per_robot = CORE_BYTES_PER_ROBOT + 8 * obs_dim
     # one table row (7 float64) per sample, and with random targets every env's own motion (8 float64
     # columns and its table) besides the generator's temporaries
-    per_env = B * (K + 1) * (7 + 8) * 8 * 1.5 if per_env_target else (K + 1) * 7 * 8
+    per_env = B * (K + 1) * (7 + 8) * 8 * 3 if per_env_target else (K + 1) * 7 * 8
     tables = per_env + (K + 1) * TARGET_BYTES_PER_SAMPLE
     return B * N * per_robot + (L + 1) * B * N * CORE_BYTES_PER_DELAY + tables
 
@@ -166,7 +168,7 @@ def estimate_plan_bytes(n_samples: int, n_robots: int) -> float:
     """Upper bound of a plan's arrays: T x N references and checks (on the grid with its midpoints)
     and N x N robot-pair tables."""
     T, N = float(n_samples), float(n_robots)
-    return T * N * PLAN_BYTES_PER_SAMPLE_ROBOT + N * N * PLAN_BYTES_PER_PAIR
+    return PLAN_BASE_BYTES + T * N * PLAN_BYTES_PER_SAMPLE_ROBOT + N * N * PLAN_BYTES_PER_PAIR
 
 
 def check_plan(n_samples: int, n_robots: int) -> None:

@@ -27,6 +27,8 @@ SENSING_MODES = ("camera", "full")
 COMMUNICATION_MODES = ("none", "share")
 #: the largest ``preview_steps``
 MAX_PREVIEW_STEPS = 50
+#: the smallest camera half-angle (rad, 0.0057 deg): narrower ones overflow the planner's tan/sin terms
+MIN_FOV_HALF_ANGLE = 1e-4
 #: the preview looks this far ahead (s): offset j of K is j * PREVIEW_HORIZON / K
 PREVIEW_HORIZON = 10.0
 #: the largest length a config accepts, m: far beyond any robot scene, and small enough that squared
@@ -95,6 +97,9 @@ def check_field_types(obj) -> None:
     hints = typing.get_type_hints(type(obj))
     for f in dataclasses.fields(obj):
         hint, value = hints[f.name], getattr(obj, f.name)
+        if (isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_, int, np.integer))
+                and not math.isfinite(float(value)) and _matches(hint, 0.5)):
+            raise ValueError(f"{f.name} must be finite, got {value!r}")
         if not _matches(hint, value):
             raise ValueError(
                 f"{f.name} must be {_type_name(hint)}, got {value!r} ({type(value).__name__})"
@@ -190,7 +195,7 @@ class EnvConfig:
             raise ValueError(f"n_robots must be an integer >= 1, got {self.n_robots!r}")
         if self.n_robots < 1:
             raise ValueError(f"n_robots = {self.n_robots!r} is outside the allowed range [1, inf)")
-        _check_range("fov_half_angle", self.fov_half_angle, 0.0, math.pi, lo_open=True, hi_open=True)
+        _check_range("fov_half_angle", self.fov_half_angle, MIN_FOV_HALF_ANGLE, math.pi, hi_open=True)
         _check_range("formation_radius", self.formation_radius, 0.0, MAX_LENGTH, lo_open=True)
         for name in ("formation_radii", "formation_angles"):
             val = getattr(self, name)

@@ -9,7 +9,7 @@ from functools import cached_property
 
 import numpy as np
 
-from enclose_env.config import MAX_LENGTH
+from enclose_env.config import MAX_LENGTH, MIN_FOV_HALF_ANGLE
 from enclose_env.geometry import wrap_angle
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import PROFILE_MAX_SAMPLES, TargetMotion, TargetState, check_profile_range
@@ -115,9 +115,9 @@ def check_inputs(strategy, target, radii, angles, beta, kappa_max, target_radius
     radii = np.broadcast_to(np.asarray(radii, dtype=float), angles.shape).astype(float)
     if not np.all(np.isfinite(radii)) or np.any(radii <= 0) or np.any(radii > MAX_LENGTH):
         bad = radii[~(np.isfinite(radii) & (radii > 0) & (radii <= MAX_LENGTH))]
-        raise ValueError(f"formation radius d_0 = {float(bad[0])!r} is outside the allowed range (0, {MAX_LENGTH:g}] m")
-    if not (0 < float(beta) < math.pi):
-        raise ValueError(f"fov_half_angle = {beta!r} is outside the allowed range (0, pi)")
+        raise ValueError(f"formation_radii holds d_0 = {float(bad[0])!r}, outside the allowed range (0, {MAX_LENGTH:g}] m")
+    if not (MIN_FOV_HALF_ANGLE <= float(beta) < math.pi):
+        raise ValueError(f"fov_half_angle = {beta!r} is outside the allowed range [{MIN_FOV_HALF_ANGLE:g}, pi) rad")
     if not (0 <= float(margin) < float(beta)):
         raise ValueError(f"fov_margin = {margin!r} is outside the allowed range [0, fov_half_angle = {beta!r})")
     for name, val in (("target_radius", target_radius), ("robot_safety_radius", rr),
