@@ -250,7 +250,7 @@ def _integrate_pose(t, v, omega, vdot, omegadot, x0, y0, phi0):
         b = min(h.size, a + _POSE_BLOCK)
         sl, nx = slice(a, b), slice(a + 1, b + 1)
         dphi[sl] = _hermite_integral(h[sl], h[sl], omega[sl], omegadot[sl], omega[nx], omegadot[nx])
-    phi = phi0 + np.concatenate([[0.0], np.cumsum(dphi)])
+    phi = _start_plus_cumsum(phi0, dphi)
     for a in range(0, h.size, _POSE_BLOCK):
         b = min(h.size, a + _POSE_BLOCK)
         sl, nx = slice(a, b), slice(a + 1, b + 1)
@@ -263,9 +263,16 @@ def _integrate_pose(t, v, omega, vdot, omegadot, x0, y0, phi0):
         )
         dx[sl] = hb * np.sum(_GL_WEIGHTS01 * vr * np.cos(pr), axis=1)
         dy[sl] = hb * np.sum(_GL_WEIGHTS01 * vr * np.sin(pr), axis=1)
-    x = x0 + np.concatenate([[0.0], np.cumsum(dx)])
-    y = y0 + np.concatenate([[0.0], np.cumsum(dy)])
-    return x, y, phi
+    return _start_plus_cumsum(x0, dx), _start_plus_cumsum(y0, dy), phi
+
+
+def _start_plus_cumsum(start: float, steps: np.ndarray) -> np.ndarray:
+    """start + [0, cumsum(steps)] (K,) without the temporaries of concatenate (same values bit for bit)."""
+    out = np.empty(steps.size + 1)
+    out[0] = 0.0
+    np.cumsum(steps, out=out[1:])
+    out += start
+    return out
 
 
 # ---------------------------------------------------------------------- generators
