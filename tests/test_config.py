@@ -9,7 +9,7 @@ from enclose_env import EnvConfig, EncloseCore, RewardWeights
 BAD = [
     ({"n_robots": 0}, r"n_robots = 0 is outside the allowed range \[1, inf\)"),
     ({"n_robots": 2.5}, r"n_robots must be an integer, got 2.5"),
-    ({"fov_half_angle": 0.0}, r"fov_half_angle = 0.0 is outside the allowed range \(0(\.0)?, 3.14"),
+    ({"fov_half_angle": 0.0}, r"fov_half_angle = 0.0 is outside the allowed range \[0.0001, 3.14"),
     ({"fov_half_angle": math.pi}, r"fov_half_angle = 3.14\d* is outside the allowed range"),
     ({"fov_half_angle": float("nan")}, r"fov_half_angle.*nan"),
     ({"formation_radius": 0.0}, r"formation_radius = 0.0 is outside the allowed range \(0"),
