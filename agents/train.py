@@ -96,10 +96,7 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 def load_config(path: str | os.PathLike) -> dict[str, Any]:
     """Read a hyperparameter YAML (see ``agents/hyperparams/ppo.yml``) and check its keys."""
     with open(path) as fh:
-        try:
-            cfg = yaml.safe_load(fh) or {}
-        except yaml.YAMLError as exc:
-            raise ValueError(f"{path} is not valid YAML: {' '.join(str(exc).split())}") from None
+        cfg = yaml.safe_load(fh) or {}  # a syntax error: yaml.YAMLError, told in one line by the CLI
     validate_training_config(cfg, str(path))  # types of every section, the env's included
     known = {
         "algo",

@@ -459,7 +459,7 @@ def _csv_where(path: Path) -> str:
 
 def _csv_error(exc: csv.Error) -> str:
     if "field limit" in str(exc):
-        return f"a field is longer than {csv.field_size_limit()} characters (not a number of a profile)"
+        return f"{exc}: no number of a profile is that long"
     return str(exc)
 
 
@@ -488,7 +488,7 @@ def _scan_rows(path: Path, cols: tuple[int, int, int], skip: int):
             except StopIteration:
                 break
             except csv.Error as exc:
-                raise ValueError(f"{where} line {reader.line_num}: {_csv_error(exc)}") from None
+                raise ValueError(f"{where} line {reader.line_num}: {_csv_error(exc)}") from exc
             if not row:  # blank lines carry no sample (the C parser skips them too)
                 continue
             line = reader.line_num
@@ -534,7 +534,7 @@ def _load_columns(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     except UnicodeDecodeError as exc:
         raise ValueError(f"{where} is not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8 CSV") from None
     except csv.Error as exc:
-        raise ValueError(f"{where} line 1: {_csv_error(exc)}") from None
+        raise ValueError(f"{where} line 1: {_csv_error(exc)}") from exc
     missing = [c for c in _CSV_COLS if c not in header]
     if missing:
         raise ValueError(

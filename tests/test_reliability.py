@@ -177,8 +177,8 @@ def test_csv_two_rows_bom_crlf_blank_lines_and_any_column_order(tmp_path):
 
 @pytest.mark.parametrize("data, pattern", [
     (b"t,v,omega\n0,1,0\n1,\xff,0\n", r"target\.csv' is not UTF-8 text \(byte 18"),
-    ("t,v,omega\n0,1,0\n1," + "1" * 200_000 + ",0\n", r"line 3: a field is longer than 131072 characters"),
-    ("t,v," + "o" * 200_000 + "\n0,1,0\n", r"line 1: a field is longer than 131072"),
+    ("t,v,omega\n0,1,0\n1," + "1" * 200_000 + ",0\n", r"line 3: field larger than field limit \(131072\)"),
+    ("t,v," + "o" * 200_000 + "\n0,1,0\n", r"line 1: field larger than field limit"),
     ("t,v,omega\n0,1,0\n\n\n2,nan,0\n", r"line 5: column 'v' must be finite"),
     ("t,v,omega\n0,1,0\n\n1,1\n", r"line 4: column 'omega' is not a number \(None\)"),
     ("t,v,omega\n0,1,0\n2e-12,1,0\n", r"step of 2e-12 s, less than the allowed 0.0001 s"),
