@@ -157,7 +157,12 @@ def test_kill_train_mid_write_leaves_complete_files_and_resume_completes(tmp_pat
     finally:
         _kill_group(proc)
     assert _check_visible_files(run) >= 1
-    res = subprocess.run([*CLI, "train", "--algo", "ppo", "--timesteps", "200", "--resume", str(run), "--no-progress"],
+    import re
+
+    done = max((int(m.group(1)) for p in (run / "checkpoints").iterdir()
+                if (m := re.match(r"model_(\d+)_steps\.", p.name))), default=0)
+    total = str(done + 200)  # --timesteps is the new total; the run reached ``done`` before the kill
+    res = subprocess.run([*CLI, "train", "--algo", "ppo", "--timesteps", total, "--resume", str(run), "--no-progress"],
                          env=ENV, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     assert (run / "model.safetensors").is_file()
