@@ -86,7 +86,8 @@ def _matches(hint, value) -> bool:
             return all(_matches(args[0], x) for x in value)
         return len(value) == len(args) and all(_matches(a, x) for a, x in zip(args, value))
     if isinstance(hint, type):
-        return isinstance(value, hint)
+        # a mapping may stand for a dataclass value (YAML): the field's own conversion checks it
+        return isinstance(value, hint) or (dataclasses.is_dataclass(hint) and isinstance(value, Mapping))
     return True  # an annotation this checker does not know: left to the range checks
 
 

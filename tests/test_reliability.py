@@ -129,7 +129,7 @@ def test_plan_estimate_bounds_what_the_planner_allocates():
     ({"formation_radii": "55555"}, r"formation_radii must be a list of finite real numbers or None"),
     ({"camera_range": float("inf")}, r"camera_range must be finite, got inf"),
     ({"camera_range": "far"}, r"camera_range must be a finite real number or None"),
-    ({"reward": {"fov": 1.0}}, r"reward must be RewardWeights"),
+    ({"reward": {"fov": 1.0}}, r"reward must be a RewardWeights"),
     ({"sensing": 3}, r"sensing must be a string, got 3"),
     ({"formation_radius": 1e300}, r"formation_radius = 1e\+300 is outside the allowed range \(0.0, 1000000.0\]"),
 ])
