@@ -19,7 +19,7 @@ SECTIONS = ("env", "policy_kwargs", "algo_kwargs", "bc", "dagger", "finetune", "
 #: settings that count something: integers >= 1, wherever they appear
 COUNTS = ("n_envs", "n_steps", "batch_size", "n_epochs", "epochs", "steps", "heldout_steps", "iterations",
           "checkpoint_freq", "freq", "buffer_size", "learning_starts",
-          "bc_steps", "bc_batch_size", "critic_warmup_rollouts")
+          "bc_batch_size")  # (bc_steps, critic_warmup_rollouts may be 0: off)
 #: (ent_coef, train_freq and target_entropy also take SB3's strings and pairs, so they are left to SB3)
 #: settings that are real numbers, wherever they appear
 REALS = ("learning_rate", "gamma", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm",
