@@ -27,6 +27,7 @@ SUBCOMMANDS = {
     "bench": "enclose_cli.bench:bench",
     "view": "enclose_cli.view:view",
     "study": "enclose_cli.study:study",
+    "sweep": "enclose_cli.sweep:sweep",
 }
 
 
