@@ -96,7 +96,7 @@ def test_local_sweep_interrupted_and_resumed(tmp_path):
     folder; the finished one was not trained again; the summary is sorted by the best return."""
     sweep = _sweep(
         tmp_path,
-        timesteps=64,
+        timesteps=320,
         parameters={"algo_kwargs.learning_rate": {"loguniform": [1e-4, 1e-3]}, "algo_kwargs.gamma": [0.9, 0.99]},
         cpus_per_trial=1,
     )
