@@ -14,7 +14,7 @@ import click
 
 from enclose_env.config import MAX_LENGTH, EnvConfig
 from enclose_env.geometry import default_formation_angles
-from enclose_env.target import SCENARIOS, from_csv, make_target
+from enclose_env.target import FIXED_TARGETS, from_csv, make_target
 
 from baselines.expert import resolve_fov_margin
 from baselines.figures.planner import draw_plan, draw_planner_figures
@@ -50,7 +50,7 @@ def _nonneg(ctx, param, value):
     "nothing is written)."))
 @click.option("--strategy", type=click.Choice(STRATEGIES), default="constant-scale", show_default=True,
               help=_STRATEGY_HELP)
-@click.option("--scenario", type=click.Choice(SCENARIOS), default=None,
+@click.option("--scenario", type=click.Choice(FIXED_TARGETS), default=None,
               help="built-in target motion [default: paper-ellipse]")
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
               help="target velocity profile, CSV with header t,v,omega (instead of --scenario)")

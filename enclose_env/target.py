@@ -629,7 +629,7 @@ TARGETS: dict[str, TargetSource] = {
     )
 }
 TARGET_NAMES = tuple(TARGETS)  #: the names a config may give as ``target``
-SCENARIOS = tuple(n for n, s in TARGETS.items() if s.scenario)  #: the fixed built-in motions
+FIXED_TARGETS = tuple(n for n, s in TARGETS.items() if s.scenario)  #: the fixed built-in motions
 
 
 def make_target(name: str, dt: float = 0.1, duration: float = 200.0, rng: np.random.Generator | None = None,
