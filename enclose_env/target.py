@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .compiled import njit_cached
 from .geometry import check_finite
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
@@ -235,34 +236,49 @@ class TargetMotion:
         )
 
 
-#: knot intervals integrated per block: the quadrature's (block, 8) temporaries stay a few MB however
-#: long the profile (a 2 M-sample CSV would otherwise need GBs of them); per-interval results, and so
-#: the poses, are the same bit for bit as in one block
-_POSE_BLOCK = 1 << 15
+@njit_cached(nogil=True)
+def _heading(h, omega, omegadot, phi0, phi):  # pragma: no cover - compiled
+    """phi at the knots: phi0 plus the running sum of the exact Hermite integrals of omega over each
+    interval (the closed form of :func:`_hermite_integral` at s = h), with no (K,) temporaries."""
+    acc = 0.0
+    phi[0] = phi0
+    for k in range(h.size):
+        hk = h[k]
+        acc += hk * (0.5 * omega[k] + hk * omegadot[k] / 12.0 + 0.5 * omega[k + 1] - hk * omegadot[k + 1] / 12.0)
+        phi[k + 1] = phi0 + acc
+
+
+@njit_cached(nogil=True)
+def _pose_increments(h, v, vdot, omega, omegadot, phi, nodes, weights, dx, dy):  # pragma: no cover - compiled
+    """Gauss-Legendre quadrature of v cos(phi), v sin(phi) over each knot interval (K - 1,), with v and
+    phi the cubic Hermite profile and its exact integral. Compiled because the numpy version needed
+    (K, 8) temporaries of sin/cos and dominated the load of long CSV profiles."""
+    for k in range(h.size):
+        hk = h[k]
+        sx = 0.0
+        sy = 0.0
+        for j in range(nodes.size):
+            u = nodes[j]
+            u2 = u * u
+            u3 = u2 * u
+            u4 = u3 * u
+            vr = ((2 * u3 - 3 * u2 + 1) * v[k] + (u3 - 2 * u2 + u) * hk * vdot[k]
+                  + (-2 * u3 + 3 * u2) * v[k + 1] + (u3 - u2) * hk * vdot[k + 1])
+            pr = phi[k] + hk * ((u4 / 2 - u3 + u) * omega[k] + (u4 / 4 - 2 * u3 / 3 + u2 / 2) * hk * omegadot[k]
+                                + (-u4 / 2 + u3) * omega[k + 1] + (u4 / 4 - u3 / 3) * hk * omegadot[k + 1])
+            sx += weights[j] * vr * math.cos(pr)
+            sy += weights[j] * vr * math.sin(pr)
+        dx[k] = hk * sx
+        dy[k] = hk * sy
 
 
 def _integrate_pose(t, v, omega, vdot, omegadot, x0, y0, phi0):
     h = np.diff(t)  # (K-1,)
-    dphi = np.empty_like(h)
+    phi = np.empty(h.size + 1)  # (K,)
+    _heading(h, omega, omegadot, phi0, phi)
     dx = np.empty_like(h)
     dy = np.empty_like(h)
-    for a in range(0, h.size, _POSE_BLOCK):
-        b = min(h.size, a + _POSE_BLOCK)
-        sl, nx = slice(a, b), slice(a + 1, b + 1)
-        dphi[sl] = _hermite_integral(h[sl], h[sl], omega[sl], omegadot[sl], omega[nx], omegadot[nx])
-    phi = _start_plus_cumsum(phi0, dphi)
-    for a in range(0, h.size, _POSE_BLOCK):
-        b = min(h.size, a + _POSE_BLOCK)
-        sl, nx = slice(a, b), slice(a + 1, b + 1)
-        hb = h[sl]
-        r = hb[:, None] * _GL_NODES01  # (block, 8)
-        hh = hb[:, None]
-        vr, _ = _hermite(r, hh, v[sl, None], vdot[sl, None], v[nx, None], vdot[nx, None])
-        pr = phi[sl, None] + _hermite_integral(
-            r, hh, omega[sl, None], omegadot[sl, None], omega[nx, None], omegadot[nx, None]
-        )
-        dx[sl] = hb * np.sum(_GL_WEIGHTS01 * vr * np.cos(pr), axis=1)
-        dy[sl] = hb * np.sum(_GL_WEIGHTS01 * vr * np.sin(pr), axis=1)
+    _pose_increments(h, v, vdot, omega, omegadot, phi, _GL_NODES01, _GL_WEIGHTS01, dx, dy)
     return _start_plus_cumsum(x0, dx), _start_plus_cumsum(y0, dy), phi
 
 
