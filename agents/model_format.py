@@ -44,7 +44,8 @@ SUFFIX = ".safetensors"
 META_KEY = "enclose"
 #: a policy file larger than this is refused before it is read (ours are a few hundred KiB)
 MAX_FILE_BYTES = 1 << 30
-ALGORITHMS = ("ppo", "sac")
+#: "mlp": a plain feed-forward actor from another engine (agents/mlp_policy.py)
+ALGORITHMS = ("ppo", "sac", "mlp")
 
 
 class TimeMaskedExtractor(BaseFeaturesExtractor):
@@ -367,6 +368,10 @@ def _read_tensors(p: Path) -> dict[str, torch.Tensor]:
 
 def build_policy(desc: dict[str, Any], device: str = "cpu"):
     """The SB3 policy object a description describes, with fresh weights."""
+    if desc["algorithm"] == "mlp":
+        from .mlp_policy import build
+
+        return build(desc).to(device)
     obs_space = _space_from_json(desc["observation_space"], "observation_space")
     act_space = _space_from_json(desc["action_space"], "action_space")
     kwargs = decode_policy_kwargs(desc.get("policy_kwargs", {}))
