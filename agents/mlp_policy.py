@@ -1,7 +1,6 @@
-"""The ``mlp`` architecture of the model format: a plain feed-forward actor (linear layers with one
-activation between them) whose first ``action_dim`` outputs, squashed by tanh, are the
-deterministic action in [-1, 1]; the other outputs (a Gaussian's scale parameters) are unused for
-prediction.
+"""Writing the ``mlp`` architecture of the model format (:class:`agents.model_format.MlpActor`: a
+plain feed-forward actor whose first ``action_dim`` outputs, squashed by tanh, are the deterministic
+action in [-1, 1]; the other outputs, a Gaussian's scale parameters, are unused for prediction).
 
 It is how policies trained by other engines (BenchMARL's MAPPO / IPPO, :mod:`agents.benchmarl_task`)
 are stored in the project's pickle-free format, so that ``enclose evaluate`` loads them with torch
@@ -22,47 +21,9 @@ from gymnasium import spaces
 from enclose_env.atomic import atomic_path
 
 from . import model_format as mf
+from .model_format import MlpActor
 
 ARCHITECTURE = "mlp"
-
-
-class MlpActor(torch.nn.Module):
-    """Linear layers of ``sizes`` with ``activation`` between them; ``predict`` as SB3's policy."""
-
-    def __init__(self, sizes: list[int], activation: str, action_dim: int):
-        super().__init__()
-        if activation not in mf.ACTIVATIONS:
-            raise mf.ModelFileError(f"network.activation = {activation!r} is not one of {sorted(mf.ACTIVATIONS)}")
-        if len(sizes) < 2 or any(int(s) < 1 for s in sizes) or int(sizes[-1]) < action_dim:
-            raise mf.ModelFileError(f"network.sizes = {sizes!r} must be >= 2 positive sizes ending in >= {action_dim}")
-        layers: list[torch.nn.Module] = []
-        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
-            layers.append(torch.nn.Linear(int(a), int(b)))
-            if i < len(sizes) - 2:
-                layers.append(mf.ACTIVATIONS[activation]())
-        self.net = torch.nn.Sequential(*layers)
-        self.action_dim = int(action_dim)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(obs)[..., : self.action_dim])
-
-    def set_training_mode(self, mode: bool) -> None:
-        self.train(mode)
-
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        # the exported actor is the deterministic (mode) action; a stochastic one is not stored
-        with torch.no_grad():
-            act = self(torch.as_tensor(np.asarray(observation, dtype=np.float32)))
-        return act.numpy(), state
-
-
-def build(desc: dict[str, Any]) -> MlpActor:
-    net = desc.get("network") or {}
-    act_space = desc.get("action_space", {}).get("shape", [2])
-    try:
-        return MlpActor(list(net["sizes"]), str(net["activation"]), int(np.prod(act_space)))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise mf.ModelFileError(f"network = {net!r} does not build an mlp actor: {exc}") from None
 
 
 def save_mlp_policy(

@@ -44,7 +44,7 @@ SUFFIX = ".safetensors"
 META_KEY = "enclose"
 #: a policy file larger than this is refused before it is read (ours are a few hundred KiB)
 MAX_FILE_BYTES = 1 << 30
-#: "mlp": a plain feed-forward actor from another engine (agents/mlp_policy.py)
+#: "mlp": a plain feed-forward actor from another engine (MlpActor; written by agents/mlp_policy.py)
 ALGORITHMS = ("ppo", "sac", "mlp")
 
 
@@ -316,6 +316,49 @@ def save_policy(
     return p
 
 
+# ---------------------------------------------------------------------------------------- mlp
+class MlpActor(torch.nn.Module):
+    """Linear layers of ``sizes`` with ``activation`` between them; ``predict`` as SB3's policy."""
+
+    def __init__(self, sizes: list[int], activation: str, action_dim: int):
+        super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ModelFileError(f"network.activation = {activation!r} is not one of {sorted(ACTIVATIONS)}")
+        if len(sizes) < 2 or any(int(s) < 1 for s in sizes) or int(sizes[-1]) < action_dim:
+            raise ModelFileError(f"network.sizes = {sizes!r} must be >= 2 positive sizes ending in >= {action_dim}")
+        layers: list[torch.nn.Module] = []
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+            layers.append(torch.nn.Linear(int(a), int(b)))
+            if i < len(sizes) - 2:
+                layers.append(ACTIVATIONS[activation]())
+        self.net = torch.nn.Sequential(*layers)
+        self.action_dim = int(action_dim)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(obs)[..., : self.action_dim])
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.train(mode)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        # the exported actor is the deterministic (mode) action; a stochastic one is not stored
+        with torch.no_grad():
+            act = self(torch.as_tensor(np.asarray(observation, dtype=np.float32)))
+        return act.numpy(), state
+
+
+def _build_mlp(desc: dict[str, Any]) -> MlpActor:
+    net = desc.get("network") or {}
+    act_space = desc.get("action_space", {}).get("shape", [2])
+    obs_width = int(np.prod(desc.get("observation_space", {}).get("shape", [0])))
+    if not isinstance(net.get("sizes"), list) or not net["sizes"] or net["sizes"][0] != obs_width:
+        raise ModelFileError(f"network.sizes = {net.get('sizes')!r} must start with the observation width {obs_width}")
+    try:
+        return MlpActor(list(net["sizes"]), str(net["activation"]), int(np.prod(act_space)))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"network = {net!r} does not build an mlp actor: {exc}") from None
+
+
 # ---------------------------------------------------------------------------------------- decode
 def _check_size(p: Path) -> None:
     size = p.stat().st_size
@@ -369,9 +412,7 @@ def _read_tensors(p: Path) -> dict[str, torch.Tensor]:
 def build_policy(desc: dict[str, Any], device: str = "cpu"):
     """The SB3 policy object a description describes, with fresh weights."""
     if desc["algorithm"] == "mlp":
-        from .mlp_policy import build
-
-        return build(desc).to(device)
+        return _build_mlp(desc).to(device)
     obs_space = _space_from_json(desc["observation_space"], "observation_space")
     act_space = _space_from_json(desc["action_space"], "action_space")
     kwargs = decode_policy_kwargs(desc.get("policy_kwargs", {}))

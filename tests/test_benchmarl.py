@@ -94,3 +94,43 @@ def test_train_export_load_evaluate(marl, algo, tmp_path):
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["algo"] == "mlp" and got["n"] == 3  # the paper scenario + 2 random targets
     np.testing.assert_allclose(np.asarray(got["act"]), ref.reshape(5, 2), atol=1e-6)
+
+
+def test_mlp_architecture_against_numpy(tmp_path):
+    """The model format's mlp entry (no BenchMARL needed): the loaded actor's action is tanh of the
+    first two outputs of the layers, computed here in numpy; a foreign activation is refused."""
+    from agents.evaluate import load_model_policy
+    from agents.mlp_policy import save_mlp_policy
+    from agents.model_format import ModelFileError, load_policy
+    from enclose_env.parallel_env import EncloseParallelEnv
+
+    env = EncloseParallelEnv()
+    width = env.observation_space("robot_0").shape[0]
+    rng = np.random.default_rng(0)
+    sizes = [width, 16, 8, 4]
+    layers = [(rng.normal(size=(b, a)).astype(np.float32) * 0.5, rng.normal(size=b).astype(np.float32))
+              for a, b in zip(sizes[:-1], sizes[1:])]
+    path = save_mlp_policy(layers, "tanh", env.observation_space("robot_0"), env.action_space("robot_0"),
+                           tmp_path / "m.safetensors", num_timesteps=10)
+    obs, _ = env.reset(seed=1)
+    x = np.stack([obs[a] for a in env.possible_agents]).astype(np.float64)
+    h = x
+    for i, (w, b) in enumerate(layers):
+        h = h @ w.T.astype(np.float64) + b
+        if i < len(layers) - 1:
+            h = np.tanh(h)
+    ref = np.tanh(h[:, :2])
+    act, _ = load_model_policy(path).predict(x.astype(np.float32))
+    np.testing.assert_allclose(act, ref, atol=1e-5)
+
+    bad = save_mlp_policy(layers, "tanh", env.observation_space("robot_0"), env.action_space("robot_0"),
+                          tmp_path / "bad.safetensors", num_timesteps=10)
+    from safetensors.torch import load_file, save_file
+    from safetensors import safe_open
+
+    with safe_open(str(bad), framework="pt") as fh:
+        desc = json.loads(fh.metadata()["enclose"])
+    desc["network"]["activation"] = "os.system"
+    save_file(load_file(str(bad)), str(bad), metadata={"enclose": json.dumps(desc)})
+    with pytest.raises(ModelFileError, match="activation"):
+        load_policy(bad)
