@@ -247,3 +247,30 @@ def export_policy(experiment, path: str | Path, training: dict[str, Any] | None 
         training=training,
         versions={"benchmarl": benchmarl.__version__, "torchrl": torchrl.__version__},
     )
+
+
+def train_run(
+    algo: str,
+    frames: int,
+    out_dir: str | Path,
+    seed: int = 0,
+    task_config: str | Path | None = None,
+    frames_per_batch: int = 6000,
+    argv: list[str] | None = None,
+) -> Path:
+    """``enclose train --engine benchmarl``: train ``algo`` for ``frames`` env steps (each steps every
+    robot) and write a run folder: ``model.safetensors`` (the actor, our format), ``config.yml``
+    (task and training settings) and BenchMARL's own folder under ``benchmarl/``. Returns the model."""
+    out = Path(out_dir)
+    cfg = load_task_config(task_config)
+    fpb = min(int(frames_per_batch), int(frames))
+    settings = {"engine": "benchmarl", "algo": algo, "frames": int(frames), "seed": int(seed),
+                "frames_per_batch": fpb, "task": cfg, "argv": list(argv or [])}
+    exp = make_experiment(algo, cfg, frames=int(frames), seed=seed, out_dir=out / "benchmarl",
+                          frames_per_batch=fpb, minibatch_size=min(400, fpb))
+    exp.run()
+    from enclose_env.atomic import atomic_path
+
+    with atomic_path(out / "config.yml", suffix=".yml") as tmp:
+        Path(tmp).write_text(yaml.safe_dump(settings, sort_keys=False), encoding="utf-8")
+    return export_policy(exp, out / "model.safetensors", training=settings)

@@ -10,8 +10,15 @@ import click
 
 from .errors import GuardedCommand, check_writable
 
-@click.command("train", cls=GuardedCommand, short_help="Train a parameter-sharing SB3 agent (PPO or SAC).")
-@click.option("--algo", type=click.Choice(["ppo", "sac"]), required=True, help="RL algorithm.")
+@click.command("train", cls=GuardedCommand, short_help="Train a parameter-sharing agent (SB3 PPO/SAC, BenchMARL MAPPO/IPPO).")
+@click.option(
+    "--engine",
+    type=click.Choice(["sb3", "benchmarl"]),
+    default="sb3",
+    show_default=True,
+    help="Training library: sb3 (ppo, sac) or benchmarl (mappo, ippo; needs the marl extra).",
+)
+@click.option("--algo", type=click.Choice(["ppo", "sac", "mappo", "ippo"]), required=True, help="RL algorithm.")
 @click.option(
     "--config",
     "config_path",
@@ -55,8 +62,13 @@ from .errors import GuardedCommand, check_writable
 )
 @click.option("--no-progress", is_flag=True, help="Hide the progress bar.")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="torch CPU threads.")
-def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, trust_pickle, no_progress, threads):
-    """Train a parameter-sharing SB3 agent on randomised targets."""
+def train(engine, algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, trust_pickle, no_progress, threads):
+    """Train a parameter-sharing agent on randomised targets."""
+    engines = {"sb3": ("ppo", "sac"), "benchmarl": ("mappo", "ippo")}
+    if algo not in engines[engine]:
+        raise click.UsageError(f"--algo = {algo!r} is not one of {list(engines[engine])} for --engine {engine}")
+    if engine == "benchmarl":
+        return _train_benchmarl(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, threads)
     if not no_progress:  # torch and SB3 take seconds to import on a busy machine
         click.echo("train: loading torch and Stable-Baselines3, building the envs and the model ...", err=True)
     import torch
@@ -89,6 +101,36 @@ def train(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, tru
         trust_pickle=trust_pickle,
     )
     click.echo(f"model: {path}")
+
+
+def _train_benchmarl(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, threads):
+    if warm is not None or dagger or resume is not None:
+        raise click.UsageError("--warm-start, --dagger and --resume are for --engine sb3 only")
+    if out_dir is None:
+        raise click.UsageError("give --out RUNDIR")
+    from agents.benchmarl_task import require_marl, train_run
+
+    try:
+        require_marl()
+    except ImportError as exc:
+        raise click.UsageError(str(exc)) from None
+    import torch
+
+    torch.set_num_threads(threads)
+    check_writable(out_dir, "--out", folder=True)
+    from enclose_env.config import EnvConfig
+
+    # --timesteps counts robot slots as for sb3; BenchMARL counts env steps (all robots at once)
+    n = int((load_yaml_task(config_path) or {}).get("n_robots", EnvConfig().n_robots))
+    frames = max(1, -(-timesteps // n))
+    path = train_run(algo, frames, out_dir, seed=seed, task_config=config_path, argv=["enclose", *sys.argv[1:]])
+    click.echo(f"model: {path}")
+
+
+def load_yaml_task(config_path):
+    from agents.benchmarl_task import load_task_config
+
+    return load_task_config(config_path)
 
 
 @click.command("evaluate", cls=GuardedCommand, short_help="Compare policies on one fixed bank of episodes.")

@@ -134,3 +134,33 @@ def test_mlp_architecture_against_numpy(tmp_path):
     save_file(load_file(str(bad)), str(bad), metadata={"enclose": json.dumps(desc)})
     with pytest.raises(ModelFileError, match="activation"):
         load_policy(bad)
+
+
+def test_cli_engine_and_algo_must_match(tmp_path):
+    from click.testing import CliRunner
+
+    from enclose_cli.main import main
+
+    res = CliRunner().invoke(main, ["train", "--engine", "benchmarl", "--algo", "ppo", "--timesteps", "10",
+                                    "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "mappo" in res.output
+
+
+def test_cli_train_then_evaluate(marl, tmp_path):
+    from click.testing import CliRunner
+
+    from enclose_cli.main import main
+
+    cfg = tmp_path / "task.yml"
+    cfg.write_text("horizon: 50\nn_robots: 5\n")
+    run = tmp_path / "run"
+    res = CliRunner().invoke(main, ["train", "--engine", "benchmarl", "--algo", "ippo", "--timesteps", "1000",
+                                    "--config", str(cfg), "--out", str(run), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert (run / "model.safetensors").is_file() and (run / "config.yml").is_file()
+    rep = tmp_path / "rep"
+    res = CliRunner().invoke(main, ["evaluate", "--policy", str(run), "--policy", "rigid", "--n-random", "1",
+                                    "--horizon", "30", "--out", str(rep)])
+    assert res.exit_code == 0, res.output
+    rows = (rep / "episodes.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 2  # header + (paper + 1 random) x 2 policies
