@@ -37,7 +37,7 @@ def require_marl() -> None:
     missing = [m for m in ("benchmarl", "torchrl", "tensordict") if importlib.util.find_spec(m) is None]
     if missing:
         raise ImportError(
-            f"BenchMARL training needs {', '.join(missing)}: install the extra with pip install -e \".[marl]\""
+            f"BenchMARL training needs {', '.join(missing)}: install the extra with pip install 'enclose-env[marl]'"
         )
 
 

@@ -10,7 +10,7 @@ import click
 
 from .errors import GuardedCommand, check_writable
 
-@click.command("train", cls=GuardedCommand, short_help="Train a parameter-sharing agent (SB3 PPO/SAC, BenchMARL MAPPO/IPPO).")
+@click.command("train", cls=GuardedCommand, short_help="Train a parameter-sharing agent (SB3 or BenchMARL).")
 @click.option(
     "--engine",
     type=click.Choice(["sb3", "benchmarl"]),

@@ -28,7 +28,7 @@ def test_missing_extra_is_said_with_the_install_command(monkeypatch):
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "benchmarl" else real(name, *a))
-    with pytest.raises(ImportError, match=r"\.\[marl\]"):
+    with pytest.raises(ImportError, match=r"enclose-env\[marl\]"):
         require_marl()
 
 
