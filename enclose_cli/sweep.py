@@ -30,11 +30,11 @@ def sweep(sweep_file, out_dir, address, resume, num_cpus):
     """Run the grid or sampled search of SWEEP_FILE as Ray Tune trials, each an enclose train run."""
     import importlib.util
 
+    from agents.ray_tune import load_sweep, run_sweep  # ray itself is imported only by run_sweep
+
+    load_sweep(sweep_file)  # a bad sweep file fails before Ray is needed or started
     if importlib.util.find_spec("ray") is None:
         raise click.UsageError('enclose sweep needs Ray: pip install "enclose-env[ray]"') from None
-    from agents.ray_tune import load_sweep, run_sweep
-
-    load_sweep(sweep_file)  # a bad sweep file fails before Ray starts
     check_writable(out_dir, "--out", folder=True)
     path = run_sweep(sweep_file, out_dir, address=address, resume=resume, num_cpus=num_cpus)
     click.echo(f"summary: {path}")
