@@ -170,13 +170,14 @@ def test_open_loop_feed_forward_does_not_drift():
     assert rec["slot_distance"].max() < 1e-3
 
 
-def test_partial_reset_rebuilds_only_that_env():
-    cfg = EnvConfig(target="random", horizon=60, random_kappa_max=0.1)
+def _partial_reset_matches_fresh_env(cfg, strategy, warm_steps):
+    """Run a 2-env batch for ``warm_steps``, reset env 1 alone with seed 7, and return its next 30
+    poses next to those of a fresh single env with seed 7 (they must be equal bit for bit)."""
     core = EncloseCore(cfg, 2)
-    pol = make_expert("variable-scale")
+    pol = make_expert(strategy)
     obs, _ = core.reset(seeds=[1, 2])
     pol.reset(core)
-    for _ in range(30):
+    for _ in range(warm_steps):
         act, _ = pol.predict(obs.reshape(10, -1))
         obs, *_ = core.step(act.reshape(2, 5, 2))
     mask = np.array([False, True])
@@ -187,8 +188,15 @@ def test_partial_reset_rebuilds_only_that_env():
         act, _ = pol.predict(obs.reshape(10, -1))
         obs, *_ = core.step(act.reshape(2, 5, 2))
         got.append(core.robots[1].copy())
-    ref = rollout(EncloseCore(cfg, 1), make_expert("variable-scale"), 7, steps=30)["poses"][1:, 0]
-    np.testing.assert_array_equal(np.array(got), ref)
+    ref = rollout(EncloseCore(cfg, 1), make_expert(strategy), 7, steps=30)["poses"][1:, 0]
+    return np.array(got), ref
+
+
+def test_partial_reset_rebuilds_only_that_env():
+    got, ref = _partial_reset_matches_fresh_env(
+        EnvConfig(target="random", horizon=60, random_kappa_max=0.1), "variable-scale", 30
+    )
+    np.testing.assert_array_equal(got, ref)
 
 
 def _slalom_csv(path, sign):
@@ -250,24 +258,10 @@ def test_delay_compensation_keeps_the_target_in_view_under_latency(strategy):
 def test_delay_compensation_history_restarts_with_a_partial_reset():
     # an env reset mid-run must not reuse the commands of its previous episode: it behaves exactly as
     # a fresh single env with the same seed
-    cfg = EnvConfig(target="random", horizon=80, random_kappa_max=0.1, latency_steps=8)
-    core = EncloseCore(cfg, 2)
-    pol = make_expert("constant-scale")
-    obs, _ = core.reset(seeds=[1, 2])
-    pol.reset(core)
-    for _ in range(40):
-        act, _ = pol.predict(obs.reshape(10, -1))
-        obs, *_ = core.step(act.reshape(2, 5, 2))
-    mask = np.array([False, True])
-    obs, _ = core.reset(seeds=[None, 7], env_mask=mask)
-    pol.reset(core, mask)
-    got = []
-    for _ in range(30):
-        act, _ = pol.predict(obs.reshape(10, -1))
-        obs, *_ = core.step(act.reshape(2, 5, 2))
-        got.append(core.robots[1].copy())
-    ref = rollout(EncloseCore(cfg, 1), make_expert("constant-scale"), 7, steps=30)["poses"][1:, 0]
-    np.testing.assert_array_equal(np.array(got), ref)
+    got, ref = _partial_reset_matches_fresh_env(
+        EnvConfig(target="random", horizon=80, random_kappa_max=0.1, latency_steps=8), "constant-scale", 40
+    )
+    np.testing.assert_array_equal(got, ref)
 
 
 def test_auto_fov_margin_rule():
