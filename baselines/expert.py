@@ -47,7 +47,7 @@ from enclose_env.references import (
     FormationState,
     reference_velocity_target_frame,
 )
-from enclose_env.target import TargetState
+from enclose_env.target import TARGETS, TargetState
 
 from .plan import FormationPlan, rigid_plan
 from .policies import step_from_observation
@@ -140,7 +140,8 @@ def curvature_bound(core: EncloseCore, env: int = 0) -> tuple[float, float] | No
     (knots and the interpolation between them). A target that turns one way only therefore keeps
     its one-sided range: a symmetric [-max |kappa|, max |kappa|] would ask the constant angles of
     strategy C to cover turns the target never makes, and can call a feasible plan infeasible."""
-    if core.cfg.target == "random":
+    source = TARGETS[core.cfg.target]
+    if source.seeded or source.reactive:  # random, or evasive (its curvature is bounded by construction)
         k = float(core.cfg.random_kappa_max)
         return -k, k
     return None
@@ -166,6 +167,11 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
     }
     kw.update(plan_kw)
     online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE
+    if not online and TARGETS[cfg.target].reactive:
+        raise ValueError(
+            f"strategy = {strategy!r} plans from the target's known future, which target = {cfg.target!r} "
+            f"(evasive) does not have; use an online strategy ({[s for s, on in ONLINE.items() if on]}) or 'rigid'"
+        )
     bound = curvature_bound(core, env)
     if online and ("kappa_max" in kw or bound is not None):
         if "kappa_max" not in kw:

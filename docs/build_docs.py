@@ -1,12 +1,14 @@
 """Rewrite the tables in README.md and docs/ that mirror the code.
 
-Two tables are generated, each between a pair of HTML comment markers that stay in the page:
+Three tables are generated, each between a pair of HTML comment markers that stay in the page:
 
 * ``<!-- cli-commands -->`` (README.md, docs/cli.md): every ``enclose`` subcommand registered in
   ``enclose_cli.main.SUBCOMMANDS`` (with a group's own subcommands) and its click help summary;
 * ``<!-- obs-fields -->`` (docs/environment.md): the per-robot observation layout,
   ``enclose_env.core.OBS_FIELDS`` in order, with the description of each field in
-  ``enclose_env.core.OBS_DOCS`` (``enclose_env.core.observation_table``).
+  ``enclose_env.core.OBS_DOCS`` (``enclose_env.core.observation_table``);
+* ``<!-- target-obs-fields -->`` (docs/evader.md): the target agent's observation layout
+  (``enclose_env.evader.target_observation_table``).
 
 Run ``python docs/build_docs.py`` after changing either; ``tests/test_readme.py`` fails while a page
 is stale and names this command. Adding an observation field means adding its line to ``OBS_DOCS``
@@ -30,6 +32,7 @@ PAGES: dict[str, tuple[str, ...]] = {
     "README.md": ("cli-commands",),
     "docs/cli.md": ("cli-commands",),
     "docs/environment.md": ("obs-fields",),
+    "docs/evader.md": ("target-obs-fields",),
 }
 
 COMMAND = "python docs/build_docs.py"
@@ -75,7 +78,13 @@ def obs_table() -> str:
     return "\n".join(lines)
 
 
-GENERATORS = {"cli-commands": cli_table, "obs-fields": obs_table}
+def target_obs_table() -> str:
+    from enclose_env.evader import target_observation_table
+
+    return target_observation_table()
+
+
+GENERATORS = {"cli-commands": cli_table, "obs-fields": obs_table, "target-obs-fields": target_obs_table}
 
 
 def render(text: str, blocks: tuple[str, ...], cache: dict[str, str]) -> str:

@@ -167,8 +167,10 @@ class EnvConfig:
     max_turn_rate: float = 1.0  #: |omega_i| limit, rad/s
     target: str = "paper-ellipse"  #: a name of the target registry, enclose_env.target.TARGETS
     target_csv: str | os.PathLike | None = None  #: CSV path (header t,v,omega) when target == "csv"
-    random_speed_range: tuple[float, float] = (0.3, 0.8)  #: m/s, for target == "random"
-    random_kappa_max: float = math.pi / 20  #: 1/m, curvature bound for target == "random"
+    #: m/s, the target's speed range [v_min, v_max] for target == "random" and the evasive targets
+    random_speed_range: tuple[float, float] = (0.3, 0.8)
+    #: 1/m, the target's curvature bound for target == "random" and the evasive targets
+    random_kappa_max: float = math.pi / 20
     init_position_noise: float = 0.0  #: std of the seeded start perturbation, m
     init_heading_noise: float = 0.0  #: std of the seeded start heading perturbation, rad
     reward: RewardWeights = field(default_factory=RewardWeights)
@@ -189,6 +191,11 @@ class EnvConfig:
     #: with camera sensing: obstacles and other robots' discs (radius robot_safety_radius) block the
     #: line of sight to the target
     occlusion: bool = False
+    #: the ParallelEnv gets an agent ``target`` that steers the (evasive) target (enclose_env.evader)
+    target_agent: bool = False
+    #: s, an evasive target's response time: the least time it takes to sweep its speed range or its
+    #: curvature range [-kappa_max, kappa_max] end to end (0: at once), so its velocities are continuous
+    target_response_time: float = 2.0
 
     def __post_init__(self):
         check_field_types(self)
@@ -269,6 +276,17 @@ class EnvConfig:
         object.__setattr__(self, "obstacles", tuple(obstacle_from(o) for o in self.obstacles))
         if not isinstance(self.occlusion, (bool, np.bool_)):
             raise ValueError(f"occlusion must be true or false, got {self.occlusion!r}")
+        _check_range("target_response_time", self.target_response_time, 0.0, 1e4)
+        reactive = [n for n, s in TARGETS.items() if s.reactive]
+        if self.target_agent and not TARGETS[self.target].reactive:
+            raise ValueError(
+                f"target_agent = True needs an evasive target (target one of {reactive}), got target = {self.target!r}"
+            )
+        if TARGETS[self.target].reactive and self.preview_steps:
+            raise ValueError(
+                f"preview_steps = {self.preview_steps!r} must be 0 with target = {self.target!r}: an evasive "
+                "target's future is not known in advance"
+            )
 
     # ------------------------------------------------------------------ derived
     @property

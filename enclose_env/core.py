@@ -27,6 +27,7 @@ from ._kernels import (
 from ._kernels import TABLE_COLUMNS as TABLE_COLUMNS  # columns of target_table (re-exported)
 from .geometry import camera_angles, wrap_angle
 from .obstacles import OPAR, pack
+from .evader import ReactiveTarget
 from .references import FormationState, compute_references
 from .sensing import usable_half_angle
 from .target import TargetMotion
@@ -167,8 +168,14 @@ class EncloseCore:
         self.radii = cfg.radii  # (N,)
         self.camera = camera_angles(self.theta0)  # (N,)
         self.speed_scale = np.array([cfg.max_speed, cfg.max_turn_rate])  # (2,)
-        self.shared_target = not target_mod.TARGETS[cfg.target].seeded  # one motion for every env
+        source = target_mod.TARGETS[cfg.target]
+        self.shared_target = not (source.seeded or source.reactive)  # one motion for every env
         n_samples = cfg.horizon + 1
+        #: an evasive target (enclose_env.evader): stepped here, one table row per env and step
+        self.evader: ReactiveTarget | None = None
+        if source.reactive:
+            self.evader = ReactiveTarget(cfg, self.B, source.evasion, OBS_CLIP)
+            self._start_table = _table(make_target(cfg), n_samples)  # the start and its straight continuation
         if self.shared_target:
             tm = make_target(cfg)
             self.target_motions: list[TargetMotion | None] = [tm]
@@ -236,7 +243,16 @@ class EncloseCore:
 
     # ------------------------------------------------------------------ helpers
     def target_motion(self, env: int = 0) -> TargetMotion:
-        """The TargetMotion env ``env`` follows (valid after its reset)."""
+        """The TargetMotion env ``env`` follows (valid after its reset). For an evasive target: the
+        motion so far (steps 0..k, at least the first step), since its future is not known."""
+        if self.evader is not None:
+            if self._needs_reset[env] and self.step_count[env] == 0:
+                raise RuntimeError(f"env {env} has not been reset yet")
+            n = max(int(self.step_count[env]), 1) + 1
+            rows = self.target_table[env, :n]
+            return TargetMotion.from_velocity_profile(
+                np.arange(n) * self.dt, rows[:, 3], rows[:, 4], rows[:, 5], rows[:, 6], name=self.cfg.target,
+                pose=(rows[:, 0], rows[:, 1], rows[:, 2]))
         tm = self.target_motions[int(self.target_index[env])]
         if tm is None:
             raise RuntimeError(f"env {env} has not been reset yet")
@@ -287,7 +303,9 @@ class EncloseCore:
                 self.rngs[b] = np.random.default_rng(int(seed_list[b]))
                 self.seeds[b] = int(seed_list[b])
             rng = self.rngs[b]
-            if not self.shared_target:
+            if self.evader is not None:
+                self.target_table[b] = self._start_table
+            elif not self.shared_target:
                 tm = make_target(cfg, rng)
                 self.target_motions[b] = tm
                 self.target_table[b] = _table(tm, n_samples)
@@ -336,17 +354,26 @@ class EncloseCore:
         return self._observe(mask_reset=mask)
 
     # ------------------------------------------------------------------ step
-    def step(self, actions):
+    def step(self, actions, target_actions=None):
         """Advance every env by dt.
 
         ``actions`` (B, N, 2) normalised (v / max_speed, omega / max_turn_rate); values outside
         [-1, 1] are clipped, NaN or inf raise ValueError. Returns observations (B, N, OBS_DIM) float32,
         rewards (B, N), terminated (B,), truncated (B,), info (dict of (B, N) or (B,) arrays).
         Envs already past their horizon must be reset first.
+        ``target_actions`` (B, 2): an evasive target's normalised commands (:mod:`enclose_env.evader`);
+        None: its scripted law. The target's own observation and reward are then in ``evader.obs``
+        and ``evader.reward``.
         """
         a = actions if type(actions) is np.ndarray and actions.dtype == np.float64 else real_array(actions)
         if a.shape != self._action_shape:
             raise ValueError(f"actions must have shape ({self.B}, {self.N}, 2), got {a.shape}")
+        if self.evader is not None:
+            if not np.isfinite(a).all():  # refuse before the target moves, as the kernel would
+                raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
+            self.evader.advance(self, target_actions)
+        elif target_actions is not None:
+            raise ValueError(f"target_actions are for an evasive target; target = {self.cfg.target!r} follows its path")
         obs, info, rewards, truncated = self._run_kernel(True, a)
         terminated = np.zeros(self.B, dtype=bool)
         if self.cfg.terminate_on_collision:
@@ -390,6 +417,8 @@ class EncloseCore:
             visible = self._observe_measured(obs, info, visible, self.target_state(), mask_reset)
         info["target_visible"] = visible
         info["unseen_reason"] = reason
+        if self.evader is not None:
+            self.evader.observe(self, reason == 0)
         self.last_info = info
         return obs, info, rewards, truncated
 

@@ -18,6 +18,8 @@ from .core import INFO_KEYS, OBS_CLIP, EncloseCore, observation_table, real_arra
 
 #: info entries returned per agent (python scalars), all from the core's info arrays
 INFO_FIELDS = INFO_KEYS
+#: the name of the agent that steers an evasive target (``EnvConfig.target_agent``)
+TARGET_AGENT = "target"
 
 
 def resolve_config(config: EnvConfig | Mapping[str, Any] | None, overrides: Mapping[str, Any]) -> EnvConfig:
@@ -140,6 +142,14 @@ class EncloseParallelEnv(ParallelEnv):
     with ``expert=...`` also ``expert_action`` (2,) float32: what that policy would command in the
     state just observed (for imitation learning).
 
+    ## The target agent
+
+    With ``target_agent=True`` (and an evasive ``target``: ``'evader'`` or ``'evader-gap'``) the env
+    has one more agent, ``target``, after the robots: its action (2,) in [-1, 1] steers the target
+    (speed and curvature, Assumption 1 enforced by construction), its observation is the robots
+    relative to itself (``enclose_env.evader.target_observation_fields``), its reward minus the
+    number of cameras that detect it this step. See docs/evader.md.
+
     ## Arguments
 
     ``EncloseParallelEnv(config=None, render_mode=None, expert=None, **overrides)``: ``config`` an
@@ -182,13 +192,19 @@ class EncloseParallelEnv(ParallelEnv):
         self.core = EncloseCore(self.config, batch_size=1)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.config.dt}
         self.render_mode = render_mode
-        self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
+        self.robot_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
+        #: with ``target_agent=True`` the agent that steers the evasive target (enclose_env.evader)
+        self.target_agent = TARGET_AGENT if self.config.target_agent else None
+        self.possible_agents = self.robot_agents + ([TARGET_AGENT] if self.target_agent else [])
         self.agents: list[str] = []
-        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._index = {a: i for i, a in enumerate(self.robot_agents)}
         dim = self.core.obs_dim  # OBS_DIM + 2 preview_steps
         self.observation_spaces = {
-            a: gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32) for a in self.possible_agents
+            a: gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32) for a in self.robot_agents
         }
+        if self.target_agent:
+            self.observation_spaces[TARGET_AGENT] = gymnasium.spaces.Box(
+                -OBS_CLIP, OBS_CLIP, (self.core.evader.obs_dim,), np.float32)
         self.action_spaces = {a: gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents}
         self.state_space = gymnasium.spaces.Box(
             -OBS_CLIP, OBS_CLIP, (self.config.n_robots * dim,), np.float32
@@ -251,12 +267,15 @@ class EncloseParallelEnv(ParallelEnv):
             if row.shape != (2,):
                 raise ValueError(f"actions[{ag!r}] must have shape (2,), got {row.shape}")
             rows.append(row)
-        a = np.stack(rows)  # (N, 2) in agent order
-        obs, rewards, terminated, truncated, info = self.core.step(a[None])
+        a = np.stack(rows)  # (N [+ 1], 2) in agent order, the target last
+        ta = a[None, -1] if self.target_agent else None
+        obs, rewards, terminated, truncated, info = self.core.step(a[None, : self.core.N], ta)
         self._obs = obs
         if self._renderer is not None:
             self._renderer.record()
-        rew = dict(zip(agents, rewards[0].tolist()))
+        rew = dict(zip(self.robot_agents, rewards[0].tolist()))
+        if self.target_agent:
+            rew[TARGET_AGENT] = float(self.core.evader.reward[0])
         done_t, done_tr = bool(terminated[0]), bool(truncated[0])
         term = dict.fromkeys(agents, done_t)
         trunc = dict.fromkeys(agents, done_tr)
@@ -269,16 +288,23 @@ class EncloseParallelEnv(ParallelEnv):
         return obs_d, rew, term, trunc, infos
 
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return dict(zip(self.agents, obs[0]))  # row views of a fresh array
+        out = dict(zip(self.agents, obs[0]))  # row views of a fresh array
+        if self.target_agent and self.agents:
+            out[TARGET_AGENT] = self.core.evader.obs[0].copy()
+        return out
 
     def _infos(self, info: Mapping[str, np.ndarray], obs: np.ndarray) -> dict[str, dict[str, Any]]:
         # one tolist() per field gives python floats/bools for every robot at once
         cols = [info[k][0].tolist() for k in INFO_FIELDS]
         out = {ag: dict(zip(INFO_FIELDS, vals)) for ag, vals in zip(self.agents, zip(*cols))}
+        if self.target_agent and self.agents:
+            tgt = self.core.target_state()[0]
+            out[TARGET_AGENT] = {"detected_by": int(-self.core.evader.reward[0]), "x": float(tgt[0]),
+                                 "y": float(tgt[1]), "phi": float(tgt[2]), "v": float(tgt[3]), "omega": float(tgt[4])}
         if self.expert is not None:
             expert, _ = self.expert.predict(obs.reshape(self.core.N, -1), deterministic=True)
             expert = np.asarray(expert, dtype=np.float32).reshape(self.core.N, 2)
-            for i, ag in enumerate(self.agents):
+            for i, ag in enumerate(self.agents[: self.core.N]):
                 out[ag]["expert_action"] = expert[i].copy()
         return out
 

@@ -99,11 +99,16 @@ def rollout(
     callback: StepCallback | None = None,
     progress: bool | None = False,
     desc: str = "rollout",
+    target_policy: Any = None,
 ) -> Rollout:
     """Run ``policy`` on every env of ``core`` (see the module docstring for the loop).
 
     ``seeds`` goes to ``core.reset`` (an int gives env b the seed + b). ``progress``: a tqdm bar over
-    the steps (None: only on a terminal)."""
+    the steps (None: only on a terminal). ``target_policy``: with an evasive target, a ``predict()``
+    policy on the target's observations (B, ``core.evader.obs_dim``) whose actions (B, 2) steer it
+    (None: the target's scripted law)."""
+    if target_policy is not None and core.evader is None:
+        raise ValueError(f"target_policy needs an evasive target; target = {core.cfg.target!r} follows its path")
     n_max = core.horizon if steps is None else int(steps)
     if n_max < 0:
         raise ValueError(f"steps = {steps!r} is outside the allowed range [0, inf)")
@@ -130,7 +135,10 @@ def rollout(
             t0 = time.perf_counter()
             act, _ = policy.predict(obs.reshape(B * N, -1), deterministic=True)
             a = np.asarray(act, dtype=np.float64).reshape(B, N, 2)
-            obs, rew, term, trunc, info = core.step(a)
+            ta = None
+            if target_policy is not None:
+                ta = np.asarray(target_policy.predict(core.evader.obs, deterministic=True)[0], dtype=np.float64)
+            obs, rew, term, trunc, info = core.step(a, ta)
             wall += time.perf_counter() - t0
             rec.record_step(a, info, core.robots, active=active)
             targets.append(core.target_state().copy())

@@ -603,17 +603,26 @@ class TargetSource:
     ``make(dt, duration, rng, options)`` returns the motion on a grid of step ``dt`` over ``duration``
     s; ``rng`` is the env's generator (used only when ``seeded``), ``options`` the config's
     ``random_speed_range``, ``random_kappa_max`` and ``target_csv``. ``scenario``: a fixed built-in
-    motion (needs neither a generator nor a file), offered by ``enclose plan --scenario``."""
+    motion (needs neither a generator nor a file), offered by ``enclose plan --scenario``.
+    ``evasion``: a reactive target that steers itself away from the robots in the core's step by
+    this scripted law (``enclose_env.evader.EVASION_LAWS``); ``make`` then gives its start (the
+    straight continuation of its start pose at full speed), not its motion."""
 
     name: str
     make: Callable[[float, float, "np.random.Generator | None", Mapping[str, Any]], TargetMotion]
     description: str
     seeded: bool = False
     from_file: bool = False
+    evasion: str | None = None
+
+    @property
+    def reactive(self) -> bool:
+        """True when the target reacts to the robots (its motion is made step by step, not in advance)."""
+        return self.evasion is not None
 
     @property
     def scenario(self) -> bool:
-        return not (self.seeded or self.from_file)
+        return not (self.seeded or self.from_file or self.reactive)
 
 
 def _random(dt, duration, rng, options):
@@ -621,6 +630,11 @@ def _random(dt, duration, rng, options):
         raise ValueError("a random target needs a generator (seeded through reset)")
     return smooth_random(rng, duration=duration, dt=dt, speed_range=tuple(options.get("random_speed_range", (0.3, 0.8))),
                          kappa_max=float(options.get("random_kappa_max", np.pi / 20)))
+
+
+def _evader_start(dt, duration, rng, options):
+    v_max = float(tuple(options.get("random_speed_range", (0.3, 0.8)))[1])
+    return straight_line(speed=v_max, duration=duration, dt=dt)
 
 
 def _csv(dt, duration, rng, options):
@@ -642,6 +656,10 @@ TARGETS: dict[str, TargetSource] = {
                      "a figure eight of size 30 m"),
         TargetSource("random", _random, "a seeded smooth random motion of bounded curvature", seeded=True),
         TargetSource("csv", _csv, "a velocity profile from a CSV file (header t,v,omega)", from_file=True),
+        TargetSource("evader", _evader_start, "an evasive unicycle that turns away from the nearest robot",
+                     evasion="flee"),
+        TargetSource("evader-gap", _evader_start,
+                     "an evasive unicycle that heads for the largest gap of the formation", evasion="gap"),
     )
 }
 TARGET_NAMES = tuple(TARGETS)  #: the names a config may give as ``target``

@@ -15,7 +15,8 @@ def _choices(cmd, name):
 
 
 def test_every_reader_lists_the_registry():
-    assert T.TARGET_NAMES == tuple(T.TARGETS) == ("paper-ellipse", "line", "circle", "figure-eight", "random", "csv")
+    assert T.TARGET_NAMES == tuple(T.TARGETS) == (
+        "paper-ellipse", "line", "circle", "figure-eight", "random", "csv", "evader", "evader-gap")
     assert _choices(simulate_cmd, "target") == T.TARGET_NAMES
     assert _choices(plan_cmd, "scenario") == T.FIXED_TARGETS == ("paper-ellipse", "line", "circle", "figure-eight")
     with pytest.raises(ValueError) as err:
