@@ -229,6 +229,16 @@ def _attr(obj: Any, dotted: str) -> Any:
     return obj
 
 
+def target_observation_layout(width: int) -> dict[str, Any]:
+    """The layout of the evasive target agent's observation (``enclose_env.evader``) of ``width``
+    entries (5 per robot + 3); recorded in a target policy's file (``"agent": "target"``)."""
+    from enclose_env.evader import TARGET_ROBOT_FIELDS, TARGET_TAIL_FIELDS, target_observation_fields
+
+    n, rest = divmod(int(width) - len(TARGET_TAIL_FIELDS), len(TARGET_ROBOT_FIELDS))
+    fields = list(target_observation_fields(n)) if n >= 1 and rest == 0 else None
+    return {"fields": fields, "version": "target-1", "clip": float(_core.OBS_CLIP)}
+
+
 def describe_model(model: Any, config: dict[str, Any] | None = None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """The JSON description of an SB3 PPO/SAC ``model`` (see the module docstring)."""
     from stable_baselines3 import PPO, SAC
@@ -366,8 +376,9 @@ def _check_size(p: Path) -> None:
         raise ModelFileError(f"model file {str(p)!r} is {size} bytes, over the {MAX_FILE_BYTES}-byte limit of a policy file")
 
 
-def read_description(path: str | os.PathLike) -> dict[str, Any]:
-    """The JSON description of a policy file (its header only; no tensor is read)."""
+def read_description(path: str | os.PathLike, agent: str = "robots") -> dict[str, Any]:
+    """The JSON description of a policy file (its header only; no tensor is read). ``agent``: which
+    side the file must be a policy of, "robots" or "target" (the evasive target agent)."""
     from safetensors import SafetensorError, safe_open
 
     p = policy_path(path)
@@ -393,7 +404,19 @@ def read_description(path: str | os.PathLike) -> dict[str, Any]:
         raise ModelFileError(f"model file {str(p)!r}: algorithm {desc.get('algorithm')!r} is not one of {list(ALGORITHMS)}")
     rec = desc.get("observation") or {}
     width = desc.get("observation_space", {}).get("shape", [0])
-    layout = observation_layout(int(np.prod(width)) if isinstance(width, list) and width else 0)
+    n_obs = int(np.prod(width)) if isinstance(width, list) and width else 0
+    side = desc.get("agent", "robots")
+    if side != agent:
+        raise ModelFileError(f"model file {str(p)!r} is a policy of the {side}, not of the {agent}")
+    if side == "target":  # a policy of the evasive target agent
+        layout = target_observation_layout(n_obs)
+        if rec.get("fields") != layout["fields"] or layout["fields"] is None:
+            raise ModelFileError(
+                f"model file {str(p)!r} is a target policy for fields {rec.get('fields')}, but this package's target "
+                f"agent observes {layout['fields']}; retrain the policy on this version"
+            )
+        return desc
+    layout = observation_layout(n_obs)
     if rec.get("fields") != layout["fields"] or layout["fields"] is None:
         raise ModelFileError(
             f"model file {str(p)!r} was trained on observation layout version {rec.get('version')!r} with fields "
@@ -456,9 +479,11 @@ class LoadedPolicy:
         return np.clip(np.asarray(act, dtype=np.float32), -1.0, 1.0), state
 
 
-def load_policy(path: str | os.PathLike, device: str = "cpu", deterministic: bool = True) -> LoadedPolicy:
-    """Read a policy file of ours (or a run directory's ``model.safetensors``) without unpickling."""
-    desc = read_description(path)
+def load_policy(path: str | os.PathLike, device: str = "cpu", deterministic: bool = True,
+                agent: str = "robots") -> LoadedPolicy:
+    """Read a policy file of ours (or a run directory's ``model.safetensors``) without unpickling;
+    ``agent`` as in :func:`read_description`."""
+    desc = read_description(path, agent)
     p = policy_path(path)
     policy = build_policy(desc, device)
     _load_state(policy, _policy_state(_read_tensors(p)), str(p))

@@ -28,6 +28,7 @@ SUBCOMMANDS = {
     "view": "enclose_cli.view:view",
     "study": "enclose_cli.study:study",
     "sweep": "enclose_cli.sweep:sweep",
+    "evader": "enclose_cli.evader:evader",
 }
 
 

@@ -1,0 +1,155 @@
+"""The online experts against evasive targets: the scripted evaders and a learned one.
+
+:func:`run_study` trains a target (PPO, :func:`agents.evader_train.train_evader`) against the online
+constant-scale expert, then runs every expert of :data:`EXPERTS` against every target of
+:data:`TARGET_KINDS` on the same seeds (one batched rollout each, the one rollout loop) and writes
+
+    summary.json          per expert and target: time in FOV (mean, worst robot, all robots at once),
+                          lost-target events, the smallest FOV margin, per-robot figures
+    results.md            the same as a markdown table, with the command and the settings
+    evader_paths.png      one episode per target against constant-scale: paths and the places where
+                          a camera loses the target
+    evader_fov.png        time in FOV per robot, per expert and target (robot colour key)
+    evader_learning.png   the learned target's training curve (cameras on it per step)
+    learned/              the target policy (evader.safetensors, our format) and its training record
+
+A lost-target event is a step at which a robot's camera stops having the target in its usable FOV
+(``in_fov`` true at k - 1, false at k). The ``random`` target (a seeded smooth path within the same
+speed and curvature bounds, not evasive) is the reference.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enclose_env.config import EnvConfig
+from enclose_env.core import EncloseCore
+from enclose_env.rollout import rollout
+
+#: the experts compared: label -> (strategy, EnvConfig overrides, fov_margin in deg or None: default)
+EXPERTS: dict[str, tuple[str, dict[str, Any], float | None]] = {
+    "constant-scale": ("constant-scale", {}, None),
+    "constant-scale, margin 3 deg": ("constant-scale", {}, 3.0),
+    "constant-angles (d0 = 3 m)": ("constant-angles", {"formation_radius": 3.0}, None),
+}
+#: the targets: label -> EnvConfig.target ("learned": the evader steered by the trained policy)
+TARGET_KINDS: dict[str, str] = {"random": "random", "evader": "evader", "evader-gap": "evader-gap", "learned": "evader"}
+#: the expert the target is trained against
+TRAIN_AGAINST = "constant-scale"
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    timesteps: int = 200_000  #: target steps of PPO
+    n_envs: int = 16  #: envs of the training VecEnv
+    episodes: int = 8  #: evaluation episodes per expert and target (seeds seed_base ..)
+    horizon: int = 1000  #: steps per episode (dt = 0.1 s)
+    seed: int = 0  #: PPO seed
+    seed_base: int = 20_000  #: first evaluation seed (training uses seed .. seed + n_envs - 1 and on)
+    init_position_noise: float = 0.3  #: m
+
+
+def _config(settings: StudySettings, target: str, overrides: dict[str, Any]) -> EnvConfig:
+    return EnvConfig(target=target, horizon=settings.horizon, init_position_noise=settings.init_position_noise,
+                     **overrides)
+
+
+def _expert(strategy: str, margin_deg: float | None):
+    from baselines.expert import make_expert
+
+    return make_expert(strategy) if margin_deg is None else make_expert(strategy, fov_margin=math.radians(margin_deg))
+
+
+def lost_events(in_fov: np.ndarray) -> np.ndarray:
+    """(B, N) counts of steps at which a robot's camera loses the target, from (T + 1, B, N) flags."""
+    f = np.asarray(in_fov, dtype=bool)
+    return (f[:-1] & ~f[1:]).sum(axis=0)
+
+
+def evaluate(strategy: str, margin_deg: float | None, cfg: EnvConfig, seeds: list[int], target_policy=None):
+    """One batched rollout of the expert on ``cfg`` (B = len(seeds)) started on its plan: the metrics
+    and the rollout."""
+    from baselines.expert import start_on_plan
+
+    core = EncloseCore(cfg, len(seeds))
+    r = rollout(core, _expert(strategy, margin_deg), seeds=seeds, start=start_on_plan, target_policy=target_policy)
+    f = r["in_fov"][:, :, :]  # (T + 1, B, N)
+    per_robot = 100.0 * f.mean(axis=(0, 1))  # (N,)
+    duration = r.n_steps * cfg.dt
+    lost = lost_events(f)  # (B, N)
+    metrics = {
+        "time_in_fov_pct": float(100.0 * f.mean()),
+        "worst_robot_pct": float(per_robot.min()),
+        "all_at_once_pct": float(100.0 * f.all(axis=2).mean()),
+        "lost_events_per_robot_per_100s": float(lost.mean() * 100.0 / duration),
+        "lost_events_total": int(lost.sum()),
+        "min_fov_margin_deg": float(np.degrees(r["fov_margin"].min())),
+        "per_robot_pct": per_robot.round(4).tolist(),
+        "episodes": len(seeds), "steps": r.n_steps,
+    }
+    return metrics, r
+
+
+def run_study(out: str | Path, settings: StudySettings | None = None, progress: bool | None = None) -> dict[str, Any]:
+    """Train, evaluate and draw (see the module docstring); returns the summary."""
+    from baselines.expert import make_expert
+
+    from .evader_train import train_evader
+    from .model_format import load_policy
+
+    s = settings or StudySettings()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    train_cfg = _config(s, "evader", EXPERTS[TRAIN_AGAINST][1])
+    record = train_evader(train_cfg, make_expert(EXPERTS[TRAIN_AGAINST][0]), out / "learned", timesteps=s.timesteps,
+                          n_envs=s.n_envs, seed=s.seed, progress=progress)
+    learned = load_policy(out / "learned" / "evader.safetensors", agent="target")
+    seeds = list(range(s.seed_base, s.seed_base + s.episodes))
+    results: dict[str, dict[str, Any]] = {}
+    rollouts: dict[tuple[str, str], Any] = {}
+    for label, (strategy, overrides, margin) in EXPERTS.items():
+        results[label] = {}
+        for tlabel, target in TARGET_KINDS.items():
+            cfg = _config(s, target, overrides)
+            m, r = evaluate(strategy, margin, cfg, seeds, learned if tlabel == "learned" else None)
+            results[label][tlabel] = m
+            rollouts[label, tlabel] = r
+    summary = {
+        "settings": s.__dict__, "trained_against": TRAIN_AGAINST,
+        "training": {k: record[k] for k in ("timesteps", "wall_s", "env_s", "n_envs", "seed")},
+        "results": results, "wall_s": time.perf_counter() - t0,
+    }
+    from enclose_env.atomic import write_text_atomic
+
+    from .evader_plots import draw_fov, draw_learning, draw_paths
+
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=1))
+    write_text_atomic(out / "results.md", results_table(summary))
+    draw_paths({t: rollouts[TRAIN_AGAINST, t] for t in TARGET_KINDS}, out / "evader_paths.png")
+    draw_fov(results, out / "evader_fov.png")
+    draw_learning(record, out / "evader_learning.png")
+    return summary
+
+
+def results_table(summary: dict[str, Any]) -> str:
+    """The markdown table of a study summary."""
+    rows = ["| expert | target | time in FOV (%) | worst robot (%) | all at once (%) | lost events / robot / 100 s | min margin (deg) |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for label, per in summary["results"].items():
+        for tlabel, m in per.items():
+            rows.append(f"| {label} | {tlabel} | {m['time_in_fov_pct']:.2f} | {m['worst_robot_pct']:.2f} | "
+                        f"{m['all_at_once_pct']:.2f} | {m['lost_events_per_robot_per_100s']:.2f} | "
+                        f"{m['min_fov_margin_deg']:.2f} |")
+    s = summary["settings"]
+    tr = summary["training"]
+    rows += ["", f"{s['episodes']} episodes of {s['horizon']} steps (dt = 0.1 s) per row; the learned target: PPO, "
+                 f"{tr['timesteps']} target steps against {summary['trained_against']} in {tr['wall_s']:.0f} s wall."]
+    return "\n".join(rows) + "\n"
