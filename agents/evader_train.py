@@ -166,11 +166,18 @@ def train_evader(
     curve: list[tuple[int, float]] = []
 
     class Curve(BaseCallback):
+        """The env's own rewards, averaged per rollout (the buffer's are bootstrapped at time limits)."""
+
+        total, count = 0.0, 0
+
         def _on_rollout_end(self) -> None:
-            rew = np.asarray(self.model.rollout_buffer.rewards)
-            curve.append((int(self.model.num_timesteps), float(rew.mean())))
+            curve.append((int(self.model.num_timesteps), self.total / max(self.count, 1)))
+            self.total, self.count = 0.0, 0
 
         def _on_step(self) -> bool:
+            r = np.asarray(self.locals["rewards"])
+            self.total += float(r.sum())
+            self.count += r.size
             return True
 
     t0 = time.perf_counter()

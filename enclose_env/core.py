@@ -371,7 +371,7 @@ class EncloseCore:
         if self.evader is not None:
             if not np.isfinite(a).all():  # refuse before the target moves, as the kernel would
                 raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
-            self.evader.advance(self, target_actions)
+            self.evader.advance(self, None if target_actions is None else real_array(target_actions, "target_actions"))
         elif target_actions is not None:
             raise ValueError(f"target_actions are for an evasive target; target = {self.cfg.target!r} follows its path")
         obs, info, rewards, truncated = self._run_kernel(True, a)

@@ -238,14 +238,12 @@ class ReactiveTarget:
         return self._scripted.copy()
 
     def advance(self, core, actions) -> None:
-        """Move every env's target one step ahead in ``core.target_table`` (the actions of the scripted
-        law when ``actions`` is None); raises before writing on NaN/inf or an env that needs a reset."""
+        """Move every env's target one step ahead in ``core.target_table`` by ``actions`` (B, 2) float
+        (the scripted law's when None); raises before writing on NaN/inf or an env that needs a reset."""
         if actions is None:
             a = self.scripted(core)
         else:
-            from .core import real_array
-
-            a = real_array(actions, "target_actions")
+            a = actions  # a float array from the core (real_array)
             if a.shape != (core.B, 2):
                 raise ValueError(f"target_actions must have shape ({core.B}, 2), got {a.shape}")
         code = advance(core.target_table, core.target_index, core.step_count, core._needs_reset, a, self.tpar)
