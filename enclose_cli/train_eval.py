@@ -10,13 +10,14 @@ import click
 
 from .errors import GuardedCommand, check_writable
 
-@click.command("train", cls=GuardedCommand, short_help="Train a parameter-sharing agent (SB3 or BenchMARL).")
+@click.command("train", cls=GuardedCommand, short_help="Train a parameter-sharing agent (SB3, BenchMARL or RLlib).")
 @click.option(
     "--engine",
-    type=click.Choice(["sb3", "benchmarl"]),
+    type=click.Choice(["sb3", "benchmarl", "rllib"]),
     default="sb3",
     show_default=True,
-    help="Training library: sb3 (ppo, sac) or benchmarl (mappo, ippo; needs the marl extra).",
+    help="Training library: sb3 (ppo, sac), benchmarl (mappo, ippo; needs the marl extra) or rllib (ppo, mappo;"
+    " needs the ray extra).",
 )
 @click.option("--algo", type=click.Choice(["ppo", "sac", "mappo", "ippo"]), required=True, help="RL algorithm.")
 @click.option(
@@ -24,7 +25,8 @@ from .errors import GuardedCommand, check_writable
     "config_path",
     type=click.Path(exists=True, dir_okay=False),
     default=None,
-    help="Hyperparameter YAML (default: RUNDIR/config.yml with --resume, else agents/hyperparams/<algo>.yml).",
+    help="Hyperparameter YAML (default: RUNDIR/config.yml with --resume, else agents/hyperparams/<algo>.yml;"
+    " rllib: agents/hyperparams/rllib_ppo.yml).",
 )
 @click.option(
     "--timesteps",
@@ -64,11 +66,13 @@ from .errors import GuardedCommand, check_writable
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="torch CPU threads.")
 def train(engine, algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, trust_pickle, no_progress, threads):
     """Train a parameter-sharing agent on randomised targets."""
-    engines = {"sb3": ("ppo", "sac"), "benchmarl": ("mappo", "ippo")}
+    engines = {"sb3": ("ppo", "sac"), "benchmarl": ("mappo", "ippo"), "rllib": ("ppo", "mappo")}
     if algo not in engines[engine]:
         raise click.UsageError(f"--algo = {algo!r} is not one of {list(engines[engine])} for --engine {engine}")
     if engine == "benchmarl":
         return _train_benchmarl(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, threads)
+    if engine == "rllib":
+        return _train_rllib(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, threads, no_progress)
     if not no_progress:  # torch and SB3 take seconds to import on a busy machine
         click.echo("train: loading torch and Stable-Baselines3, building the envs and the model ...", err=True)
     import torch
@@ -124,6 +128,29 @@ def _train_benchmarl(algo, config_path, timesteps, out_dir, seed, warm, dagger, 
     n = int((load_yaml_task(config_path) or {}).get("n_robots", EnvConfig().n_robots))
     frames = max(1, -(-timesteps // n))
     path = train_run(algo, frames, out_dir, seed=seed, task_config=config_path, argv=["enclose", *sys.argv[1:]])
+    click.echo(f"model: {path}")
+
+
+def _train_rllib(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, threads, no_progress):
+    if warm is not None or dagger or resume is not None:
+        raise click.UsageError("--warm-start, --dagger and --resume are for --engine sb3 only")
+    if out_dir is None:
+        raise click.UsageError("give --out RUNDIR")
+    from agents.rllib_train import load_settings, require_ray
+
+    load_settings(config_path)  # a bad settings file fails the same with or without the extra
+    try:
+        require_ray()
+    except ImportError as exc:
+        raise click.UsageError(str(exc)) from None
+    import torch
+
+    from agents.rllib_train import train_rllib
+
+    torch.set_num_threads(threads)
+    check_writable(out_dir, "--out", folder=True)
+    path = train_rllib(None, timesteps, out_dir, seed=seed, algo=algo, settings=config_path,
+                       progress=not no_progress, argv=["enclose", *sys.argv[1:]])
     click.echo(f"model: {path}")
 
 
