@@ -182,6 +182,12 @@ def algo_config(cfg: Mapping[str, Any], algo: str, seed: int = 0, runner: str | 
     tr = dict(cfg.get("training") or {})
     spec = module_spec(cfg, algo)
     config = PPOConfig().framework("torch").debugging(seed=int(seed), log_level="ERROR")
+    if runner == "pettingzoo" and "train_batch_size" in tr:
+        # RLlib's multi-agent runner counts env steps of all N robots: the same samples per batch
+        # (the minibatch counts the module's rows, all robots', as for the batched runner; RLlib
+        # still asks that it be no larger than the batch in env steps)
+        tr["train_batch_size"] = -(-int(tr["train_batch_size"]) // EnvConfig.from_dict(env).n_robots)
+        tr["minibatch_size"] = min(int(tr.get("minibatch_size", 128)), tr["train_batch_size"])
     config = config.training(**{TRAINING_KEYS[k]: v for k, v in tr.items()})
     config = config.learners(num_learners=0, num_gpus_per_learner=0)
     if runner == "batched":
