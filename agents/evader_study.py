@@ -7,8 +7,8 @@ constant-scale expert, then runs every expert of :data:`EXPERTS` against every t
     summary.json          per expert and target: time in FOV (mean, worst robot, all robots at once),
                           lost-target events, the smallest FOV margin, per-robot figures
     results.md            the same as a markdown table, with the command and the settings
-    evader_paths.png      one episode per target against constant-scale: paths and the places where
-                          a camera loses the target
+    evader_paths.png      one episode of four targets against constant-scale: paths and the places
+                          where a camera loses the target
     evader_fov.png        time in FOV per robot, per expert and target (robot colour key)
     evader_learning.png   the learned target's training curve (cameras on it per step)
     learned/              the target policy (evader.safetensors, our format) and its training record
@@ -39,8 +39,10 @@ EXPERTS: dict[str, tuple[str, dict[str, Any], float | None]] = {
     "constant-scale, margin 3 deg": ("constant-scale", {}, 3.0),
     "constant-angles (d0 = 3 m)": ("constant-angles", {"formation_radius": 3.0}, None),
 }
-#: the targets: label -> EnvConfig.target ("learned": the evader steered by the trained policy)
-TARGET_KINDS: dict[str, str] = {"random": "random", "evader": "evader", "evader-gap": "evader-gap", "learned": "evader"}
+#: the targets: label -> EnvConfig.target ("learned": the evader steered by the trained policy's mean
+#: action; "learned, sampled": by actions drawn from its Gaussian, a mixed strategy)
+TARGET_KINDS: dict[str, str] = {"random": "random", "evader": "evader", "evader-gap": "evader-gap", "learned": "evader",
+                                "learned, sampled": "evader"}
 #: the expert the target is trained against
 TRAIN_AGAINST = "constant-scale"
 
@@ -54,6 +56,7 @@ class StudySettings:
     seed: int = 0  #: PPO seed
     seed_base: int = 20_000  #: first evaluation seed (training uses seed .. seed + n_envs - 1 and on)
     init_position_noise: float = 0.3  #: m
+    warm_start_steps: int = 2000  #: steps per env of the scripted law cloned before PPO (0: from scratch)
 
 
 def _config(settings: StudySettings, target: str, overrides: dict[str, Any]) -> EnvConfig:
@@ -67,6 +70,27 @@ def _expert(strategy: str, margin_deg: float | None):
     return make_expert(strategy) if margin_deg is None else make_expert(strategy, fov_margin=math.radians(margin_deg))
 
 
+class SampledPolicy:
+    """A PPO policy's actions drawn from its Gaussian with a seeded generator of its own: the mean
+    action (clipped to [-1, 1]) plus noise of the policy's learned standard deviation, clipped."""
+
+    def __init__(self, loaded: Any, seed: int):
+        import torch
+
+        self.policy = loaded
+        with torch.no_grad():
+            self.std = np.exp(loaded.policy.log_std.detach().cpu().numpy().astype(np.float64))
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, core=None, env_mask=None) -> None:
+        return None
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        mean, _ = self.policy.predict(observation)
+        a = np.asarray(mean, dtype=np.float64)
+        return np.clip(a + self.std * self.rng.normal(size=a.shape), -1.0, 1.0).astype(np.float32), state
+
+
 def lost_events(in_fov: np.ndarray) -> np.ndarray:
     """(B, N) counts of steps at which a robot's camera loses the target, from (T + 1, B, N) flags."""
     f = np.asarray(in_fov, dtype=bool)
@@ -74,12 +98,17 @@ def lost_events(in_fov: np.ndarray) -> np.ndarray:
 
 
 def evaluate(strategy: str, margin_deg: float | None, cfg: EnvConfig, seeds: list[int], target_policy=None):
-    """One batched rollout of the expert on ``cfg`` (B = len(seeds)) started on its plan: the metrics
-    and the rollout."""
+    """One batched rollout of the expert on ``cfg`` (B = len(seeds)) started on its plan plus the
+    seeded start perturbation: the metrics and the rollout."""
     from baselines.expert import start_on_plan
 
+    from enclose_env.rollout import reset_perturbation
+
+    def start(core, policy):  # on the plan, plus the reset's seeded perturbation (as enclose simulate)
+        return start_on_plan(core, policy, reset_perturbation(core))
+
     core = EncloseCore(cfg, len(seeds))
-    r = rollout(core, _expert(strategy, margin_deg), seeds=seeds, start=start_on_plan, target_policy=target_policy)
+    r = rollout(core, _expert(strategy, margin_deg), seeds=seeds, start=start, target_policy=target_policy)
     f = r["in_fov"][:, :, :]  # (T + 1, B, N)
     per_robot = 100.0 * f.mean(axis=(0, 1))  # (N,)
     duration = r.n_steps * cfg.dt
@@ -110,7 +139,8 @@ def run_study(out: str | Path, settings: StudySettings | None = None, progress: 
     t0 = time.perf_counter()
     train_cfg = _config(s, "evader", EXPERTS[TRAIN_AGAINST][1])
     record = train_evader(train_cfg, make_expert(EXPERTS[TRAIN_AGAINST][0]), out / "learned", timesteps=s.timesteps,
-                          n_envs=s.n_envs, seed=s.seed, progress=progress)
+                          n_envs=s.n_envs, seed=s.seed, progress=progress, warm_start=s.warm_start_steps > 0,
+                          warm_start_steps=s.warm_start_steps)
     learned = load_policy(out / "learned" / "evader.safetensors", agent="target")
     seeds = list(range(s.seed_base, s.seed_base + s.episodes))
     results: dict[str, dict[str, Any]] = {}
@@ -119,12 +149,13 @@ def run_study(out: str | Path, settings: StudySettings | None = None, progress: 
         results[label] = {}
         for tlabel, target in TARGET_KINDS.items():
             cfg = _config(s, target, overrides)
-            m, r = evaluate(strategy, margin, cfg, seeds, learned if tlabel == "learned" else None)
+            policy = {"learned": learned, "learned, sampled": SampledPolicy(learned, s.seed_base)}.get(tlabel)
+            m, r = evaluate(strategy, margin, cfg, seeds, policy)
             results[label][tlabel] = m
             rollouts[label, tlabel] = r
     summary = {
         "settings": s.__dict__, "trained_against": TRAIN_AGAINST,
-        "training": {k: record[k] for k in ("timesteps", "wall_s", "env_s", "n_envs", "seed")},
+        "training": {k: record[k] for k in ("timesteps", "wall_s", "env_s", "n_envs", "seed", "warm_start")},
         "results": results, "wall_s": time.perf_counter() - t0,
     }
     from enclose_env.atomic import write_text_atomic
@@ -133,7 +164,8 @@ def run_study(out: str | Path, settings: StudySettings | None = None, progress: 
 
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=1))
     write_text_atomic(out / "results.md", results_table(summary))
-    draw_paths({t: rollouts[TRAIN_AGAINST, t] for t in TARGET_KINDS}, out / "evader_paths.png")
+    draw_paths({t: rollouts[TRAIN_AGAINST, t] for t in ("random", "evader", "evader-gap", "learned, sampled")},
+               out / "evader_paths.png")
     draw_fov(results, out / "evader_fov.png")
     draw_learning(record, out / "evader_learning.png")
     return summary
@@ -150,6 +182,8 @@ def results_table(summary: dict[str, Any]) -> str:
                         f"{m['min_fov_margin_deg']:.2f} |")
     s = summary["settings"]
     tr = summary["training"]
-    rows += ["", f"{s['episodes']} episodes of {s['horizon']} steps (dt = 0.1 s) per row; the learned target: PPO, "
-                 f"{tr['timesteps']} target steps against {summary['trained_against']} in {tr['wall_s']:.0f} s wall."]
+    warm = tr.get("warm_start")
+    start = (f"warm-started by cloning the scripted evader ({warm['samples']} samples), then " if warm else "")
+    rows += ["", f"{s['episodes']} episodes of {s['horizon']} steps (dt = 0.1 s) per row; the learned target: {start}"
+                 f"PPO, {tr['timesteps']} target steps against {summary['trained_against']}, {tr['wall_s']:.0f} s wall."]
     return "\n".join(rows) + "\n"

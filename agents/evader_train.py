@@ -9,8 +9,13 @@ driven by one fixed policy with ``reset(core, env_mask)`` and ``predict`` (an on
 ``baselines.expert.make_expert("constant-scale")``), started on its plan's poses. The step is array
 code over the B envs: one ``predict`` of the robots' policy and one core step per vector step.
 
-The robots do not learn here: the target is trained as a best response to the expert, and no
-alternating rounds are run (the robots' side is an analytic planner, which the target cannot change).
+Training (:func:`train_evader`) warm-starts from the target's own scripted law: the law's actions
+on the states it visits are cloned into the PPO policy (:func:`agents.imitation.bc_train`), and PPO
+then fine-tunes on the target's reward. From scratch, PPO's early, uncorrelated actions are smoothed
+away by the target's response time, no camera ever loses the target, the reward is a constant -N and
+nothing is learned (measured: 200 k steps, reward -5.00 throughout). The robots do not learn here: the
+target is trained as a best response to the expert, and no alternating rounds are run (the robots'
+side is an analytic planner, which does not adapt to the target).
 SB3 conventions as in :mod:`enclose_env.vec_env`: ``seed(s)`` gives env b the seed s + b at the next
 reset, auto-reset with ``terminal_observation`` and ``TimeLimit.truncated``.
 """
@@ -29,22 +34,30 @@ from stable_baselines3.common.vec_env import VecEnv
 from enclose_env.config import EnvConfig
 from enclose_env.core import OBS_CLIP, EncloseCore
 
-#: PPO settings of the short evader training (small: minutes of CPU)
+#: PPO settings of the short evader training (small: minutes of CPU); a low learning rate, since it
+#: fine-tunes a policy cloned from the scripted law
 PPO_DEFAULTS: dict[str, Any] = {
-    "n_steps": 256, "batch_size": 512, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.99, "gae_lambda": 0.95,
-    "ent_coef": 0.0, "clip_range": 0.2,
+    "n_steps": 256, "batch_size": 512, "n_epochs": 5, "learning_rate": 1e-4, "gamma": 0.99, "gae_lambda": 0.95,
+    "ent_coef": 0.0, "clip_range": 0.2, "policy_kwargs": {"net_arch": [128, 128]},
 }
+#: the warm start: steps of the scripted law recorded per env, epochs of behaviour cloning, and the
+#: log standard deviation PPO's Gaussian starts from after cloning
+WARM_START: dict[str, Any] = {"steps": 2000, "epochs": 40, "log_std": -1.5}
 
 
 def start_on_plan_envs(core: EncloseCore, policy: Any, env_mask: np.ndarray) -> None:
-    """Move the robots of the envs in ``env_mask`` onto ``policy``'s plan poses at t = 0 (when the
-    policy has plans; otherwise they stay on the rigid formation the reset put them on)."""
+    """Move the robots of the envs in ``env_mask`` onto ``policy``'s plan poses at t = 0 plus the
+    seeded start perturbation the reset drew (as ``enclose simulate --start-on-plan`` does), when the
+    policy has plans; otherwise they stay where the reset put them. Call right after the reset."""
+    from enclose_env.rollout import reset_perturbation
+
     plans = getattr(policy, "plans", None)
     if not plans:
         return
     poses = core.robots.copy()
+    shift = reset_perturbation(core)
     for b in np.flatnonzero(env_mask):
-        poses[b] = plans[b].references(core.target_motion(int(b)), np.array([0.0])).pose[0]
+        poses[b] = plans[b].references(core.target_motion(int(b)), np.array([0.0])).pose[0] + shift[b]
     core.set_poses(poses, env_mask=env_mask)
 
 
@@ -130,6 +143,23 @@ class TargetVecEnv(VecEnv):
         return [False] * len(self._get_indices(indices))
 
 
+def scripted_demonstrations(env: TargetVecEnv, steps: int):
+    """The scripted law's actions on the states it visits: ``steps`` vector steps of every env from a
+    reset (:class:`agents.imitation.Demonstrations`, no returns)."""
+    from .imitation import Demonstrations
+
+    obs = env.reset()
+    seen, acts = [], []
+    for _ in range(steps):
+        a = env.core.evader.scripted(env.core)
+        seen.append(obs)
+        acts.append(a.astype(np.float32))
+        env.step_async(a)
+        obs, *_ = env.step_wait()
+    n = steps * env.num_envs
+    return Demonstrations(np.concatenate(seen), np.concatenate(acts), np.full(n, np.nan))
+
+
 def train_evader(
     config: EnvConfig,
     robots: Any,
@@ -140,11 +170,14 @@ def train_evader(
     seed: int = 0,
     progress: bool | None = None,
     ppo: dict[str, Any] | None = None,
+    warm_start: bool = True,
+    warm_start_steps: int = WARM_START["steps"],
 ) -> dict[str, Any]:
     """Train the target agent with PPO against ``robots`` for ``timesteps`` target steps; write
     ``out/evader.safetensors`` (our pickle-free format, ``"agent": "target"``) and
-    ``out/evader_training.json`` (the learning curve: mean reward per step of each rollout, and the
-    wall and env times). Returns that record."""
+    ``out/evader_training.json`` (the learning curve: mean reward per step of each rollout, the warm
+    start, and the wall and env times). ``warm_start``: clone the scripted law first (see the module
+    docstring), from ``warm_start_steps`` steps of each env. Returns that record."""
     import json
 
     import torch
@@ -155,6 +188,7 @@ def train_evader(
     from enclose_env.evader import target_observation_fields
 
     from .callbacks import TqdmCallback
+    from .imitation import bc_train
     from .model_format import save_policy, target_observation_layout
 
     torch.set_num_threads(1)
@@ -163,6 +197,14 @@ def train_evader(
     env = TargetVecEnv(config, n_envs, robots)
     kw = {**PPO_DEFAULTS, **(ppo or {})}
     model = PPO("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **kw)
+    t0 = time.perf_counter()
+    bc = None
+    if warm_start:
+        env.seed(seed)
+        demos = scripted_demonstrations(env, int(warm_start_steps))
+        res = bc_train(model.policy, demos, epochs=WARM_START["epochs"], log_std=WARM_START["log_std"],
+                       value_pretrain=False, seed=seed)
+        bc = {"samples": len(demos), "epochs": WARM_START["epochs"], "final_loss": float(res.train_loss[-1])}
     curve: list[tuple[int, float]] = []
 
     class Curve(BaseCallback):
@@ -180,7 +222,6 @@ def train_evader(
             self.count += r.size
             return True
 
-    t0 = time.perf_counter()
     model.learn(int(timesteps), callback=[Curve(), TqdmCallback(int(timesteps), disable=progress is False)])
     wall = time.perf_counter() - t0
     layout = target_observation_layout(env.observation_space.shape[0])
@@ -190,7 +231,7 @@ def train_evader(
     record = {
         "timesteps": int(model.num_timesteps), "n_envs": int(n_envs), "seed": int(seed), "ppo": kw,
         "robots": getattr(robots, "strategy", type(robots).__name__), "target": config.target,
-        "wall_s": wall, "env_s": env.env_time, "curve": curve, "model": path.name,
+        "wall_s": wall, "env_s": env.env_time, "curve": curve, "model": path.name, "warm_start": bc,
     }
     write_text_atomic(out / "evader_training.json", json.dumps(record, indent=1))
     return record

@@ -121,6 +121,9 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 @click.option("--target", type=click.Choice(tuple(TARGETS)), default="paper-ellipse", show_default=True)
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
               help="CSV with header t,v,omega (with --target csv).")
+@click.option("--target-policy", type=click.Path(dir_okay=False), default=None,
+              help="With an evasive --target: a trained target policy (enclose evader's OUTDIR/learned/"
+                   "evader.safetensors) steers it instead of its scripted law.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--n-robots", type=click.IntRange(min=1), default=5, show_default=True)
 @click.option("--fov-deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=30.0, show_default=True, help="FOV half-angle beta (deg).")
@@ -179,10 +182,20 @@ def simulate(**opts: Any) -> None:
                 kw["fov_margin"] = resolve_fov_margin(opts["fov_margin"], cfg, opts["policy"].split(":", 1)[1])
             except ValueError as exc:
                 raise click.BadParameter(str(exc), param_hint="--fov-margin") from None
+    target_policy = None
+    if opts["target_policy"] is not None:
+        if not TARGETS[cfg.target].reactive:
+            evasive = [n for n, s in TARGETS.items() if s.reactive]
+            raise click.BadParameter(f"needs an evasive --target (one of {evasive}), got {cfg.target!r}",
+                                     param_hint="--target-policy")
+        from agents.model_format import load_policy
+
+        target_policy = load_policy(opts["target_policy"], agent="target")
     policy = make_policy(opts["policy"], **kw)
     summary, res = run_episode(
         cfg, policy, opts["seed"], start=plan_start if opts["start_on_plan"] else None,
         video=video, video_fps=opts["video_fps"], video_speed=opts["video_speed"], progress=opts["progress"],
+        target_policy=target_policy,
     )
     if save is not None:
         from enclose_env.episode import save_episode

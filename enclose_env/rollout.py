@@ -174,9 +174,11 @@ def run_episode(
     video_fps: float = 20.0,
     video_speed: float = 10.0,
     progress: bool | None = None,
+    target_policy: Any = None,
 ) -> tuple[dict[str, Any], Rollout]:
     """One episode of ``policy`` on a B = 1 core for ``cfg`` (an EnvConfig) with ``seed``, optionally
-    rendered to ``video`` (.mp4 or .gif; ``video_speed`` simulated seconds per video second).
+    rendered to ``video`` (.mp4 or .gif; ``video_speed`` simulated seconds per video second);
+    ``target_policy`` steers an evasive target (:func:`rollout`).
 
     Returns the metrics dict of :func:`~enclose_env.metrics.summarize` plus ``wall_time_s`` (the loop,
     policy included, rendering excluded), ``steps_per_s``, ``terminated`` and ``video`` (the path
@@ -205,7 +207,7 @@ def run_episode(
 
         renderer = Renderer(core)
     res = rollout(core, policy, [seed], start=start_and_render if renderer is not None else start,
-                  callback=callback, progress=progress, desc="simulate")
+                  callback=callback, progress=progress, desc="simulate", target_policy=target_policy)
     summary = res.summarize()[0]
     summary["wall_time_s"] = res.wall_time_s
     summary["steps_per_s"] = summary["n_steps"] / res.wall_time_s if res.wall_time_s > 0 else 0.0
