@@ -14,8 +14,8 @@ from enclose_env.plotstyle import (
 
 
 def draw_paths(rollouts: dict[str, Any], path: Path, env: int = 0) -> Path:
-    """One panel per target: the target's path (black), the robots' paths (robot colours) and a
-    cross where a robot's camera loses the target, episode ``env`` of each rollout."""
+    """One panel per target (titled by its name): the target's path (black), the robots' paths (robot
+    colours) and a cross where a robot's camera loses the target, episode ``env`` of each rollout."""
     from matplotlib.lines import Line2D
 
     with style():
@@ -33,7 +33,7 @@ def draw_paths(rollouts: dict[str, Any], path: Path, env: int = 0) -> Path:
             ax.plot(*tgt[0, :2], "o", color=TARGET_COLOR, ms=3, zorder=5)
             ax.set_aspect("equal", adjustable="datalim")
             ax.set_xlabel(r"$x$ (m)")
-            ax.set_title(f"target: {name}", fontsize=8, loc="right")
+            ax.set_title(name, fontsize=8, loc="right")
         axes[0].set_ylabel(r"$y$ (m)")
         panel_letters(axes)
         cross = Line2D([], [], ls="none", marker="x", color="0.3", ms=4)
@@ -58,7 +58,8 @@ def draw_fov(results: dict[str, dict[str, Any]], path: Path) -> Path:
                 for i, v in enumerate(vals):
                     ax.bar(g - 0.4 + (i + 0.5) * width, v, width, color=robot_color(i + 1), edgecolor="none")
             ax.set_xticks(range(len(targets)))
-            ax.set_xticklabels(targets, rotation=20)
+            ax.set_xticklabels(targets, rotation=30, ha="right", rotation_mode="anchor")
+            ax.set_xlabel("target")
             ax.set_title(label, fontsize=8, loc="right")
             lo = min(min(results[lab][t]["per_robot_pct"]) for lab in experts for t in results[lab])
             ax.set_ylim(max(0.0, 5 * np.floor(lo / 5) - 5), 100.5)

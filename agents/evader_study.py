@@ -57,6 +57,7 @@ class StudySettings:
     seed_base: int = 20_000  #: first evaluation seed (training uses seed .. seed + n_envs - 1 and on)
     init_position_noise: float = 0.3  #: m
     warm_start_steps: int = 2000  #: steps per env of the scripted law cloned before PPO (0: from scratch)
+    settle_s: float = 10.0  #: the smallest FOV margin is taken after this start transient, s
 
 
 def _config(settings: StudySettings, target: str, overrides: dict[str, Any]) -> EnvConfig:
@@ -97,7 +98,8 @@ def lost_events(in_fov: np.ndarray) -> np.ndarray:
     return (f[:-1] & ~f[1:]).sum(axis=0)
 
 
-def evaluate(strategy: str, margin_deg: float | None, cfg: EnvConfig, seeds: list[int], target_policy=None):
+def evaluate(strategy: str, margin_deg: float | None, cfg: EnvConfig, seeds: list[int], target_policy=None,
+             settle_s: float = 10.0):
     """One batched rollout of the expert on ``cfg`` (B = len(seeds)) started on its plan plus the
     seeded start perturbation: the metrics and the rollout."""
     from baselines.expert import start_on_plan
@@ -109,7 +111,8 @@ def evaluate(strategy: str, margin_deg: float | None, cfg: EnvConfig, seeds: lis
 
     core = EncloseCore(cfg, len(seeds))
     r = rollout(core, _expert(strategy, margin_deg), seeds=seeds, start=start, target_policy=target_policy)
-    f = r["in_fov"][:, :, :]  # (T + 1, B, N)
+    f = r["in_fov"]  # (T + 1, B, N)
+    settle = min(int(round(settle_s / cfg.dt)), r.n_steps)
     per_robot = 100.0 * f.mean(axis=(0, 1))  # (N,)
     duration = r.n_steps * cfg.dt
     lost = lost_events(f)  # (B, N)
@@ -120,6 +123,7 @@ def evaluate(strategy: str, margin_deg: float | None, cfg: EnvConfig, seeds: lis
         "lost_events_per_robot_per_100s": float(lost.mean() * 100.0 / duration),
         "lost_events_total": int(lost.sum()),
         "min_fov_margin_deg": float(np.degrees(r["fov_margin"].min())),
+        "min_fov_margin_after_settle_deg": float(np.degrees(r["fov_margin"][settle:].min())),
         "per_robot_pct": per_robot.round(4).tolist(),
         "episodes": len(seeds), "steps": r.n_steps,
     }
@@ -138,9 +142,11 @@ def run_study(out: str | Path, settings: StudySettings | None = None, progress: 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     train_cfg = _config(s, "evader", EXPERTS[TRAIN_AGAINST][1])
-    record = train_evader(train_cfg, make_expert(EXPERTS[TRAIN_AGAINST][0]), out / "learned", timesteps=s.timesteps,
-                          n_envs=s.n_envs, seed=s.seed, progress=progress, warm_start=s.warm_start_steps > 0,
-                          warm_start_steps=s.warm_start_steps)
+    record = _finished_training(out / "learned", s)
+    if record is None:
+        record = train_evader(train_cfg, make_expert(EXPERTS[TRAIN_AGAINST][0]), out / "learned",
+                              timesteps=s.timesteps, n_envs=s.n_envs, seed=s.seed, progress=progress,
+                              warm_start=s.warm_start_steps > 0, warm_start_steps=s.warm_start_steps)
     learned = load_policy(out / "learned" / "evader.safetensors", agent="target")
     seeds = list(range(s.seed_base, s.seed_base + s.episodes))
     results: dict[str, dict[str, Any]] = {}
@@ -150,7 +156,7 @@ def run_study(out: str | Path, settings: StudySettings | None = None, progress: 
         for tlabel, target in TARGET_KINDS.items():
             cfg = _config(s, target, overrides)
             policy = {"learned": learned, "learned, sampled": SampledPolicy(learned, s.seed_base)}.get(tlabel)
-            m, r = evaluate(strategy, margin, cfg, seeds, policy)
+            m, r = evaluate(strategy, margin, cfg, seeds, policy, s.settle_s)
             results[label][tlabel] = m
             rollouts[label, tlabel] = r
     summary = {
@@ -171,15 +177,30 @@ def run_study(out: str | Path, settings: StudySettings | None = None, progress: 
     return summary
 
 
+def _finished_training(folder: Path, s: StudySettings) -> dict[str, Any] | None:
+    """The record of a training already in ``folder`` with these settings (then it is not run
+    again: rerunning the study re-evaluates), else None."""
+    try:
+        rec = json.loads((folder / "evader_training.json").read_text())
+    except (OSError, ValueError):
+        return None
+    warm = rec.get("warm_start")
+    same = (rec.get("timesteps", -1) >= s.timesteps and rec.get("n_envs") == s.n_envs and rec.get("seed") == s.seed
+            and rec.get("horizon", s.horizon) == s.horizon and (warm["samples"] if warm else 0) == s.warm_start_steps * s.n_envs)
+    return rec if same and (folder / "evader.safetensors").is_file() else None
+
+
 def results_table(summary: dict[str, Any]) -> str:
     """The markdown table of a study summary."""
-    rows = ["| expert | target | time in FOV (%) | worst robot (%) | all at once (%) | lost events / robot / 100 s | min margin (deg) |",
-            "| --- | --- | --- | --- | --- | --- | --- |"]
+    settle = summary["settings"].get("settle_s", 10.0)
+    rows = ["| expert | target | time in FOV (%) | worst robot (%) | all at once (%) | lost events / robot / 100 s "
+            f"| min margin (deg) | min margin after {settle:g} s (deg) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for label, per in summary["results"].items():
         for tlabel, m in per.items():
             rows.append(f"| {label} | {tlabel} | {m['time_in_fov_pct']:.2f} | {m['worst_robot_pct']:.2f} | "
                         f"{m['all_at_once_pct']:.2f} | {m['lost_events_per_robot_per_100s']:.2f} | "
-                        f"{m['min_fov_margin_deg']:.2f} |")
+                        f"{m['min_fov_margin_deg']:.2f} | {m.get('min_fov_margin_after_settle_deg', float('nan')):.2f} |")
     s = summary["settings"]
     tr = summary["training"]
     warm = tr.get("warm_start")

@@ -231,6 +231,7 @@ def train_evader(
     record = {
         "timesteps": int(model.num_timesteps), "n_envs": int(n_envs), "seed": int(seed), "ppo": kw,
         "robots": getattr(robots, "strategy", type(robots).__name__), "target": config.target,
+        "horizon": config.horizon,
         "wall_s": wall, "env_s": env.env_time, "curve": curve, "model": path.name, "warm_start": bc,
     }
     write_text_atomic(out / "evader_training.json", json.dumps(record, indent=1))

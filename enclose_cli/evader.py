@@ -25,7 +25,8 @@ def evader(outdir: str, timesteps: int, envs: int, episodes: int, horizon: int, 
     constant-scale expert, then run the online
     experts against the random, scripted (evader, evader-gap) and learned targets; write
     OUTDIR/summary.json, results.md and the figures evader_paths.png, evader_fov.png and
-    evader_learning.png."""
+    evader_learning.png. Rerun with the same training options, it reuses OUTDIR/learned and only
+    evaluates again."""
     check_writable(outdir, "OUTDIR", folder=True)
     from agents.evader_study import StudySettings, results_table, run_study
 

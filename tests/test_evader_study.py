@@ -84,3 +84,16 @@ def test_enclose_evader_writes_the_study_and_a_target_policy(tmp_path):
     assert bad.exit_code == 2 and "evasive" in bad.output
     swapped = CliRunner().invoke(cli, ["simulate", "--target", "evader", "--policy", str(pol), "--horizon", "30"])
     assert swapped.exit_code == 2 and "target" in swapped.output
+
+
+def test_a_finished_training_is_reused_only_with_the_same_settings(tmp_path):
+    from agents.evader_study import StudySettings, _finished_training
+
+    s = StudySettings(timesteps=5000, n_envs=4, warm_start_steps=10)
+    rec = {"timesteps": 5120, "n_envs": 4, "seed": 0, "horizon": s.horizon, "warm_start": {"samples": 40}}
+    (tmp_path / "evader_training.json").write_text(json.dumps(rec))
+    assert _finished_training(tmp_path, s) is None  # no model file
+    (tmp_path / "evader.safetensors").write_bytes(b"x")
+    assert _finished_training(tmp_path, s) == rec
+    for change in ({"timesteps": 9000}, {"n_envs": 8}, {"seed": 1}, {"warm_start_steps": 0}, {"horizon": 50}):
+        assert _finished_training(tmp_path, StudySettings(**{**s.__dict__, **change})) is None
