@@ -8,9 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from enclose_env.plotstyle import (
-    PAGE_WIDTH, TARGET_COLOR, figure, panel_letters, robot_color, robot_key, save_figure, style,
-)
+from enclose_env import plotstyle as ps
+from enclose_env.plotstyle import PAGE_WIDTH, TARGET_COLOR, figure, panel_letters, robot_color, robot_key, style
 
 
 def draw_paths(rollouts: dict[str, Any], path: Path, env: int = 0) -> Path:
@@ -39,7 +38,7 @@ def draw_paths(rollouts: dict[str, Any], path: Path, env: int = 0) -> Path:
         cross = Line2D([], [], ls="none", marker="x", color="0.3", ms=4)
         start = Line2D([], [], ls="none", marker="o", color=TARGET_COLOR, ms=3)
         robot_key(fig, r["poses"].shape[2], extra=[(cross, "camera loses the target"), (start, "start")])
-        return save_figure(fig, path)
+        return ps.save_figure(fig, path)
 
 
 def draw_fov(results: dict[str, dict[str, Any]], path: Path) -> Path:
@@ -66,7 +65,7 @@ def draw_fov(results: dict[str, dict[str, Any]], path: Path) -> Path:
         axes[0].set_ylabel("time in FOV (%)")
         panel_letters(axes)
         robot_key(fig, n, target=False)
-        return save_figure(fig, path)
+        return ps.save_figure(fig, path)
 
 
 def draw_learning(record: dict[str, Any], path: Path) -> Path:
@@ -81,4 +80,4 @@ def draw_learning(record: dict[str, Any], path: Path) -> Path:
         ax.set_ylabel("cameras on the target\n(mean per step)")
         ax.set_title(f"against {record['robots']}", fontsize=8, loc="right")
         ax.legend(loc="lower left")
-        return save_figure(fig, path)
+        return ps.save_figure(fig, path)

@@ -60,7 +60,7 @@ class StudySettings:
     settle_s: float = 10.0  #: the smallest FOV margin is taken after this start transient, s
 
 
-def _config(settings: StudySettings, target: str, overrides: dict[str, Any]) -> EnvConfig:
+def study_config(settings: StudySettings, target: str, overrides: dict[str, Any]) -> EnvConfig:
     return EnvConfig(target=target, horizon=settings.horizon, init_position_noise=settings.init_position_noise,
                      **overrides)
 
@@ -141,7 +141,7 @@ def run_study(out: str | Path, settings: StudySettings | None = None, progress: 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    train_cfg = _config(s, "evader", EXPERTS[TRAIN_AGAINST][1])
+    train_cfg = study_config(s, "evader", EXPERTS[TRAIN_AGAINST][1])
     record = _finished_training(out / "learned", s)
     if record is None:
         record = train_evader(train_cfg, make_expert(EXPERTS[TRAIN_AGAINST][0]), out / "learned",
@@ -154,7 +154,7 @@ def run_study(out: str | Path, settings: StudySettings | None = None, progress: 
     for label, (strategy, overrides, margin) in EXPERTS.items():
         results[label] = {}
         for tlabel, target in TARGET_KINDS.items():
-            cfg = _config(s, target, overrides)
+            cfg = study_config(s, target, overrides)
             policy = {"learned": learned, "learned, sampled": SampledPolicy(learned, s.seed_base)}.get(tlabel)
             m, r = evaluate(strategy, margin, cfg, seeds, policy, s.settle_s)
             results[label][tlabel] = m

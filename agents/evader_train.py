@@ -12,8 +12,9 @@ code over the B envs: one ``predict`` of the robots' policy and one core step pe
 Training (:func:`train_evader`) warm-starts from the target's own scripted law: the law's actions
 on the states it visits are cloned into the PPO policy (:func:`agents.imitation.bc_train`), and PPO
 then fine-tunes on the target's reward. From scratch, PPO's early, uncorrelated actions are smoothed
-away by the target's response time, no camera ever loses the target, the reward is a constant -N and
-nothing is learned (measured: 200 k steps, reward -5.00 throughout). The robots do not learn here: the
+away by the target's response time, no camera loses the target, the reward stays at -N and nothing
+is learned (measured: 200 k steps from scratch gave a target every expert kept in view 100 % of the
+time). The robots do not learn here: the
 target is trained as a best response to the expert, and no alternating rounds are run (the robots'
 side is an analytic planner, which does not adapt to the target).
 SB3 conventions as in :mod:`enclose_env.vec_env`: ``seed(s)`` gives env b the seed s + b at the next

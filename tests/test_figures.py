@@ -245,3 +245,26 @@ def test_latency_figure_synthetic(tmp_path, drawn):
             for arm in ("off", "on") for k, s in enumerate(robust_figs.PAPER_STRATEGIES, 1) for tau in (0.0, 1.0, 2.0)]
     p = plot_latency(rows, tmp_path / "latency.png")
     _check(p, drawn[p.name], None)
+
+
+def test_evader_figures_on_synthetic_results(tmp_path, drawn):
+    from agents.evader_plots import draw_fov, draw_learning, draw_paths
+
+    T, B, N = 80, 2, 5
+    t = np.linspace(0, 8, T)
+    ang = t[:, None, None] * 0.1 + np.pi * (2 * np.arange(1, N + 1) / N - 1)
+    poses = np.stack([5 * np.cos(ang) + t[:, None, None], 5 * np.sin(ang), ang], axis=-1) * np.ones((1, B, 1, 1))
+    target = np.zeros((T, B, 7))
+    target[..., 0] = t[:, None]
+    in_fov = np.ones((T, B, N), dtype=bool)
+    in_fov[30:35, :, 2] = False
+    rollouts = {name: {"poses": poses, "target": target, "in_fov": in_fov} for name in ("random", "evader")}
+    per = {"per_robot_pct": [100.0, 99.0, 93.5, 100.0, 97.0]}
+    results = {"constant-scale": {"random": per, "evader": per}, "other": {"random": per, "evader": per}}
+    draw_paths(rollouts, tmp_path / "evader_paths.png")
+    draw_fov(results, tmp_path / "evader_fov.png")
+    draw_learning({"curve": [(100, -5.0), (200, -4.8)], "robots": "constant-scale"}, tmp_path / "evader_learning.png")
+    _check(tmp_path / "evader_paths.png", drawn["evader_paths.png"], N)
+    _check(tmp_path / "evader_fov.png", drawn["evader_fov.png"], None)  # bars, not lines: the key is checked below
+    assert sorted(drawn["evader_fov.png"]["key"]) == list(range(1, N + 1))
+    _check(tmp_path / "evader_learning.png", drawn["evader_learning.png"], None)
