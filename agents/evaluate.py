@@ -22,7 +22,7 @@ import json
 import math
 import os
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -322,23 +322,40 @@ def _plan_track(strategy: str, plan: Any, core: EncloseCore, t: np.ndarray) -> A
 
 
 def _write_pages(result: EvalResult, out: Path) -> list[tuple[str, str, str]]:
-    """One HTML player per policy for the paper scenario and for its worst episode: (policy, what, file)."""
+    return write_episode_pages(result.pages, out, result.paper_plan)
+
+
+def write_episode_pages(pages: Mapping[str, Mapping[str, Any]], out: Path,
+                        paper_plan: Mapping[str, Any] | None = None) -> list[tuple[str, str, str]]:
+    """One HTML player per policy for the paper scenario and for its worst episode, under
+    ``out/episodes/``: (policy, what, file relative to ``out``). ``pages``: policy -> {"paper":
+    Episode, "worst": Episode, "worst_name": str, "worst_value": time in FOV %}; ``paper_plan``:
+    policy -> PlanTrack drawn on its paper-scenario page."""
     import re
 
     from enclose_env.html_view import write_episode_html
 
+    paper_plan = paper_plan or {}
     links = []
-    for pol, kept in result.pages.items():
+    for pol, kept in pages.items():
         stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", pol)
         for what in ("paper", "worst"):
             if what not in kept:
                 continue
             rel = f"episodes/{stem}-{what}.html"
-            plans = [result.paper_plan[pol]] if pol in result.paper_plan and (what == "paper" or kept["worst_name"] == "paper") else []
+            plans = [paper_plan[pol]] if pol in paper_plan and (what == "paper" or kept["worst_name"] == "paper") else []
             label = "paper scenario" if what == "paper" else f"worst episode ({kept['worst_name']}, {kept['worst_value']:.2f} % in FOV)"
             write_episode_html(out / rel, kept[what], plans, title=f"{pol}: {label}")
             links.append((pol, label, rel))
     return links
+
+
+def episode_links_markdown(links: Sequence[tuple[str, str, str]]) -> list[str]:
+    """The report's lines that link the HTML players of :func:`write_episode_pages`."""
+    if not links:
+        return []
+    return ["Episodes to play in a browser (`enclose view` pages, offline):", "",
+            *(f"- {pol}, {label}: [{rel}]({rel})" for pol, label, rel in links), ""]
 
 
 # ---------------------------------------------------------------------------------------- report
@@ -438,10 +455,7 @@ def _markdown(result: EvalResult, summ: list[dict[str, Any]], files: list[str], 
         ),
         "",
     ]
-    if links:
-        lines += ["Episodes to play in a browser (`enclose view` pages, offline):", ""]
-        lines += [f"- {pol}, {label}: [{rel}]({rel})" for pol, label, rel in links]
-        lines.append("")
+    lines += episode_links_markdown(links)
     for f in files:
         lines += [f"![{f}]({f})", ""]
     return "\n".join(lines)

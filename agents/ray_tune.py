@@ -243,8 +243,9 @@ def _trial(config: dict[str, Any], spec: dict[str, Any], out: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------- the sweep
-def _start_ray(address: str | None, num_cpus: int) -> str | None:
-    """Join ``address`` or start a private local Ray; returns the temp folder of a local Ray."""
+def _start_ray(address: str | None, num_cpus: int, prefix: str = "enclose-ray-") -> str | None:
+    """Join ``address`` or start a private local Ray (temp folder ``<tmp>/<prefix>*``); returns the
+    temp folder of a local Ray."""
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     if not address or address.split(":")[0] in ("127.0.0.1", "localhost"):
         # Ray on Linux rewrites 127.0.0.1 to the machine's routable address (its
@@ -255,7 +256,7 @@ def _start_ray(address: str | None, num_cpus: int) -> str | None:
     if address:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
         return None
-    tmp = tempfile.mkdtemp(prefix="enclose-ray-")  # short: Ray's socket paths must stay < 108 bytes
+    tmp = tempfile.mkdtemp(prefix=prefix)  # short: Ray's socket paths must stay < 108 bytes
     ray.init(
         address="local",
         num_cpus=num_cpus,

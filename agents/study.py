@@ -15,14 +15,21 @@ Learners (PPO on the parameter-sharing VecEnv, :mod:`agents.train`):
 * ``ppo-preview``: ``EnvConfig.preview_steps`` > 0 (the target's future motion in the observation),
   warm-started from the offline variable-scale expert (which plans from that future);
 * ``recurrent-ppo``: ``sb3_contrib.RecurrentPPO`` with an LSTM policy, from scratch: memory instead
-  of preview.
+  of preview;
+* ``mappo`` / ``ippo``: BenchMARL's MAPPO (centralised critic on the env's ``state()``) and IPPO, on
+  the same training env (extra ``marl``, :mod:`agents.study_marl`); without the extra these units
+  are not run and the report says so.
+
+Units run one after another in this process (``engine="local"``) or as Ray Tune trials
+(``engine="ray"``, :mod:`agents.study_ray`); a unit's result depends only on its spec, so both
+engines give the same results.
 
 Experts: every strategy's online expert (planned from the curvature range, the information of a
 policy without preview) where the strategy is online, and every strategy's offline expert (planned
 from the target's known future path, compared with the preview policy). Where a plan is infeasible
 the expert follows the rigid formation in that episode (counted as a fallback).
 
-The bank (:func:`bank_entries`, id :data:`BANK_ID`, version :data:`BANK_VERSION`): the paper
+The bank (:mod:`agents.study_bank`: :func:`bank_entries`, id :data:`BANK_ID`, version :data:`BANK_VERSION`): the paper
 scenario, ``n_random`` held-out seeded random targets (seeds from ``agents.evaluate.EVAL_SEED_BASE``,
 disjoint from training seeds) and three stress profiles (a one-sided slalom, a figure-eight and a
 path whose curvature reaches 0.95 of Assumption 1's bound 1 / max d_0i). Conditions
@@ -39,7 +46,6 @@ from __future__ import annotations
 
 import copy
 import json
-import math
 import os
 import shutil
 import time
@@ -53,32 +59,39 @@ import numpy as np
 from enclose_env.atomic import write_text_atomic
 from enclose_env.config import EnvConfig
 
+from .study_bank import (
+    BANK_ID,
+    BANK_VERSION,
+    CONDITIONS,
+    EPISODE_METRICS,
+    bank_entries,
+    condition_config,
+    lost_and_recovery,
+    stress_profiles,
+)
+
 __all__ = [
     "BANK_ID",
     "BANK_VERSION",
     "CONDITIONS",
+    "ENGINES",
+    "EPISODE_METRICS",
     "EXPERTS",
     "LEARNERS",
     "StudyConfig",
     "bank_entries",
+    "condition_config",
     "evaluate_on_bank",
+    "lost_and_recovery",
     "run_study",
     "run_trial",
+    "run_unit",
+    "stress_profiles",
     "study_units",
 ]
 
-BANK_ID = "enclose-study-bank"
-#: bump when an entry, a condition or a metric definition changes: results of two versions differ
-BANK_VERSION = "1"
-
-#: condition name -> EnvConfig overrides
-CONDITIONS: dict[str, dict[str, Any]] = {
-    "nominal": {},
-    "noise": {"bearing_noise_std": math.radians(2.0), "range_noise_std": 0.1},
-    "latency": {"latency_steps": 5},  # 0.5 s at dt = 0.1 s (set from dt in condition_config)
-}
-
-LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo")
+LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo", "mappo", "ippo")
+ENGINES = ("local", "ray")
 WARM_EXPERT = "expert:constant-scale"  # online: the information of a policy without preview
 PREVIEW_EXPERT = "expert:variable-scale"  # offline: plans from the future the preview shows
 
@@ -103,6 +116,8 @@ class StudyConfig:
     horizon: int = 2000  #: evaluation steps per episode (200 s at dt = 0.1 s)
     timesteps: int = 2_000_000  #: PPO time steps per training run (agent slots, as SB3 counts)
     recurrent_timesteps: int = 500_000
+    marl_seeds: int = 3
+    marl_timesteps: int = 240_000  #: MAPPO / IPPO time steps per run (robot slots; BenchMARL frames x N)
     n_envs: int = 16
     n_steps: int = 128
     batch_size: int = 2048
@@ -120,7 +135,8 @@ class StudyConfig:
     conditions: tuple[str, ...] = tuple(CONDITIONS)
 
     def __post_init__(self):
-        for name in ("seeds", "recurrent_seeds", "horizon", "timesteps", "recurrent_timesteps", "n_envs", "n_steps",
+        for name in ("seeds", "recurrent_seeds", "marl_seeds", "marl_timesteps", "horizon", "timesteps",
+                     "recurrent_timesteps", "n_envs", "n_steps",
                      "batch_size", "n_epochs", "train_horizon", "bc_steps", "dagger_steps", "bc_epochs"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -140,7 +156,8 @@ class StudyConfig:
     def quick(cls) -> StudyConfig:
         """The small version (<= 10 min on 2 cores): 2 seeds per learner, 5 random targets,
         300-step episodes, a few PPO rollouts per run, short BC / DAgger."""
-        return cls(seeds=2, recurrent_seeds=2, n_random=5, horizon=300, timesteps=5120, recurrent_timesteps=2560,
+        return cls(seeds=2, recurrent_seeds=2, marl_seeds=2, marl_timesteps=2500, n_random=5, horizon=300,
+                   timesteps=5120, recurrent_timesteps=2560,
                    n_envs=4, n_steps=64, batch_size=320, n_epochs=2, train_horizon=300, bc_steps=100,
                    dagger_iterations=1, dagger_steps=50, bc_epochs=5, critic_warmup_rollouts=1)
 
@@ -148,8 +165,8 @@ class StudyConfig:
     def short(cls) -> StudyConfig:
         """The full bank and seeds with training budgets that fit a 2-core machine in well under an
         hour: 40 960 PPO / 20 480 recurrent time steps per run, 200-step BC and 2 DAgger rounds."""
-        return cls(timesteps=40_960, recurrent_timesteps=20_480, bc_steps=200, dagger_iterations=2,
-                   dagger_steps=200, bc_epochs=10)
+        return cls(timesteps=40_960, recurrent_timesteps=20_480, marl_timesteps=20_480, bc_steps=200,
+                   dagger_iterations=2, dagger_steps=200, bc_epochs=10)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -169,106 +186,23 @@ class StudyConfig:
         return replace(self, **kw)
 
 
-# ---------------------------------------------------------------------------------------- bank
-def _write_profile(path: Path, t: np.ndarray, v: np.ndarray, omega: np.ndarray) -> str:
-    buf = "t,v,omega\n" + "".join(f"{a:.12g},{b:.12g},{c:.12g}\n" for a, b, c in zip(t, v, omega, strict=True))
-    if not path.exists() or path.read_text() != buf:
-        write_text_atomic(path, buf)
-    return str(path)
-
-
-def stress_profiles(folder: str | os.PathLike, base: EnvConfig | None = None) -> dict[str, str]:
-    """Write the stress profiles' CSVs (header t,v,omega, 200 s at 0.1 s) into ``folder``; name -> path.
-
-    ``slalom``: turns left only, curvature 0.02..0.148 1/m with a 40 s period, speed 0.4..0.6 m/s;
-    ``near-bound``: curvature swinging to +-0.95 / max d_0i (Assumption 1: kappa_t_max < 1 / d_i)."""
-    base = base or EnvConfig()
-    folder = Path(folder)
-    t = np.round(np.arange(0.0, 200.0 + 1e-9, 0.1), 10)
-    v = 0.5 + 0.1 * np.sin(2 * np.pi * t / 50)
-    slalom = 0.084 - 0.064 * np.sin(2 * np.pi * t / 40)
-    bound = 1.0 / float(np.max(base.radii))
-    near = 0.95 * bound * np.sin(2 * np.pi * t / 60)
-    return {
-        "slalom": _write_profile(folder / "slalom.csv", t, v, v * slalom),
-        "near-bound": _write_profile(folder / "near-bound.csv", t, v, v * near),
-    }
-
-
-def bank_entries(cfg: StudyConfig, folder: str | os.PathLike) -> list[dict[str, Any]]:
-    """The bank's groups: dicts with ``group`` (a batch evaluated on one core), ``entries`` (one
-    name per env), ``seeds`` and the ``env`` overrides (target, horizon)."""
-    from .evaluate import EVAL_SEED_BASE
-
-    groups: list[dict[str, Any]] = [
-        {"group": "paper", "entries": ["paper"], "seeds": [EVAL_SEED_BASE - 1], "env": {"target": "paper-ellipse"}}
-    ]
-    if cfg.n_random:
-        groups.append({
-            "group": "random",
-            "entries": [f"random_{j:02d}" for j in range(cfg.n_random)],
-            "seeds": [EVAL_SEED_BASE + j for j in range(cfg.n_random)],
-            "env": {"target": "random"},
-        })
-    if cfg.stress:
-        csvs = stress_profiles(Path(folder) / "bank")
-        groups.append({"group": "figure-eight", "entries": ["figure-eight"], "seeds": [EVAL_SEED_BASE - 2],
-                       "env": {"target": "figure-eight"}})
-        for name, path in csvs.items():
-            groups.append({"group": name, "entries": [name], "seeds": [EVAL_SEED_BASE - 3],
-                           "env": {"target": "csv", "target_csv": path}})
-    for g in groups:
-        g["env"]["horizon"] = cfg.horizon
-    return groups
-
-
-def condition_config(base: EnvConfig, condition: str) -> EnvConfig:
-    over = dict(CONDITIONS[condition])
-    if "latency_steps" in over:
-        over["latency_steps"] = int(round(0.5 / base.dt))
-    return base.replace(**over)
-
-
-# ---------------------------------------------------------------------------------------- metrics
-def lost_and_recovery(in_fov: np.ndarray, valid: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per env: target-lost events (visible -> out of view transitions, summed over robots) and the
-    mean recovery time, s (length of the out-of-view intervals that ended in the episode; 0 if none).
-    ``in_fov`` (T, B, N) bool, ``valid`` (T, B) bool."""
-    T, B, N = in_fov.shape
-    events = np.zeros(B, dtype=int)
-    rec = np.zeros(B)
-    for b in range(B):
-        m = in_fov[valid[:, b], b, :]  # (T_b, N)
-        lost = m[:-1] & ~m[1:]
-        found = ~m[:-1] & m[1:]
-        events[b] = int(lost.sum())
-        durs = []
-        for i in range(N):
-            t_lost = np.flatnonzero(lost[:, i])
-            t_found = np.flatnonzero(found[:, i])
-            for k in t_lost:
-                later = t_found[t_found >= k + 1]
-                if later.size:
-                    durs.append((later[0] - k) * dt)
-        rec[b] = float(np.mean(durs)) if durs else 0.0
-    return events, rec
-
-
-EPISODE_METRICS = (
-    "time_in_fov", "scale_error", "angle_error_deg", "effort", "collision_steps", "lost_events", "recovery_s",
-)
-
-
 def evaluate_on_bank(policy: Any, base: EnvConfig, cfg: StudyConfig, folder: str | os.PathLike,
-                     keep_paths: bool = True) -> dict[str, Any]:
+                     keep_paths: bool = True, episodes_dir: str | os.PathLike | None = None,
+                     policy_name: str | None = None) -> dict[str, Any]:
     """Roll ``policy`` out on every bank entry under every condition of ``cfg``; returns
-    ``{"episodes": [row, ...], "paths": {condition: {entry: (T, N+1, 2) xy list}}}`` (paths of every
-    entry's robots and target, every 10th sample, for the trajectory plots)."""
+    ``{"episodes": [row, ...], "paths": {condition: {entry: (T, N+1, 2) xy list}}, "kept": {...}}``
+    (paths of every entry's robots and target, every 10th sample, for the trajectory plots). With
+    ``episodes_dir``, the paper scenario's nominal episode and the worst episode (lowest time in FOV,
+    any condition) are saved there as episode files (``paper.npz``, ``worst.npz``; format of
+    :mod:`enclose_env.episode`, what ``enclose view`` plays); ``kept`` says which they are."""
     from enclose_env.core import EncloseCore
+    from enclose_env.episode import save_episode
     from enclose_env.rollout import rollout
 
     rows: list[dict[str, Any]] = []
     paths: dict[str, dict[str, list]] = {}
+    kept: dict[str, dict[str, Any]] = {}
+    ep_dir = Path(episodes_dir) if episodes_dir is not None else None
     for cond in cfg.conditions:
         ccfg = condition_config(base.replace(terminate_on_collision=False), cond)
         for g in bank_entries(cfg, folder):
@@ -290,7 +224,19 @@ def evaluate_on_bank(policy: Any, base: EnvConfig, cfg: StudyConfig, folder: str
                 if keep_paths:
                     xy = np.concatenate([res["poses"][::10, b, :, :2], res["target"][::10, b, None, :2]], axis=1)
                     paths.setdefault(cond, {})[g["entries"][b]] = np.round(xy, 3).tolist()
-    return {"episodes": rows, "paths": paths}
+            if ep_dir is None:
+                continue
+            scores = [float(s["time_in_fov_mean"]) for s in summ]
+            picks = [("worst", int(np.argmin(scores)))]
+            if g["group"] == "paper" and cond == cfg.conditions[0]:
+                picks.append(("paper", 0))
+            for what, b in picks:
+                if what == "worst" and "worst" in kept and scores[b] >= kept["worst"]["time_in_fov"]:
+                    continue
+                save_episode(ep_dir / f"{what}.npz", res, b, policy=policy_name, seed=int(g["seeds"][b]))
+                kept[what] = {"file": f"episodes/{what}.npz", "condition": cond, "entry": g["entries"][b],
+                              "seed": int(g["seeds"][b]), "time_in_fov": scores[b]}
+    return {"episodes": rows, "paths": paths, "kept": kept}
 
 
 # ---------------------------------------------------------------------------------------- policies
@@ -435,6 +381,8 @@ LEARNER_SPECS: dict[str, dict[str, Any]] = {
     "ppo-scratch": {"algo": "ppo"},
     "ppo-preview": {"algo": "ppo", "warm_start": PREVIEW_EXPERT, "preview": True},
     "recurrent-ppo": {"algo": "recurrent-ppo"},
+    "mappo": {"algo": "benchmarl", "marl": "mappo"},
+    "ippo": {"algo": "benchmarl", "marl": "ippo"},
 }
 
 
@@ -445,13 +393,14 @@ def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
     units = []
     for learner in cfg.learners:
         ls = LEARNER_SPECS[learner]
-        rec = ls["algo"] == "recurrent-ppo"
-        for seed in range(cfg.recurrent_seeds if rec else cfg.seeds):
+        n, steps = {"recurrent-ppo": (cfg.recurrent_seeds, cfg.recurrent_timesteps),
+                    "benchmarl": (cfg.marl_seeds, cfg.marl_timesteps)}.get(ls["algo"], (cfg.seeds, cfg.timesteps))
+        for seed in range(n):
             units.append({
                 "id": f"{learner}-seed{seed}", "kind": "learner", "policy": learner, "algo": ls["algo"],
                 "seed": seed, "warm_start": ls.get("warm_start"),
                 "preview_steps": cfg.preview_steps if ls.get("preview") else 0,
-                "timesteps": cfg.recurrent_timesteps if rec else cfg.timesteps, "study": c,
+                "timesteps": steps, "study": c, **({"marl": ls["marl"]} if "marl" in ls else {}),
             })
     for name in cfg.experts:
         units.append({"id": name.replace(":", "-"), "kind": "expert", "policy": name, "seed": 0,
@@ -483,16 +432,22 @@ def _run_trial(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     timing: dict[str, Any] = {}
     fallbacks = 0
     if spec["kind"] == "learner":
-        trainer = _train_recurrent if spec["algo"] == "recurrent-ppo" else _train_ppo
-        policy, timing = trainer(spec, out / "run")
+        if spec["algo"] == "benchmarl":
+            from .study_marl import train_marl
+
+            policy, timing = train_marl(spec, out / "run", _train_config(spec)["env"])
+        else:
+            trainer = _train_recurrent if spec["algo"] == "recurrent-ppo" else _train_ppo
+            policy, timing = trainer(spec, out / "run")
     else:
         policy = make_study_expert(spec["policy"])
     base = EnvConfig(preview_steps=int(spec.get("preview_steps", 0)))
     t1 = time.perf_counter()
-    ev = evaluate_on_bank(policy, base, cfg, out)
+    ev = evaluate_on_bank(policy, base, cfg, out, episodes_dir=out / "episodes", policy_name=spec["policy"])
     fallbacks = int(getattr(policy, "fallbacks", 0))
     timing.update(unit_wall_s=time.perf_counter() - t0, eval_wall_s=time.perf_counter() - t1)
-    return {"spec": spec, "episodes": ev["episodes"], "paths": ev["paths"], "timing": timing, "fallbacks": fallbacks}
+    return {"spec": spec, "episodes": ev["episodes"], "paths": ev["paths"], "kept": ev["kept"], "timing": timing,
+            "fallbacks": fallbacks}
 
 
 # ---------------------------------------------------------------------------------------- runner
@@ -504,11 +459,34 @@ class StudyRun:
     outdir: Path
     ran: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
+    not_run: dict[str, str] = field(default_factory=dict)  #: unit id -> why (an engine extra is missing)
     wall_s: float = 0.0
 
 
 def unit_done(outdir: str | os.PathLike, unit_id: str) -> bool:
     return (Path(outdir) / "units" / unit_id / "done").is_file()
+
+
+def unit_unavailable(spec: dict[str, Any]) -> str | None:
+    """Why this unit cannot run in this install (a missing extra), or None."""
+    if spec.get("algo") == "benchmarl":
+        from .benchmarl_task import require_marl
+
+        try:
+            require_marl()
+        except ImportError as exc:
+            return str(exc)
+    return None
+
+
+def run_unit(spec: dict[str, Any], outdir: str | os.PathLike, trial_fn: TrialFn | None = None) -> dict[str, Any]:
+    """Run one unit into ``outdir/units/<id>`` and mark it done: result.json, then ``done``, both
+    atomic, so a unit either counts in full or runs again. Every engine calls this."""
+    udir = Path(outdir) / "units" / spec["id"]
+    res = (trial_fn or run_trial)(spec, udir)
+    write_text_atomic(udir / "result.json", json.dumps(res))
+    write_text_atomic(udir / "done", time.strftime("%Y-%m-%dT%H:%M:%SZ\n", time.gmtime()))
+    return res
 
 
 def _check_spec(out: Path, cfg: StudyConfig) -> None:
@@ -526,34 +504,52 @@ def _check_spec(out: Path, cfg: StudyConfig) -> None:
 
 
 def run_study(cfg: StudyConfig, outdir: str | os.PathLike, progress: bool = True,
-              trial_fn: TrialFn | None = None) -> StudyRun:
-    """Run every unit not yet done (see the module docstring), then write the report."""
+              trial_fn: TrialFn | None = None, engine: str = "local", address: str | None = None,
+              workers: int = 2) -> StudyRun:
+    """Run every unit not yet done (see the module docstring), then write the report.
+
+    ``engine``: ``"local"`` (one unit after another here) or ``"ray"`` (Ray Tune trials, ``workers``
+    at once on a private local Ray, or on the cluster at ``address``). Units whose extra is missing
+    (MAPPO / IPPO without ``marl``) are not run; the report names them and why."""
     from tqdm.auto import tqdm
 
     from .study_report import write_study_report
 
+    if engine not in ENGINES:
+        raise ValueError(f"engine = {engine!r} is not one of {list(ENGINES)}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers = {workers!r} is outside the allowed range [1, inf)")
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     _check_spec(out, cfg)
-    fn = trial_fn or run_trial
     run = StudyRun(out)
     t0 = time.perf_counter()
     units = study_units(cfg)
-    bar = tqdm(units, desc="study", unit="unit", disable=not progress)
-    for spec in bar:
-        udir = out / "units" / spec["id"]
+    todo = []
+    for spec in units:
         if unit_done(out, spec["id"]):
             run.skipped.append(spec["id"])
-            continue
-        bar.set_postfix_str(spec["id"])
-        res = fn(spec, udir)
-        write_text_atomic(udir / "result.json", json.dumps(res))
-        write_text_atomic(udir / "done", time.strftime("%Y-%m-%dT%H:%M:%SZ\n", time.gmtime()))
-        run.ran.append(spec["id"])
-    bar.close()
-    results = [json.loads((out / "units" / s["id"] / "result.json").read_text()) for s in units]
+        elif (why := unit_unavailable(spec)) is not None:
+            run.not_run[spec["id"]] = why
+        else:
+            todo.append(spec)
+    if engine == "ray" and todo:
+        from .study_ray import run_units_on_ray
+
+        run.ran += run_units_on_ray(todo, out, run_unit, address=address, workers=workers, progress=progress,
+                                    trial_fn=trial_fn)
+    else:
+        bar = tqdm(todo, desc="study", unit="unit", disable=not progress)
+        for spec in bar:
+            bar.set_postfix_str(spec["id"])
+            run_unit(spec, out, trial_fn)
+            run.ran.append(spec["id"])
+        bar.close()
+    done = [s for s in units if unit_done(out, s["id"])]
+    results = [json.loads((out / "units" / s["id"] / "result.json").read_text()) for s in done]
     run.wall_s = time.perf_counter() - t0
     bank = {"bank_id": BANK_ID, "bank_version": BANK_VERSION,
             "entries": [e for g in bank_entries(cfg, out) for e in g["entries"]]}
-    write_study_report(cfg, results, out, bank, wall_s=run.wall_s)
+    not_run = {s["policy"]: run.not_run[s["id"]] for s in units if s["id"] in run.not_run}
+    write_study_report(cfg, results, out, bank, wall_s=run.wall_s, not_run=not_run)
     return run

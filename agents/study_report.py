@@ -1,5 +1,8 @@
-"""The study's outputs: ``summary.json``, ``report.md`` and the plots (time in FOV with CIs per
-condition, a performance profile, the trajectories of the best and worst episodes)."""
+"""The study's outputs: ``summary.json``, ``report.md``, the plots (time in FOV with CIs per
+condition, a performance profile, the trajectories of the best and worst episodes) and one HTML
+player per policy (``enclose view``'s page, written by :func:`agents.evaluate.write_episode_pages`)
+for its paper-scenario episode (nominal condition, its first training seed) and for its worst
+episode (lowest time in FOV over every seed, episode and condition)."""
 
 from __future__ import annotations
 
@@ -15,7 +18,7 @@ from enclose_env.atomic import write_text_atomic
 from .study_stats import iqm_ci, performance_profile
 
 METRICS = ("scale_error", "angle_error_deg", "effort", "collision_steps", "lost_events", "recovery_s")
-NO_PREVIEW_LEARNERS = ("ppo-warm", "ppo-scratch", "recurrent-ppo")
+NO_PREVIEW_LEARNERS = ("ppo-warm", "ppo-scratch", "recurrent-ppo", "mappo", "ippo")
 
 
 def _scores(results: list[dict[str, Any]], policy: str, cond: str, key: str = "time_in_fov") -> np.ndarray:
@@ -27,8 +30,10 @@ def _scores(results: list[dict[str, Any]], policy: str, cond: str, key: str = "t
     return np.asarray(rows, dtype=float)
 
 
-def summarize_study(cfg, results: list[dict[str, Any]], bank: dict[str, Any], wall_s: float = 0.0) -> dict[str, Any]:
-    """The study's summary; ``bank``: ``{"bank_id", "bank_version", "entries"}`` of the bank used."""
+def summarize_study(cfg, results: list[dict[str, Any]], bank: dict[str, Any], wall_s: float = 0.0,
+                    not_run: dict[str, str] | None = None) -> dict[str, Any]:
+    """The study's summary; ``bank``: ``{"bank_id", "bank_version", "entries"}`` of the bank used;
+    ``not_run``: policy -> why its units were not run (a missing extra)."""
     policies: dict[str, Any] = {}
     for r in results:
         sp = r["spec"]
@@ -57,6 +62,7 @@ def summarize_study(cfg, results: list[dict[str, Any]], bank: dict[str, Any], wa
         "config": cfg.to_dict(),
         "wall_s": wall_s,
         "policies": policies,
+        "not_run": dict(not_run or {}),
         "timing": timing,
         "goals": goals(policies, timing),
     }
@@ -104,11 +110,13 @@ def goals(policies: dict[str, Any], timing: dict[str, Any]) -> list[dict[str, An
             out.append({"goal": f"from scratch: {what}", "value": v, "limit": lim, "met": bool(ok),
                         "missed_by": 0.0 if ok else abs(v - lim)})
     walls = [t.get("learn_wall_s", 0.0) + t.get("warm_start_s", 0.0) for t in timing.values() if "learn_wall_s" in t]
-    fracs = [t.get("env_fraction", 0.0) for t in timing.values() if "learn_wall_s" in t]
+    # BenchMARL does not time its env apart from its sampler: those runs have no env fraction
+    fracs = [t["env_fraction"] for t in timing.values() if "env_fraction" in t]
     if walls:
         out.append({"goal": "each training run <= 20 min wall", "value": max(walls), "limit": 1200.0,
                     "met": max(walls) <= 1200.0, "missed_by": max(0.0, max(walls) - 1200.0)})
-        out.append({"goal": "env time <= 10 % of training time", "value": max(fracs), "limit": 0.10,
+    if fracs:
+        out.append({"goal": "env time <= 10 % of training time (SB3 runs)", "value": max(fracs), "limit": 0.10,
                     "met": max(fracs) <= 0.10, "missed_by": max(0.0, max(fracs) - 0.10)})
     return out
 
@@ -187,22 +195,51 @@ def _plot_trajectories(results, summary, path: Path) -> str | None:
     return best
 
 
+def _episode_pages(results: list[dict[str, Any]], out: Path) -> list[tuple[str, str, str]]:
+    """The HTML players: per policy its first run's paper episode and its worst episode."""
+    from enclose_env.episode import load_episode
+
+    from .evaluate import write_episode_pages
+
+    pages: dict[str, dict[str, Any]] = {}
+    for r in sorted(results, key=lambda r: int(r["spec"]["seed"])):
+        kept, unit = r.get("kept") or {}, out / "units" / r["spec"]["id"]
+        p = pages.setdefault(r["spec"]["policy"], {})
+        if "paper" in kept and "paper" not in p:
+            p["paper"] = load_episode(unit / kept["paper"]["file"])
+        w = kept.get("worst")
+        if w and ("worst" not in p or w["time_in_fov"] < p["worst_value"]):
+            name = f"{w['entry']}, {w['condition']}"
+            if r["spec"]["kind"] == "learner":
+                name += f", training seed {r['spec']['seed']}"
+            p.update(worst=load_episode(unit / w["file"]), worst_value=float(w["time_in_fov"]), worst_name=name)
+    return write_episode_pages({k: v for k, v in pages.items() if v}, out)
+
+
 def write_study_report(cfg, results: list[dict[str, Any]], outdir: str | os.PathLike, bank: dict[str, Any],
-                       wall_s: float = 0.0) -> Path:
-    """Write summary.json, report.md and plots/ into ``outdir``."""
+                       wall_s: float = 0.0, not_run: dict[str, str] | None = None, html: bool = True) -> Path:
+    """Write summary.json, report.md, plots/ and (``html``) episodes/ into ``outdir``."""
     out = Path(outdir)
-    summary = summarize_study(cfg, results, bank, wall_s)
+    summary = summarize_study(cfg, results, bank, wall_s, not_run)
+    if not results:
+        write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
+        write_text_atomic(out / "report.md", _markdown(summary, None, []))
+        return out / "report.md"
     plots = out / "plots"
     _plot_ci(summary, plots / "time_in_fov_ci.png")
     _plot_profile(results, summary, plots / "performance_profile.png")
     best = _plot_trajectories(results, summary, plots / "trajectories.png")
     summary["plots"] = ["plots/time_in_fov_ci.png", "plots/performance_profile.png", "plots/trajectories.png"]
+    links = _episode_pages(results, out) if html else []
+    summary["episode_pages"] = [{"policy": p, "episode": lab, "file": f} for p, lab, f in links]
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
-    write_text_atomic(out / "report.md", _markdown(summary, best))
+    write_text_atomic(out / "report.md", _markdown(summary, best, links))
     return out / "report.md"
 
 
-def _markdown(s: dict[str, Any], best: str | None) -> str:
+def _markdown(s: dict[str, Any], best: str | None, links: list[tuple[str, str, str]]) -> str:
+    from .evaluate import episode_links_markdown
+
     c = s["config"]
     L = ["# Learned vs planned: the study", "",
          f"Bank `{s['bank_id']}` version {s['bank_version']}: {len(s['bank']['entries'])} episodes "
@@ -222,6 +259,8 @@ def _markdown(s: dict[str, Any], best: str | None) -> str:
                      f"{d['time_in_fov_mean']:.2f} | {d['time_in_fov_worst']:.2f} | {d['scale_error']:.3f} | "
                      f"{d['angle_error_deg']:.2f} | {d['effort']:.3f} | {d['collision_steps']:.1f} | "
                      f"{d['lost_events']:.1f} | {d['recovery_s']:.2f} |")
+    for n, why in s.get("not_run", {}).items():
+        L += ["", f"Not run: {n}. {why}."]
     fb = [f"{n} ({p['fallbacks']})" for n, p in s["policies"].items() if p["fallbacks"]]
     if fb:
         L += ["", "Experts that followed the rigid formation where their plan was infeasible (episodes, all conditions): "
@@ -234,7 +273,10 @@ def _markdown(s: dict[str, Any], best: str | None) -> str:
     for u, t in s["timing"].items():
         if "learn_wall_s" in t:
             L.append(f"| {u} | {t['learn_wall_s']:.1f} | {t.get('warm_start_s', 0.0):.1f} | {t.get('env_fraction', 0):.3f} |")
-    L += ["", "![time in FOV with CIs](plots/time_in_fov_ci.png)", "",
+    if not s["policies"]:
+        return "\n".join(L + [""])
+    L += [""] + episode_links_markdown(links)
+    L += ["![time in FOV with CIs](plots/time_in_fov_ci.png)", "",
           "![performance profile](plots/performance_profile.png)", "",
           f"Best and worst nominal episodes of {best}:", "", "![trajectories](plots/trajectories.png)", ""]
     return "\n".join(L)

@@ -3,6 +3,7 @@ sequences, and a tiny study end to end that resumes without running anything aga
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
@@ -79,6 +80,10 @@ def test_units_cover_learners_seeds_and_experts():
     ids = [u["id"] for u in units]
     assert len(ids) == len(set(ids))
     assert sum(u["policy"] == "recurrent-ppo" for u in units) == 3
+    for marl in ("mappo", "ippo"):  # BenchMARL's learners: >= 3 seeds, their own budget
+        mine = [u for u in units if u["policy"] == marl]
+        assert len(mine) == 3 and all(u["algo"] == "benchmarl" and u["marl"] == marl for u in mine)
+        assert all(u["timesteps"] == cfg.marl_timesteps for u in mine)
     assert all(sum(u["policy"] == p for u in units) == 5 for p in ("ppo-warm", "ppo-scratch", "ppo-preview"))
     assert {u["policy"] for u in units if u["kind"] == "expert"} == set(st.EXPERTS)
     assert next(u for u in units if u["policy"] == "ppo-preview")["preview_steps"] > 0
@@ -86,11 +91,14 @@ def test_units_cover_learners_seeds_and_experts():
     json.dumps(units)  # specs are plain JSON: any engine can ship them
 
 
+SB3_LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo")
+
+
 def _tiny():
     return st.StudyConfig.quick().replace(
         seeds=2, recurrent_seeds=2, n_random=2, horizon=40, timesteps=640, recurrent_timesteps=320, n_envs=2,
         n_steps=32, batch_size=64, n_epochs=1, train_horizon=40, bc_steps=20, dagger_steps=10, bc_epochs=1,
-        stress=False, learners=st.LEARNERS, experts=("online:constant-scale",),
+        stress=False, learners=SB3_LEARNERS, experts=("online:constant-scale",),
         conditions=("nominal", "latency"))
 
 
@@ -101,7 +109,7 @@ def test_tiny_study_end_to_end_then_resumes_without_work(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["bank_id"] == st.BANK_ID and s["bank_version"] == st.BANK_VERSION
     assert len(s["bank"]["entries"]) == 3
-    for name in (*st.LEARNERS, "online:constant-scale"):
+    for name in (*SB3_LEARNERS, "online:constant-scale"):
         for cond in ("nominal", "latency"):
             d = s["policies"][name]["conditions"][cond]
             assert d["ci_low"] <= d["time_in_fov_iqm"] <= d["ci_high"]
@@ -110,6 +118,7 @@ def test_tiny_study_end_to_end_then_resumes_without_work(tmp_path):
     for f in ("report.md", "plots/time_in_fov_ci.png", "plots/performance_profile.png", "plots/trajectories.png"):
         assert (tmp_path / f).stat().st_size > 0
     assert (tmp_path / "units/ppo-warm-seed0/run/warm_start.json").is_file()  # BC + DAgger happened
+    _check_episode_pages(tmp_path, s, (*SB3_LEARNERS, "online:constant-scale"))
     markers = {p: p.stat().st_mtime_ns for p in tmp_path.glob("units/*/done")}
     assert len(markers) == 9
 
@@ -126,6 +135,74 @@ def test_tiny_study_end_to_end_then_resumes_without_work(tmp_path):
     assert third.ran == ["online-constant-scale"]
     with pytest.raises(ValueError, match="seeds"):
         st.run_study(cfg.replace(seeds=3), tmp_path, progress=False)
+
+
+def _check_episode_pages(out, summary, policies):
+    """report.md links, per policy, an HTML player of its paper episode and of its worst episode;
+    the worst is the lowest time in FOV among all the policy's episode rows (every seed and
+    condition), and each saved episode's own in_fov samples give its row's time in FOV."""
+    from enclose_env.episode import load_episode
+
+    report = (out / "report.md").read_text()
+    results = [json.loads(p.read_text()) for p in sorted(out.glob("units/*/result.json"))]
+    pages = {(p["policy"], p["file"]) for p in summary["episode_pages"]}
+    for pol in policies:
+        stem = pol.replace(":", "_")
+        for what in ("paper", "worst"):
+            rel = f"episodes/{stem}-{what}.html"
+            assert (pol, rel) in pages and f"]({rel})" in report
+            html = (out / rel).read_text()
+            assert html.startswith("<!DOCTYPE html>") and "<script src=" not in html  # self-contained
+        mine = [r for r in results if r["spec"]["policy"] == pol]
+        rows = [(e["time_in_fov"], e, r) for r in mine for e in r["episodes"]]
+        low = min(v for v, _, _ in rows)
+        worst = min((r for r in mine), key=lambda r: r["kept"]["worst"]["time_in_fov"])
+        assert worst["kept"]["worst"]["time_in_fov"] == low
+        first = min(mine, key=lambda r: r["spec"]["seed"])
+        for r, what in ((worst, "worst"), (first, "paper")):
+            k = r["kept"][what]
+            ep = load_episode(out / "units" / r["spec"]["id"] / k["file"])
+            assert ep.meta["policy"] == pol and ep.meta["seed"] == k["seed"]
+            row = next(e for e in r["episodes"] if e["entry"] == k["entry"] and e["condition"] == k["condition"])
+            assert row["time_in_fov"] == k["time_in_fov"]
+            m = ep.arrays["in_fov"][ep.arrays["valid"]]
+            # the metric counts the samples after each step; the start sample may or may not count
+            assert 100 * m[1:].mean() == pytest.approx(k["time_in_fov"], abs=100 / len(m))
+        assert first["kept"]["paper"]["entry"] == "paper" and first["kept"]["paper"]["condition"] == "nominal"
+
+
+def test_units_without_their_extra_are_reported_not_run(tmp_path, monkeypatch):
+    cfg = _tiny().replace(learners=("mappo", "ppo-scratch"), seeds=1, marl_seeds=3)
+    monkeypatch.setattr(st, "unit_unavailable",
+                        lambda spec: "needs the marl extra" if spec.get("algo") == "benchmarl" else None)
+    ran = []
+
+    def fake(spec, outdir):
+        ran.append(spec["id"])
+        return st.run_trial(spec, outdir)
+
+    run = st.run_study(cfg, tmp_path, progress=False, trial_fn=fake)
+    assert sorted(run.not_run) == ["mappo-seed0", "mappo-seed1", "mappo-seed2"] and "mappo-seed0" not in ran
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert "mappo" not in s["policies"] and s["not_run"] == {"mappo": "needs the marl extra"}
+    assert "Not run: mappo. needs the marl extra." in (tmp_path / "report.md").read_text()
+
+
+HAS_MARL = all(importlib.util.find_spec(m) for m in ("benchmarl", "torchrl", "tensordict"))
+
+
+@pytest.mark.skipif(not HAS_MARL, reason="needs the marl extra")
+def test_mappo_and_ippo_are_study_learners(tmp_path):
+    cfg = _tiny().replace(learners=("mappo", "ippo"), marl_seeds=1, marl_timesteps=400, experts=(),
+                          conditions=("nominal",))
+    run = st.run_study(cfg, tmp_path, progress=False)
+    assert sorted(run.ran) == ["ippo-seed0", "mappo-seed0"] and not run.not_run
+    s = json.loads((tmp_path / "summary.json").read_text())
+    for name in ("mappo", "ippo"):
+        assert s["policies"][name]["kind"] == "learner"
+        assert (tmp_path / f"units/{name}-seed0/run/model.safetensors").is_file()
+        assert s["timing"][f"{name}-seed0"]["frames"] >= 400 // 5
+    _check_episode_pages(tmp_path, s, ("mappo", "ippo"))
 
 
 def test_run_trial_is_deterministic_for_an_expert(tmp_path):
