@@ -17,8 +17,9 @@ Learners (PPO on the parameter-sharing VecEnv, :mod:`agents.train`):
 * ``recurrent-ppo``: ``sb3_contrib.RecurrentPPO`` with an LSTM policy, from scratch: memory instead
   of preview;
 * ``mappo`` / ``ippo``: BenchMARL's MAPPO (centralised critic on the env's ``state()``) and IPPO, on
-  the same training env (extra ``marl``, :mod:`agents.study_marl`); without the extra these units
-  are not run and the report says so.
+  the same training env (extra ``marl``, :mod:`agents.study_marl`);
+* ``rllib-ppo`` / ``rllib-mappo``: RLlib's PPO with one shared module and its MAPPO variant (extra
+  ``ray``). Without its extra a learner's units are not run and the report says so.
 
 Units run one after another in this process (``engine="local"``) or as Ray Tune trials
 (``engine="ray"``, :mod:`agents.study_ray`); a unit's result depends only on its spec, so both
@@ -90,7 +91,7 @@ __all__ = [
     "study_units",
 ]
 
-LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo", "mappo", "ippo")
+LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo", "mappo", "ippo", "rllib-ppo", "rllib-mappo")
 ENGINES = ("local", "ray")
 WARM_EXPERT = "expert:constant-scale"  # online: the information of a policy without preview
 PREVIEW_EXPERT = "expert:variable-scale"  # offline: plans from the future the preview shows
@@ -116,8 +117,8 @@ class StudyConfig:
     horizon: int = 2000  #: evaluation steps per episode (200 s at dt = 0.1 s)
     timesteps: int = 2_000_000  #: PPO time steps per training run (agent slots, as SB3 counts)
     recurrent_timesteps: int = 500_000
-    marl_seeds: int = 3
-    marl_timesteps: int = 240_000  #: MAPPO / IPPO time steps per run (robot slots; BenchMARL frames x N)
+    marl_seeds: int = 3  #: seeds of the other engines' learners (BenchMARL MAPPO / IPPO, RLlib PPO / MAPPO)
+    marl_timesteps: int = 240_000  #: their time steps per run (robot slots; BenchMARL frames x N)
     n_envs: int = 16
     n_steps: int = 128
     batch_size: int = 2048
@@ -383,6 +384,8 @@ LEARNER_SPECS: dict[str, dict[str, Any]] = {
     "recurrent-ppo": {"algo": "recurrent-ppo"},
     "mappo": {"algo": "benchmarl", "marl": "mappo"},
     "ippo": {"algo": "benchmarl", "marl": "ippo"},
+    "rllib-ppo": {"algo": "rllib", "rllib": "ppo"},
+    "rllib-mappo": {"algo": "rllib", "rllib": "mappo"},
 }
 
 
@@ -394,13 +397,14 @@ def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
     for learner in cfg.learners:
         ls = LEARNER_SPECS[learner]
         n, steps = {"recurrent-ppo": (cfg.recurrent_seeds, cfg.recurrent_timesteps),
-                    "benchmarl": (cfg.marl_seeds, cfg.marl_timesteps)}.get(ls["algo"], (cfg.seeds, cfg.timesteps))
+                    "benchmarl": (cfg.marl_seeds, cfg.marl_timesteps),
+                    "rllib": (cfg.marl_seeds, cfg.marl_timesteps)}.get(ls["algo"], (cfg.seeds, cfg.timesteps))
         for seed in range(n):
             units.append({
                 "id": f"{learner}-seed{seed}", "kind": "learner", "policy": learner, "algo": ls["algo"],
                 "seed": seed, "warm_start": ls.get("warm_start"),
                 "preview_steps": cfg.preview_steps if ls.get("preview") else 0,
-                "timesteps": steps, "study": c, **({"marl": ls["marl"]} if "marl" in ls else {}),
+                "timesteps": steps, "study": c, **{k: ls[k] for k in ("marl", "rllib") if k in ls},
             })
     for name in cfg.experts:
         units.append({"id": name.replace(":", "-"), "kind": "expert", "policy": name, "seed": 0,
@@ -432,10 +436,11 @@ def _run_trial(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     timing: dict[str, Any] = {}
     fallbacks = 0
     if spec["kind"] == "learner":
-        if spec["algo"] == "benchmarl":
-            from .study_marl import train_marl
+        if spec["algo"] in ("benchmarl", "rllib"):
+            from .study_marl import train_marl, train_rllib_learner
 
-            policy, timing = train_marl(spec, out / "run", _train_config(spec)["env"])
+            trainer = train_marl if spec["algo"] == "benchmarl" else train_rllib_learner
+            policy, timing = trainer(spec, out / "run", _train_config(spec)["env"])
         else:
             trainer = _train_recurrent if spec["algo"] == "recurrent-ppo" else _train_ppo
             policy, timing = trainer(spec, out / "run")
@@ -476,6 +481,10 @@ def unit_unavailable(spec: dict[str, Any]) -> str | None:
             require_marl()
         except ImportError as exc:
             return str(exc)
+    if spec.get("algo") == "rllib":
+        from .study_marl import rllib_unavailable
+
+        return rllib_unavailable()
     return None
 
 

@@ -1,4 +1,9 @@
-"""The study's BenchMARL learners: MAPPO and IPPO (extra ``marl``, :mod:`agents.benchmarl_task`).
+"""The study's learners from other engines: BenchMARL's MAPPO and IPPO (extra ``marl``,
+:mod:`agents.benchmarl_task`) and RLlib's PPO and MAPPO (extra ``ray``, ``agents.rllib_train``).
+
+RLlib's runs use that module's own settings file (the SB3 PPO settings in RLlib's names) with the
+env replaced by the study's training env; its batches are whole ``train_batch_size`` blocks, so a
+run trains the budget rounded up to a whole batch.
 
 They train on the same env as the study's PPO runs (the ``env`` section of the PPO settings the
 study uses: random targets, the study's training horizon, the same start-pose noise), with
@@ -17,7 +22,34 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["train_marl"]
+__all__ = ["rllib_unavailable", "train_marl", "train_rllib_learner"]
+
+
+def rllib_unavailable() -> str | None:
+    """Why RLlib learners cannot run in this install, or None."""
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:
+        return "RLlib training needs Ray: install the extra with pip install 'enclose-env[ray]'"
+    if importlib.util.find_spec("agents.rllib_train") is None:
+        return "RLlib training (agents.rllib_train) is not part of this version"
+    return None
+
+
+def train_rllib_learner(spec: dict[str, Any], run_dir: Path, env: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """Train the unit's RLlib PPO / MAPPO learner into ``run_dir`` on ``env``; returns (policy, timing)."""
+    import json
+
+    from . import rllib_train  # type: ignore[attr-defined]  # the ray extra's module
+    from .evaluate import load_model_policy
+
+    if run_dir.exists():  # a unit cut off mid-training starts again (it is deterministic)
+        shutil.rmtree(run_dir)
+    path = rllib_train.train_rllib(dict(env), int(spec["timesteps"]), run_dir, seed=int(spec["seed"]),
+                                   algo=spec["rllib"], progress=False, argv=["enclose", "study"])
+    timing = json.loads((Path(run_dir) / "timing.json").read_text())
+    timing.pop("env_fraction", None)
+    return load_model_policy(path), timing
 
 
 def train_marl(spec: dict[str, Any], run_dir: Path, env: dict[str, Any]) -> tuple[Any, dict[str, Any]]:

@@ -18,7 +18,7 @@ from enclose_env.atomic import write_text_atomic
 from .study_stats import iqm_ci, performance_profile
 
 METRICS = ("scale_error", "angle_error_deg", "effort", "collision_steps", "lost_events", "recovery_s")
-NO_PREVIEW_LEARNERS = ("ppo-warm", "ppo-scratch", "recurrent-ppo", "mappo", "ippo")
+NO_PREVIEW_LEARNERS = ("ppo-warm", "ppo-scratch", "recurrent-ppo", "mappo", "ippo", "rllib-ppo", "rllib-mappo")
 
 
 def _scores(results: list[dict[str, Any]], policy: str, cond: str, key: str = "time_in_fov") -> np.ndarray:

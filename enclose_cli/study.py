@@ -23,12 +23,14 @@ from .errors import GuardedCommand, check_writable
 @click.option("--recurrent-timesteps", type=click.IntRange(1), default=None, help="RecurrentPPO time steps per run.")
 @click.option("--n-random", type=click.IntRange(0, 10_000), default=None, help="Held-out random targets in the bank.")
 @click.option("--horizon", type=click.IntRange(1, 100_000), default=None, help="Evaluation steps per episode.")
-@click.option("--marl-seeds", type=click.IntRange(1, 100), default=None, help="Training seeds of mappo and ippo.")
+@click.option("--marl-seeds", type=click.IntRange(1, 100), default=None,
+              help="Training seeds of mappo, ippo, rllib-ppo and rllib-mappo.")
 @click.option("--marl-timesteps", type=click.IntRange(1), default=None,
-              help="MAPPO / IPPO time steps per run (robot slots, as for PPO).")
+              help="Time steps per run of mappo, ippo, rllib-ppo and rllib-mappo (robot slots, as for PPO).")
 @click.option("--learners", default=None, metavar="NAME,...",
               help="Learners to run, comma-separated (default: all: ppo-warm, ppo-scratch, ppo-preview, "
-                   "recurrent-ppo, mappo, ippo; mappo and ippo need the marl extra and are skipped without it).")
+                   "recurrent-ppo, mappo, ippo, rllib-ppo, rllib-mappo; mappo and ippo need the marl extra, "
+                   "rllib-* the ray extra, and are skipped without it).")
 @click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
               help="local: one unit after another in this process; ray: the units as Ray Tune trials "
                    "(needs the ray extra), --workers at once; same results.")

@@ -80,9 +80,10 @@ def test_units_cover_learners_seeds_and_experts():
     ids = [u["id"] for u in units]
     assert len(ids) == len(set(ids))
     assert sum(u["policy"] == "recurrent-ppo" for u in units) == 3
-    for marl in ("mappo", "ippo"):  # BenchMARL's learners: >= 3 seeds, their own budget
-        mine = [u for u in units if u["policy"] == marl]
-        assert len(mine) == 3 and all(u["algo"] == "benchmarl" and u["marl"] == marl for u in mine)
+    for name, algo, key, val in (("mappo", "benchmarl", "marl", "mappo"), ("ippo", "benchmarl", "marl", "ippo"),
+                                 ("rllib-ppo", "rllib", "rllib", "ppo"), ("rllib-mappo", "rllib", "rllib", "mappo")):
+        mine = [u for u in units if u["policy"] == name]  # the other engines' learners: >= 3 seeds, own budget
+        assert len(mine) == 3 and all(u["algo"] == algo and u[key] == val for u in mine)
         assert all(u["timesteps"] == cfg.marl_timesteps for u in mine)
     assert all(sum(u["policy"] == p for u in units) == 5 for p in ("ppo-warm", "ppo-scratch", "ppo-preview"))
     assert {u["policy"] for u in units if u["kind"] == "expert"} == set(st.EXPERTS)
@@ -203,6 +204,21 @@ def test_mappo_and_ippo_are_study_learners(tmp_path):
         assert (tmp_path / f"units/{name}-seed0/run/model.safetensors").is_file()
         assert s["timing"][f"{name}-seed0"]["frames"] >= 400 // 5
     _check_episode_pages(tmp_path, s, ("mappo", "ippo"))
+
+
+HAS_RLLIB = importlib.util.find_spec("ray") is not None and importlib.util.find_spec("agents.rllib_train") is not None
+
+
+@pytest.mark.skipif(not HAS_RLLIB, reason="needs the ray extra")
+def test_rllib_ppo_and_mappo_are_study_learners(tmp_path):
+    cfg = _tiny().replace(learners=("rllib-ppo", "rllib-mappo"), marl_seeds=1, marl_timesteps=400, experts=(),
+                          conditions=("nominal",))
+    run = st.run_study(cfg, tmp_path, progress=False)
+    assert sorted(run.ran) == ["rllib-mappo-seed0", "rllib-ppo-seed0"] and not run.not_run
+    s = json.loads((tmp_path / "summary.json").read_text())
+    for name in ("rllib-ppo", "rllib-mappo"):
+        assert s["policies"][name]["kind"] == "learner" and s["timing"][f"{name}-seed0"]["total_timesteps"] >= 400
+    _check_episode_pages(tmp_path, s, ("rllib-ppo", "rllib-mappo"))
 
 
 def test_run_trial_is_deterministic_for_an_expert(tmp_path):
