@@ -391,25 +391,32 @@ LEARNER_SPECS: dict[str, dict[str, Any]] = {
 
 # ---------------------------------------------------------------------------------------- units
 def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
-    """Every unit of the study, as the JSON-able spec :func:`run_trial` takes."""
+    """Every unit of the study, as the JSON-able spec :func:`run_trial` takes, in the order they run:
+    the experts (cheap), then seed 0 of every learner, then seed 1 of every learner, and so on, so
+    that a study stopped part way holds a balanced subset (every learner with as many seeds)."""
     c = cfg.to_dict()
-    units = []
-    for learner in cfg.learners:
+    learner_units = []
+    for k, learner in enumerate(cfg.learners):
         ls = LEARNER_SPECS[learner]
         n, steps = {"recurrent-ppo": (cfg.recurrent_seeds, cfg.recurrent_timesteps),
                     "benchmarl": (cfg.marl_seeds, cfg.marl_timesteps),
                     "rllib": (cfg.marl_seeds, cfg.marl_timesteps)}.get(ls["algo"], (cfg.seeds, cfg.timesteps))
         for seed in range(n):
-            units.append({
+            learner_units.append((seed, k, {
                 "id": f"{learner}-seed{seed}", "kind": "learner", "policy": learner, "algo": ls["algo"],
                 "seed": seed, "warm_start": ls.get("warm_start"),
                 "preview_steps": cfg.preview_steps if ls.get("preview") else 0,
                 "timesteps": steps, "study": c, **{k: ls[k] for k in ("marl", "rllib") if k in ls},
-            })
-    for name in cfg.experts:
-        units.append({"id": name.replace(":", "-"), "kind": "expert", "policy": name, "seed": 0,
-                      "preview_steps": 0, "study": c})
-    return units
+            }))
+    experts = [{"id": name.replace(":", "-"), "kind": "expert", "policy": name, "seed": 0, "preview_steps": 0,
+                "study": c} for name in cfg.experts]
+    return experts + [u for _, _, u in sorted(learner_units, key=lambda x: (x[0], x[1]))]
+
+
+def _report_order(cfg: StudyConfig, units: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Learners (in ``cfg.learners`` order, by seed), then experts: the report's row order."""
+    rank = {n: k for k, n in enumerate((*cfg.learners, *cfg.experts))}
+    return sorted(units, key=lambda u: (u["kind"] != "learner", rank[u["policy"]], u["seed"]))
 
 
 def run_trial(spec: dict[str, Any], outdir: str | os.PathLike) -> dict[str, Any]:
@@ -514,12 +521,13 @@ def _check_spec(out: Path, cfg: StudyConfig) -> None:
 
 def run_study(cfg: StudyConfig, outdir: str | os.PathLike, progress: bool = True,
               trial_fn: TrialFn | None = None, engine: str = "local", address: str | None = None,
-              workers: int = 2) -> StudyRun:
+              workers: int = 2, report_only: bool = False) -> StudyRun:
     """Run every unit not yet done (see the module docstring), then write the report.
 
     ``engine``: ``"local"`` (one unit after another here) or ``"ray"`` (Ray Tune trials, ``workers``
     at once on a private local Ray, or on the cluster at ``address``). Units whose extra is missing
-    (MAPPO / IPPO without ``marl``) are not run; the report names them and why."""
+    (MAPPO / IPPO without ``marl``) are not run; the report names them and why. ``report_only``:
+    run nothing, write the report of the units done so far (it lists those still to run)."""
     from tqdm.auto import tqdm
 
     from .study_report import write_study_report
@@ -542,7 +550,9 @@ def run_study(cfg: StudyConfig, outdir: str | os.PathLike, progress: bool = True
             run.not_run[spec["id"]] = why
         else:
             todo.append(spec)
-    if engine == "ray" and todo:
+    if report_only:
+        pass
+    elif engine == "ray" and todo:
         from .study_ray import run_units_on_ray
 
         run.ran += run_units_on_ray(todo, out, run_unit, address=address, workers=workers, progress=progress,
@@ -554,11 +564,12 @@ def run_study(cfg: StudyConfig, outdir: str | os.PathLike, progress: bool = True
             run_unit(spec, out, trial_fn)
             run.ran.append(spec["id"])
         bar.close()
-    done = [s for s in units if unit_done(out, s["id"])]
+    done = [s for s in _report_order(cfg, units) if unit_done(out, s["id"])]
     results = [json.loads((out / "units" / s["id"] / "result.json").read_text()) for s in done]
     run.wall_s = time.perf_counter() - t0
     bank = {"bank_id": BANK_ID, "bank_version": BANK_VERSION,
             "entries": [e for g in bank_entries(cfg, out) for e in g["entries"]]}
     not_run = {s["policy"]: run.not_run[s["id"]] for s in units if s["id"] in run.not_run}
-    write_study_report(cfg, results, out, bank, wall_s=run.wall_s, not_run=not_run)
+    pending = [s["id"] for s in units if s["id"] not in run.not_run and not unit_done(out, s["id"])]
+    write_study_report(cfg, results, out, bank, wall_s=run.wall_s, not_run=not_run, pending=pending)
     return run

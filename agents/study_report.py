@@ -31,9 +31,10 @@ def _scores(results: list[dict[str, Any]], policy: str, cond: str, key: str = "t
 
 
 def summarize_study(cfg, results: list[dict[str, Any]], bank: dict[str, Any], wall_s: float = 0.0,
-                    not_run: dict[str, str] | None = None) -> dict[str, Any]:
+                    not_run: dict[str, str] | None = None, pending: list[str] | None = None) -> dict[str, Any]:
     """The study's summary; ``bank``: ``{"bank_id", "bank_version", "entries"}`` of the bank used;
-    ``not_run``: policy -> why its units were not run (a missing extra)."""
+    ``not_run``: policy -> why its units were not run (a missing extra); ``pending``: ids of the
+    units not run yet (the study was stopped part way, or only its report was asked for)."""
     policies: dict[str, Any] = {}
     for r in results:
         sp = r["spec"]
@@ -63,6 +64,7 @@ def summarize_study(cfg, results: list[dict[str, Any]], bank: dict[str, Any], wa
         "wall_s": wall_s,
         "policies": policies,
         "not_run": dict(not_run or {}),
+        "pending_units": list(pending or []),
         "timing": timing,
         "goals": goals(policies, timing),
     }
@@ -217,10 +219,11 @@ def _episode_pages(results: list[dict[str, Any]], out: Path) -> list[tuple[str, 
 
 
 def write_study_report(cfg, results: list[dict[str, Any]], outdir: str | os.PathLike, bank: dict[str, Any],
-                       wall_s: float = 0.0, not_run: dict[str, str] | None = None, html: bool = True) -> Path:
+                       wall_s: float = 0.0, not_run: dict[str, str] | None = None, html: bool = True,
+                       pending: list[str] | None = None) -> Path:
     """Write summary.json, report.md, plots/ and (``html``) episodes/ into ``outdir``."""
     out = Path(outdir)
-    summary = summarize_study(cfg, results, bank, wall_s, not_run)
+    summary = summarize_study(cfg, results, bank, wall_s, not_run, pending)
     if not results:
         write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
         write_text_atomic(out / "report.md", _markdown(summary, None, []))
@@ -261,6 +264,10 @@ def _markdown(s: dict[str, Any], best: str | None, links: list[tuple[str, str, s
                      f"{d['lost_events']:.1f} | {d['recovery_s']:.2f} |")
     for n, why in s.get("not_run", {}).items():
         L += ["", f"Not run: {n}. {why}."]
+    if s.get("pending_units"):
+        L += ["", f"**Partial study**: {len(s['pending_units'])} unit(s) not run yet "
+              f"({', '.join(s['pending_units'])}); the runs column says how many seeds each learner has. "
+              "Rerunning the same command runs them and rewrites this report."]
     fb = [f"{n} ({p['fallbacks']})" for n, p in s["policies"].items() if p["fallbacks"]]
     if fb:
         L += ["", "Experts that followed the rigid formation where their plan was infeasible (episodes, all conditions): "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import click
 
@@ -38,10 +39,12 @@ from .errors import GuardedCommand, check_writable
               help="With --engine ray: units run at once (one CPU each).")
 @click.option("--address", default=None, metavar="HOST:PORT",
               help="With --engine ray: join this Ray cluster instead of starting a local one.")
+@click.option("--report-only", is_flag=True,
+              help="Run nothing: write the report of the units done so far (same settings as the run).")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 def study(outdir: str, quick: bool, budget: str | None, seeds, recurrent_seeds, timesteps, recurrent_timesteps, n_random, horizon,
           marl_seeds, marl_timesteps, learners, engine: str, workers: int, address: str | None,
-          no_progress: bool) -> None:
+          report_only: bool, no_progress: bool) -> None:
     """Train every learner with several seeds, evaluate them and every expert on one fixed bank under
     three conditions, and write OUTDIR/report.md, summary.json and plots/. Rerunning with the same
     settings resumes: finished units (OUTDIR/units/*/done) are not run again."""
@@ -50,7 +53,7 @@ def study(outdir: str, quick: bool, budget: str | None, seeds, recurrent_seeds, 
     check_writable(outdir, "OUTDIR", folder=True)
     from agents.study import LEARNERS, StudyConfig, run_study
 
-    if engine == "ray":
+    if engine == "ray" and not report_only:
         import importlib.util
 
         if importlib.util.find_spec("ray") is None:
@@ -73,7 +76,10 @@ def study(outdir: str, quick: bool, budget: str | None, seeds, recurrent_seeds, 
     if over:
         cfg = cfg.replace(**over)
     t0 = time.perf_counter()
-    run = run_study(cfg, outdir, progress=not no_progress, engine=engine, address=address, workers=workers)
+    if report_only and not (Path(outdir) / "study.json").is_file():
+        raise click.UsageError(f"--report-only: OUTDIR {outdir!r} holds no study yet; run it first")
+    run = run_study(cfg, outdir, progress=not no_progress, engine=engine, address=address, workers=workers,
+                    report_only=report_only)
     click.echo(f"{len(run.ran)} unit(s) run, {len(run.skipped)} already done; {time.perf_counter() - t0:.0f} s")
     for why in dict.fromkeys(run.not_run.values()):
         click.echo(f"note: {sum(w == why for w in run.not_run.values())} unit(s) not run: {why}")

@@ -90,6 +90,11 @@ def test_units_cover_learners_seeds_and_experts():
     assert next(u for u in units if u["policy"] == "ppo-preview")["preview_steps"] > 0
     assert "online:constant-scale" in st.EXPERTS and "offline:variable-scale" in st.EXPERTS
     json.dumps(units)  # specs are plain JSON: any engine can ship them
+    # experts first, then the seeds round-robin over the learners: a study stopped part way is balanced
+    kinds = [u["kind"] for u in units]
+    assert kinds == sorted(kinds, key=lambda k: k != "expert")
+    seeds = [u["seed"] for u in units if u["kind"] == "learner"]
+    assert seeds == sorted(seeds) and units[len(st.EXPERTS)]["policy"] == cfg.learners[0]
 
 
 SB3_LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo")
@@ -132,6 +137,11 @@ def test_tiny_study_end_to_end_then_resumes_without_work(tmp_path):
 
     # a unit whose marker is gone runs again (and only that one); other settings are refused
     (tmp_path / "units/online-constant-scale/done").unlink()
+    partial = st.run_study(cfg, tmp_path, progress=False, trial_fn=no_work, report_only=True)
+    assert not partial.ran
+    s2 = json.loads((tmp_path / "summary.json").read_text())
+    assert s2["pending_units"] == ["online-constant-scale"] and "online:constant-scale" not in s2["policies"]
+    assert "Partial study" in (tmp_path / "report.md").read_text()
     third = st.run_study(cfg, tmp_path, progress=False)
     assert third.ran == ["online-constant-scale"]
     with pytest.raises(ValueError, match="seeds"):
