@@ -91,6 +91,12 @@ __all__ = [
     "study_units",
 ]
 
+#: the StudyConfig fields that define the bank and its evaluation (an expert unit depends on these only)
+BANK_FIELDS = ("n_random", "horizon", "stress", "conditions")
+#: the fields that say how many units there are and their budgets (each unit carries its own)
+_COUNTS = ("seeds", "recurrent_seeds", "marl_seeds", "timesteps", "recurrent_timesteps", "marl_timesteps",
+           "learners", "experts")
+HYPERPARAMS_RLLIB = Path(__file__).parent / "hyperparams" / "rllib_ppo.yml"
 LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo", "mappo", "ippo", "rllib-ppo", "rllib-mappo")
 ENGINES = ("local", "ray")
 WARM_EXPERT = "expert:constant-scale"  # online: the information of a policy without preview
@@ -157,7 +163,7 @@ class StudyConfig:
     def quick(cls) -> StudyConfig:
         """The small version (<= 10 min on 2 cores): 2 seeds per learner, 5 random targets,
         300-step episodes, a few PPO rollouts per run, short BC / DAgger."""
-        return cls(seeds=2, recurrent_seeds=2, marl_seeds=2, marl_timesteps=2500, n_random=5, horizon=300,
+        return cls(seeds=2, recurrent_seeds=2, marl_seeds=2, marl_timesteps=1280, n_random=5, horizon=300,
                    timesteps=5120, recurrent_timesteps=2560,
                    n_envs=4, n_steps=64, batch_size=320, n_epochs=2, train_horizon=300, bc_steps=100,
                    dagger_iterations=1, dagger_steps=50, bc_epochs=5, critic_warmup_rollouts=1)
@@ -330,13 +336,18 @@ def _train_config(spec: dict[str, Any]) -> dict[str, Any]:
     return hp
 
 
+def _settings(spec: dict[str, Any]) -> dict[str, Any]:
+    """The unit's training settings: those recorded in its spec (what resume compares)."""
+    return copy.deepcopy(spec["train_config"]) if "train_config" in spec else _train_config(spec)
+
+
 def _train_recurrent(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str, Any]]:
     import torch
     from sb3_contrib import RecurrentPPO
 
     from .train import make_vec_env
 
-    hp = _train_config(spec)
+    hp = _settings(spec)
     env = make_vec_env(hp)
     ak = {k: hp["algo_kwargs"][k] for k in ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma",
                                              "gae_lambda", "clip_range", "ent_coef", "max_grad_norm")}
@@ -365,7 +376,7 @@ def _train_ppo(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str, Any]
     from .evaluate import load_model_policy
     from .train import train
 
-    hp = _train_config(spec)
+    hp = _settings(spec)
     cfg_path = run_dir.parent / "ppo.yml"
     write_text_atomic(cfg_path, yaml.safe_dump({"algo": "ppo", **hp}, sort_keys=False))
     if run_dir.exists():  # a unit cut off mid-training starts again (it is deterministic)
@@ -395,6 +406,9 @@ def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
     the experts (cheap), then seed 0 of every learner, then seed 1 of every learner, and so on, so
     that a study stopped part way holds a balanced subset (every learner with as many seeds)."""
     c = cfg.to_dict()
+    # a unit's spec holds what its result depends on, and no more: adding seeds or learners to a
+    # study leaves the other units' specs (and so their results) as they are
+    per_learner = {k: v for k, v in c.items() if k not in _COUNTS}
     learner_units = []
     for k, learner in enumerate(cfg.learners):
         ls = LEARNER_SPECS[learner]
@@ -406,11 +420,24 @@ def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
                 "id": f"{learner}-seed{seed}", "kind": "learner", "policy": learner, "algo": ls["algo"],
                 "seed": seed, "warm_start": ls.get("warm_start"),
                 "preview_steps": cfg.preview_steps if ls.get("preview") else 0,
-                "timesteps": steps, "study": c, **{k: ls[k] for k in ("marl", "rllib") if k in ls},
+                "timesteps": steps, "study": per_learner, **{k: ls[k] for k in ("marl", "rllib") if k in ls},
             }))
+    for _, _, u in learner_units:
+        hp = _train_config(u)
+        # the other engines train with their own settings on the PPO runs' env: only that env counts
+        u["train_config"] = hp if u["algo"] in ("ppo", "recurrent-ppo") else {"env": hp["env"]}
+        if u["algo"] == "rllib":
+            u["settings_sha256"] = _file_digest(HYPERPARAMS_RLLIB)
+    bank_only = {k: c[k] for k in BANK_FIELDS}
     experts = [{"id": name.replace(":", "-"), "kind": "expert", "policy": name, "seed": 0, "preview_steps": 0,
-                "study": c} for name in cfg.experts]
+                "study": bank_only} for name in cfg.experts]
     return experts + [u for _, _, u in sorted(learner_units, key=lambda x: (x[0], x[1]))]
+
+
+def _file_digest(path: Path) -> str | None:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
 def _report_order(cfg: StudyConfig, units: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -447,7 +474,7 @@ def _run_trial(spec: dict[str, Any], out: Path) -> dict[str, Any]:
             from .study_marl import train_marl, train_rllib_learner
 
             trainer = train_marl if spec["algo"] == "benchmarl" else train_rllib_learner
-            policy, timing = trainer(spec, out / "run", _train_config(spec)["env"])
+            policy, timing = trainer(spec, out / "run", _settings(spec)["env"])
         else:
             trainer = _train_recurrent if spec["algo"] == "recurrent-ppo" else _train_ppo
             policy, timing = trainer(spec, out / "run")
@@ -479,6 +506,16 @@ def unit_done(outdir: str | os.PathLike, unit_id: str) -> bool:
     return (Path(outdir) / "units" / unit_id / "done").is_file()
 
 
+def unit_current(outdir: str | os.PathLike, spec: dict[str, Any]) -> bool:
+    """Done, with this very spec (settings included): a unit whose settings changed runs again."""
+    udir = Path(outdir) / "units" / spec["id"]
+    if not unit_done(outdir, spec["id"]):
+        return False
+    stored = udir / "spec.json"
+    have = json.loads(stored.read_text()) if stored.is_file() else json.loads((udir / "result.json").read_text())["spec"]
+    return have == json.loads(json.dumps(spec))
+
+
 def unit_unavailable(spec: dict[str, Any]) -> str | None:
     """Why this unit cannot run in this install (a missing extra), or None."""
     if spec.get("algo") == "benchmarl":
@@ -499,24 +536,29 @@ def run_unit(spec: dict[str, Any], outdir: str | os.PathLike, trial_fn: TrialFn 
     """Run one unit into ``outdir/units/<id>`` and mark it done: result.json, then ``done``, both
     atomic, so a unit either counts in full or runs again. Every engine calls this."""
     udir = Path(outdir) / "units" / spec["id"]
+    (udir / "done").unlink(missing_ok=True)  # a unit run again (new settings) is not done until it is
     res = (trial_fn or run_trial)(spec, udir)
     write_text_atomic(udir / "result.json", json.dumps(res))
+    write_text_atomic(udir / "spec.json", json.dumps(spec))
     write_text_atomic(udir / "done", time.strftime("%Y-%m-%dT%H:%M:%SZ\n", time.gmtime()))
     return res
 
 
 def _check_spec(out: Path, cfg: StudyConfig) -> None:
+    """One OUTDIR holds one bank: other bank settings are refused. Learner settings may change: the
+    units whose spec changed run again, the others are kept (study.json records the latest)."""
     path = out / "study.json"
-    want = {"bank_id": BANK_ID, "bank_version": BANK_VERSION, "config": cfg.to_dict()}
+    c = cfg.to_dict()
+    want = {"bank_id": BANK_ID, "bank_version": BANK_VERSION, "bank": {k: c[k] for k in BANK_FIELDS}}
     if path.exists():
         have = json.loads(path.read_text())
-        if have != want:
-            diff = sorted(k for k in set(have.get("config", {})) | set(want["config"])
-                          if have.get("config", {}).get(k) != want["config"].get(k))
-            raise ValueError(f"outdir = {str(out)!r} holds a study with other settings ({', '.join(diff) or 'bank'});"
-                             " choose another OUTDIR or rerun with its settings")
-    else:
-        write_text_atomic(path, json.dumps(want, indent=2))
+        have_bank = have.get("bank", {k: have.get("config", {}).get(k) for k in BANK_FIELDS})
+        if {k: have.get(k) for k in ("bank_id", "bank_version")} != {k: want[k] for k in ("bank_id", "bank_version")} \
+                or have_bank != want["bank"]:
+            diff = sorted(k for k in BANK_FIELDS if have_bank.get(k) != want["bank"][k])
+            raise ValueError(f"outdir = {str(out)!r} holds a study of another bank ({', '.join(diff) or 'bank version'});"
+                             " choose another OUTDIR or rerun with its bank settings")
+    write_text_atomic(path, json.dumps({**want, "config": c}, indent=2))
 
 
 def run_study(cfg: StudyConfig, outdir: str | os.PathLike, progress: bool = True,
@@ -544,7 +586,7 @@ def run_study(cfg: StudyConfig, outdir: str | os.PathLike, progress: bool = True
     units = study_units(cfg)
     todo = []
     for spec in units:
-        if unit_done(out, spec["id"]):
+        if unit_current(out, spec):
             run.skipped.append(spec["id"])
         elif (why := unit_unavailable(spec)) is not None:
             run.not_run[spec["id"]] = why
@@ -564,12 +606,12 @@ def run_study(cfg: StudyConfig, outdir: str | os.PathLike, progress: bool = True
             run_unit(spec, out, trial_fn)
             run.ran.append(spec["id"])
         bar.close()
-    done = [s for s in _report_order(cfg, units) if unit_done(out, s["id"])]
+    done = [s for s in _report_order(cfg, units) if unit_current(out, s)]
     results = [json.loads((out / "units" / s["id"] / "result.json").read_text()) for s in done]
     run.wall_s = time.perf_counter() - t0
     bank = {"bank_id": BANK_ID, "bank_version": BANK_VERSION,
             "entries": [e for g in bank_entries(cfg, out) for e in g["entries"]]}
     not_run = {s["policy"]: run.not_run[s["id"]] for s in units if s["id"] in run.not_run}
-    pending = [s["id"] for s in units if s["id"] not in run.not_run and not unit_done(out, s["id"])]
+    pending = [s["id"] for s in units if s["id"] not in run.not_run and not unit_current(out, s)]
     write_study_report(cfg, results, out, bank, wall_s=run.wall_s, not_run=not_run, pending=pending)
     return run

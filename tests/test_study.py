@@ -144,8 +144,23 @@ def test_tiny_study_end_to_end_then_resumes_without_work(tmp_path):
     assert "Partial study" in (tmp_path / "report.md").read_text()
     third = st.run_study(cfg, tmp_path, progress=False)
     assert third.ran == ["online-constant-scale"]
-    with pytest.raises(ValueError, match="seeds"):
-        st.run_study(cfg.replace(seeds=3), tmp_path, progress=False)
+    # another bank is refused; more seeds run only the new units; new settings rerun only their units
+    with pytest.raises(ValueError, match="n_random"):
+        st.run_study(cfg.replace(n_random=3), tmp_path, progress=False)
+    ran = []
+
+    def record(spec, outdir):
+        ran.append(spec["id"])
+        return st.run_trial(spec, outdir)
+
+    st.run_study(cfg.replace(seeds=3, recurrent_seeds=2), tmp_path, progress=False, trial_fn=record)
+    assert sorted(ran) == ["ppo-preview-seed2", "ppo-scratch-seed2", "ppo-warm-seed2"]
+    ran.clear()
+    st.run_study(cfg.replace(seeds=3, timesteps=1280, learners=("ppo-scratch",)), tmp_path, progress=False,
+                 trial_fn=record)
+    assert ran == ["ppo-scratch-seed0", "ppo-scratch-seed1", "ppo-scratch-seed2"]  # the expert is kept
+    s3 = json.loads((tmp_path / "summary.json").read_text())
+    assert set(s3["policies"]) == {"ppo-scratch", "online:constant-scale"} and s3["policies"]["ppo-scratch"]["runs"] == 3
 
 
 def _check_episode_pages(out, summary, policies):
