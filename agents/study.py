@@ -424,8 +424,13 @@ def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
             }))
     for _, _, u in learner_units:
         hp = _train_config(u)
-        # the other engines train with their own settings on the PPO runs' env: only that env counts
-        u["train_config"] = hp if u["algo"] in ("ppo", "recurrent-ppo") else {"env": hp["env"]}
+        if u["algo"] in ("ppo", "recurrent-ppo"):
+            u["train_config"] = hp
+            continue
+        # the other engines train with their own settings on the PPO runs' env: only that env and
+        # the rollout size (their collection batch) count, not the SB3 learners' settings
+        u["train_config"] = {"env": hp["env"]}
+        u["study"] = {k: c[k] for k in (*BANK_FIELDS, "n_envs", "n_steps")}
         if u["algo"] == "rllib":
             u["settings_sha256"] = _file_digest(HYPERPARAMS_RLLIB)
     bank_only = {k: c[k] for k in BANK_FIELDS}
