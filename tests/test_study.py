@@ -90,6 +90,12 @@ def test_units_cover_learners_seeds_and_experts():
     assert next(u for u in units if u["policy"] == "ppo-preview")["preview_steps"] > 0
     assert "online:constant-scale" in st.EXPERTS and "offline:variable-scale" in st.EXPERTS
     json.dumps(units)  # specs are plain JSON: any engine can ship them
+    # a unit's spec holds what its result depends on: the SB3 warm start's settings do not touch the
+    # experts or the other engines' learners, and more seeds leave the existing units as they are
+    other = {u["id"]: u for u in st.study_units(cfg.replace(bc_steps=123, seeds=6))}
+    for u in units:
+        same = u["kind"] == "expert" or u["algo"] in ("benchmarl", "rllib")
+        assert (other[u["id"]] == u) == same, u["id"]
     # experts first, then the seeds round-robin over the learners: a study stopped part way is balanced
     kinds = [u["kind"] for u in units]
     assert kinds == sorted(kinds, key=lambda k: k != "expert")
