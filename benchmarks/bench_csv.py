@@ -3,7 +3,7 @@
 Each measurement runs in a fresh interpreter (so its peak resident set, ``ru_maxrss``, belongs to that
 load alone) and subtracts the interpreter's own peak after the imports (its baseline). Reported:
 
-- ``parse``: :func:`enclose_env.target._load_columns` (C parse, row checks) -> t, v, omega;
+- ``parse``: :func:`enclose_env.target_csv.load_columns` (C parse, row checks) -> t, v, omega;
 - ``from_csv``: the whole load, the TargetMotion (8 float64 columns, 64 B a row) included;
 - ``refuse``: a file over PROFILE_MAX_SAMPLES rows, refused without reading past the limit.
 
@@ -26,13 +26,14 @@ CHILD = r"""
 import json, resource, sys, time
 import numpy as np
 from enclose_env import target as tg
+from enclose_env import target_csv
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 mode, path = sys.argv[1], sys.argv[2]
 t0 = time.perf_counter()
 err = None
 try:
     if mode == "parse":
-        n = tg._load_columns(path)[0].size
+        n = target_csv.load_columns(path)[0].size
     else:
         n = tg.from_csv(path).t.size
 except ValueError as exc:

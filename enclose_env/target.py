@@ -14,10 +14,7 @@ Generators: :func:`paper_ellipse` (the scenario of ``shared/paper/README.md``), 
 
 from __future__ import annotations
 
-import csv
 import math
-import warnings
-from array import array
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +24,10 @@ import numpy as np
 
 from .compiled import njit_cached
 from .geometry import check_finite
+from .target_csv import (  # noqa: F401 (re-exported: the profile limits are part of this module's API)
+    PROFILE_MAX_SAMPLES, PROFILE_MAX_SPAN, PROFILE_MIN_STEP, PROFILE_RANGES, check_profile_range,
+)
+from .target_csv import csv_where, load_columns
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 _GL_NODES01 = 0.5 * (_GL_NODES + 1.0)  # nodes on [0, 1]
@@ -427,159 +428,6 @@ def smooth_random(
     return TargetMotion.from_velocity_profile(t, v, omega, vdot, omegadot, phi0=phi0, name="random")
 
 
-#: the physically meaningful range of a target profile (a fast car, a drone): values outside are
-#: refused by :func:`from_csv` and by the planner, since the planner's formulas (eq. 9-28) lose all
-#: precision long before float64 overflows (v = 1e300 m/s, t = 1e300 s)
-PROFILE_RANGES = {
-    "t": (-1e7, 1e7),  # s, absolute times
-    "v": (-100.0, 100.0),  # m/s
-    "omega": (-2 * math.pi, 2 * math.pi),  # rad/s: at most one turn per second
-}
-#: longest time span (s), shortest step between samples (s) and most samples of a profile
-PROFILE_MAX_SPAN = 1e6
-PROFILE_MIN_STEP = 1e-4
-PROFILE_MAX_SAMPLES = 2_000_000
-_UNITS = {"t": "s", "v": "m/s", "omega": "rad/s"}
-_CSV_COLS = ("t", "v", "omega")
-
-
-def _range_error(col: str, val: float, where: str) -> ValueError:
-    lo, hi = PROFILE_RANGES[col]
-    return ValueError(f"{where}column {col!r} = {val!r} is outside the allowed range [{lo:g}, {hi:g}] {_UNITS[col]}")
-
-
-def check_profile_range(t, v, omega, where: str = "") -> None:
-    """ValueError (naming the column, the value and the allowed range) unless the profile lies in
-    :data:`PROFILE_RANGES`, spans at most PROFILE_MAX_SPAN s with steps of at least
-    PROFILE_MIN_STEP s and has at most PROFILE_MAX_SAMPLES samples. ``where`` prefixes the message."""
-    t, v, omega = (np.asarray(x, dtype=float) for x in (t, v, omega))
-    if t.size > PROFILE_MAX_SAMPLES:
-        raise ValueError(f"{where}{t.size} samples are more than the allowed {PROFILE_MAX_SAMPLES}")
-    for col, arr in (("t", t), ("v", v), ("omega", omega)):
-        lo, hi = PROFILE_RANGES[col]
-        bad = np.flatnonzero(~((arr >= lo) & (arr <= hi)))
-        if bad.size:
-            raise _range_error(col, float(arr[bad[0]]), where)
-    if t.size >= 2:
-        span = float(t[-1] - t[0])
-        if span > PROFILE_MAX_SPAN:
-            raise ValueError(f"{where}column 't' spans {span:g} s, more than the allowed {PROFILE_MAX_SPAN:g} s")
-        step = float(np.min(np.diff(t)))
-        if step < PROFILE_MIN_STEP:
-            raise ValueError(f"{where}column 't' has a step of {step:g} s, less than the allowed {PROFILE_MIN_STEP:g} s")
-
-
-def _csv_where(path: Path) -> str:
-    return f"target CSV {str(path)!r}"
-
-
-def _csv_error(exc: csv.Error) -> str:
-    if "field limit" in str(exc):
-        return f"{exc}: no number of a profile is that long"
-    return str(exc)
-
-
-def _read_header(path: Path) -> tuple[list[str], int]:
-    """The stripped header fields and the number of physical lines they span."""
-    with path.open(newline="", encoding="utf-8-sig") as fh:
-        reader = csv.reader(fh)
-        header = [h.strip() for h in next(reader, [])]
-        return header, reader.line_num
-
-
-def _scan_rows(path: Path, cols: tuple[int, int, int], skip: int):
-    """The slow, exact path: parse row by row with the csv module, raising the first bad row's error
-    with its 1-based line number; returns (t, v, omega) in ``array('d')`` columns (24 B a row) when every
-    row is good. Used when the C parser refuses the file, and to find the line of a bad value."""
-    where = _csv_where(path)
-    out = (array("d"), array("d"), array("d"))
-    prev_t = None
-    with path.open(newline="", encoding="utf-8-sig") as fh:
-        reader = csv.reader(fh)
-        for _ in range(skip):
-            next(reader, None)
-        while True:
-            try:
-                row = next(reader)
-            except StopIteration:
-                break
-            except csv.Error as exc:
-                raise ValueError(f"{where} line {reader.line_num}: {_csv_error(exc)}") from exc
-            if not row:  # blank lines carry no sample (the C parser skips them too)
-                continue
-            line = reader.line_num
-            vals = []
-            for col, j in zip(_CSV_COLS, cols):
-                raw = row[j] if j < len(row) else None
-                try:
-                    val = float(raw)
-                except (TypeError, ValueError):
-                    raise ValueError(f"{where} line {line}: column {col!r} is not a number ({raw!r})") from None
-                if not math.isfinite(val):
-                    raise ValueError(f"{where} line {line}: column {col!r} must be finite, got {raw!r}")
-                lo, hi = PROFILE_RANGES[col]
-                if not lo <= val <= hi:
-                    raise _range_error(col, val, f"{where} line {line}: ")
-                vals.append(val)
-            if prev_t is not None and vals[0] <= prev_t:
-                raise ValueError(
-                    f"{where} line {line}: t = {vals[0]!r} is not greater than the previous row's "
-                    f"t = {prev_t!r} (time must be strictly increasing)"
-                )
-            prev_t = vals[0]
-            for a, x in zip(out, vals):
-                a.append(x)
-            if len(out[0]) > PROFILE_MAX_SAMPLES:  # memory bounded before the arrays are built
-                raise ValueError(f"{where} has more than the allowed {PROFILE_MAX_SAMPLES} rows")
-    return tuple(np.frombuffer(a, dtype=float) if len(a) else np.zeros(0) for a in out)
-
-
-def _load_columns(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t, v, omega) of a target CSV, validated row by row (see :func:`from_csv`).
-
-    numpy's C reader (``np.loadtxt``) parses the file at C speed into one (rows, 3) array, at most
-    PROFILE_MAX_SAMPLES + 1 rows (so memory is bounded by the limit, not by the file); any file it
-    refuses, and any row that fails a check, is re-scanned by the csv module to name the line.
-    """
-    path = Path(path)
-    where = _csv_where(path)
-    if not path.is_file():
-        raise ValueError(f"{where} does not exist")
-    try:
-        header, skip = _read_header(path)
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{where} is not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8 CSV") from None
-    except csv.Error as exc:
-        raise ValueError(f"{where} line 1: {_csv_error(exc)}") from exc
-    missing = [c for c in _CSV_COLS if c not in header]
-    if missing:
-        raise ValueError(
-            f"{where} lacks column(s) {missing}; the header must contain t,v,omega (got {header[:20]})"
-        )
-    cols = tuple(header.index(c) for c in _CSV_COLS)
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as fh, warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # "no data" / blank-line notes: counted below
-            arr = np.loadtxt(fh, delimiter=",", usecols=cols, skiprows=skip, max_rows=PROFILE_MAX_SAMPLES + 1,
-                             comments=None, quotechar='"', dtype=float, ndmin=2)
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{where} is not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8 CSV") from None
-    except ValueError:  # not a number, a short row, ...: the exact scan names the line
-        return _scan_rows(path, cols, skip)
-    if arr.shape[0] > PROFILE_MAX_SAMPLES:
-        raise ValueError(f"{where} has more than the allowed {PROFILE_MAX_SAMPLES} rows")
-    t, v, w = (np.ascontiguousarray(arr[:, k]) for k in range(3))
-    del arr
-    ok = np.isfinite(t) & np.isfinite(v) & np.isfinite(w)
-    for col, x in zip(_CSV_COLS, (t, v, w)):
-        lo, hi = PROFILE_RANGES[col]
-        ok &= (x >= lo) & (x <= hi)
-    ok[1:] &= t[1:] > t[:-1]
-    if not ok.all():
-        return _scan_rows(path, cols, skip)  # raises with the line of the first bad row
-    return t, v, w
-
-
 def from_csv(path: str | Path) -> TargetMotion:
     """Load a profile from a UTF-8 CSV file with header ``t,v,omega`` (a byte-order mark is accepted,
     extra columns are ignored, blank lines skipped).
@@ -588,10 +436,10 @@ def from_csv(path: str | Path) -> TargetMotion:
     :data:`PROFILE_RANGES` (and spans, steps and sizes outside :func:`check_profile_range`) too.
     """
     path = Path(path)
-    t, v, w = _load_columns(path)
+    t, v, w = load_columns(path)
     if t.size < 2:
-        raise ValueError(f"{_csv_where(path)} needs at least 2 data rows, got {t.size}")
-    check_profile_range(t, v, w, f"{_csv_where(path)}: ")
+        raise ValueError(f"{csv_where(path)} needs at least 2 data rows, got {t.size}")
+    check_profile_range(t, v, w, f"{csv_where(path)}: ")
     return TargetMotion.from_velocity_profile(t, v, w, name=path.stem)
 
 

@@ -19,6 +19,7 @@ import pytest
 
 from enclose_env import budget
 from enclose_env import target as tg
+from enclose_env import target_csv
 from enclose_env.atomic import TEMP_MARKER, atomic_path, clean_stale
 from enclose_env.config import EnvConfig
 from enclose_env.core import EncloseCore
@@ -192,7 +193,7 @@ def test_csv_errors_name_the_file_and_line(tmp_path, data, pattern):
 
 
 def test_csv_too_many_rows_refused_without_reading_them_all(tmp_path, monkeypatch):
-    monkeypatch.setattr(tg, "PROFILE_MAX_SAMPLES", 100)
+    monkeypatch.setattr(target_csv, "PROFILE_MAX_SAMPLES", 100)  # the loader reads its own limit
     rows = "\n".join(f"{k * 0.1:.1f},1,0" for k in range(1000))
     with pytest.raises(ValueError, match="more than the allowed 100 rows"):
         tg.from_csv(_csv(tmp_path, "t,v,omega\n" + rows + "\n"))
@@ -205,7 +206,7 @@ def test_csv_fast_path_equals_python_float_of_every_field(tmp_path):
     w = rng.uniform(-1, 1, 500)
     lines = [f"{float(a)!r},{float(b):.3e},{float(c):.17g}" for a, b, c in zip(t, v, w)]
     path = _csv(tmp_path, "t,v,omega\n" + "\n".join(lines) + "\n")
-    got = tg._load_columns(path)
+    got = target_csv.load_columns(path)
     rows = [tuple(float(x) for x in ln.split(",")) for ln in lines]
     for k in range(3):
         assert np.array_equal(got[k], np.array([r[k] for r in rows]))  # bit for bit
