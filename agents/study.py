@@ -345,7 +345,7 @@ def _train_recurrent(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str
     import torch
     from sb3_contrib import RecurrentPPO
 
-    from .train import make_vec_env
+    from .train import make_vec_env, quiet_logger
 
     hp = _settings(spec)
     env = make_vec_env(hp)
@@ -356,6 +356,7 @@ def _train_recurrent(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str
                          policy_kwargs={"net_arch": {"pi": [128, 128], "vf": [128, 128]}, "lstm_hidden_size": 64,
                                         "log_std_init": -1.0},
                          **ak)
+    model.set_logger(quiet_logger())  # no SB3-* folder in the temp dir
     env.env_time, env.env_steps = 0.0, 0
     t0 = time.perf_counter()
     model.learn(int(spec["timesteps"]))

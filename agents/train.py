@@ -36,6 +36,7 @@ import yaml
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import Logger
 
 from enclose_env.config import EnvConfig
 
@@ -129,6 +130,14 @@ def _policy_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
         kw["features_extractor_class"] = TimeMaskedExtractor
         kw["share_features_extractor"] = True
     return kw
+
+
+def quiet_logger() -> Logger:
+    """An SB3 logger that writes nothing anywhere. A model trained without ``tensorboard_log`` and
+    without ``set_logger`` gets SB3's default logger, which creates an empty folder
+    ``$TMPDIR/SB3-<date>`` on every ``learn()`` and never removes it; every model this package trains
+    outside a run folder's TensorBoard log gets this one instead (``model.set_logger(quiet_logger())``)."""
+    return Logger(folder=None, output_formats=[])
 
 
 def make_vec_env(cfg: dict[str, Any], expert: Any | None = None, n_envs: int | None = None) -> EncloseVecEnv:

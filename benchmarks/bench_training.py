@@ -20,7 +20,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from agents.train import HYPERPARAMS_DIR, load_config
+from agents.train import HYPERPARAMS_DIR, load_config, quiet_logger
 from agents.vec_env import EncloseVecEnv
 from enclose_env.config import EnvConfig
 
@@ -74,6 +74,7 @@ def run(kind: str, cfg: EnvConfig, algo_kwargs: dict, policy_kwargs: dict, n_env
         policy_kwargs=policy_kwargs,
         **algo_kwargs,
     )
+    model.set_logger(quiet_logger())  # no SB3-* folder in the temp dir
     t0 = time.perf_counter()
     model.learn(timesteps)
     wall = time.perf_counter() - t0

@@ -31,6 +31,7 @@ from agents.model_format import (
     read_description,
     save_policy,
 )
+from agents.train import quiet_logger
 from agents.vec_env import EncloseVecEnv
 from enclose_cli.main import main
 from enclose_env.config import EnvConfig
@@ -51,6 +52,7 @@ def _trained(cls, seed: int = 0):
     }
     kw = dict(n_steps=8, batch_size=20, n_epochs=2) if cls is PPO else dict(learning_starts=5, buffer_size=500, batch_size=16)
     model = cls("MlpPolicy", env, seed=seed, device="cpu", policy_kwargs=pk, **kw)
+    model.set_logger(quiet_logger())  # no SB3-* folder in the temp dir
     return model.learn(80)  # a few updates: weights and optimiser state away from their initial values
 
 

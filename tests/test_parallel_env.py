@@ -292,3 +292,22 @@ def test_any_config_and_any_actions_stay_finite_and_in_bounds(n_robots, fov, d0,
             break
         obs, rew, _, _, infos = e.step({a: rng.uniform(-3, 3, 2) for a in e.agents})
         assert all(np.isfinite(r) and r <= 0.0 for r in rew.values())
+
+
+def test_agent_robot_k_is_array_index_k_and_the_docs_say_robot_k_plus_one():
+    from pathlib import Path
+
+    e = EncloseParallelEnv(**SHORT)
+    obs, _ = e.reset(seed=3)
+    n = e.core.N
+    assert e.agents == [f"robot_{k}" for k in range(n)]
+    core = EncloseCore(EnvConfig(**SHORT), 1)
+    ref, _ = core.reset(seeds=3)
+    acts = {f"robot_{k}": np.array([0.1 * k, -0.05 * k], dtype=np.float32) for k in range(n)}
+    obs, rew, *_ = e.step(acts)
+    ref, ref_rew, *_ = core.step(np.array([[acts[f"robot_{k}"] for k in range(n)]], dtype=float))
+    for k in range(n):
+        np.testing.assert_array_equal(obs[f"robot_{k}"], ref[0, k])
+        assert rew[f"robot_{k}"] == ref_rew[0, k]
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "environment.md").read_text()
+    assert "`robot_k` is robot k + 1" in doc and "`robot_0` is robot 1" in doc

@@ -11,6 +11,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor
 
+from agents.train import quiet_logger
 from agents.vec_env import EncloseVecEnv
 from enclose_env.config import EnvConfig
 from enclose_env.core import OBS_DIM, EncloseCore
@@ -165,6 +166,7 @@ def test_ppo_seeding_reproduces_bit_for_bit():
             device="cpu",
             policy_kwargs={"net_arch": [16]},
         )
+        model.set_logger(quiet_logger())  # no SB3-* folder in the temp dir
         model.learn(2 * 16 * 10)
         return env, [p.detach().clone() for p in model.policy.parameters()]
 
