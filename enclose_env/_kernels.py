@@ -25,15 +25,18 @@ from .sensing import usable_half_angle_scalar
 
 TWO_PI = 2.0 * math.pi
 
-#: rows of the ``info`` block filled by :func:`step_observe`
+#: rows of the ``info`` block filled by :func:`step_observe` (its row I_REWARD holds the rewards)
 INFO_ROWS = ("bearing", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance")
+#: rows of the int8 ``flags`` block of :func:`step_observe`: three 0/1 rows (read as bool) and the
+#: unseen_reason codes (``obstacles.UNSEEN_REASONS``)
+FLAG_ROWS = ("in_fov", "target_visible", "collision", "unseen_reason")
 #: entries of the ``par`` vector of :func:`step_observe`
 PAR = (
     "max_speed", "max_turn_rate", "dt", "inv_observation_scale", "fov_half_angle", "target_radius",
     "w_fov", "w_fov_excess", "w_formation", "w_control", "obs_clip", "horizon",
     "inv_max_speed", "inv_max_turn_rate", "inv_max_speed_dot", "inv_max_turn_rate_dot",
     "camera", "camera_range", "share", "sense_in_kernel", "inv_age_scale",
-    "robot_safety_radius", "target_safety_radius", "w_collision",
+    "robot_safety_radius", "target_safety_radius", "w_collision", "terminate_on_collision",
 )
 #: observation layout, one row per robot (the meaning of each column: ``core.OBS_DOCS``)
 OBS_FIELDS = (
@@ -53,8 +56,10 @@ TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
     P_W_FOV, P_W_FOV_EXCESS, P_W_FORMATION, P_W_CONTROL, P_OBS_CLIP, P_HORIZON,
     P_INV_MAX_SPEED, P_INV_MAX_TURN_RATE, P_INV_MAX_SPEED_DOT, P_INV_MAX_TURN_RATE_DOT,
     P_CAMERA, P_CAMERA_RANGE, P_SHARE, P_SENSE_IN_KERNEL, P_INV_AGE_SCALE,
-    P_ROBOT_SAFETY_RADIUS, P_TARGET_SAFETY_RADIUS, P_W_COLLISION,
+    P_ROBOT_SAFETY_RADIUS, P_TARGET_SAFETY_RADIUS, P_W_COLLISION, P_TERMINATE_ON_COLLISION,
 ) = range(len(PAR))
+#: ``par`` holds PAR, then the obstacle scalars (``obstacles.OPAR``) from index P_OPAR on: one argument
+P_OPAR = len(PAR)
 (
     O_BEARING, O_FOV_MARGIN, O_RANGE, O_TARGET_FX, O_TARGET_FY, O_TARGET_COS_HEADING, O_TARGET_SIN_HEADING,
     O_TARGET_V, O_TARGET_OMEGA, O_TARGET_VDOT, O_TARGET_OMEGADOT, O_LAST_V, O_LAST_OMEGA,
@@ -62,6 +67,8 @@ TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
     O_TARGET_VISIBLE, O_TARGET_AGE, O_TARGET_SHARED,
 ) = range(len(OBS_FIELDS))
 (I_BEARING, I_FOV_MARGIN, I_D, I_THETA, I_SCALE_ERROR, I_ANGLE_ERROR, I_SLOT_DISTANCE) = range(len(INFO_ROWS))
+I_REWARD = len(INFO_ROWS)
+F_IN_FOV, F_TARGET_VISIBLE, F_COLLISION, F_UNSEEN_REASON = range(len(FLAG_ROWS))
 (
     RC_CAMERA_COS, RC_CAMERA_SIN, RC_THETA0, RC_D0, RC_SLOT_X, RC_SLOT_Y, RC_SLOT_COS, RC_SLOT_SIN,
     RC_SLOT_RADIUS_OBS,
@@ -88,6 +95,7 @@ def _check_names(names: tuple[str, ...], prefix: str, aliases: dict[str, str]) -
 _check_names(PAR, "P_", {"inv_observation_scale": "inv_scale"})
 _check_names(OBS_FIELDS, "O_", {})
 _check_names(INFO_ROWS, "I_", {})
+_check_names(FLAG_ROWS, "F_", {})
 _check_names(ROBOT_CONST, "RC_", {})
 _check_names(TABLE_COLUMNS, "T_", {})
 
@@ -245,20 +253,19 @@ def step_observe(
     target_index: np.ndarray,  # (B,) row of the table each env follows
     step_count: np.ndarray,  # (B,) each env's step; incremented here when do_step
     needs_reset: np.ndarray,  # (B,) bool; stepping such an env is refused, truncation sets it
-    truncated: np.ndarray,  # (B,) bool out: the horizon is reached
+    done: np.ndarray,  # (2, B) bool out: truncated (the horizon is reached), terminated (a collision
+    # with par terminate_on_collision set; a terminated env is not truncated and needs a reset)
     robot_const: np.ndarray,  # (N, len(ROBOT_CONST))
-    par: np.ndarray,  # (len(PAR),) the scalars named in PAR
+    par: np.ndarray,  # (len(PAR) + len(OPAR),) the scalars named in PAR, then obstacles.OPAR
     preview: np.ndarray,  # (K,) int64 step offsets of the preview columns
     held: np.ndarray,  # (B, N, N_MEASURED + 1) float32: each robot's last measurement (camera sensing)
     seen_step: np.ndarray,  # (B, N) int64: the step of that measurement, -1 for none
     obs: np.ndarray,  # (B, N, O_PREVIEW + 2 K) float32 out
-    info: np.ndarray,  # (len(INFO_ROWS), B, N) float64 out
-    flags: np.ndarray,  # (3, B, N) bool out: in_fov; visible (the camera detects the target: in_fov and
-    # within camera_range); collision
-    rewards: np.ndarray,  # (B, N) out
-    obstacles: tuple,  # enclose_env.obstacles.pack(...): circles, vertices, boxes, offsets
-    opar: np.ndarray,  # (len(obstacles.OPAR),): obstacles_env runs when opar[0] (active) != 0
-    reason: np.ndarray,  # (B, N) int8 out: unseen_reason (obstacles.UNSEEN_REASONS)
+    info: np.ndarray,  # (len(INFO_ROWS) + 1, B, N) float64 out: INFO_ROWS, then the rewards (I_REWARD)
+    flags: np.ndarray,  # (len(FLAG_ROWS), B, N) int8 out: in_fov; visible (the camera detects the
+    # target: in_fov and within camera_range); collision (each 0/1); unseen_reason (obstacles.UNSEEN_REASONS)
+    obstacles: tuple,  # enclose_env.obstacles.pack(...): circles, vertices, boxes, offsets; obstacles_env
+    # runs when par[P_OPAR] (OPAR's "active") != 0
 ) -> int:
     """One step of every robot and its sensing.
 
@@ -272,13 +279,19 @@ def step_observe(
     Obstacles and occlusion (when active): :func:`enclose_env.obstacles.obstacles_env`, per env, after
     the collision test and before the camera model.
     Returns 0, or without touching anything 1 (a NaN or inf action) or 2 (an env needs a reset).
+    Few, merged arguments and outputs on purpose: at B = 1 each array argument costs the call about
+    65 ns of type dispatch and each output the caller about 0.2 us to allocate, on a 5 us step.
     Reward = -w_fov [out of view] - w_excess min(excess, clip) - w_form min(|slot - p_i| / d_0i, clip)
     - w_ctrl |a|^2 - w_col [collision], excess = -margin / usable when out of view.
     With par sense_in_kernel = 1 the camera model (:func:`_sense_env`) is applied here; the core
     sets it to 0 and applies :func:`sense` itself when noise or latency change the measurements.
     """
     B, N = robots.shape[0], robots.shape[1]
-    in_fov, visible, collision = flags[0], flags[1], flags[2]
+    in_fov, visible, collision, reason = flags[F_IN_FOV], flags[F_TARGET_VISIBLE], flags[F_COLLISION], flags[F_UNSEEN_REASON]
+    rewards = info[I_REWARD]
+    truncated, terminated = done[0], done[1]
+    opar = par[P_OPAR:]
+    terminate = do_step and par[P_TERMINATE_ON_COLLISION] != 0.0
     if do_step:  # validate before touching the state: a refused step leaves everything as it was
         for b in range(B):
             if needs_reset[b]:
@@ -403,6 +416,14 @@ def step_observe(
                     rewards[b, i] -= w_col
         if obst_on:
             obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, opar, visible, collision, rewards, reason)
+        terminated[b] = False
+        if terminate:
+            for i in range(N):
+                if collision[b, i]:
+                    terminated[b] = True
+            if terminated[b]:
+                truncated[b] = False
+                needs_reset[b] = True
         for j in range(K):  # the preview is the same for every robot of the env
             pv = table[target_index[b], min(step_count[b] + preview[j], last)]
             pv_v, pv_w = _clip(pv[T_V] * par[P_INV_MAX_SPEED], clip), _clip(pv[T_OMEGA] * par[P_INV_MAX_TURN_RATE], clip)

@@ -21,7 +21,7 @@ from . import budget
 from . import target as target_mod
 from .config import EnvConfig
 from ._kernels import (
-    INFO_ROWS, N_MEASURED, O_BEARING, O_TARGET_OMEGADOT, O_TARGET_SIN_HEADING, O_TARGET_V, OBS_FIELDS,
+    I_REWARD, INFO_ROWS, N_MEASURED, O_BEARING, O_TARGET_OMEGADOT, O_TARGET_SIN_HEADING, O_TARGET_V, OBS_FIELDS,
     PAR, ROBOT_CONST, sense, step_observe,
 )
 from ._kernels import TABLE_COLUMNS as TABLE_COLUMNS  # columns of target_table (re-exported)
@@ -238,8 +238,11 @@ class EncloseCore:
             "share": float(cfg.communication == "share"), "sense_in_kernel": float(not self._measured_path),
             "inv_age_scale": 1.0 / TARGET_AGE_SCALE, "robot_safety_radius": cfg.robot_safety_radius,
             "target_safety_radius": cfg.target_safety_radius, "w_collision": w.collision,
+            "terminate_on_collision": float(cfg.terminate_on_collision),
         }
-        self._par = np.array([par[name] for name in PAR], dtype=float)  # the kernel reads it by P_* index
+        # the kernel reads it by P_* index, then the obstacle scalars from P_OPAR on
+        self._par = np.concatenate([np.array([par[name] for name in PAR], dtype=float), self._opar])
+        self._shapes = ((self.B, self.N, self.obs_dim), (I_REWARD + 1, self.B, self.N), (4, self.B, self.N), (2, self.B))
 
     # ------------------------------------------------------------------ helpers
     def target_motion(self, env: int = 0) -> TargetMotion:
@@ -374,13 +377,8 @@ class EncloseCore:
             self.evader.advance(self, None if target_actions is None else real_array(target_actions, "target_actions"))
         elif target_actions is not None:
             raise ValueError(f"target_actions are for an evasive target; target = {self.cfg.target!r} follows its path")
-        obs, info, rewards, truncated = self._run_kernel(True, a)
-        terminated = np.zeros(self.B, dtype=bool)
-        if self.cfg.terminate_on_collision:
-            terminated = info["collision"].any(axis=1)
-            truncated &= ~terminated
-            self._needs_reset |= terminated
-        return obs, rewards, terminated, truncated, info
+        obs, info, rewards, done = self._run_kernel(True, a)
+        return obs, rewards, done[1], done[0], info
 
     # ------------------------------------------------------------------ sensing, rewards
     def _observe(self, mask_reset=None):
@@ -393,34 +391,37 @@ class EncloseCore:
         return obs, info
 
     def _run_kernel(self, do_step: bool, actions, mask_reset=None):
-        """Step (if asked), sense, observe and reward every robot in one compiled loop."""
-        B, N = self.B, self.N
-        obs = np.empty((B, N, self.obs_dim), dtype=np.float32)
-        block = np.empty((len(INFO_ROWS), B, N))  # (7, B, N) info arrays
-        flags = np.empty((3, B, N), dtype=bool)  # in_fov, visible, collision
-        rewards = np.empty((B, N))
-        truncated = np.empty(B, dtype=bool)
-        reason = np.empty((B, N), dtype=np.int8)
+        """Step (if asked), sense, observe and reward every robot in one compiled loop. Returns
+        observations, the info dict, rewards (B, N) and ``done`` (2, B) bool: truncated, terminated.
+
+        At B = 1 this Python wrapper costs as much as the compiled loop, so it is kept lean: four
+        output blocks (the info and the flag arrays are row views of two of them), one call."""
+        s_obs, s_info, s_flags, s_done = self._shapes
+        obs = np.empty(s_obs, dtype=np.float32)
+        block = np.empty(s_info)  # INFO_ROWS, then the rewards
+        flags = np.empty(s_flags, dtype=np.int8)  # in_fov, visible, collision (0/1); unseen_reason
+        done = np.empty(s_done, dtype=bool)  # truncated, terminated
         code = step_observe(
             do_step, self.robots, actions, self.last_action, self.target_table, self.target_index,
-            self.step_count, self._needs_reset, truncated, self._robot_const, self._par, self._preview,
-            self._held, self._seen_step, obs, block, flags, rewards, self._obstacles, self._opar, reason,
+            self.step_count, self._needs_reset, done, self._robot_const, self._par, self._preview,
+            self._held, self._seen_step, obs, block, flags, self._obstacles,
         )
-        if code == 1:
-            raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
-        if code == 2:
+        if code:
+            if code == 1:
+                raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
             raise RuntimeError(f"envs {np.flatnonzero(self._needs_reset).tolist()} must be reset before step")
         info = dict(zip(INFO_ROWS, block))
-        in_fov, visible, info["collision"] = flags
+        in_fov, visible, info["collision"] = flags[:3].view(np.bool_)
         info["in_fov"] = in_fov
         if self._measured_path:
             visible = self._observe_measured(obs, info, visible, self.target_state(), mask_reset)
         info["target_visible"] = visible
+        reason = flags[3]
         info["unseen_reason"] = reason
         if self.evader is not None:
             self.evader.observe(self, reason == 0)
         self.last_info = info
-        return obs, info, rewards, truncated
+        return obs, info, block[I_REWARD], done
 
     def _observe_measured(self, obs, info, visible, tgt, mask_reset):
         """Overwrite the sensed entries of ``obs`` with noisy, delayed or estimated measurements, then

@@ -239,6 +239,7 @@ class EncloseParallelEnv(ParallelEnv):
         obs, info = self.core.reset(seeds=None if seed is None else [int(seed)])
         self._obs = obs
         self.agents = list(self.possible_agents)
+        self._live = frozenset(self.agents)  # step's quick check that the actions name every live agent
         if self.expert is not None and callable(getattr(self.expert, "reset", None)):
             self.expert.reset(self.core)
         if self._renderer is not None:
@@ -255,19 +256,13 @@ class EncloseParallelEnv(ParallelEnv):
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict agent -> (2,) array, got {type(actions).__name__}")
         agents = self.agents  # every agent is live until the team's episode ends
-        if len(actions) != len(agents) or any(ag not in actions for ag in agents):
+        if actions.keys() != self._live and (len(actions) != len(agents) or any(ag not in actions for ag in agents)):
             unknown = sorted(set(actions) - set(agents))
             if unknown:
                 raise ValueError(f"actions for unknown or finished agent(s) {unknown}; live agents: {agents}")
             missing = [ag for ag in agents if ag not in actions]
             raise ValueError(f"actions lack the live agent(s) {missing}; every live agent must act")
-        rows = []
-        for ag in agents:
-            row = real_array(actions[ag], f"actions[{ag!r}]")  # strings, None, complex: one-line ValueError
-            if row.shape != (2,):
-                raise ValueError(f"actions[{ag!r}] must have shape (2,), got {row.shape}")
-            rows.append(row)
-        a = np.stack(rows)  # (N [+ 1], 2) in agent order, the target last
+        a = self._action_array([actions[ag] for ag in agents])  # (N [+ 1], 2) in agent order, the target last
         ta = a[None, -1] if self.target_agent else None
         obs, rewards, terminated, truncated, info = self.core.step(a[None, : self.core.N], ta)
         self._obs = obs
@@ -287,6 +282,25 @@ class EncloseParallelEnv(ParallelEnv):
             self.render()
         return obs_d, rew, term, trunc, infos
 
+    def _action_array(self, rows: list) -> np.ndarray:
+        """The agents' actions as one (rows, 2) float64 array, or a one-line ValueError naming the
+        agent whose action is not a (2,) array of real numbers. One numpy call when every row is
+        numeric of shape (2,) (what a policy gives: a fifth of the per-row checks' cost at N = 5);
+        anything else takes the per-row checks, which name the culprit."""
+        try:
+            a = np.array(rows)
+        except (ValueError, TypeError):
+            a = None
+        if a is not None and a.dtype.kind in "fiub" and a.shape == (len(rows), 2):
+            return a.astype(float, copy=False)
+        checked = []
+        for ag, row in zip(self.agents, rows):
+            row = real_array(row, f"actions[{ag!r}]")  # strings, None, complex: one-line ValueError
+            if row.shape != (2,):
+                raise ValueError(f"actions[{ag!r}] must have shape (2,), got {row.shape}")
+            checked.append(row)
+        return np.stack(checked)
+
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         out = dict(zip(self.agents, obs[0]))  # row views of a fresh array
         if self.target_agent and self.agents:
@@ -295,7 +309,7 @@ class EncloseParallelEnv(ParallelEnv):
 
     def _infos(self, info: Mapping[str, np.ndarray], obs: np.ndarray) -> dict[str, dict[str, Any]]:
         # one tolist() per field gives python floats/bools for every robot at once
-        cols = [info[k][0].tolist() for k in INFO_FIELDS]
+        cols = [info[k].tolist()[0] for k in INFO_FIELDS]
         out = {ag: dict(zip(INFO_FIELDS, vals)) for ag, vals in zip(self.agents, zip(*cols))}
         if self.target_agent and self.agents:
             tgt = self.core.target_state()[0]
