@@ -131,6 +131,11 @@ def test_readme_vec_env_ppo_example_runs(tmp_path, monkeypatch):
     short = block.replace("n_envs=16", "n_envs=2").replace("batch_size=640", "batch_size=64").replace("learn(20_000)", "learn(100)")
     assert short != block
     monkeypatch.chdir(tmp_path)
+    # the example, like any user's code, gets SB3's default logger and its SB3-<date> folder in the
+    # temp dir: keep it in this test's folder
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     scope: dict = {}
     exec(compile(short, "README-vec-env", "exec"), scope)
     assert scope["venv"].num_envs == 2 * 5
