@@ -3,7 +3,7 @@
 meant to be a pure speed-up can be shown to leave the results bit for bit as they were.
 
 The configs cover the paths of the step: camera and full sensing, sharing, camera range, noise,
-latency, the velocity estimator, preview, obstacles with occlusion, collisions that terminate, and
+latency, the velocity estimator, preview, obstacles with occlusion, collisions that terminate, an evasive target, and
 a batch of random targets with a partial reset. Actions are seeded uniform draws (some outside
 [-1, 1], to exercise the clip). Usage:
 ``python benchmarks/rollout_digest.py [--steps 300] [--json out.json] [--check saved.json]``
@@ -34,6 +34,7 @@ CASES: dict[str, tuple[dict, int]] = {
         {"obstacles": ({"kind": "circle", "center": (5.0, 3.0), "radius": 1.5},), "occlusion": True}, 2
     ),
     "terminate": ({"terminate_on_collision": True, "robot_safety_radius": 2.0}, 2),
+    "evader": ({"target": "evader"}, 2),
 }
 
 
