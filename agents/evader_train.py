@@ -191,6 +191,7 @@ def train_evader(
     from .callbacks import TqdmCallback
     from .imitation import bc_train
     from .model_format import save_policy, target_observation_layout
+    from .train import quiet_logger
 
     torch.set_num_threads(1)
     out = Path(out)
@@ -198,6 +199,7 @@ def train_evader(
     env = TargetVecEnv(config, n_envs, robots)
     kw = {**PPO_DEFAULTS, **(ppo or {})}
     model = PPO("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **kw)
+    model.set_logger(quiet_logger())  # the curve goes to evader_training.json; no SB3-* folder in the temp dir
     t0 = time.perf_counter()
     bc = None
     if warm_start:

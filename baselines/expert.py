@@ -52,6 +52,7 @@ from enclose_env.target import TARGETS, TargetState
 from .plan import FormationPlan, rigid_plan
 from .policies import step_from_observation
 from .prediction import compensate
+from .search import TargetSearch
 from .tracking import TrackingGains, tracking_command
 
 def expert_strategies() -> tuple[str, ...]:
@@ -203,6 +204,9 @@ class ExpertPolicy:
     propagation is exact up to the told velocities' errors, so the default 0.1 averages about 19
     measurements (noise std x 0.23) at no visible lag. 1 takes every measurement as it is. Without
     noise the measurements are always taken as they are.
+    ``search`` (on by default): a robot without a fresh measurement whose estimate is contradicted by
+    its camera, or that has been blind too long, turns to find the target (:mod:`baselines.search`);
+    never for ``rigid``, the formation that ignores the FOV by definition (Fig. 3).
     """
 
     def __init__(
@@ -216,6 +220,7 @@ class ExpertPolicy:
         feedback: bool = True,
         delay_compensation: bool = True,
         smoothing: float = 0.1,
+        search: bool = True,
     ):
         if plan_factory is None and strategy not in expert_strategies():
             raise ValueError(f"strategy = {strategy!r} is not one of {list(expert_strategies())}")
@@ -229,6 +234,7 @@ class ExpertPolicy:
         if not (math.isfinite(smoothing) and 0 < smoothing <= 1):
             raise ValueError(f"smoothing = {smoothing!r} is outside the allowed range (0, 1]")
         self.smoothing = float(smoothing)
+        self.search = TargetSearch() if search and strategy != "rigid" else None  # rigid ignores the FOV
         self._cmd: np.ndarray | None = None  # (B, L + 1, N, 2) applied commands, ring over steps
         self._cmd_step: np.ndarray | None = None  # (B, L + 1) the step each ring slot holds
         self._plan_factory = plan_factory
@@ -419,6 +425,8 @@ class ExpertPolicy:
         if not self.feedback:
             ex, ey, ephi = np.zeros_like(ex), np.zeros_like(ey), np.zeros_like(ephi)
         cmd = tracking_command(ex, ey, ephi, v_ff, w_ff, cfg.max_speed, cfg.max_turn_rate, self.gains)
+        if self.search is not None:
+            cmd = self.search.commands(core, obs, k, fx, fy, cmd)
         if latency > 0:  # provisional: the next observation reports what was really applied
             self._remember(k, latency, cmd)
         return cmd

@@ -11,6 +11,9 @@ seeds and pushes:
 * ``camera``: a robot measures only what its camera sees (``communication='none'``);
 * ``camera+share``: the same, teammates that see the target share it.
 
+The camera settings run twice: with the experts' search for a lost target (``baselines.search``, the
+default) and without it (``make_expert(..., search=False)``: dead reckoning alone).
+
 Reported per setting and expert over every pushed robot that lost the target: the fraction that got
 it back (in view again and kept for 1 s) before the end, and the median / 90th percentile of the
 time until it was back in view. Usage: ``python benchmarks/bench_recovery.py [--envs 50] [--json f]``.
@@ -50,12 +53,13 @@ def pushes(n_envs: int, n_robots: int, p_kick: float, seed: int) -> np.ndarray:
     return out
 
 
-def run(strategy: str, setting: str, n_envs: int, kick: float, after: float, p_kick: float, seed: int) -> dict:
+def run(strategy: str, setting: str, n_envs: int, kick: float, after: float, p_kick: float, seed: int,
+        search: bool = True) -> dict:
     dt = 0.1
     k_kick, k_end = int(round(kick / dt)), int(round((kick + after) / dt))
     cfg = EnvConfig(**SETTINGS[setting])  # the paper's 200 s episode (the plan covers it); k_end steps are run
     core = EncloseCore(cfg, n_envs)
-    pol = make_expert(strategy)
+    pol = make_expert(strategy, search=search)
     core.reset(seeds=seed)
     pol.reset(core)
     obs, info = start_on_plan(core, pol)
@@ -88,6 +92,7 @@ def run(strategy: str, setting: str, n_envs: int, kick: float, after: float, p_k
     return {
         "strategy": strategy,
         "setting": setting,
+        "search": search,
         "in_view_before_push": float(before.mean()),
         "pushed": int((push[..., 2] != 0).sum()),
         "lost": n_lost,
@@ -110,18 +115,21 @@ def main() -> None:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     rows = []
-    print(f"{'expert':>16} {'sensing':>13} {'lost':>5} {'recovered':>10} {'median s':>9} {'p90 s':>6} {'in FOV after':>12}")
+    print(f"{'expert':>16} {'sensing':>13} {'search':>6} {'lost':>5} {'recovered':>10} {'median s':>9} {'p90 s':>6} "
+          f"{'in FOV after':>12}")
     for strategy in args.strategies.split(","):
         for setting in SETTINGS:
-            t0 = time.perf_counter()
-            r = run(strategy, setting, args.envs, args.kick, args.after, args.p_kick, args.seed)
-            r["wall_s"] = time.perf_counter() - t0
-            rows.append(r)
-            print(
-                f"{strategy:>16} {setting:>13} {r['lost']:5d} {100 * r['recovered_fraction']:9.1f}% "
-                f"{r['recovery_time_median_s']:9.1f} {r['recovery_time_p90_s']:6.1f} "
-                f"{100 * r['time_in_fov_after_push']:11.1f}%"
-            )
+            for search in (False, True) if setting != "full" else (True,):  # full sensing never searches
+                t0 = time.perf_counter()
+                r = run(strategy, setting, args.envs, args.kick, args.after, args.p_kick, args.seed, search)
+                r["wall_s"] = time.perf_counter() - t0
+                rows.append(r)
+                print(
+                    f"{strategy:>16} {setting:>13} {'yes' if search else 'no':>6} {r['lost']:5d} "
+                    f"{100 * r['recovered_fraction']:9.1f}% "
+                    f"{r['recovery_time_median_s']:9.1f} {r['recovery_time_p90_s']:6.1f} "
+                    f"{100 * r['time_in_fov_after_push']:11.1f}%"
+                )
     if args.json:
         tmp = args.json.with_suffix(args.json.suffix + ".tmp")
         tmp.write_text(json.dumps(rows, indent=2))
