@@ -85,4 +85,5 @@ def run_units_on_ray(specs: list[dict[str, Any]], outdir: str | os.PathLike, uni
     if failed:
         raise RuntimeError(f"{len(failed)} study unit(s) failed on Ray ({failed[0]}); the others are done:"
                            " rerun the same command to retry the failed ones")
-    return [s["id"] for s in specs]
+    # an interrupted fit returns without errors: the units run are those now marked done
+    return [s["id"] for s in specs if (out / "units" / s["id"] / "done").is_file()]
