@@ -215,3 +215,18 @@ def test_cli_train_mappo(ray_local, tmp_path):
     cfg = yaml.safe_load((run / "config.yml").read_text())
     assert cfg["engine"] == "rllib" and cfg["algo"] == "mappo"
     assert json.loads((run / "command.json").read_text())[0]["argv"][0] == "enclose"
+
+
+@pytest.mark.ray
+def test_seeded_runs_are_reproducible(ray_local, tmp_path):
+    from safetensors.torch import load_file
+
+    from agents.rllib_train import train_rllib
+
+    paths = [train_rllib(None, 800, tmp_path / f"r{k}", seed=4, algo="ppo", settings=_settings(tmp_path), progress=False)
+             for k in range(2)]
+    other = train_rllib(None, 800, tmp_path / "r2", seed=5, algo="ppo", settings=_settings(tmp_path), progress=False)
+    a, b, c = (load_file(str(p)) for p in (*paths, other))
+    assert a.keys() == b.keys()
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+    assert not all(np.array_equal(a[k].numpy(), c[k].numpy()) for k in a)
