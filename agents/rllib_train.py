@@ -16,9 +16,11 @@ A run directory holds what ``enclose train`` writes for SB3 (:mod:`agents.train`
     rllib_module.safetensors  the whole RLlib module's tensors (actor, critic, log std)
     config.yml          the resolved settings (engine, algo, env, PPO settings, runner)
     command.json        argv, seed, versions, start time (a list, as for SB3 runs)
-    progress.csv        one row per training iteration: time steps, episode return, wall times
+    progress.csv        one row per training iteration: time steps, the mean return of the robots'
+                        episodes that ended in it (nan when none did), wall, sampling and other seconds
     tb/                 TensorBoard scalars of the same
-    timing.json         wall time of training, of sampling alone, of the learner, throughputs
+    timing.json         wall time of training, of sampling alone (the runners' sample() calls, summed
+                        over runners), of the rest (learner, weight sync), throughputs
 
 Time steps count robot slots, as for SB3: one env step of N robots is N time steps; RLlib trains
 whole batches of ``train_batch_size`` of them (at least one). RLlib's Algorithm needs Ray even
@@ -259,7 +261,6 @@ def _iteration_row(result: Mapping[str, Any], wall: float, n_robots: int, runner
         ENV_RUNNER_RESULTS,
         ENV_RUNNER_SAMPLING_TIMER,
         EPISODE_RETURN_MEAN,
-        LEARNER_UPDATE_TIMER,
         NUM_ENV_STEPS_SAMPLED,
         NUM_ENV_STEPS_SAMPLED_LIFETIME,
         TIMERS,
@@ -285,7 +286,6 @@ def _iteration_row(result: Mapping[str, Any], wall: float, n_robots: int, runner
         "wall_s": float(wall),
         # the batched runners' own sum of sample() wall times this iteration; RLlib's timer is a mean
         "sample_s": float(er.get(SAMPLE_WALL_S, timers.get(ENV_RUNNER_SAMPLING_TIMER, float("nan")))),
-        "learn_s": float(timers.get(LEARNER_UPDATE_TIMER, float("nan"))),
     }
 
 
@@ -368,8 +368,11 @@ def train_rllib(
                         t1 = time.perf_counter()
                         result = algo_obj.train()
                         row = _iteration_row(result, time.perf_counter() - t1, env_cfg.n_robots, run_runner)
+                        # the rest of the iteration (learner, weight sync, bookkeeping): exact only when
+                        # sampling runs in this process (runners' times overlap otherwise)
+                        row["other_s"] = row["wall_s"] - row["sample_s"] if run_runner == "batched" and n_runners == 0 else float("nan")
                         rows.append(row)
-                        for key in ("episode_return_mean", "sample_s", "learn_s", "wall_s"):
+                        for key in ("episode_return_mean", "sample_s", "other_s", "wall_s"):
                             if row[key] == row[key]:  # not NaN (no episode has finished yet)
                                 tb.add_scalar(f"rllib/{key}", row[key], row["timesteps"])
                         bar.update(row["iteration_timesteps"])
@@ -396,12 +399,12 @@ def train_rllib(
             w.writerows(rows)
         os.replace(out / ".progress.csv.tmp", out / "progress.csv")
         sample_s = sum(r["sample_s"] for r in rows)
-        learn_s = sum(r["learn_s"] for r in rows)
+        other_s = sum(r["other_s"] for r in rows)
         slots = sum(r["iteration_timesteps"] for r in rows)
         timing = {
             "learn_wall_s": wall,
             "sample_s": sample_s,
-            "learner_s": learn_s,
+            "other_s": other_s,  # learner, weight sync, bookkeeping (nan unless sampling in-process)
             "timesteps_this_run": slots,
             "total_timesteps": total,
             "timesteps_per_s": slots / wall if wall > 0 else 0.0,

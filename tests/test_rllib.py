@@ -168,7 +168,8 @@ def test_train_export_matches_rllib_and_evaluates(ray_local, tmp_path, algo):
     rows = (run / "progress.csv").read_text().splitlines()
     assert len(rows) == 1 + 2  # two batches of 400
     timing = json.loads((run / "timing.json").read_text())
-    assert timing["timesteps_this_run"] == 800 and timing["sample_s"] > 0
+    assert timing["timesteps_this_run"] == 800 and 0 < timing["sample_s"] < timing["learn_wall_s"]
+    assert timing["other_s"] == pytest.approx(timing["learn_wall_s"] - timing["sample_s"], abs=0.5)
     # the exported actor against the trained RLlib module (its full state is kept beside it)
     from safetensors.torch import load_file
 
