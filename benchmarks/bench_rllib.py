@@ -39,6 +39,7 @@ def _env_steps(per_runner, runner: str, n_robots: int) -> int:
 def measure(runner: str, n_envs: int, n_runners: int, batch: int, repeats: int, iterations: int) -> dict:
     from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 
+    from agents.rllib_runner import SAMPLE_WALL_S
     from agents.rllib_train import algo_config, load_settings
 
     cfg = load_settings(n_envs=n_envs)
@@ -56,7 +57,10 @@ def measure(runner: str, n_envs: int, n_runners: int, batch: int, repeats: int, 
             sample_s.append(time.perf_counter() - t0)
             steps.append(_env_steps(eps, runner, n_robots))
         # the runners' metrics of these calls would be counted by the next train(): drop them
-        algo.env_runner_group.foreach_env_runner(lambda r: r.get_metrics(), local_env_runner=False)
+        metrics = algo.env_runner_group.foreach_env_runner(lambda r: r.get_metrics(), local_env_runner=False)
+        # batched rows: the runners' own seconds inside sample() (the rest of the wall time is Ray's
+        # remote calls, moving the episodes to the driver, and waiting for the slower runner)
+        inside = [m[SAMPLE_WALL_S].peek() for m in metrics if SAMPLE_WALL_S in m]
         train_s, train_steps = [], []
         for _ in range(iterations):
             t0 = time.perf_counter()
@@ -75,6 +79,7 @@ def measure(runner: str, n_envs: int, n_runners: int, batch: int, repeats: int, 
         "sample_s": sample_s,
         "train_s": train_s,
         "env_steps_per_batch": steps[0],
+        "runner_busy": float(np.sum(inside) / max(n_runners, 1) / np.sum(sample_s)) if inside else None,
     }
 
 
@@ -99,7 +104,8 @@ def main() -> None:
             for runner, b in (("pettingzoo", 1), ("batched", args.n_envs), ("batched", 1)):
                 rows.append(measure(runner, b, n_runners, args.batch, args.repeats, args.iterations))
                 r = rows[-1]
-                print(f"{runner:>10} B={b:<3} runners={n_runners}: sampling {r['sample_env_steps_per_s']:9.0f} env steps/s,"
+                busy = "" if r["runner_busy"] is None else f" (runners busy {100 * r['runner_busy']:.0f} % of it)"
+                print(f"{runner:>10} B={b:<3} runners={n_runners}: sampling {r['sample_env_steps_per_s']:9.0f} env steps/s{busy},"
                       f" training {r['train_env_steps_per_s']:8.0f} env steps/s", flush=True)
     load1 = os.getloadavg()
     print("\n| env runners | runner | envs per runner | sampling (env steps/s) | x pettingzoo | training (env steps/s) | x pettingzoo |")
