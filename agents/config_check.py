@@ -24,7 +24,7 @@ COUNTS = ("n_envs", "n_steps", "batch_size", "n_epochs", "epochs", "steps", "hel
 #: settings that are real numbers, wherever they appear
 REALS = ("learning_rate", "gamma", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm",
          "target_kl", "tau", "log_std_init", "log_std", "decay", "expert_probability0", "bc_learning_rate",
-         "bc_decay")
+         "bc_decay", "reward_scale")
 
 
 def _is_count(x: Any) -> bool:

@@ -80,6 +80,10 @@ def collect_demonstrations(
         venv.seed(seed)
     obs = venv.reset()
     M, N = venv.num_envs, venv.n_robots
+    # a learner with memory (RecurrentLearner) is told where episodes start
+    starts_hook = getattr(learner, "set_episode_starts", None)
+    if starts_hook is not None:
+        starts_hook(np.ones(M, dtype=bool))
     obs_buf = np.empty((n_steps, M, obs.shape[1]), dtype=np.float32)  # (T, M, OBS_DIM)
     act_buf = np.empty((n_steps, M, 2), dtype=np.float32)  # (T, M, 2)
     rew_buf = np.empty((n_steps, M), dtype=np.float64)
@@ -94,6 +98,8 @@ def collect_demonstrations(
             learner_act, _ = learner.predict(obs, deterministic=True)
             act = np.where(use_expert[:, None], expert_act, learner_act)
         obs, rew, dones, _ = venv.step(act)
+        if starts_hook is not None:
+            starts_hook(np.asarray(dones, dtype=bool))
         rew_buf[k], done_buf[k] = rew, dones
         bar.update(1)
     bar.close()
@@ -231,12 +237,18 @@ def dagger(
     decay: float = 0.5,
     seed: int = 0,
     progress: bool = False,
+    learner: Any | None = None,
+    train_fn: Any | None = None,
     **bc_kwargs: Any,
 ) -> tuple[Demonstrations, list[dict[str, Any]]]:
     """DAgger (Ross et al. 2011): iteration j collects ``steps`` vector steps with the mixture policy
     (expert_probability_j = expert_probability0 * decay^j), labels them with the expert, aggregates and retrains with
     :func:`bc_train`. Returns the aggregate data set and a log per iteration. ``progress``: a tqdm
-    bar over the iterations, with the collection and retraining bars of each inside it."""
+    bar over the iterations, with the collection and retraining bars of each inside it.
+    ``learner`` (default ``policy``) drives the envs in the mixture and ``train_fn`` (default
+    :func:`bc_train`, same arguments) retrains: a recurrent policy passes a
+    :class:`RecurrentLearner` and :func:`recurrent_bc_train` (its new-state error is then that of
+    the collection itself)."""
     if iterations < 0:
         raise ValueError(f"iterations = {iterations!r} is outside the allowed range [0, inf)")
     rng = np.random.default_rng(seed)
@@ -248,16 +260,19 @@ def dagger(
         new = collect_demonstrations(
             venv,
             steps,
-            learner=policy,
+            learner=learner if learner is not None else policy,
             expert_probability=expert_probability,
             rng=rng,
             seed=seed + 1000 * (j + 1),
             progress=progress,
             desc=f"DAgger {j + 1}/{iterations} collect",
         )
-        err_before = action_error(policy, new)
+        if learner is None:
+            err_before = action_error(policy, new)
+        else:
+            err_before = learner.last_error(new)
         data = data.concat(new)
-        res = bc_train(
+        res = (train_fn or bc_train)(
             policy, data, seed=seed + j + 1, progress=progress, desc=f"DAgger {j + 1}/{iterations} retrain", **bc_kwargs
         )
         bar.set_postfix(samples=len(data), loss=f"{res.train_loss[-1]:.3g}", refresh=False)
@@ -327,3 +342,133 @@ def make_demo_expert(spec: str) -> FallbackExpert:
         if s not in known:
             raise ValueError(f"strategy = {s!r} is not one of {list(known)}")
     return FallbackExpert(strategy, fallback or "rigid")
+
+
+class RecurrentLearner:
+    """A recurrent SB3 policy (RecurrentPPO's) as DAgger's learner: it keeps the LSTM state between
+    calls and clears it where :func:`collect_demonstrations` says an episode starts, and it records
+    the actions it took so the collection's own action error is known (the windowed cloning cannot
+    score single states)."""
+
+    def __init__(self, policy: Any):
+        self.policy = policy
+        self.state: Any = None
+        self.starts: np.ndarray | None = None
+        self.taken: list[np.ndarray] = []
+
+    def set_episode_starts(self, starts: np.ndarray) -> None:
+        self.starts = starts if self.starts is None else (self.starts | starts)
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True):
+        starts = self.starts if self.starts is not None else np.ones(obs.shape[0], dtype=bool)
+        act, self.state = self.policy.predict(obs, state=self.state, episode_start=starts, deterministic=True)
+        self.starts = np.zeros(obs.shape[0], dtype=bool)
+        act = np.clip(np.asarray(act, dtype=np.float32), -1.0, 1.0)
+        self.taken.append(act)
+        return act, None
+
+    def last_error(self, demos: Demonstrations) -> float:
+        """Mean squared error of the actions taken in the last collection against its labels, over the
+        envs the learner drove (NaN if the expert drove them all)."""
+        taken, self.taken = self.taken, []
+        if not taken or sum(t.shape[0] for t in taken) != len(demos):
+            return float("nan")
+        return float(np.mean(np.sum((np.concatenate(taken) - demos.actions) ** 2, axis=1)))
+
+
+def recurrent_bc_train(
+    policy: Any,
+    demos: Demonstrations,
+    n_slots: int,
+    seq_len: int = 64,
+    burn_in: int = 16,
+    epochs: int = 10,
+    batch_size: int = 64,
+    learning_rate: float = 1e-3,
+    seed: int = 0,
+    log_std: float | None = None,
+    value_pretrain: bool = True,
+    value_weight: float = 0.5,
+    progress: bool = False,
+    desc: str = "behaviour cloning (LSTM)",
+) -> BCResult:
+    """Behaviour cloning into an ``sb3_contrib`` recurrent actor-critic policy (RecurrentPPO).
+
+    ``demos`` as :func:`collect_demonstrations` returns them (time-major: sample k * n_slots + m is
+    slot m at step k, one uninterrupted stretch per slot). Each slot's stretch is cut into windows of
+    ``seq_len`` steps; the LSTMs run over a window from a zero state and the loss (MSE of the Gaussian
+    mean against the expert action; value head against the Monte-Carlo returns, where known) counts
+    the steps after the first ``burn_in``, so the memory the policy learns to use is built in the
+    window, as it is in an episode. ``batch_size`` counts windows."""
+    if not 0 <= burn_in < seq_len:
+        raise ValueError(f"burn_in = {burn_in!r} is outside the allowed range [0, seq_len = {seq_len})")
+    if epochs < 1 or batch_size < 1:
+        raise ValueError(f"epochs = {epochs!r}, batch_size = {batch_size!r}: both must be >= 1")
+    M = int(n_slots)
+    T = len(demos) // M
+    if T * M != len(demos) or T < seq_len:
+        raise ValueError(f"{len(demos)} samples are not {M} slots x at least seq_len = {seq_len} steps")
+    W = T // seq_len  # windows per slot
+
+    def windows(x: np.ndarray) -> torch.Tensor:  # (T * M, ...) -> (M * W, seq_len, ...)
+        x = x.reshape(T, M, *x.shape[1:])[: W * seq_len]
+        x = x.reshape(W, seq_len, M, *x.shape[2:]).swapaxes(1, 2)  # (W, M, L, ...)
+        return torch.as_tensor(np.ascontiguousarray(x.reshape(W * M, seq_len, *x.shape[3:])))
+
+    obs, act = windows(demos.obs), windows(demos.actions)
+    ret = windows(demos.returns.astype(np.float32))
+    n_seq = obs.shape[0]
+    lstm_a = policy.lstm_actor
+    lstm_c = getattr(policy, "lstm_critic", None)
+    params = [p for n, p in policy.named_parameters() if n != "log_std"]
+    opt = torch.optim.Adam(params, lr=learning_rate)
+    gen = torch.Generator().manual_seed(int(seed))
+    result = BCResult(n_samples=len(demos))
+    policy.set_training_mode(True)
+
+    def run(lstm, feats: torch.Tensor) -> torch.Tensor:  # (S, L, D) -> (S * L, H), zero initial state
+        S = feats.shape[0]
+        zeros = torch.zeros(lstm.num_layers, S, lstm.hidden_size)
+        out, _ = lstm(feats.swapaxes(0, 1), (zeros, zeros.clone()))
+        return out.swapaxes(0, 1).reshape(S * seq_len, -1)
+
+    bar = tqdm(total=epochs, desc=desc, unit="epoch", disable=not progress, leave=False, dynamic_ncols=True)
+    for _ in range(epochs):
+        perm = torch.randperm(n_seq, generator=gen)
+        tot, tot_v, nb = 0.0, 0.0, 0
+        for s in range(0, n_seq, batch_size):
+            idx = perm[s : s + batch_size]
+            o = obs[idx]
+            S = o.shape[0]
+            feats = policy.extract_features(o.reshape(S * seq_len, -1), policy.pi_features_extractor)
+            feats = feats.reshape(S, seq_len, -1)
+            keep = torch.zeros(S, seq_len, dtype=torch.bool)
+            keep[:, burn_in:] = True
+            keep = keep.reshape(-1)
+            mean = policy.action_net(policy.mlp_extractor.forward_actor(run(lstm_a, feats)))
+            loss = torch.mean((mean[keep] - act[idx].reshape(S * seq_len, -1)[keep]) ** 2)
+            vloss = torch.zeros(())
+            r = ret[idx].reshape(-1)
+            m = keep & ~torch.isnan(r)
+            if value_pretrain and m.any():
+                if getattr(policy, "shared_lstm", False):
+                    lat = run(lstm_a, feats).detach()  # as sb3_contrib does: the critic does not train the LSTM
+                elif lstm_c is not None:
+                    lat = run(lstm_c, feats)
+                else:
+                    lat = policy.critic(feats.reshape(S * seq_len, -1))
+                v = policy.value_net(policy.mlp_extractor.forward_critic(lat)).squeeze(-1)
+                vloss = torch.mean((v[m] - r[m]) ** 2)
+            opt.zero_grad()
+            (loss + value_weight * vloss).backward()
+            opt.step()
+            tot, tot_v, nb = tot + loss.item(), tot_v + vloss.item(), nb + 1
+        result.train_loss.append(tot / nb)
+        result.value_loss.append(tot_v / nb)
+        bar.update(1)
+    bar.close()
+    policy.set_training_mode(False)
+    if log_std is not None and hasattr(policy, "log_std"):
+        with torch.no_grad():
+            policy.log_std.fill_(float(log_std))
+    return result

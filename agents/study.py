@@ -11,11 +11,11 @@ spec (a JSON-able dict) and a folder, so any engine that can call a function can
 Learners (PPO on the parameter-sharing VecEnv, :mod:`agents.train`):
 
 * ``ppo-warm``: behaviour cloning + DAgger from the online constant-scale expert, then PPO;
-* ``ppo-scratch``: PPO from a random policy;
+* ``ppo-scratch``: PPO from a random policy, with 10 times the PPO steps of the others;
 * ``ppo-preview``: ``EnvConfig.preview_steps`` > 0 (the target's future motion in the observation),
-  warm-started from the offline variable-scale expert (which plans from that future);
-* ``recurrent-ppo``: ``sb3_contrib.RecurrentPPO`` with an LSTM policy, from scratch: memory instead
-  of preview;
+  warm-started from the offline variable-angles expert (which plans from that future and keeps d_0);
+* ``recurrent-ppo``: ``sb3_contrib.RecurrentPPO`` with an LSTM policy, memory instead of preview,
+  cloned from the online constant-scale expert on sequences and by DAgger, then RecurrentPPO;
 * ``mappo`` / ``ippo``: BenchMARL's MAPPO (centralised critic on the env's ``state()``) and IPPO, on
   the same training env (extra ``marl``, :mod:`agents.study_marl`);
 * ``rllib-ppo`` / ``rllib-mappo``: RLlib's PPO with one shared module and its MAPPO variant (extra
@@ -100,7 +100,8 @@ HYPERPARAMS_RLLIB = Path(__file__).parent / "hyperparams" / "rllib_ppo.yml"
 LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo", "mappo", "ippo", "rllib-ppo", "rllib-mappo")
 ENGINES = ("local", "ray")
 WARM_EXPERT = "expert:constant-scale"  # online: the information of a policy without preview
-PREVIEW_EXPERT = "expert:variable-scale"  # offline: plans from the future the preview shows
+#: offline: plans from the future the preview shows, and keeps d_0 (variable-scale's scale error is ~30 %)
+PREVIEW_EXPERT = "expert:variable-angles"
 
 
 def _experts() -> tuple[str, ...]:
@@ -170,8 +171,10 @@ class StudyConfig:
 
     @classmethod
     def short(cls) -> StudyConfig:
-        """The full bank and seeds with training budgets that fit a 2-core machine in well under an
-        hour: 40 960 PPO / 20 480 recurrent time steps per run, 200-step BC and 2 DAgger rounds."""
+        """The full bank and seeds with training budgets that fit a 2-core machine in about an hour:
+        40 960 PPO (ppo-scratch 409 600) / 20 480 recurrent time steps per run, 200-step BC and 2
+        DAgger rounds of 200 steps (a larger warm start lifts the cloned learners a little at several
+        times the time; the full budget has one, see docs/agents.md)."""
         return cls(timesteps=40_960, recurrent_timesteps=20_480, marl_timesteps=20_480, bc_steps=200,
                    dagger_iterations=2, dagger_steps=200, bc_epochs=10)
 
@@ -329,11 +332,25 @@ def _train_config(spec: dict[str, Any]) -> dict[str, Any]:
                     epochs=c["bc_epochs"])
     hp["dagger"].update(iterations=c["dagger_iterations"], steps=c["dagger_steps"],
                         epochs=max(c["bc_epochs"] // 3, 1))
-    rollouts = int(spec["timesteps"]) // (c["n_steps"] * c["n_envs"] * EnvConfig().n_robots)
-    # the actor stays frozen while the critic warms up: at most a third of a short run
-    hp["finetune"]["critic_warmup_rollouts"] = min(c["critic_warmup_rollouts"], rollouts // 3)
+    hp["finetune"]["critic_warmup_rollouts"] = c["critic_warmup_rollouts"]
     hp["checkpoint_freq"] = 10 * int(spec["timesteps"])  # the unit, not checkpoints, is what resumes
+    # the learner's own settings (LEARNER_SPECS), then any the spec itself carries (benchmarks' tries)
+    _merge(hp, copy.deepcopy(LEARNER_SPECS.get(spec.get("policy"), {}).get("hp") or {}))
+    _merge(hp, copy.deepcopy(spec.get("hp") or {}))
+    ak = hp["algo_kwargs"]
+    rollouts = int(spec["timesteps"]) // (ak["n_steps"] * hp["n_envs"] * EnvConfig().n_robots)
+    # the actor stays frozen while the critic warms up: at most a third of a short run
+    hp["finetune"]["critic_warmup_rollouts"] = min(hp["finetune"]["critic_warmup_rollouts"], rollouts // 3)
     return hp
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> None:
+    """Deep-merge ``over`` into ``base`` (nested dicts merged, other values replaced)."""
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(base.get(k), dict):
+            _merge(base[k], v)
+        else:
+            base[k] = v
 
 
 def _settings(spec: dict[str, Any]) -> dict[str, Any]:
@@ -349,14 +366,20 @@ def _train_recurrent(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str
 
     hp = _settings(spec)
     env = make_vec_env(hp)
+    warm = spec.get("warm_start")
     ak = {k: hp["algo_kwargs"][k] for k in ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma",
                                              "gae_lambda", "clip_range", "ent_coef", "max_grad_norm")}
+    if warm:  # the gentler RL settings of a cloned policy (ppo.yml's finetune section)
+        ak.update({k: v for k, v in hp["finetune"].items() if k in ("learning_rate", "target_kl")})
     ak["batch_size"] = min(ak["batch_size"], ak["n_steps"] * env.num_envs)
     model = RecurrentPPO("MlpLstmPolicy", env, seed=int(spec["seed"]), device="cpu", verbose=0,
                          policy_kwargs={"net_arch": {"pi": [128, 128], "vf": [128, 128]}, "lstm_hidden_size": 64,
                                         "log_std_init": -1.0},
                          **ak)
     model.set_logger(quiet_logger())  # no SB3-* folder in the temp dir
+    warm_s = 0.0
+    if warm:
+        warm_s = _recurrent_warm_start(model, hp, warm, int(spec["seed"]))
     env.env_time, env.env_steps = 0.0, 0
     t0 = time.perf_counter()
     model.learn(int(spec["timesteps"]))
@@ -366,9 +389,49 @@ def _train_recurrent(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str
     run_dir.mkdir(parents=True, exist_ok=True)
     save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()}, str(run_dir / "policy.safetensors"))
     timing = {"learn_wall_s": wall, "env_s": env.env_time, "env_fraction": env.env_time / wall if wall else 0.0,
+              "warm_start_s": warm_s,
               "total_timesteps": int(model.num_timesteps), "torch_threads": torch.get_num_threads()}
     env.close()
     return RecurrentPolicy(model), timing
+
+
+def _recurrent_warm_start(model: Any, hp: dict[str, Any], expert_spec: str, seed: int) -> float:
+    """Behaviour cloning of ``expert_spec`` into a RecurrentPPO policy on sequences of expert
+    demonstrations (:func:`agents.imitation.recurrent_bc_train`), then DAgger with the policy's LSTM
+    state carried through each collection (:class:`agents.imitation.RecurrentLearner`). Returns
+    the wall time."""
+    import torch
+
+    from .imitation import collect_demonstrations, make_demo_expert, recurrent_bc_train
+    from .train import DEMO_SEED_OFFSET, make_vec_env
+
+    t0 = time.perf_counter()
+    bc = hp["bc"]
+    venv = make_vec_env(hp, expert=make_demo_expert(expert_spec), n_envs=int(bc["n_envs"]))
+    demos = collect_demonstrations(venv, int(bc["steps"]), gamma=float(model.gamma), seed=seed + DEMO_SEED_OFFSET)
+    dg = hp["dagger"]
+    seq = min(100, int(bc["steps"]), *([int(dg["steps"])] if dg["iterations"] else []))
+    kw = {"seq_len": seq, "burn_in": seq // 10, "learning_rate": float(bc["learning_rate"]),
+          "value_pretrain": bool(bc.get("value_pretrain", True))}
+    recurrent_bc_train(model.policy, demos, venv.num_envs, epochs=int(bc["epochs"]), seed=seed,
+                       log_std=bc.get("log_std"), **kw)
+    if dg["iterations"]:  # DAgger with the LSTM's state carried through each collection
+        from functools import partial
+
+        from .imitation import RecurrentLearner, dagger
+
+        def retrain(policy, data, seed=0, progress=False, desc="", epochs=1, **_):
+            return recurrent_bc_train(policy, data, venv.num_envs, epochs=epochs, seed=seed, **kw)
+
+        dagger(model.policy, venv, demos, iterations=int(dg["iterations"]), steps=int(dg["steps"]),
+               expert_probability0=float(dg.get("expert_probability0", 0.5)), decay=float(dg.get("decay", 0.5)),
+               seed=seed + DEMO_SEED_OFFSET + 2 * int(bc["n_envs"]), learner=RecurrentLearner(model.policy),
+               train_fn=partial(retrain, epochs=int(dg.get("epochs", 1))))
+        with torch.no_grad():
+            if bc.get("log_std") is not None:
+                model.policy.log_std.fill_(float(bc["log_std"]))
+    venv.close()
+    return time.perf_counter() - t0
 
 
 def _train_ppo(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str, Any]]:
@@ -389,11 +452,18 @@ def _train_ppo(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str, Any]
     return load_model_policy(model_path), timing
 
 
+#: Each learner: ``algo``, optional ``warm_start`` (expert spec), ``preview``, ``hp`` (training settings
+#: deep-merged over agents/hyperparams/ppo.yml and the study's budgets) and ``timesteps_factor`` (its
+#: run is that many times the study's ``timesteps``). Why these values: docs/agents.md, "Learner settings".
 LEARNER_SPECS: dict[str, dict[str, Any]] = {
     "ppo-warm": {"algo": "ppo", "warm_start": WARM_EXPERT},
-    "ppo-scratch": {"algo": "ppo"},
+    # nothing to start from: 10x the steps of the cloned learners (410 k at the short budget)
+    "ppo-scratch": {"algo": "ppo", "timesteps_factor": 10},
     "ppo-preview": {"algo": "ppo", "warm_start": PREVIEW_EXPERT, "preview": True},
-    "recurrent-ppo": {"algo": "recurrent-ppo"},
+    # cloned on sequences, then DAgger with its LSTM state (agents.imitation.RecurrentLearner); the
+    # windowed cloning needs more data and epochs than the MLP's: 200 + 2 x 200 steps gave 25 %, this 97 %
+    "recurrent-ppo": {"algo": "recurrent-ppo", "warm_start": WARM_EXPERT,
+                      "hp": {"bc": {"steps": 500, "epochs": 15}, "dagger": {"iterations": 3, "steps": 300, "epochs": 5}}},
     "mappo": {"algo": "benchmarl", "marl": "mappo"},
     "ippo": {"algo": "benchmarl", "marl": "ippo"},
     "rllib-ppo": {"algo": "rllib", "rllib": "ppo"},
@@ -421,7 +491,7 @@ def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
                 "id": f"{learner}-seed{seed}", "kind": "learner", "policy": learner, "algo": ls["algo"],
                 "seed": seed, "warm_start": ls.get("warm_start"),
                 "preview_steps": cfg.preview_steps if ls.get("preview") else 0,
-                "timesteps": steps, "study": per_learner, **{k: ls[k] for k in ("marl", "rllib") if k in ls},
+                "timesteps": int(steps * ls.get("timesteps_factor", 1)), "study": per_learner, **{k: ls[k] for k in ("marl", "rllib") if k in ls},
             }))
     for _, _, u in learner_units:
         hp = _train_config(u)

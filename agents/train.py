@@ -112,6 +112,7 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
         "checkpoint_freq",
         "time_masked",
         "validation",
+        "reward_scale",
     }
     unknown = sorted(set(cfg) - known)
     if unknown:
@@ -140,8 +141,23 @@ def quiet_logger() -> Logger:
     return Logger(folder=None, output_formats=[])
 
 
+def training_env_config(cfg: dict[str, Any]) -> EnvConfig:
+    """The env a training config trains on: its ``env`` section, with every reward weight times
+    ``reward_scale`` (default 1). The scale changes no optimal policy; it keeps the returns, and so
+    the value targets, of order one (with the default weights and gamma 0.99 they reach -1000, the
+    value loss then dominates PPO's clipped gradient and the policy barely moves)."""
+    env_cfg = EnvConfig.from_dict(cfg.get("env", {}) or {})
+    scale = cfg.get("reward_scale", 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < float(scale) <= 1e3:
+        raise ValueError(f"reward_scale = {scale!r} is outside the allowed range (0, 1000]")
+    if float(scale) != 1.0:
+        w = env_cfg.reward
+        env_cfg = env_cfg.replace(reward=type(w)(**{f: getattr(w, f) * float(scale) for f in w.__dataclass_fields__}))
+    return env_cfg
+
+
 def make_vec_env(cfg: dict[str, Any], expert: Any | None = None, n_envs: int | None = None) -> EncloseVecEnv:
-    env_cfg = EnvConfig.from_dict(cfg.get("env", {}))
+    env_cfg = training_env_config(cfg)
     return EncloseVecEnv(env_cfg, n_envs=int(n_envs or cfg.get("n_envs", 8)), expert=expert)
 
 
@@ -318,7 +334,7 @@ def train(
         if val.get("freq"):
             extra_callbacks.append(
                 ValidationCallback(
-                    EnvConfig.from_dict(cfg.get("env", {})), int(val.get("n_envs", 8)), int(val["freq"]), out, training
+                    training_env_config(cfg), int(val.get("n_envs", 8)), int(val["freq"]), out, training
                 )
             )
         ck_freq = int(cfg.get("checkpoint_freq", max(int(timesteps) // 5, 1)))

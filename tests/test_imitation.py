@@ -130,3 +130,52 @@ def test_every_stage_shows_progress(capsys):
     collect_demonstrations(venv, 2, seed=0)
     bc_train(model.policy, demos, epochs=1)
     assert capsys.readouterr().err == ""  # silent unless asked
+
+
+def test_recurrent_bc_lowers_the_stepwise_action_error_on_held_out_episodes():
+    from sb3_contrib import RecurrentPPO
+
+    from agents.imitation import recurrent_bc_train
+
+    venv = _venv()
+    train = collect_demonstrations(venv, 60, seed=0)
+    heldout = collect_demonstrations(venv, 60, seed=100)
+    model = RecurrentPPO("MlpLstmPolicy", venv, seed=0, device="cpu", n_steps=16, batch_size=64,
+                         policy_kwargs={"net_arch": [32], "lstm_hidden_size": 16})
+
+    def stepwise_error() -> float:
+        # the deployed way: one step at a time, carrying the LSTM state from the episode's start,
+        # not the windowed pass the cloning trains with
+        M = venv.num_envs
+        obs = heldout.obs.reshape(60, M, -1)
+        act = heldout.actions.reshape(60, M, -1)
+        state, err = None, 0.0
+        for k in range(60):
+            a, state = model.predict(obs[k], state=state, episode_start=np.full(M, k == 0), deterministic=True)
+            err += float(np.mean((np.clip(a, -1, 1) - act[k]) ** 2))
+        return err / 60
+
+    before = stepwise_error()
+    res = recurrent_bc_train(model.policy, train, venv.num_envs, seq_len=20, burn_in=5, epochs=60, batch_size=8,
+                             learning_rate=3e-3, seed=0, log_std=-2.0)
+    after = stepwise_error()
+    assert res.train_loss[-1] < res.train_loss[0] and res.value_loss[-1] < res.value_loss[0]
+    assert after < 0.25 * before, (before, after)
+    assert torch.allclose(model.policy.log_std, torch.full_like(model.policy.log_std, -2.0))
+    # DAgger with the LSTM state carried through the collection: the learner drives, the expert labels
+    from functools import partial
+
+    from agents.imitation import RecurrentLearner
+
+    learner = RecurrentLearner(model.policy)
+    data, log = dagger(model.policy, venv, train, iterations=1, steps=40, expert_probability0=0.0, seed=5,
+                       learner=learner, train_fn=partial(recurrent_bc_train, n_slots=venv.num_envs, seq_len=20,
+                                                         burn_in=5, batch_size=8))
+    assert len(data) == len(train) + 40 * venv.num_envs
+    assert 0.0 <= log[0]["new_state_error"] < 4 * before  # the clone's own actions on the states it visited
+    ref = collect_demonstrations(venv, 40, seed=5)  # the expert alone visits other states
+    assert not np.array_equal(ref.obs, data.obs[len(train):])
+    with pytest.raises(ValueError, match="burn_in"):
+        recurrent_bc_train(model.policy, train, venv.num_envs, seq_len=20, burn_in=20)
+    with pytest.raises(ValueError, match="slots"):
+        recurrent_bc_train(model.policy, train, 7, seq_len=20)  # 600 samples

@@ -276,3 +276,25 @@ def test_cli_says_what_quick_shrinks_and_refuses_contradictions(tmp_path):
     res = CliRunner().invoke(main, ["study", str(tmp_path / "s"), "--quick", "--budget", "full"])
     assert res.exit_code == 2 and "contradict" in res.output
     assert not (tmp_path / "s").exists()
+
+
+def test_learner_settings_reach_the_training_config():
+    units = {u["policy"]: u for u in st.study_units(st.StudyConfig.short())}
+    for name, ls in st.LEARNER_SPECS.items():
+        if name not in units or ls["algo"] not in ("ppo", "recurrent-ppo"):
+            continue
+        spec = units[name]
+        base = st.StudyConfig.short()
+        assert spec["timesteps"] == int(ls.get("timesteps_factor", 1) * (
+            base.recurrent_timesteps if ls["algo"] == "recurrent-ppo" else base.timesteps))
+        hp = st._train_config(spec)
+        for key, val in (ls.get("hp") or {}).items():
+            if not isinstance(val, dict):
+                assert hp[key] == val
+        ak = hp["algo_kwargs"]
+        rollouts = spec["timesteps"] // (ak["n_steps"] * hp["n_envs"] * 5)
+        assert 0 <= hp["finetune"]["critic_warmup_rollouts"] <= rollouts // 3  # from the learner's own rollouts
+    spec = dict(units["ppo-scratch"], hp={"algo_kwargs": {"n_steps": 32}, "bc": {"epochs": 3}})
+    hp = st._train_config(spec)
+    assert hp["algo_kwargs"]["n_steps"] == 32 and hp["algo_kwargs"]["gamma"] == 0.99  # merged, not replaced
+    assert hp["bc"]["epochs"] == 3 and hp["bc"]["learning_rate"] == 1.0e-3

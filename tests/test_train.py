@@ -224,3 +224,30 @@ def test_bad_training_arguments(tmp_path: Path, smoke_config: Path):
         train("ppo", smoke_config, 10, tmp_path / "y", resume=tmp_path)
     res = _enclose("train", "--algo", "ppo", "--config", str(smoke_config), "--timesteps", "10")
     assert res.returncode == 2 and "--out" in res.stderr
+
+
+def test_reward_scale_multiplies_every_reward_and_nothing_else():
+    from agents.train import make_vec_env, training_env_config
+
+    base = {"env": {"target": "random", "horizon": 30, "robot_safety_radius": 3.0}, "n_envs": 2}
+    scaled = {**base, "reward_scale": 0.05}
+    w0, w1 = training_env_config(base).reward, training_env_config(scaled).reward
+    for f in ("fov", "fov_excess", "formation", "control", "collision"):
+        assert getattr(w1, f) == pytest.approx(0.05 * getattr(w0, f))
+    envs = [make_vec_env(c) for c in (base, scaled)]
+    rng = np.random.default_rng(3)
+    for e in envs:
+        e.seed(7)
+    o0, o1 = envs[0].reset(), envs[1].reset()
+    total = 0.0
+    for _ in range(25):
+        a = rng.uniform(-1, 1, (envs[0].num_envs, 2)).astype(np.float32)
+        o0, r0, d0, _ = envs[0].step(a)
+        o1, r1, d1, _ = envs[1].step(a)
+        np.testing.assert_array_equal(o0, o1)  # the same worlds: only the reward differs
+        np.testing.assert_allclose(r1, 0.05 * r0, rtol=1e-5, atol=1e-7)  # float32 rewards
+        total += float(np.abs(r0).sum())
+    assert total > 0.0  # out of view / formation / collision terms were actually exercised
+    for bad in (0.0, -1.0, True, "1", 1e9):
+        with pytest.raises(ValueError, match="reward_scale"):
+            training_env_config({**base, "reward_scale": bad})

@@ -6,6 +6,7 @@ env:                      # enclose_env.config.EnvConfig fields
   horizon: 1000           # 100 s episodes
   init_position_noise: 0.3   # m: start off the slots, so recovery is in the data
   init_heading_noise: 0.1    # rad
+reward_scale: 0.05         # every reward weight x 0.05 in training: returns of order 10, not 1000 (see docs/agents.md)
 n_envs: 16
 policy: MlpPolicy
 time_masked: true         # the policy does not see time_fraction (episode-length independent)
