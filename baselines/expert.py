@@ -342,13 +342,18 @@ class ExpertPolicy:
         noisy = cfg.bearing_noise_std > 0 or cfg.range_noise_std > 0
         return float(self.smoothing) if noisy and cfg.latency_steps == 0 else 1.0
 
-    def _dead_reckon(self, obs, k, fx, fy, rel, vt, wt):
+    def _dead_reckon(self, obs, k, fx, fy, rel, vt, wt, latency: int = 0):
         """The target's position and heading in each robot's frame, (B, N) each. With camera sensing
         a robot that does not see the target holds its last measurement, which goes stale as both
         move; so where the observation is not fresh (neither ``target_visible`` nor a measurement
         taken this step), carry the previous step's estimate forward: the target along its arc with
-        the observed (v_t, omega_t), the robot along its own last command (``last_v``, ``last_omega``),
-        both exact arcs over dt (eq. 1-2). With ``sensing='full'`` every observation is fresh."""
+        the observed (v_t, omega_t), the robot along its own command of that step, both exact arcs
+        over dt (eq. 1-2). With ``sensing='full'`` every observation is fresh.
+
+        ``latency`` (the compensated latency L, 0 without compensation): the estimate then stands for
+        the measurement's frame, step k - L (:meth:`_compensate` replays the commands k - L .. k - 1
+        on top of it), so one step forward replays the command of step k - 1 - L from the ring, not
+        the last one; before step L + 1 the measurement's step stays 0 and nothing moves."""
         core, cfg, dt = self.core, self.core.cfg, self.core.dt
         age = obs[..., _COL["target_age"]] * TARGET_AGE_SCALE
         fresh = (obs[..., _COL["target_visible"]] > 0.5) | (age <= cfg.latency_steps * dt + 1e-6)
@@ -358,11 +363,20 @@ class ExpertPolicy:
             self._dr_k = np.full(core.B, -10, dtype=np.int64)
         same = (k == self._dr_k)[:, None]  # predict() again on the same step: same answer
         follow = (k == self._dr_k + 1)[:, None] & ~fresh  # propagate the previous estimate
-        v = obs[..., _COL["last_v"]] * cfg.max_speed
-        w = obs[..., _COL["last_omega"]] * cfg.max_turn_rate
-        h, ht = 0.5 * w * dt, 0.5 * 0.5 * (st[..., 4] + wt) * dt
+        if latency > 0:
+            v, w, moved = self._window_command(k - 1 - latency, latency)
+        else:
+            v = obs[..., _COL["last_v"]] * cfg.max_speed
+            w = obs[..., _COL["last_omega"]] * cfg.max_turn_rate
+            moved = np.ones(core.B, dtype=bool)
+        # the frame stays where the measurement's step does not advance (k <= L): no motion at all
+        v, w = np.where(moved[:, None], v, 0.0), np.where(moved[:, None], w, 0.0)
+        vt_s, wt_s = np.where(moved[:, None], vt, 0.0), np.where(moved[:, None], wt, 0.0)
+        st = st.copy()
+        st[..., 3], st[..., 4] = np.where(moved[:, None], st[..., 3], 0.0), np.where(moved[:, None], st[..., 4], 0.0)
+        h, ht = 0.5 * w * dt, 0.5 * 0.5 * (st[..., 4] + wt_s) * dt
         cr = v * dt * np.sinc(h / np.pi)  # robot's chord and the target's (mean told velocities)
-        ct = 0.5 * (st[..., 3] + vt) * dt * np.sinc(ht / np.pi)
+        ct = 0.5 * (st[..., 3] + vt_s) * dt * np.sinc(ht / np.pi)
         px = st[..., 0] + ct * np.cos(st[..., 2] + ht) - cr * np.cos(h)
         py = st[..., 1] + ct * np.sin(st[..., 2] + ht) - cr * np.sin(h)
         c2, s2 = np.cos(2 * h), np.sin(2 * h)
@@ -394,9 +408,9 @@ class ExpertPolicy:
         vdt = obs[..., _COL["target_vdot"]] * cfg.max_speed
         wdt = obs[..., _COL["target_omegadot"]] * cfg.max_turn_rate
         k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
-        fx, fy, rel = self._dead_reckon(obs, k, fx, fy, rel, vt, wt)
-        vdd, wdd = self._second_derivatives(k, vdt, wdt)
         latency = cfg.latency_steps if self.delay_compensation else 0
+        fx, fy, rel = self._dead_reckon(obs, k, fx, fy, rel, vt, wt, latency)
+        vdd, wdd = self._second_derivatives(k, vdt, wdt)
         if latency > 0:
             last = obs[..., [_COL["last_v"], _COL["last_omega"]]] * core.speed_scale  # applied at k - 1
             fx, fy, rel, vt, wt, vdt, wdt = self._compensate(k, latency, last, fx, fy, rel, vt, wt, vdt, wdt, vdd, wdd)
@@ -442,6 +456,19 @@ class ExpertPolicy:
         b, slot = np.flatnonzero(ok), steps[ok] % size
         self._cmd[b, slot] = cmd[ok]
         self._cmd_step[b, slot] = steps[ok]
+
+    def _window_command(self, steps: np.ndarray, latency: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The commands (v, omega) (B, N) applied at ``steps`` (B,) from the ring, and (B,) whether
+        the step is >= 0 (zeros where it is negative or the ring does not hold it)."""
+        B, N = self.core.B, self.core.N
+        moved = steps >= 0
+        if self._cmd is None or self._cmd.shape[:2] != (B, latency + 1):
+            return np.zeros((B, N)), np.zeros((B, N)), moved
+        b = np.arange(B)
+        slot = np.where(moved, steps, 0) % (latency + 1)
+        held = moved & (self._cmd_step[b, slot] == steps)
+        cmd = np.where(held[:, None, None], self._cmd[b, slot], 0.0)
+        return cmd[..., 0], cmd[..., 1], moved
 
     def _compensate(self, k, latency, last, fx, fy, rel, vt, wt, vdt, wdt, vdd, wdd):
         """The delayed measurement of step k - min(k, latency) moved to step k (baselines.prediction).

@@ -327,3 +327,52 @@ def test_smoothing_averages_noisy_measurements_and_changes_nothing_without_noise
     np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="smoothing"):
         make_expert("rigid", smoothing=0.0)
+
+
+@pytest.mark.parametrize("latency", [1, 4])
+def test_dead_reckoning_under_latency_matches_a_brute_force_replay(latency):
+    """Camera sensing, latency L, a target at constant (v_t, omega_t) (its extrapolation is then
+    exact): robot 1 is forced to spin away for 15 steps and loses the target. At every step the
+    expert's present estimate of the target's pose in its frame (dead reckoning, then the latency
+    window replayed) must equal the brute-force replay: every applied command integrated one step at
+    a time from the start pose (enclose_env.dynamics), against the target's own motion."""
+    import baselines.expert as E
+    from enclose_env.dynamics import unicycle_step
+
+    cfg = EnvConfig(target="circle", latency_steps=latency, horizon=120)
+    core = EncloseCore(cfg, 1)
+    pol = make_expert("constant-scale")
+    core.reset(seeds=0)
+    pol.reset(core)
+    obs, info = start_on_plan(core, pol)
+    motion = core.target_motion(0)
+    pose = core.robots[0].copy()  # (N, 3): the brute-force replay starts here
+    estimates, inner = [], E.compensate
+
+    def spy(*a, **kw):
+        out = inner(*a, **kw)
+        estimates.append(np.stack([out[0][0], out[1][0], out[2][0]], axis=-1))  # (N, 3)
+        return out
+
+    errs, unseen = [], 0
+    try:
+        E.compensate = spy
+        for k in range(90):
+            act = np.array(pol.predict(obs.reshape(-1, obs.shape[-1]))[0], dtype=float).reshape(1, core.N, 2)
+            tg = motion.evaluate(np.array([k * core.dt]))
+            c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+            dx, dy = tg.x[0] - pose[:, 0], tg.y[0] - pose[:, 1]
+            truth = np.stack([c * dx + s * dy, -s * dx + c * dy, tg.phi[0] - pose[:, 2]], axis=-1)
+            est = estimates[-1]
+            errs.append(max(np.max(np.hypot(*(est[:, :2] - truth[:, :2]).T)),
+                            np.max(np.abs(np.angle(np.exp(1j * (est[:, 2] - truth[:, 2])))))))
+            if 30 <= k < 45:
+                act[0, 0] = [0.2, 1.0]  # spin away from the target
+            obs, _, _, _, info = core.step(act)
+            unseen += not info["in_fov"][0, 0]
+            applied = core.last_action[0] * core.speed_scale  # (N, 2) after clipping, SI units
+            pose = np.stack(unicycle_step(pose[:, 0], pose[:, 1], pose[:, 2], applied[:, 0], applied[:, 1], core.dt), -1)
+    finally:
+        E.compensate = inner
+    assert unseen >= 8  # the replay ran through a stretch without measurements
+    assert max(errs) < 1e-5, (int(np.argmax(errs)), max(errs))
