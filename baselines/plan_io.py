@@ -36,8 +36,11 @@ def plan_arrays(plan: FormationPlan, target: TargetMotion, t=None) -> dict[str, 
     meta["camera_angle"] = [float(x) for x in camera_angles(plan.formation_angles)]
     meta.setdefault("d0", float(np.max(f.d[0])))
     meta["target"] = target.name
-    usable = C.effective_fov(plan.fov_half_angle, meta.get("target_radius", 0.0), f.d, meta.get("fov_margin", 0.0))
+    # against the usable FOV (beta less the target's angular size, Section IV-F), not beta - margin:
+    # the margin a plan keeps is what the camera sees, the planning margin is part of it
+    usable = C.effective_fov(plan.fov_half_angle, meta.get("target_radius", 0.0), f.d)
     meta["min_fov_margin"] = float(np.min(usable - np.abs(r.bearing)))
+    meta["min_fov_margin_planned"] = meta["min_fov_margin"] - float(meta.get("fov_margin", 0.0))
     return {
         "t": t,  # (T,)
         "target": np.stack([st.x, st.y, st.phi], axis=-1),  # (T, 3)
@@ -76,8 +79,9 @@ def save_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> P
 
 def plan_summary(plan: FormationPlan, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
     """The figures a user reads first about a plan (``enclose plan --json``): strategy, whether it is
-    online, feasibility, kappa_L and d_c (scale strategies), theta_ci (deg), the minimum FOV margin (deg)
-    and the solve time; JSON-able (non-finite numbers become None)."""
+    online, feasibility, kappa_L and d_c (scale strategies), theta_ci (deg), the minimum FOV margin (deg,
+    against the usable FOV: beta less the target's angular size), the planning margin (deg) and the
+    solve time; JSON-able (non-finite numbers become None)."""
     from .strategies import ONLINE
 
     meta = json.loads(str(arrays["meta"]))
@@ -90,5 +94,6 @@ def plan_summary(plan: FormationPlan, arrays: dict[str, np.ndarray]) -> dict[str
         "d_c": meta.get("d_c"),
         "theta_c_deg": [math.degrees(x) for x in wrap_angle(np.asarray(meta.get("theta_c", plan.formation_angles)))],
         "min_fov_margin_deg": math.degrees(meta["min_fov_margin"]),
+        "fov_margin_deg": math.degrees(float(meta.get("fov_margin", 0.0))),
         "solve_time_s": meta.get("solve_time_s"),
     })

@@ -77,11 +77,16 @@ class ReachabilityError(Exception):
 
 
 def fov_rows(v: np.ndarray, w: np.ndarray, d: float, theta0: float, usable: float,
-             thd_lo: np.ndarray, thd_hi: np.ndarray, window: float = WINDOW) -> tuple[np.ndarray, np.ndarray]:
-    """The x = theta - theta_0 interval of (c1) and (c2) for every sample and thetadot row.
+             thd_lo: np.ndarray, thd_hi: np.ndarray, window: float = WINDOW,
+             max_speed: np.ndarray | float | None = None, hull: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The x = theta - theta_0 interval of (c1), (c2) and the speed limit for every sample and row.
 
     v, w (T,); ``thd_lo``/``thd_hi`` (R,) bound the row's thetadot (equal for points); each
     constraint takes its most favourable thetadot in the row (the union over the row, for cells).
+    ``max_speed`` (scalar or (T,), None: no limit): the reference's exact speed (eq. 12 with
+    ddot = 0), |p'|^2 = v^2 + d^2 W^2 - 2 v d W sin(theta) <= max_speed^2 with W = omega_t + thetadot,
+    which for a fixed W is an arc of theta; where it cuts the FOV interval in two, ``hull`` keeps the
+    hull of the pieces (outer sets), else the longest piece (inner sets: every point kept is feasible).
     Returns lo, hi (T, R) inside [-window, window]; lo > hi means empty.
     """
     v = np.ascontiguousarray(v, dtype=float)
@@ -93,7 +98,55 @@ def fov_rows(v: np.ndarray, w: np.ndarray, d: float, theta0: float, usable: floa
     lo = np.empty((v.size, t1.size))
     hi = np.empty_like(lo)
     _fov_rows(v, w, float(d), cl, cu, float(usable), t1, t2, float(window), lo, hi)
+    if max_speed is not None:
+        vmax = np.ascontiguousarray(np.broadcast_to(np.asarray(max_speed, dtype=float), v.shape))
+        _speed_rows(v, w, float(d), float(theta0), vmax, np.ascontiguousarray(thd_lo, dtype=float),
+                    np.ascontiguousarray(thd_hi, dtype=float), bool(hull), lo, hi)
     return lo, hi
+
+
+@njit_cached(nogil=True)
+def _speed_rows(v, w, d, theta0, vmax, t_lo, t_hi, hull, lo, hi):
+    """Intersect lo, hi (T, R) in place with the speed limit (see :func:`fov_rows`). For a cell the
+    most favourable W is the one closest to 0: the arc only grows as |W| falls (for v <= max_speed)."""
+    for k in range(v.size):
+        for j in range(t_lo.size):
+            a, b = lo[k, j], hi[k, j]
+            if a > b:
+                continue
+            W = min(max(0.0, w[k] + t_lo[j]), w[k] + t_hi[j])  # closest to 0 in the row
+            if W == 0.0:
+                if v[k] > vmax[k]:
+                    lo[k, j], hi[k, j] = np.inf, -np.inf
+                continue
+            if v[k] <= 0.0:  # |p'| = d |W|
+                if d * abs(W) > vmax[k]:
+                    lo[k, j], hi[k, j] = np.inf, -np.inf
+                continue
+            # sign(W) sin(theta0 + x) >= s
+            s = (v[k] * v[k] + d * d * W * W - vmax[k] * vmax[k]) / (2.0 * v[k] * d * abs(W))
+            if s <= -1.0:
+                continue
+            if s > 1.0:
+                lo[k, j], hi[k, j] = np.inf, -np.inf
+                continue
+            ph = theta0 if W > 0.0 else theta0 + math.pi
+            a0 = math.asin(s)
+            # allowed x: [a0 - ph, pi - a0 - ph] + 2 pi n; [a, b] spans at most pi
+            base = a0 - ph
+            n = math.floor((a - base) / (2.0 * math.pi)) - 1
+            best_lo, best_hi = np.inf, -np.inf
+            for q in range(4):
+                pl = base + 2.0 * math.pi * (n + q)
+                ph_ = pl + math.pi - 2.0 * a0
+                ql, qh = max(pl, a), min(ph_, b)
+                if ql > qh:
+                    continue
+                if hull:
+                    best_lo, best_hi = min(best_lo, ql), max(best_hi, qh)
+                elif qh - ql > best_hi - best_lo:
+                    best_lo, best_hi = ql, qh
+            lo[k, j], hi[k, j] = best_lo, best_hi
 
 
 @njit_cached(nogil=True)
@@ -298,10 +351,15 @@ class RobotPath:
 
 def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: float, usable: float,
                 thetadot_max: float, thetaddot_max: float, level: int = 0, slack_scale: float = 1.0,
-                extra_slack: float = 0.0) -> RobotPath:
+                extra_slack: float = 0.0, speed_inner: np.ndarray | float | None = None,
+                speed_outer: np.ndarray | float | None = None) -> RobotPath:
     """The reachable-angles path of one robot on the samples ``t`` (see the module docstring).
 
-    Raises :class:`ReachabilityError` (``proven=True`` when the outer set empties) otherwise.
+    ``speed_inner`` / ``speed_outer`` (scalar or (T,), None: none): the exact limit on the
+    reference's speed (:func:`fov_rows`) in the inner set (kept a little inside the real limit, so
+    the path also keeps it between samples) and in the outer one (the real limit or looser, so the
+    proof covers every path). Raises :class:`ReachabilityError` (``proven=True`` when the outer set
+    empties) otherwise.
     """
     t = np.asarray(t, dtype=float)
     h = np.diff(t)
@@ -325,7 +383,7 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
     thd = eps * np.arange(-J, J + 1, dtype=float)  # (R,)
     zero = np.zeros_like(h)
     sigma = slack_scale * SIGMA0 / 2**level + extra_slack
-    flo, fhi = fov_rows(v, w, d, theta0, usable - sigma, thd, thd)
+    flo, fhi = fov_rows(v, w, d, theta0, usable - sigma, thd, thd, max_speed=speed_inner)
     # rows faster than the sample's bound are empty (for cells: when all of the cell is)
     flo[np.abs(thd)[None, :] > W_t[:, None] * (1 + 1e-12)] = np.inf
     blo, bhi, bempty = propagate(flo, fhi, thd, h, reach, zero, True, False)
@@ -334,7 +392,7 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
         # by a cell width (|thd - row| <= eps) and A h^2 / 4
         c_lo, c_hi = thd - 0.5 * eps, thd + 0.5 * eps
         c_lo[0], c_hi[-1] = -W, W
-        olo, ohi = fov_rows(v, w, d, theta0, usable, c_lo, c_hi)
+        olo, ohi = fov_rows(v, w, d, theta0, usable, c_lo, c_hi, max_speed=speed_outer, hull=True)
         slowest = np.where((c_lo <= 0) & (c_hi >= 0), 0.0, np.minimum(np.abs(c_lo), np.abs(c_hi)))
         olo[slowest[None, :] > W_t[:, None] * (1 + 1e-12)] = np.inf
         owiden = eps * h + 0.25 * A * h * h + 1e-12
@@ -342,7 +400,8 @@ def solve_robot(t: np.ndarray, v: np.ndarray, w: np.ndarray, d: float, theta0: f
         if oempty >= 0:
             raise ReachabilityError(True, oempty, level)
         if level < MAX_LEVEL:
-            return solve_robot(t, v, w, d, theta0, usable, W, A, level + 1, slack_scale, extra_slack)
+            return solve_robot(t, v, w, d, theta0, usable, W_t, A, level + 1, slack_scale, extra_slack,
+                               speed_inner, speed_outer)
         _, _, fempty = propagate(flo, fhi, thd, h, reach, zero, False, False)
         raise ReachabilityError(False, max(fempty, 0), level)
     # every path crosses every B_k, so max_k dist(0, B_k) bounds max |x| from below; the band of
@@ -393,22 +452,26 @@ THETADDOT_CAP = 0.1
 TURN_SHARE_INV = 4.0
 #: width of the moving average that makes theta C2, in samples
 SMOOTH_SAMPLES = 2
+#: share of max_speed the inner set keeps free, so the path keeps the limit between samples too
+SPEED_SLACK = 5e-3
 
 
 def derived_bounds(v: np.ndarray, w: np.ndarray, d: float, max_speed: float, max_turn_rate: float,
                    thetadot_cap: float = THETADOT_CAP, thetaddot_cap: float = THETADDOT_CAP) -> tuple[np.ndarray, float]:
-    """|thetadot| <= W and |thetaddot| <= A chosen so the reference stays unicycle-feasible.
+    """The bounds |thetadot| <= W and |thetaddot| <= A of the propagation.
 
-    W (T,), per sample: |v_ri| = |p'| <= v_t + d |omega_t + thetadot| (eq. 12), so W = (max_speed -
-    v_t - d |omega_t|) / d keeps v_ri <= max_speed at every sample (a sufficient bound; 0 where the
-    target alone already reaches the limit). A: thetaddot enters
-    omega_ri (eq. 13) as d thetaddot v_t cos(theta) / |p'|^2 ~ d thetaddot / v_t, so A = (max_turn_rate
-    - max |omega_t|) min(v_t) / (4 d) leaves a quarter of the turn-rate headroom to it (more makes
-    omega_ri swing by tenths of rad/s for a target turning at hundredths); the plan's v_ri and
-    omega_ri are then checked on the fine grid and A halved until they hold. Both capped, >= 0.
+    W (T,), per sample, is only the cap, or less where the speed limit rules out faster rows for
+    every angle: |p'| >= d |omega_t + thetadot| - v_t (eq. 12), so |thetadot| > (max_speed + v_t) / d
+    + |omega_t| breaks it anyway. The speed limit itself is not a bound on thetadot alone: it
+    depends on theta too (|p'|^2 = v_t^2 + d^2 W^2 - 2 v_t d W sin theta), and the propagation
+    applies it exactly, row by row (:func:`fov_rows`). A: thetaddot enters omega_ri (eq. 13) as
+    d thetaddot v_t cos(theta) / |p'|^2 ~ d thetaddot / v_t, so A = (max_turn_rate - max |omega_t|)
+    min(v_t) / (4 d) leaves a quarter of the turn-rate headroom to it (more makes omega_ri swing by
+    tenths of rad/s for a target turning at hundredths); the plan's v_ri and omega_ri are then
+    checked on the fine grid and A halved until they hold. Both capped, >= 0.
     """
     v, w = np.abs(np.asarray(v, float)), np.abs(np.asarray(w, float))
-    W = (max_speed - (v + d * w)) / d
+    W = (max_speed + v) / d + w
     A = (max_turn_rate - float(np.max(w))) * float(np.min(v)) / (TURN_SHARE_INV * d)
     return np.clip(W, 0.0, thetadot_cap), float(np.clip(A, 0.0, thetaddot_cap))
 
@@ -485,6 +548,10 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
     proven: dict[int, float] = {}
     unsure: dict[int, float] = {}
     hs = SMOOTH_SAMPLES * float(np.min(np.diff(t)))  # the moving average that makes theta C2
+    # the speed limit, exact in theta and thetadot; the outer set allows what the final check allows
+    # where the target alone already goes faster (v_t + d |omega_t| bounds the held angles' speed)
+    speed_in = max_speed * (1.0 - SPEED_SLACK)
+    speed_out = [np.maximum(max_speed, np.abs(st.v) + float(r) * np.abs(st.omega)) for r in radii]
 
     def solve_one(i: int):
         """(path or None, W, A, None or (proven, time))."""
@@ -495,7 +562,7 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
         for _ in range(5):
             try:
                 raw = solve_robot(t, st.v, st.omega, float(radii[i]), float(angles[i]), float(usable[i]), W, A,
-                                  extra_slack=extra)
+                                  extra_slack=extra, speed_inner=speed_in, speed_outer=speed_out[i])
             except ReachabilityError as e:
                 return best_raw, W, A, (None if best_raw is not None else (e.proven, float(t[e.time_index])))
             smooth = replace(raw, smooth=hs)

@@ -309,8 +309,8 @@ def test_smoothing_averages_noisy_measurements_and_changes_nothing_without_noise
         pol = make_expert("constant-scale", smoothing=gain)
         inner, seen = pol._dead_reckon, []
 
-        def spy(obs, k, fx, fy, rel, vt, wt, inner=inner, seen=seen, core=core):
-            ex, ey, _ = inner(obs, k, fx, fy, rel, vt, wt)
+        def spy(obs, k, fx, fy, rel, vt, wt, latency=0, inner=inner, seen=seen, core=core):
+            ex, ey, _ = inner(obs, k, fx, fy, rel, vt, wt, latency)
             r, t = core.robots[0], core.target_state()[0]
             c, s = np.cos(r[:, 2]), np.sin(r[:, 2])
             dx, dy = t[0] - r[:, 0], t[1] - r[:, 1]

@@ -133,3 +133,30 @@ def test_figures_command(runner, tmp_path):
     for p in tmp_path.iterdir():
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert callable(draw_planner_figures)
+
+
+@pytest.mark.parametrize("strategy", ["constant-angles", "variable-angles", "reachable-angles", "constant-scale"])
+def test_reported_margin_is_against_the_usable_fov_by_plain_geometry(runner, tmp_path, strategy):
+    """`enclose plan`'s min FOV margin, recomputed from the NPZ's poses with nothing but plane
+    geometry: the line of sight from each reference pose to the target against the camera axis
+    (heading + theta_0i + pi), and the usable half-angle beta - asin(R / distance) (the target's
+    angular size, Section IV-F), not beta - the planning margin; the planning margin is part of it."""
+    out = tmp_path / "plan.npz"
+    res = runner.invoke(main, ["plan", "--strategy", strategy, "--json", "--out", str(out), "--fov-margin", "0.4",
+                               "--target-radius", "0.3", "--fov-deg", "30"])
+    assert res.exit_code == 0, res.output
+    info = json.loads(res.output.strip().splitlines()[-1])
+    with np.load(out) as z:
+        tx, ty = z["target"][:, 0:1], z["target"][:, 1:2]
+        rx, ry, rphi = (z["ref_pose"][..., j] for j in range(3))
+    th0 = default_formation_angles(5)
+    sight = np.arctan2(ty - ry, tx - rx)
+    axis = rphi + th0 + math.pi
+    off = np.abs(np.angle(np.exp(1j * (sight - axis))))
+    dist = np.hypot(tx - rx, ty - ry)
+    margin = np.degrees(np.min(math.radians(30) - np.arcsin(0.3 / dist) - off))
+    assert info["min_fov_margin_deg"] == pytest.approx(margin, abs=1e-6)
+    assert info["fov_margin_deg"] == pytest.approx(0.4)
+    assert margin >= 0.4 - 1e-6  # feasible: never a negative margin, the planning margin kept
+    if strategy == "constant-angles":  # C sits on the planning edge by design
+        assert margin == pytest.approx(0.4, abs=1e-3)

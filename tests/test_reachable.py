@@ -12,10 +12,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 
 from baselines import constraints as C
 from baselines import reachability as RA
 from baselines.constraints import InfeasiblePlanError
+from baselines.target_bank import bank_target
 from enclose_env.geometry import default_formation_angles
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import TargetMotion, paper_ellipse, smooth_random
@@ -54,6 +57,20 @@ def test_fov_rows_match_the_references():
         # points within 1e-9 rad of an interval end may fall either way
         edge = (np.abs(x - lo[..., None]) < 1e-9) | (np.abs(x - hi[..., None]) < 1e-9)
         assert np.array_equal(inside[~edge], seen[~edge])
+        # with the speed limit: in view and the reference's speed (eq. 12, from the references)
+        # within it; the inner rows keep one connected piece of that set, the outer ones its hull
+        speed = compute_references(st, f, [th0]).v.reshape(x.shape)
+        vmax = 0.9
+        ok = seen & (speed <= vmax)
+        for hull in (False, True):
+            lo, hi = RA.fov_rows(v, w, 5.0, th0, u, thd, thd, max_speed=vmax, hull=hull)
+            inside = (x >= lo[..., None]) & (x <= hi[..., None])
+            edge = (np.abs(x - lo[..., None]) < 1e-9) | (np.abs(x - hi[..., None]) < 1e-9)
+            if hull:
+                assert np.all(inside[ok & ~edge])  # nothing feasible is left out
+            else:
+                assert not np.any(inside[~ok & ~edge])  # nothing infeasible is kept
+            assert np.mean(ok) < np.mean(seen) and np.mean(inside[ok]) > 0.9  # the limit bites, little is lost
 
 
 def test_paper_scenario_plan_checked_independently():
@@ -154,31 +171,58 @@ def _constant_angles_ok(target, th0, d):
     return bool(ok[0])
 
 
-@pytest.mark.parametrize("seed0", [0, 20])
-def test_never_fails_where_constant_or_variable_angles_succeed(seed0):
-    """20 seeded random targets per case (40 in all): wherever C (checked exactly per robot) or D
-    (planned per robot) keeps a robot in view, reachable-angles does too."""
+def _unicycle_ok(target, plan, max_speed=1.5, max_turn_rate=1.0) -> bool:
+    """v_ri and |omega_ri| of the plan's references (eq. 12-13, enclose_env.references) within the
+    limits on the grid 4x finer, wherever the same angles held still keep them."""
+    tf = RA.fine_grid(target.t)
+    st, f = target.evaluate(tf), plan.formation(tf)
+    r = compute_references(st, f, plan.formation_angles)
+    f.thetadot[:], f.thetaddot[:] = 0.0, 0.0
+    held = compute_references(st, f, plan.formation_angles)
+    return bool(np.all(r.v <= np.maximum(max_speed, held.v) * (1 + 1e-9))
+                and np.all(np.abs(r.omega) <= np.maximum(max_turn_rate, np.abs(held.omega)) * (1 + 1e-9)))
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(k=hst.integers(0, 10**6), d0=hst.sampled_from([4.0, 6.0, 8.0]))
+def test_never_fails_where_constant_or_variable_angles_succeed(k, d0):
+    """The bank's seeded targets (two-sided, left-only and right-only curvature, kappa_max up to
+    pi/10 = 0.31 1/m): wherever C (checked exactly per robot) or D (planned per robot, its
+    references within the unicycle limits) keeps a robot in view, reachable-angles does too; every
+    reachable-angles plan is in view on the grid 4x finer and within the limits."""
     from baselines.strategies import make_plan
 
+    target = bank_target(k, duration=40.0)
     angles = default_formation_angles(5)
-    d = 5.0
-    c_failed = 0
-    for seed in range(seed0, seed0 + 20):
-        target = smooth_random(np.random.default_rng(seed), duration=40.0, kappa_max=0.2)
-        c_failed += sum(not _constant_angles_ok(target, a, d) for a in angles)
+    try:
+        plan, _ = _plan(target, [d0] * 5, angles)
+    except InfeasiblePlanError as e:
+        failed = set(e.robots)
+    else:
         failed = set()
+        b = _bearing(target, plan, RA.fine_grid(target.t))
+        assert np.max(np.abs(b)) <= C.effective_fov(BETA, 0.0, d0)
+        assert _unicycle_ok(target, plan)
+    for i in failed:
+        assert not _constant_angles_ok(target, angles[i], d0), (k, d0, i)
         try:
-            plan, _ = _plan(target, [d] * 5, angles)
-            b = _bearing(target, plan, RA.fine_grid(target.t))
-            assert np.max(np.abs(b)) <= C.effective_fov(BETA, 0.0, d)
-        except InfeasiblePlanError as e:
-            failed = set(e.robots)
-        for i in failed:
-            assert not _constant_angles_ok(target, angles[i], d), (seed, i)
-            with pytest.raises(InfeasiblePlanError):
-                make_plan("variable-angles", target, formation_radii=d, formation_angles=[angles[i]],
-                          fov_half_angle=BETA)
-    assert c_failed > 0  # the bank holds robots that constant angles cannot serve
+            dplan = make_plan("variable-angles", target, formation_radii=d0, formation_angles=[angles[i]],
+                              fov_half_angle=BETA)
+        except InfeasiblePlanError:
+            continue
+        assert not _unicycle_ok(target, dplan), (k, d0, i)  # D's plan exists only beyond the limits
+
+
+def test_seed_112_robot_5_of_the_harder_bank():
+    """A robot that the triangle-inequality bound on thetadot (v_ri <= v_t + d |omega_t + thetadot|)
+    declared infeasible, while D has a plan within the limits: the exact speed limit finds it."""
+    target = smooth_random(np.random.default_rng(112), duration=60.0, kappa_max=0.3)
+    th0 = default_formation_angles(5)[4]
+    assert not _constant_angles_ok(target, th0, 5.0)
+    plan, info = _plan(target, [5.0], [th0])
+    assert info["moved_robots"] == [0]
+    assert np.max(np.abs(_bearing(target, plan, RA.fine_grid(target.t)))) <= BETA
+    assert _unicycle_ok(target, plan)
 
 
 def test_registered_plan_is_c2_and_writes_the_npz_format():

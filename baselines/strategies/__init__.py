@@ -131,7 +131,11 @@ def make_plan(
                       kappa_min=kappa_min, **{k: options[k] for k in spec.options if options[k] is not None})
     if sampled is not None:  # never a non-finite plan, never one that leaves the FOV called feasible
         margin = guard_plan(plan, sampled, strategy, float(target_radius), float(fov_margin))
-        plan.meta.setdefault("min_fov_margin", margin)
+        # the strategies measure against beta - beta_R - fov_margin (what they plan with); reported
+        # against the usable FOV beta - beta_R, the planning margin included
+        planned = min(margin, float(plan.meta.get("min_fov_margin", margin)))
+        plan.meta["min_fov_margin_planned"] = planned
+        plan.meta["min_fov_margin"] = planned + float(fov_margin)
     plan.meta["solve_time_s"] = _time.perf_counter() - t0
     return plan
 
