@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import time
 
@@ -85,13 +86,17 @@ def timing(repeats: int) -> dict:
         def run():
             make_plan(s, target, formation_radii=D0, formation_angles=angles, fov_half_angle=BETA)
         run()  # warm-up: imports, compiled kernels
-        ts = []
+        ts, cs = [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             run()
             ts.append(time.perf_counter() - t0)
+            cs.append(time.process_time() - c0)  # every thread of the process: the work, not the wait
         res[s] = statistics.median(ts)
+        res[s + "_cpu"] = statistics.median(cs)
     res["ratio_R_to_D"] = res["reachable-angles"] / res["variable-angles"]
+    res["ratio_R_to_D_cpu"] = res["reachable-angles_cpu"] / res["variable-angles_cpu"]
+    res["load_average"] = os.getloadavg()[0]
     return res
 
 
@@ -112,7 +117,9 @@ def main() -> None:
         return
     tm = res["timing_s"]
     print(f"paper scenario: variable-angles {tm['variable-angles'] * 1e3:.1f} ms, reachable-angles "
-          f"{tm['reachable-angles'] * 1e3:.1f} ms (ratio {tm['ratio_R_to_D']:.2f}; goal R <= 200 ms)")
+          f"{tm['reachable-angles'] * 1e3:.1f} ms wall (ratio {tm['ratio_R_to_D']:.2f}; goal R <= 200 ms); CPU "
+          f"{tm['variable-angles_cpu'] * 1e3:.1f} / {tm['reachable-angles_cpu'] * 1e3:.1f} ms (ratio "
+          f"{tm['ratio_R_to_D_cpu']:.2f}); load average {tm['load_average']:.1f}")
     for k, v in res["bank"].items():
         print(f"{k:32s} {v}")
 

@@ -45,6 +45,10 @@ def _angle_fov_ok(a, s0, s1, dth0, om0, v, w, d, ddot, tan_u, c0, sn0, idx, out)
         out[k] = ok
 
 
+#: the gain candidates of _min_gain, as fractions of the bracket (computed once)
+_GAIN_STEPS = np.concatenate([[0.0], np.geomspace(1e-3, 1.0, 15)])
+_GAIN_STEPS_UP = np.geomspace(1e-4, 1.0, 24)
+
 #: at most this many violation episodes get a gain of their own (closer ones are merged)
 MAX_EPISODES = 12
 
@@ -160,17 +164,16 @@ class AngleProblem:
         ok = lambda x, sel=coarse: self.fov_ok(x, s0, s1, sel, dth0, om0)
         if ok([a_lo], window if full else coarse)[0]:
             return a_lo
-        u = np.concatenate([[0.0], np.geomspace(1e-3, 1.0, 15)])
-        cand = a_lo + (a_hi - a_lo) * u
+        cand = a_lo + (a_hi - a_lo) * _GAIN_STEPS
         k = np.flatnonzero(ok(cand))
         if k.size == 0:
             return math.inf
         j = int(k[0])
         lo, hi = float(cand[j - 1]), float(cand[j])  # infeasible, feasible (coarse)
-        a = first_feasible(ok, lo, hi)
+        a = first_feasible(ok, lo, hi, rtol=1e-4 if full else 2e-3)  # a width search ranks widths only
         # confirm on every sample, moving up towards a_hi if the coarse grid missed a peak
         if full and not ok([a], window)[0]:
-            more = a + (a_hi - a) * np.geomspace(1e-4, 1.0, 24)
+            more = a + (a_hi - a) * _GAIN_STEPS_UP
             kk = np.flatnonzero(ok(more, window))
             if kk.size == 0:
                 return math.inf
@@ -182,7 +185,7 @@ class AngleProblem:
         (theta - theta_0, thetadot, thetaddot) on the samples, the plan's weights at the centres (M,));
         gains = inf when there are none. ``full=False`` checks every 4th sample only (the width search)."""
         fail = (np.full(self.W.shape[1], math.inf), math.inf, None, None)
-        S0, S1, S2 = self.basis.sums(self.W, c)  # (T, E)
+        S0, S1, S2 = self.basis.sums(self.W, c, second=full)  # (T, E); S2 only for a full solve
         E = S0.shape[1]
         sel = self._all if full else self._all[self.sub]
         if E == 1:
@@ -211,7 +214,7 @@ class AngleProblem:
                     break
             else:
                 return fail
-        s0, s1, s2 = S0 @ gains, S1 @ gains, S2 @ gains
+        s0, s1, s2 = S0 @ gains, S1 @ gains, (None if S2 is None else S2 @ gains)
         cost = float(np.sum(np.abs(s0) * self.dt_w))
         return gains, cost, (s0, s1, s2), self.W @ gains
 

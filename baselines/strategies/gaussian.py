@@ -193,8 +193,9 @@ class Basis:
             self.tm = t - self.mid
             self.bm = self.centers - self.mid
 
-    def sums(self, W: np.ndarray, c: float):
-        """W (M, K) -> S0, S1, S2 each (T, K)."""
+    def sums(self, W: np.ndarray, c: float, second: bool = True):
+        """W (M, K) -> S0, S1, S2 each (T, K); S2 is None when ``second`` is False (a width search
+        needs only the value and the rate)."""
         inv = 1.0 / (c * c)
         if self.uniform:
             T = self.t.size
@@ -202,20 +203,29 @@ class Basis:
             L = int(min(Tp - 1, math.ceil(8.0 * c / self.h)))
             tau = self.h * np.arange(-L, L + 1)
             g = np.exp(-0.5 * inv * tau * tau)
-            kern = np.stack([g, -inv * tau * g, (inv * inv * tau * tau - inv) * g])  # (3, 2L+1)
+            rows = [g, -inv * tau * g] + ([(inv * inv * tau * tau - inv) * g] if second else [])
+            kern = np.stack(rows)  # (2 or 3, 2L+1)
             # only the padded samples within L of the horizon can reach it
             lo, hi = max(0, self.pad - L), min(Tp, self.pad + T + L)
-            u = np.zeros((hi - lo, W.shape[1]))
-            keep = (self.idx >= lo) & (self.idx < hi)
-            u[self.idx[keep] - lo] = W[keep]
             n = (hi - lo) + 2 * L + 1
             nfft = 1 << (n - 1).bit_length()
-            U = np.fft.rfft(u, nfft, axis=0)  # (F, K)
-            Kf = np.fft.rfft(kern, nfft, axis=1)  # (3, F)
-            full = np.fft.irfft(U[None, :, :] * Kf[:, :, None], nfft, axis=1)  # (3, nfft, K)
+            # the weights' transform does not depend on c: one per (W, window) is kept (a width
+            # search calls this with the same W a dozen times)
+            key = (nfft, lo, hi)
+            cached = getattr(self, "_u_cache", None)
+            if cached is not None and cached[0] is W and cached[1] == key:
+                U = cached[2]
+            else:
+                u = np.zeros((hi - lo, W.shape[1]))
+                keep = (self.idx >= lo) & (self.idx < hi)
+                u[self.idx[keep] - lo] = W[keep]
+                U = np.fft.rfft(u, nfft, axis=0)  # (F, K)
+                self._u_cache = (W, key, U)
+            Kf = np.fft.rfft(kern, nfft, axis=1)  # (2 or 3, F)
+            full = np.fft.irfft(U[None, :, :] * Kf[:, :, None], nfft, axis=1)  # (2 or 3, nfft, K)
             start = L + self.pad - lo
             out = full[:, start:start + T, :]
-            return out[0], out[1], out[2]
+            return out[0], out[1], (out[2] if second else None)
         g = np.exp(self.D2 * (-0.5 * inv))
         b = self.bm
         t = self.tm[:, None]

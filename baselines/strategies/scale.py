@@ -124,7 +124,7 @@ class _ScaleProblem:
     def best_a(self, c: float, full: bool = True):
         """Largest feasible a for width c and its area (eq. 36); ``full=False`` checks every 4th
         sample only (the width search), ``full=True`` every sample (the answer)."""
-        s0, s1, _ = self.basis.sums(self.weights, c)
+        s0, s1, _ = self.basis.sums(self.weights, c, second=False)
         s0, s1 = s0[:, 0], s1[:, 0]
         neg = s0 < -1e-15
         if not np.any(neg):
