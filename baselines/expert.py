@@ -266,6 +266,8 @@ class ExpertPolicy:
             missing = [b for b, p in enumerate(self.plans) if p is None]
             raise RuntimeError(f"envs {missing} have no plan yet: reset(core) once with every env")
         self._tabulate()
+        if core.cfg.velocity_source == "estimated":
+            self._set_motion_bounds(mask)
         if getattr(self, "_k_last", None) is not None and self._k_last.shape == (core.B,):
             self._k_last[mask] = -10  # a reset env has no previous step
             self._k_prev[mask] = -10
@@ -309,6 +311,58 @@ class ExpertPolicy:
                 self._tables[r] = arr.reshape(6, 2, k.size, core.N)
                 self._table_plans[r] = plan
         self._table_index = np.zeros(core.B, dtype=np.int64) if shared else np.arange(core.B)
+
+    #: relative widening of the a-priori ranges of the target's motion (see _set_motion_bounds)
+    BOUND_SLACK = 0.1
+
+    def _set_motion_bounds(self, mask: np.ndarray) -> None:
+        """The a-priori ranges of the target's motion in the envs of ``mask``, for estimated
+        velocities: the curvature range the plans assume (Assumption 1: +-``random_kappa_max`` for
+        random targets, the path's own signed range [min kappa_t, max kappa_t] otherwise), and
+        max v_t, max |vdot_t|, max |omegadot_t| of the target's profile, each widened by
+        ``BOUND_SLACK``. Rows (B, 5): kappa_min, kappa_max, v_max, vdot_max, omegadot_max."""
+        core = self.core
+        if getattr(self, "_bounds", None) is None or self._bounds.shape != (core.B, 5):
+            self._bounds = np.zeros((core.B, 5))
+        for b in np.flatnonzero(mask):
+            tm = core.target_motion(int(b))
+            v = np.asarray(tm.v, dtype=float)
+            kap = np.where(v > V_EPS, np.asarray(tm.omega, dtype=float) / np.where(v > V_EPS, v, 1.0), 0.0)
+            bound = curvature_bound(core, int(b))
+            lo, hi = (float(kap.min()), float(kap.max())) if bound is None else bound
+            pad = self.BOUND_SLACK * max(abs(lo), abs(hi), 1e-3)
+            self._bounds[b] = (lo - pad, hi + pad, (1 + self.BOUND_SLACK) * float(np.max(np.abs(v))),
+                               (1 + self.BOUND_SLACK) * float(np.max(np.abs(tm.vdot))) + 1e-3,
+                               (1 + self.BOUND_SLACK) * float(np.max(np.abs(tm.omegadot))) + 1e-3)
+
+    def _gate_estimates(self, vt, wt, vdt, wdt):
+        """Estimated velocities held inside the a-priori ranges of :meth:`_set_motion_bounds`: a
+        filter that has not settled yet (it starts from zero velocities) or that predicts blind
+        through a dropout can report a turn rate the target cannot have, and the feed-forward
+        follows it straight out of view (with camera sensing the robot then never measures again).
+        omega_t is held in [kappa_min v_t, kappa_max v_t]; where it had to be moved, omegadot_t is
+        not trusted either and is set to 0."""
+        bd = self._bounds[:, None, :]  # (B, 1, 5)
+        vt = np.clip(vt, 0.0, bd[..., 2])
+        lo, hi = np.minimum(bd[..., 0] * vt, bd[..., 1] * vt), np.maximum(bd[..., 0] * vt, bd[..., 1] * vt)
+        w_c = np.clip(wt, lo, hi)
+        wdt = np.where(w_c != wt, 0.0, np.clip(wdt, -bd[..., 4], bd[..., 4]))
+        return vt, w_c, np.clip(vdt, -bd[..., 3], bd[..., 3]), wdt
+
+    def _hold_blind(self, obs, k, vt, wt, vdt, wdt):
+        """Estimated velocities through a camera dropout: the estimate of the last step the robot saw
+        the target, held (rates zero), instead of the filter's blind prediction, which extrapolates
+        a lagging turn-rate estimate (the dropouts start where the target turns hardest)."""
+        seen = obs[..., _COL["target_visible"]] > 0.5
+        held = getattr(self, "_blind", None)
+        if held is None or held.shape != (4,) + vt.shape:
+            self._blind = held = np.stack([vt, wt, vdt, wdt])
+        cur = np.stack([vt, wt, np.zeros_like(vdt), np.zeros_like(wdt)])
+        now = np.stack([vt, wt, vdt, wdt])
+        out = np.where(seen[None], now, held)
+        out[2:] = np.where(seen[None], out[2:], 0.0)
+        self._blind = np.where(seen[None], cur, held)
+        return out[0], out[1], out[2], out[3]
 
     def formation_at(self, steps: np.ndarray) -> np.ndarray:
         """Each env's plan at its step k_b: (B, 6, 2, N) fields of FormationState at (k dt, (k + 1/2) dt)."""
@@ -408,6 +462,10 @@ class ExpertPolicy:
         vdt = obs[..., _COL["target_vdot"]] * cfg.max_speed
         wdt = obs[..., _COL["target_omegadot"]] * cfg.max_turn_rate
         k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
+        if cfg.velocity_source == "estimated":
+            vt, wt, vdt, wdt = self._gate_estimates(vt, wt, vdt, wdt)
+            if cfg.sensing == "camera":
+                vt, wt, vdt, wdt = self._hold_blind(obs, k, vt, wt, vdt, wdt)
         latency = cfg.latency_steps if self.delay_compensation else 0
         fx, fy, rel = self._dead_reckon(obs, k, fx, fy, rel, vt, wt, latency)
         vdd, wdd = self._second_derivatives(k, vdt, wdt)

@@ -376,3 +376,29 @@ def test_dead_reckoning_under_latency_matches_a_brute_force_replay(latency):
         E.compensate = inner
     assert unseen >= 8  # the replay ran through a stretch without measurements
     assert max(errs) < 1e-5, (int(np.argmax(errs)), max(errs))
+
+
+def test_estimated_velocities_are_held_inside_the_a_priori_ranges():
+    """With estimated velocities the filter starts from zero velocities and predicts blind through a
+    dropout; its turn rate is held in [kappa_min v_t, kappa_max v_t] of the paper ellipse's signed
+    curvature range (widened by 10 %), omegadot_t zeroed where that bites. Closed loop with camera
+    sensing, 1 deg bearing and 0.1 m range noise: without the gate robot 3 lost the target at
+    t = 0.8 s (the unsettled filter's omega_t = -0.13 rad/s against the true 0.016) and never saw it
+    again in the first 30 s; with it every robot keeps it over the first 30 s."""
+    cfg = EnvConfig(velocity_source="estimated", bearing_noise_std=math.radians(1.0), range_noise_std=0.1,
+                    horizon=300)
+    core = EncloseCore(cfg, 1)
+    pol = make_expert("constant-angles", fov_margin=math.radians(1.77))
+    core.reset(seeds=0)
+    pol.reset(core)
+    kmin, kmax = pol._bounds[0, 0], pol._bounds[0, 1]
+    tm = core.target_motion(0)
+    kap = tm.omega / tm.v
+    assert kmin < kap.min() and kmax > kap.max() and kmax - kmin < 1.5 * (kap.max() - kap.min())
+    v = np.full((1, core.N), 0.8)
+    vt, wt, vdt, wdt = pol._gate_estimates(v, np.array([[-0.13, 0.03, 0.5, 0.02, 0.1]]), v * 0,
+                                           np.full((1, core.N), 0.3))
+    assert np.allclose(wt, np.clip([[-0.13, 0.03, 0.5, 0.02, 0.1]], kmin * 0.8, kmax * 0.8))
+    assert wdt[0, 0] == 0 and wdt[0, 2] == 0 and wdt[0, 1] == min(0.3, pol._bounds[0, 4])
+    rec = rollout(core, pol, 0, start=start_on_plan)
+    assert rec["in_fov"].mean(axis=0).min() == 1.0
