@@ -320,10 +320,16 @@ class ExpertPolicy:
         velocities: the curvature range the plans assume (Assumption 1: +-``random_kappa_max`` for
         random targets, the path's own signed range [min kappa_t, max kappa_t] otherwise), and
         max v_t, max |vdot_t|, max |omegadot_t| of the target's profile, each widened by
-        ``BOUND_SLACK``. Rows (B, 5): kappa_min, kappa_max, v_max, vdot_max, omegadot_max."""
+        ``BOUND_SLACK`` (for an evasive target only the curvature bound, since its future is not
+        known). Rows (B, 5): kappa_min, kappa_max, v_max, vdot_max, omegadot_max."""
         core = self.core
         if getattr(self, "_bounds", None) is None or self._bounds.shape != (core.B, 5):
             self._bounds = np.zeros((core.B, 5))
+        if TARGETS[core.cfg.target].reactive:  # an evasive target's future is unknown: its curvature bound only
+            lo, hi = curvature_bound(core, 0)
+            pad = self.BOUND_SLACK * max(abs(lo), abs(hi), 1e-3)
+            self._bounds[mask] = (lo - pad, hi + pad, np.inf, np.inf, np.inf)
+            return
         for b in np.flatnonzero(mask):
             tm = core.target_motion(int(b))
             v = np.asarray(tm.v, dtype=float)
