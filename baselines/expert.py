@@ -266,6 +266,8 @@ class ExpertPolicy:
             missing = [b for b, p in enumerate(self.plans) if p is None]
             raise RuntimeError(f"envs {missing} have no plan yet: reset(core) once with every env")
         self._tabulate()
+        if core.cfg.velocity_source == "estimated":
+            self._set_motion_bounds(mask)
         if getattr(self, "_k_last", None) is not None and self._k_last.shape == (core.B,):
             self._k_last[mask] = -10  # a reset env has no previous step
             self._k_prev[mask] = -10
@@ -310,6 +312,64 @@ class ExpertPolicy:
                 self._table_plans[r] = plan
         self._table_index = np.zeros(core.B, dtype=np.int64) if shared else np.arange(core.B)
 
+    #: relative widening of the a-priori ranges of the target's motion (see _set_motion_bounds)
+    BOUND_SLACK = 0.1
+
+    def _set_motion_bounds(self, mask: np.ndarray) -> None:
+        """The a-priori ranges of the target's motion in the envs of ``mask``, for estimated
+        velocities: the curvature range the plans assume (Assumption 1: +-``random_kappa_max`` for
+        random targets, the path's own signed range [min kappa_t, max kappa_t] otherwise), and
+        max v_t, max |vdot_t|, max |omegadot_t| of the target's profile, each widened by
+        ``BOUND_SLACK`` (for an evasive target only the curvature bound, since its future is not
+        known). Rows (B, 5): kappa_min, kappa_max, v_max, vdot_max, omegadot_max."""
+        core = self.core
+        if getattr(self, "_bounds", None) is None or self._bounds.shape != (core.B, 5):
+            self._bounds = np.zeros((core.B, 5))
+        if TARGETS[core.cfg.target].reactive:  # an evasive target's future is unknown: its curvature bound only
+            lo, hi = curvature_bound(core, 0)
+            pad = self.BOUND_SLACK * max(abs(lo), abs(hi), 1e-3)
+            self._bounds[mask] = (lo - pad, hi + pad, np.inf, np.inf, np.inf)
+            return
+        for b in np.flatnonzero(mask):
+            tm = core.target_motion(int(b))
+            v = np.asarray(tm.v, dtype=float)
+            kap = np.where(v > V_EPS, np.asarray(tm.omega, dtype=float) / np.where(v > V_EPS, v, 1.0), 0.0)
+            bound = curvature_bound(core, int(b))
+            lo, hi = (float(kap.min()), float(kap.max())) if bound is None else bound
+            pad = self.BOUND_SLACK * max(abs(lo), abs(hi), 1e-3)
+            self._bounds[b] = (lo - pad, hi + pad, (1 + self.BOUND_SLACK) * float(np.max(np.abs(v))),
+                               (1 + self.BOUND_SLACK) * float(np.max(np.abs(tm.vdot))) + 1e-3,
+                               (1 + self.BOUND_SLACK) * float(np.max(np.abs(tm.omegadot))) + 1e-3)
+
+    def _gate_estimates(self, vt, wt, vdt, wdt):
+        """Estimated velocities held inside the a-priori ranges of :meth:`_set_motion_bounds`: a
+        filter that has not settled yet (it starts from zero velocities) or that predicts blind
+        through a dropout can report a turn rate the target cannot have, and the feed-forward
+        follows it straight out of view (with camera sensing the robot then never measures again).
+        omega_t is held in [kappa_min v_t, kappa_max v_t]; where it had to be moved, omegadot_t is
+        not trusted either and is set to 0."""
+        bd = self._bounds[:, None, :]  # (B, 1, 5)
+        vt = np.clip(vt, 0.0, bd[..., 2])
+        lo, hi = np.minimum(bd[..., 0] * vt, bd[..., 1] * vt), np.maximum(bd[..., 0] * vt, bd[..., 1] * vt)
+        w_c = np.clip(wt, lo, hi)
+        wdt = np.where(w_c != wt, 0.0, np.clip(wdt, -bd[..., 4], bd[..., 4]))
+        return vt, w_c, np.clip(vdt, -bd[..., 3], bd[..., 3]), wdt
+
+    def _hold_blind(self, obs, k, vt, wt, vdt, wdt):
+        """Estimated velocities through a camera dropout: the estimate of the last step the robot saw
+        the target, held (rates zero), instead of the filter's blind prediction, which extrapolates
+        a lagging turn-rate estimate (the dropouts start where the target turns hardest)."""
+        seen = obs[..., _COL["target_visible"]] > 0.5
+        held = getattr(self, "_blind", None)
+        if held is None or held.shape != (4,) + vt.shape:
+            self._blind = held = np.stack([vt, wt, vdt, wdt])
+        cur = np.stack([vt, wt, np.zeros_like(vdt), np.zeros_like(wdt)])
+        now = np.stack([vt, wt, vdt, wdt])
+        out = np.where(seen[None], now, held)
+        out[2:] = np.where(seen[None], out[2:], 0.0)
+        self._blind = np.where(seen[None], cur, held)
+        return out[0], out[1], out[2], out[3]
+
     def formation_at(self, steps: np.ndarray) -> np.ndarray:
         """Each env's plan at its step k_b: (B, 6, 2, N) fields of FormationState at (k dt, (k + 1/2) dt)."""
         k = np.clip(np.asarray(steps, dtype=np.int64), 0, self.core.horizon)
@@ -342,13 +402,18 @@ class ExpertPolicy:
         noisy = cfg.bearing_noise_std > 0 or cfg.range_noise_std > 0
         return float(self.smoothing) if noisy and cfg.latency_steps == 0 else 1.0
 
-    def _dead_reckon(self, obs, k, fx, fy, rel, vt, wt):
+    def _dead_reckon(self, obs, k, fx, fy, rel, vt, wt, latency: int = 0):
         """The target's position and heading in each robot's frame, (B, N) each. With camera sensing
         a robot that does not see the target holds its last measurement, which goes stale as both
         move; so where the observation is not fresh (neither ``target_visible`` nor a measurement
         taken this step), carry the previous step's estimate forward: the target along its arc with
-        the observed (v_t, omega_t), the robot along its own last command (``last_v``, ``last_omega``),
-        both exact arcs over dt (eq. 1-2). With ``sensing='full'`` every observation is fresh."""
+        the observed (v_t, omega_t), the robot along its own command of that step, both exact arcs
+        over dt (eq. 1-2). With ``sensing='full'`` every observation is fresh.
+
+        ``latency`` (the compensated latency L, 0 without compensation): the estimate then stands for
+        the measurement's frame, step k - L (:meth:`_compensate` replays the commands k - L .. k - 1
+        on top of it), so one step forward replays the command of step k - 1 - L from the ring, not
+        the last one; before step L + 1 the measurement's step stays 0 and nothing moves."""
         core, cfg, dt = self.core, self.core.cfg, self.core.dt
         age = obs[..., _COL["target_age"]] * TARGET_AGE_SCALE
         fresh = (obs[..., _COL["target_visible"]] > 0.5) | (age <= cfg.latency_steps * dt + 1e-6)
@@ -358,11 +423,20 @@ class ExpertPolicy:
             self._dr_k = np.full(core.B, -10, dtype=np.int64)
         same = (k == self._dr_k)[:, None]  # predict() again on the same step: same answer
         follow = (k == self._dr_k + 1)[:, None] & ~fresh  # propagate the previous estimate
-        v = obs[..., _COL["last_v"]] * cfg.max_speed
-        w = obs[..., _COL["last_omega"]] * cfg.max_turn_rate
-        h, ht = 0.5 * w * dt, 0.5 * 0.5 * (st[..., 4] + wt) * dt
+        if latency > 0:
+            v, w, moved = self._window_command(k - 1 - latency, latency)
+        else:
+            v = obs[..., _COL["last_v"]] * cfg.max_speed
+            w = obs[..., _COL["last_omega"]] * cfg.max_turn_rate
+            moved = np.ones(core.B, dtype=bool)
+        # the frame stays where the measurement's step does not advance (k <= L): no motion at all
+        v, w = np.where(moved[:, None], v, 0.0), np.where(moved[:, None], w, 0.0)
+        vt_s, wt_s = np.where(moved[:, None], vt, 0.0), np.where(moved[:, None], wt, 0.0)
+        st = st.copy()
+        st[..., 3], st[..., 4] = np.where(moved[:, None], st[..., 3], 0.0), np.where(moved[:, None], st[..., 4], 0.0)
+        h, ht = 0.5 * w * dt, 0.5 * 0.5 * (st[..., 4] + wt_s) * dt
         cr = v * dt * np.sinc(h / np.pi)  # robot's chord and the target's (mean told velocities)
-        ct = 0.5 * (st[..., 3] + vt) * dt * np.sinc(ht / np.pi)
+        ct = 0.5 * (st[..., 3] + vt_s) * dt * np.sinc(ht / np.pi)
         px = st[..., 0] + ct * np.cos(st[..., 2] + ht) - cr * np.cos(h)
         py = st[..., 1] + ct * np.sin(st[..., 2] + ht) - cr * np.sin(h)
         c2, s2 = np.cos(2 * h), np.sin(2 * h)
@@ -394,9 +468,13 @@ class ExpertPolicy:
         vdt = obs[..., _COL["target_vdot"]] * cfg.max_speed
         wdt = obs[..., _COL["target_omegadot"]] * cfg.max_turn_rate
         k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
-        fx, fy, rel = self._dead_reckon(obs, k, fx, fy, rel, vt, wt)
-        vdd, wdd = self._second_derivatives(k, vdt, wdt)
+        if cfg.velocity_source == "estimated":
+            vt, wt, vdt, wdt = self._gate_estimates(vt, wt, vdt, wdt)
+            if cfg.sensing == "camera":
+                vt, wt, vdt, wdt = self._hold_blind(obs, k, vt, wt, vdt, wdt)
         latency = cfg.latency_steps if self.delay_compensation else 0
+        fx, fy, rel = self._dead_reckon(obs, k, fx, fy, rel, vt, wt, latency)
+        vdd, wdd = self._second_derivatives(k, vdt, wdt)
         if latency > 0:
             last = obs[..., [_COL["last_v"], _COL["last_omega"]]] * core.speed_scale  # applied at k - 1
             fx, fy, rel, vt, wt, vdt, wdt = self._compensate(k, latency, last, fx, fy, rel, vt, wt, vdt, wdt, vdd, wdd)
@@ -442,6 +520,19 @@ class ExpertPolicy:
         b, slot = np.flatnonzero(ok), steps[ok] % size
         self._cmd[b, slot] = cmd[ok]
         self._cmd_step[b, slot] = steps[ok]
+
+    def _window_command(self, steps: np.ndarray, latency: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The commands (v, omega) (B, N) applied at ``steps`` (B,) from the ring, and (B,) whether
+        the step is >= 0 (zeros where it is negative or the ring does not hold it)."""
+        B, N = self.core.B, self.core.N
+        moved = steps >= 0
+        if self._cmd is None or self._cmd.shape[:2] != (B, latency + 1):
+            return np.zeros((B, N)), np.zeros((B, N)), moved
+        b = np.arange(B)
+        slot = np.where(moved, steps, 0) % (latency + 1)
+        held = moved & (self._cmd_step[b, slot] == steps)
+        cmd = np.where(held[:, None, None], self._cmd[b, slot], 0.0)
+        return cmd[..., 0], cmd[..., 1], moved
 
     def _compensate(self, k, latency, last, fx, fy, rel, vt, wt, vdt, wdt, vdd, wdd):
         """The delayed measurement of step k - min(k, latency) moved to step k (baselines.prediction).

@@ -309,8 +309,8 @@ def test_smoothing_averages_noisy_measurements_and_changes_nothing_without_noise
         pol = make_expert("constant-scale", smoothing=gain)
         inner, seen = pol._dead_reckon, []
 
-        def spy(obs, k, fx, fy, rel, vt, wt, inner=inner, seen=seen, core=core):
-            ex, ey, _ = inner(obs, k, fx, fy, rel, vt, wt)
+        def spy(obs, k, fx, fy, rel, vt, wt, latency=0, inner=inner, seen=seen, core=core):
+            ex, ey, _ = inner(obs, k, fx, fy, rel, vt, wt, latency)
             r, t = core.robots[0], core.target_state()[0]
             c, s = np.cos(r[:, 2]), np.sin(r[:, 2])
             dx, dy = t[0] - r[:, 0], t[1] - r[:, 1]
@@ -327,3 +327,78 @@ def test_smoothing_averages_noisy_measurements_and_changes_nothing_without_noise
     np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="smoothing"):
         make_expert("rigid", smoothing=0.0)
+
+
+@pytest.mark.parametrize("latency", [1, 4])
+def test_dead_reckoning_under_latency_matches_a_brute_force_replay(latency):
+    """Camera sensing, latency L, a target at constant (v_t, omega_t) (its extrapolation is then
+    exact): robot 1 is forced to spin away for 15 steps and loses the target. At every step the
+    expert's present estimate of the target's pose in its frame (dead reckoning, then the latency
+    window replayed) must equal the brute-force replay: every applied command integrated one step at
+    a time from the start pose (enclose_env.dynamics), against the target's own motion."""
+    import baselines.expert as E
+    from enclose_env.dynamics import unicycle_step
+
+    cfg = EnvConfig(target="circle", latency_steps=latency, horizon=120)
+    core = EncloseCore(cfg, 1)
+    pol = make_expert("constant-scale")
+    core.reset(seeds=0)
+    pol.reset(core)
+    obs, info = start_on_plan(core, pol)
+    motion = core.target_motion(0)
+    pose = core.robots[0].copy()  # (N, 3): the brute-force replay starts here
+    estimates, inner = [], E.compensate
+
+    def spy(*a, **kw):
+        out = inner(*a, **kw)
+        estimates.append(np.stack([out[0][0], out[1][0], out[2][0]], axis=-1))  # (N, 3)
+        return out
+
+    errs, unseen = [], 0
+    try:
+        E.compensate = spy
+        for k in range(90):
+            act = np.array(pol.predict(obs.reshape(-1, obs.shape[-1]))[0], dtype=float).reshape(1, core.N, 2)
+            tg = motion.evaluate(np.array([k * core.dt]))
+            c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+            dx, dy = tg.x[0] - pose[:, 0], tg.y[0] - pose[:, 1]
+            truth = np.stack([c * dx + s * dy, -s * dx + c * dy, tg.phi[0] - pose[:, 2]], axis=-1)
+            est = estimates[-1]
+            errs.append(max(np.max(np.hypot(*(est[:, :2] - truth[:, :2]).T)),
+                            np.max(np.abs(np.angle(np.exp(1j * (est[:, 2] - truth[:, 2])))))))
+            if 30 <= k < 45:
+                act[0, 0] = [0.2, 1.0]  # spin away from the target
+            obs, _, _, _, info = core.step(act)
+            unseen += not info["in_fov"][0, 0]
+            applied = core.last_action[0] * core.speed_scale  # (N, 2) after clipping, SI units
+            pose = np.stack(unicycle_step(pose[:, 0], pose[:, 1], pose[:, 2], applied[:, 0], applied[:, 1], core.dt), -1)
+    finally:
+        E.compensate = inner
+    assert unseen >= 8  # the replay ran through a stretch without measurements
+    assert max(errs) < 1e-5, (int(np.argmax(errs)), max(errs))
+
+
+def test_estimated_velocities_are_held_inside_the_a_priori_ranges():
+    """With estimated velocities the filter starts from zero velocities and predicts blind through a
+    dropout; its turn rate is held in [kappa_min v_t, kappa_max v_t] of the paper ellipse's signed
+    curvature range (widened by 10 %), omegadot_t zeroed where that bites. Closed loop with camera
+    sensing, 1 deg bearing and 0.1 m range noise: without the gate robot 3 lost the target at
+    t = 0.8 s (the unsettled filter's omega_t = -0.13 rad/s against the true 0.016) and never saw it
+    again in the first 30 s; with it every robot keeps it over the first 30 s."""
+    cfg = EnvConfig(velocity_source="estimated", bearing_noise_std=math.radians(1.0), range_noise_std=0.1,
+                    horizon=300)
+    core = EncloseCore(cfg, 1)
+    pol = make_expert("constant-angles", fov_margin=math.radians(1.77))
+    core.reset(seeds=0)
+    pol.reset(core)
+    kmin, kmax = pol._bounds[0, 0], pol._bounds[0, 1]
+    tm = core.target_motion(0)
+    kap = tm.omega / tm.v
+    assert kmin < kap.min() and kmax > kap.max() and kmax - kmin < 1.5 * (kap.max() - kap.min())
+    v = np.full((1, core.N), 0.8)
+    vt, wt, vdt, wdt = pol._gate_estimates(v, np.array([[-0.13, 0.03, 0.5, 0.02, 0.1]]), v * 0,
+                                           np.full((1, core.N), 0.3))
+    assert np.allclose(wt, np.clip([[-0.13, 0.03, 0.5, 0.02, 0.1]], kmin * 0.8, kmax * 0.8))
+    assert wdt[0, 0] == 0 and wdt[0, 2] == 0 and wdt[0, 1] == min(0.3, pol._bounds[0, 4])
+    rec = rollout(core, pol, 0, start=start_on_plan)
+    assert rec["in_fov"].mean(axis=0).min() == 1.0
