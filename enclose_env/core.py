@@ -6,7 +6,9 @@ env so that env b of a batch reproduces a single env with the same seed bit for 
 
 Time: env b is at step k_b, time t = k_b dt. The target's states at the step times are tabulated at
 reset (``target_table``: (M, K + 1, 7) columns x, y, phi, v, omega, vdot, omegadot) so a step is a
-lookup; M = 1 when every env shares one target motion, M = B for random targets.
+lookup; M = 1 when every env shares one target motion, M = B for random targets. An evasive target
+(:mod:`enclose_env.evader`) has M = B rows too, written one step at a time: each step first moves it
+by its command (``step(actions, target_actions)``), then runs the robots' kernel.
 """
 
 from __future__ import annotations

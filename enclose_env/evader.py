@@ -122,9 +122,14 @@ def scripted_actions(law: int, table, target_index, step_count, robots, tpar, ou
             dx, dy = robots[b, jb, 0] - xt, robots[b, jb, 1] - yt
             want = math.atan2(-dy, -dx) if best > 0.0 else pt
         else:
-            for j in range(N):
-                ang[j] = math.atan2(robots[b, j, 1] - yt, robots[b, j, 0] - xt)
-            srt = np.sort(ang)
+            for j in range(N):  # insertion sort in place: np.sort would allocate per env (1.3x the step)
+                x = math.atan2(robots[b, j, 1] - yt, robots[b, j, 0] - xt)
+                m = j
+                while m > 0 and ang[m - 1] > x:
+                    ang[m] = ang[m - 1]
+                    m -= 1
+                ang[m] = x
+            srt = ang
             gap, want = srt[0] + TWO_PI - srt[N - 1], srt[N - 1] + 0.5 * (srt[0] + TWO_PI - srt[N - 1])
             for j in range(N - 1):
                 g = srt[j + 1] - srt[j]
