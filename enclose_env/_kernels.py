@@ -29,9 +29,8 @@ TWO_PI = 2.0 * math.pi
 INFO_ROWS = ("bearing", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance")
 #: entries of the ``par`` vector of :func:`step_observe`
 PAR = (
-    "max_speed", "max_turn_rate", "dt", "inv_observation_scale", "fov_half_angle", "target_radius",
+    "dt", "inv_observation_scale", "target_radius",
     "w_fov", "w_fov_excess", "w_formation", "w_control", "obs_clip", "horizon",
-    "inv_max_speed", "inv_max_turn_rate", "inv_max_speed_dot", "inv_max_turn_rate_dot",
     "camera", "camera_range", "share", "sense_in_kernel", "inv_age_scale",
     "robot_safety_radius", "target_safety_radius", "w_collision",
 )
@@ -41,17 +40,22 @@ OBS_FIELDS = (
     "target_v", "target_omega", "target_vdot", "target_omegadot", "last_v", "last_omega",
     "slot_fx", "slot_fy", "slot_cos_angle", "slot_sin_angle", "slot_radius", "time_fraction",
     "target_visible", "target_age", "target_shared",
+    "fov_half_angle", "camera_offset", "max_speed", "max_turn_rate",
 )
-#: columns of ``robot_const`` (N, len(ROBOT_CONST)): per-robot constants
-ROBOT_CONST = ("camera_cos", "camera_sin", "theta0", "d0", "slot_x", "slot_y", "slot_cos", "slot_sin", "slot_radius_obs")
+#: columns of ``robot_const`` (N, len(ROBOT_CONST)): per-robot constants (a heterogeneous team's
+#: half-angle, speed limits and camera mounting are per robot; the last four are observation columns)
+ROBOT_CONST = (
+    "camera_cos", "camera_sin", "theta0", "d0", "slot_x", "slot_y", "slot_cos", "slot_sin", "slot_radius_obs",
+    "fov_half_angle", "inv_fov_half_angle", "max_speed", "max_turn_rate", "inv_max_speed", "inv_max_turn_rate",
+    "obs_fov_half_angle", "obs_camera_offset", "obs_max_speed", "obs_max_turn_rate",
+)
 #: columns of the target table (M, K + 1, 7)
 TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
 
 # Named indices, used inside the compiled code (numba folds module-level ints into constants).
 (
-    P_MAX_SPEED, P_MAX_TURN_RATE, P_DT, P_INV_SCALE, P_FOV_HALF_ANGLE, P_TARGET_RADIUS,
+    P_DT, P_INV_SCALE, P_TARGET_RADIUS,
     P_W_FOV, P_W_FOV_EXCESS, P_W_FORMATION, P_W_CONTROL, P_OBS_CLIP, P_HORIZON,
-    P_INV_MAX_SPEED, P_INV_MAX_TURN_RATE, P_INV_MAX_SPEED_DOT, P_INV_MAX_TURN_RATE_DOT,
     P_CAMERA, P_CAMERA_RANGE, P_SHARE, P_SENSE_IN_KERNEL, P_INV_AGE_SCALE,
     P_ROBOT_SAFETY_RADIUS, P_TARGET_SAFETY_RADIUS, P_W_COLLISION,
 ) = range(len(PAR))
@@ -60,11 +64,14 @@ TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
     O_TARGET_V, O_TARGET_OMEGA, O_TARGET_VDOT, O_TARGET_OMEGADOT, O_LAST_V, O_LAST_OMEGA,
     O_SLOT_FX, O_SLOT_FY, O_SLOT_COS_ANGLE, O_SLOT_SIN_ANGLE, O_SLOT_RADIUS, O_TIME_FRACTION,
     O_TARGET_VISIBLE, O_TARGET_AGE, O_TARGET_SHARED,
+    O_FOV_HALF_ANGLE, O_CAMERA_OFFSET, O_MAX_SPEED, O_MAX_TURN_RATE,
 ) = range(len(OBS_FIELDS))
 (I_BEARING, I_FOV_MARGIN, I_D, I_THETA, I_SCALE_ERROR, I_ANGLE_ERROR, I_SLOT_DISTANCE) = range(len(INFO_ROWS))
 (
     RC_CAMERA_COS, RC_CAMERA_SIN, RC_THETA0, RC_D0, RC_SLOT_X, RC_SLOT_Y, RC_SLOT_COS, RC_SLOT_SIN,
-    RC_SLOT_RADIUS_OBS,
+    RC_SLOT_RADIUS_OBS, RC_FOV_HALF_ANGLE, RC_INV_FOV_HALF_ANGLE, RC_MAX_SPEED, RC_MAX_TURN_RATE,
+    RC_INV_MAX_SPEED, RC_INV_MAX_TURN_RATE, RC_OBS_FOV_HALF_ANGLE, RC_OBS_CAMERA_OFFSET, RC_OBS_MAX_SPEED,
+    RC_OBS_MAX_TURN_RATE,
 ) = range(len(ROBOT_CONST))
 T_X, T_Y, T_PHI, T_V, T_OMEGA, T_VDOT, T_OMEGADOT = range(len(TABLE_COLUMNS))
 #: the observation columns a camera measures (held unchanged while the target is not seen): the first
@@ -103,10 +110,12 @@ def _clip(x: float, c: float) -> float:
 
 
 @njit_cached(nogil=True)
-def _write_measured(o, fx: float, fy: float, hc: float, hs: float, cam_c: float, cam_s: float, par) -> None:
-    """The measured columns of one robot from the target's position (fx, fy) (m) and heading (hc, hs)
-    relative to it: the formulas of the true observation in :func:`step_observe`."""
-    clip, inv_scale, beta_max = par[P_OBS_CLIP], par[P_INV_SCALE], par[P_FOV_HALF_ANGLE]
+def _write_measured(o, fx: float, fy: float, hc: float, hs: float, rc, par) -> None:
+    """The measured columns of one robot (constants ``rc``, a row of robot_const) from the target's
+    position (fx, fy) (m) and heading (hc, hs) relative to it: the formulas of the true observation
+    in :func:`step_observe`."""
+    clip, inv_scale, beta_max = par[P_OBS_CLIP], par[P_INV_SCALE], rc[RC_FOV_HALF_ANGLE]
+    cam_c, cam_s = rc[RC_CAMERA_COS], rc[RC_CAMERA_SIN]
     rng = math.sqrt(fx * fx + fy * fy)
     beta = math.atan2(cam_c * fy - cam_s * fx, cam_c * fx + cam_s * fy)
     margin = usable_half_angle_scalar(beta_max, par[P_TARGET_RADIUS], rng) - abs(beta)
@@ -223,8 +232,7 @@ def _team(o, px, py, hx, hy, n_vis, x, y, c, s, rc, par) -> None:
     else:  # opposite headings cancel: any unit vector is as good
         hx, hy = 1.0, 0.0
     dx, dy = px - x, py - y
-    _write_measured(o, c * dx + s * dy, c * dy - s * dx, c * hx + s * hy, c * hy - s * hx,
-                    rc[RC_CAMERA_COS], rc[RC_CAMERA_SIN], par)
+    _write_measured(o, c * dx + s * dy, c * dy - s * dx, c * hx + s * hy, c * hy - s * hx, rc, par)
 
 
 @njit_cached(nogil=True)
@@ -265,8 +273,8 @@ def step_observe(
     Step (eq. 2, exact for constant commands): with h = omega dt / 2 the robot moves along the chord
     v dt sin(h)/h in the direction phi + h and turns by 2h. Sensing: the target in the robot's frame
     (fx, fy); its image angle beta_ti = atan2 of that vector measured from the camera axis (the
-    camera fixed at theta_0i + pi from the heading); the usable half-angle beta - asin(R / d)
-    (Section IV-F); margin = usable - |beta_ti|. Formation coordinates actually achieved, in the
+    camera fixed at theta_0i + pi + delta_i from the heading, delta_i = ``camera_offset``); the usable
+    half-angle beta_i - asin(R / d) (Section IV-F; beta_i and the speed limits are per robot); margin = usable - |beta_ti|. Formation coordinates actually achieved, in the
     target frame: d_i = |p_i - p_t| and theta_i = angle of p_i - p_t from phi_t.
     Collisions (Section IV-F): d_i < R_r + R_t, or two robots closer than 2 R_r.
     Obstacles and occlusion (when active): :func:`enclose_env.obstacles.obstacles_env`, per env, after
@@ -286,8 +294,8 @@ def step_observe(
             for i in range(N):
                 if not (math.isfinite(actions[b, i, 0]) and math.isfinite(actions[b, i, 1])):
                     return 1
-    speed0, speed1, dt = par[P_MAX_SPEED], par[P_MAX_TURN_RATE], par[P_DT]
-    inv_scale, beta_max, target_radius = par[P_INV_SCALE], par[P_FOV_HALF_ANGLE], par[P_TARGET_RADIUS]
+    dt = par[P_DT]
+    inv_scale, target_radius = par[P_INV_SCALE], par[P_TARGET_RADIUS]
     w_fov, w_exc, w_form, w_ctrl = par[P_W_FOV], par[P_W_FOV_EXCESS], par[P_W_FORMATION], par[P_W_CONTROL]
     clip, horizon = par[P_OBS_CLIP], par[P_HORIZON]
     camera, cam_range = par[P_CAMERA] != 0.0, par[P_CAMERA_RANGE]
@@ -297,7 +305,6 @@ def step_observe(
     in_kernel = par[P_SENSE_IN_KERNEL] != 0.0
     share = par[P_SHARE] != 0.0
     inv_age = par[P_INV_AGE_SCALE]
-    inv_beta = 1.0 / beta_max
     obst_on = opar[0] != 0.0
     circles, verts, boxes, offsets = obstacles
     last = table.shape[1] - 1
@@ -311,18 +318,19 @@ def step_observe(
         tgt = table[target_index[b], k]
         xt, yt, pt = tgt[T_X], tgt[T_Y], tgt[T_PHI]
         ct, st = math.cos(pt), math.sin(pt)
-        tv0, tv1 = tgt[T_V] * par[P_INV_MAX_SPEED], tgt[T_OMEGA] * par[P_INV_MAX_TURN_RATE]
-        tv2, tv3 = tgt[T_VDOT] * par[P_INV_MAX_SPEED_DOT], tgt[T_OMEGADOT] * par[P_INV_MAX_TURN_RATE_DOT]
         tf = step_count[b] / horizon
         for i in range(N):
-            cam_c, cam_s = robot_const[i, RC_CAMERA_COS], robot_const[i, RC_CAMERA_SIN]
+            rc = robot_const[i]
+            cam_c, cam_s = rc[RC_CAMERA_COS], rc[RC_CAMERA_SIN]
+            beta_max, inv_beta = rc[RC_FOV_HALF_ANGLE], rc[RC_INV_FOV_HALF_ANGLE]
+            inv_v, inv_w = rc[RC_INV_MAX_SPEED], rc[RC_INV_MAX_TURN_RATE]
             th0, rad = robot_const[i, RC_THETA0], robot_const[i, RC_D0]
             slot_x, slot_y = robot_const[i, RC_SLOT_X], robot_const[i, RC_SLOT_Y]
             x, y, phi = robots[b, i, 0], robots[b, i, 1], robots[b, i, 2]
             a0 = min(max(actions[b, i, 0], -1.0), 1.0)
             a1 = min(max(actions[b, i, 1], -1.0), 1.0)
             if do_step:
-                v, w = a0 * speed0, a1 * speed1
+                v, w = a0 * rc[RC_MAX_SPEED], a1 * rc[RC_MAX_TURN_RATE]
                 half = 0.5 * dt * w
                 sh, chh = math.sin(half), math.cos(half)
                 factor = sh / half if half != 0.0 else 1.0
@@ -372,10 +380,10 @@ def step_observe(
             o[O_TARGET_FY] = _clip(fy * inv_scale, clip)
             o[O_TARGET_COS_HEADING] = ct * ch + st * s_h  # cos(phi_t - phi_i)
             o[O_TARGET_SIN_HEADING] = st * ch - ct * s_h  # sin(phi_t - phi_i)
-            o[O_TARGET_V] = _clip(tv0, clip)
-            o[O_TARGET_OMEGA] = _clip(tv1, clip)
-            o[O_TARGET_VDOT] = _clip(tv2, clip)
-            o[O_TARGET_OMEGADOT] = _clip(tv3, clip)
+            o[O_TARGET_V] = _clip(tgt[T_V] * inv_v, clip)  # relative to this robot's own limits
+            o[O_TARGET_OMEGA] = _clip(tgt[T_OMEGA] * inv_w, clip)
+            o[O_TARGET_VDOT] = _clip(tgt[T_VDOT] * inv_v, clip)
+            o[O_TARGET_OMEGADOT] = _clip(tgt[T_OMEGADOT] * inv_w, clip)
             o[O_LAST_V] = la0
             o[O_LAST_OMEGA] = la1
             o[O_SLOT_FX] = _clip((ch * sdx + s_h * sdy) * inv_scale, clip)
@@ -385,6 +393,8 @@ def step_observe(
             o[O_SLOT_RADIUS] = min(robot_const[i, RC_SLOT_RADIUS_OBS], clip)
             o[O_TIME_FRACTION] = min(tf, clip)
             o[O_TARGET_VISIBLE], o[O_TARGET_AGE], o[O_TARGET_SHARED] = 1.0, 0.0, 0.0  # 'full'; see below
+            o[O_FOV_HALF_ANGLE], o[O_CAMERA_OFFSET] = rc[RC_OBS_FOV_HALF_ANGLE], rc[RC_OBS_CAMERA_OFFSET]
+            o[O_MAX_SPEED], o[O_MAX_TURN_RATE] = rc[RC_OBS_MAX_SPEED], rc[RC_OBS_MAX_TURN_RATE]
             r = -w_form * min(sdist / rad, clip) - w_ctrl * (la0 * la0 + la1 * la1)
             if margin < 0.0:
                 r -= w_fov + w_exc * min(-margin / max(usable, 1e-6), clip)
@@ -403,12 +413,11 @@ def step_observe(
                     rewards[b, i] -= w_col
         if obst_on:
             obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, opar, visible, collision, rewards, reason)
-        for j in range(K):  # the preview is the same for every robot of the env
+        for j in range(K):  # the same target samples for every robot, each relative to its own limits
             pv = table[target_index[b], min(step_count[b] + preview[j], last)]
-            pv_v, pv_w = _clip(pv[T_V] * par[P_INV_MAX_SPEED], clip), _clip(pv[T_OMEGA] * par[P_INV_MAX_TURN_RATE], clip)
             for i in range(N):
-                obs[b, i, O_PREVIEW + 2 * j] = pv_v
-                obs[b, i, O_PREVIEW + 2 * j + 1] = pv_w
+                obs[b, i, O_PREVIEW + 2 * j] = _clip(pv[T_V] * robot_const[i, RC_INV_MAX_SPEED], clip)
+                obs[b, i, O_PREVIEW + 2 * j + 1] = _clip(pv[T_OMEGA] * robot_const[i, RC_INV_MAX_TURN_RATE], clip)
         if in_kernel and camera:
             # The camera model of _sense_env, written out in a second pass over the env's robots:
             # inside the loop above (or as helper calls) it slowed the whole step by 10-30 %.

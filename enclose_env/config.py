@@ -34,6 +34,8 @@ PREVIEW_HORIZON = 10.0
 #: the largest length a config accepts, m: far beyond any robot scene, and small enough that squared
 #: distances and reference speeds (omega_t d) stay finite in float64
 MAX_LENGTH = 1e6
+#: the per-robot fields (heterogeneous teams): each is one number for the whole team or N numbers
+PER_ROBOT_FIELDS = ("fov_half_angle", "max_speed", "max_turn_rate", "camera_offset")
 
 
 def _type_name(hint) -> str:
@@ -154,7 +156,8 @@ class EnvConfig:
     """
 
     n_robots: int = 5  #: N >= 1
-    fov_half_angle: float = math.pi / 6  #: beta in (0, pi), rad
+    #: beta in (0, pi), rad; one value or N (per robot, a heterogeneous team)
+    fov_half_angle: float | tuple[float, ...] = math.pi / 6
     formation_radius: float = 5.0  #: d_0 > 0, m (used where formation_radii is None)
     formation_radii: tuple[float, ...] | None = None  #: per-robot d_0i > 0 (a polar shape)
     formation_angles: tuple[float, ...] | None = None  #: per-robot theta_0i in [-pi, pi]
@@ -163,8 +166,11 @@ class EnvConfig:
     target_safety_radius: float = 0.5  #: R_t >= 0, m (collision: a robot < R_r + R_t from the target)
     dt: float = 0.1  #: control period, s
     horizon: int = 2000  #: steps per episode (truncation)
-    max_speed: float = 1.5  #: |v_i| limit, m/s (action +-1 maps to +-max_speed)
-    max_turn_rate: float = 1.0  #: |omega_i| limit, rad/s
+    max_speed: float | tuple[float, ...] = 1.5  #: |v_i| limit, m/s (action +-1 maps to +-max_speed); one or N
+    max_turn_rate: float | tuple[float, ...] = 1.0  #: |omega_i| limit, rad/s; one value or N
+    #: camera mounting offset delta_i, rad in [-pi, pi]: the camera axis sits at wrap(theta_0i + pi +
+    #: delta_i) from the heading (0: the paper's mounting, facing the target on the slot); one or N
+    camera_offset: float | tuple[float, ...] = 0.0
     target: str = "paper-ellipse"  #: a name of the target registry, enclose_env.target.TARGETS
     target_csv: str | os.PathLike | None = None  #: CSV path (header t,v,omega) when target == "csv"
     #: m/s, the target's speed range [v_min, v_max] for target == "random" and the evasive targets
@@ -203,7 +209,10 @@ class EnvConfig:
             raise ValueError(f"n_robots must be an integer >= 1, got {self.n_robots!r}")
         if self.n_robots < 1:
             raise ValueError(f"n_robots = {self.n_robots!r} is outside the allowed range [1, inf)")
-        _check_range("fov_half_angle", self.fov_half_angle, MIN_FOV_HALF_ANGLE, math.pi, hi_open=True)
+        for name in PER_ROBOT_FIELDS:
+            self._normalise_per_robot(name)
+        for k, x in enumerate(self._per_robot("fov_half_angle")):
+            _check_range(self._item("fov_half_angle", k), x, MIN_FOV_HALF_ANGLE, math.pi, hi_open=True)
         _check_range("formation_radius", self.formation_radius, 0.0, MAX_LENGTH, lo_open=True)
         for name in ("formation_radii", "formation_angles"):
             val = getattr(self, name)
@@ -229,8 +238,11 @@ class EnvConfig:
             raise ValueError(f"horizon must be an integer >= 1, got {self.horizon!r}")
         if self.horizon < 1:
             raise ValueError(f"horizon = {self.horizon!r} is outside the allowed range [1, inf)")
-        _check_range("max_speed", self.max_speed, 0.0, lo_open=True)
-        _check_range("max_turn_rate", self.max_turn_rate, 0.0, lo_open=True)
+        for name in ("max_speed", "max_turn_rate"):
+            for k, x in enumerate(self._per_robot(name)):
+                _check_range(self._item(name, k), x, 0.0, lo_open=True)
+        for k, x in enumerate(self._per_robot("camera_offset")):
+            _check_range(self._item("camera_offset", k), x, -math.pi, math.pi)
         if self.target not in TARGETS:
             raise ValueError(f"target = {self.target!r} is not one of {list(TARGETS)}")
         if TARGETS[self.target].from_file and not self.target_csv:
@@ -288,7 +300,63 @@ class EnvConfig:
                 "target's future is not known in advance"
             )
 
+    def _normalise_per_robot(self, name: str) -> None:
+        """A per-robot field: a number stays a number; a list becomes a tuple of N floats."""
+        val = getattr(self, name)
+        if isinstance(val, (tuple, list)):
+            if len(val) != self.n_robots:
+                raise ValueError(
+                    f"{name} must be one number or n_robots = {self.n_robots} numbers, got {len(val)}: {tuple(val)!r}"
+                )
+            object.__setattr__(self, name, tuple(float(x) for x in val))
+
+    def _per_robot(self, name: str) -> tuple[float, ...]:
+        val = getattr(self, name)
+        return tuple(val) if isinstance(val, tuple) else (val,)
+
+    def _item(self, name: str, k: int) -> str:
+        return f"{name}[{k}]" if isinstance(getattr(self, name), tuple) else name
+
     # ------------------------------------------------------------------ derived
+    def per_robot(self, name: str) -> np.ndarray:
+        """The per-robot field ``name`` (one of PER_ROBOT_FIELDS) as an (N,) float array."""
+        if name not in PER_ROBOT_FIELDS:
+            raise ValueError(f"{name!r} is not one of the per-robot fields {list(PER_ROBOT_FIELDS)}")
+        return np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (self.n_robots,)).copy()
+
+    @property
+    def fov_half_angles(self) -> np.ndarray:
+        """beta_i (N,), rad."""
+        return self.per_robot("fov_half_angle")
+
+    @property
+    def max_speeds(self) -> np.ndarray:
+        """max |v_i| (N,), m/s."""
+        return self.per_robot("max_speed")
+
+    @property
+    def max_turn_rates(self) -> np.ndarray:
+        """max |omega_i| (N,), rad/s."""
+        return self.per_robot("max_turn_rate")
+
+    @property
+    def camera_offsets(self) -> np.ndarray:
+        """delta_i (N,), rad: each camera's mounting offset from the paper's axis theta_0i + pi."""
+        return self.per_robot("camera_offset")
+
+    @property
+    def heterogeneous(self) -> bool:
+        """Whether any per-robot field differs between robots or a camera is mounted off the paper's axis."""
+        return any(np.ptp(self.per_robot(n)) > 0 for n in PER_ROBOT_FIELDS) or bool(np.any(self.camera_offsets != 0))
+
+    @property
+    def planning_half_angles(self) -> np.ndarray:
+        """The half-angle (N,) the planner keeps around the paper's axis theta_0i + pi: beta_i - |delta_i|.
+        An offset camera sees [delta_i - beta_i, delta_i + beta_i] around that axis; the planner's
+        symmetric constraints (Proposition 1) hold inside it when they hold with beta_i - |delta_i|
+        (conservative: the wider side of the window is not used)."""
+        return self.fov_half_angles - np.abs(self.camera_offsets)
+
     @property
     def angles(self) -> np.ndarray:
         """theta_0i (N,), rad."""
@@ -330,7 +398,7 @@ class EnvConfig:
             if runknown:
                 raise ValueError(f"unknown reward key(s) {runknown}; known keys: {sorted(rknown)}")
             kwargs["reward"] = RewardWeights(**kwargs["reward"])
-        for key in ("formation_radii", "formation_angles", "random_speed_range", "velocity_noise_std"):
+        for key in ("formation_radii", "formation_angles", "random_speed_range", "velocity_noise_std", *PER_ROBOT_FIELDS):
             if isinstance(kwargs.get(key), list):
                 kwargs[key] = tuple(kwargs[key])
         return cls(**kwargs)

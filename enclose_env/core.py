@@ -60,10 +60,10 @@ OBS_DOCS: dict[str, tuple[str, str]] = {
     "target_fy": ("[-10, 10]", "target position in the robot frame, left / observation_scale"),
     "target_cos_heading": ("[-1, 1]", "cos(phi_t - phi_i)"),
     "target_sin_heading": ("[-1, 1]", "sin(phi_t - phi_i)"),
-    "target_v": ("[-10, 10]", "target's v_t / max_speed (told or estimated, see `velocity_source`)"),
-    "target_omega": ("[-10, 10]", "target's omega_t / max_turn_rate (told or estimated)"),
-    "target_vdot": ("[-10, 10]", "dv_t/dt / max_speed (per s)"),
-    "target_omegadot": ("[-10, 10]", "d omega_t/dt / max_turn_rate (per s)"),
+    "target_v": ("[-10, 10]", "target's v_t / own max_speed (told or estimated, see `velocity_source`)"),
+    "target_omega": ("[-10, 10]", "target's omega_t / own max_turn_rate (told or estimated)"),
+    "target_vdot": ("[-10, 10]", "dv_t/dt / own max_speed (per s)"),
+    "target_omegadot": ("[-10, 10]", "d omega_t/dt / own max_turn_rate (per s)"),
     "last_v": ("[-1, 1]", "own last normalised speed command"),
     "last_omega": ("[-1, 1]", "own last normalised turn-rate command"),
     "slot_fx": ("[-10, 10]", "own formation slot relative to itself, robot frame, forward / observation_scale"),
@@ -75,6 +75,10 @@ OBS_DOCS: dict[str, tuple[str, str]] = {
     "target_visible": ("{0, 1}", "1 when the robot's own camera measures the target (this step's detection)"),
     "target_age": ("[0, 10]", "age of the target measurement held, s / 10 s (10: none yet, or older than 100 s)"),
     "target_shared": ("{0, 1}", "1 when the measurement held came from teammates (`communication='share'`)"),
+    "fov_half_angle": ("(0, 1)", "own camera half-angle beta_i / pi (`fov_half_angle`, per robot)"),
+    "camera_offset": ("[-1, 1]", "own camera mounting offset delta_i / pi (`camera_offset`, per robot)"),
+    "max_speed": ("(0, 10]", "own speed limit, m/s / observation_scale (per robot)"),
+    "max_turn_rate": ("(0, 10]", "own turn-rate limit, rad/s / pi (per robot)"),
 }
 assert tuple(OBS_DOCS) == OBS_FIELDS
 
@@ -166,8 +170,11 @@ class EncloseCore:
         self.dt, self.horizon = cfg.dt, cfg.horizon
         self.theta0 = cfg.angles  # (N,)
         self.radii = cfg.radii  # (N,)
-        self.camera = camera_angles(self.theta0)  # (N,)
-        self.speed_scale = np.array([cfg.max_speed, cfg.max_turn_rate])  # (2,)
+        self.fov_half_angles = cfg.fov_half_angles  # (N,) beta_i
+        #: each camera's axis relative to its robot's heading, wrap(theta_0i + pi + delta_i) (N,)
+        self.camera = camera_angles(self.theta0, cfg.camera_offsets)
+        #: (N, 2) per robot (max_speed_i, max_turn_rate_i): action +-1 maps to +-these
+        self.speed_scale = np.stack([cfg.max_speeds, cfg.max_turn_rates], axis=-1)
         source = target_mod.TARGETS[cfg.target]
         self.shared_target = not (source.seeded or source.reactive)  # one motion for every env
         n_samples = cfg.horizon + 1
@@ -207,10 +214,14 @@ class EncloseCore:
         self._slot_y = self.radii * np.sin(self.theta0)
         sc = cfg.observation_scale
         self._slot_obs = np.stack([np.cos(self.theta0), np.sin(self.theta0), self.radii / sc], axis=-1)  # (N, 3)
-        self._vel_obs_scale = 1.0 / np.array([cfg.max_speed, cfg.max_turn_rate, cfg.max_speed, cfg.max_turn_rate])
+        self._vel_obs_scale = 1.0 / np.concatenate([self.speed_scale, self.speed_scale], axis=-1)  # (N, 4)
         w = cfg.reward
+        beta = self.fov_half_angles
+        own = np.column_stack([beta / np.pi, cfg.camera_offsets / np.pi,
+                               np.minimum(cfg.max_speeds / sc, OBS_CLIP), np.minimum(cfg.max_turn_rates / np.pi, OBS_CLIP)])
         self._robot_const = np.column_stack(
-            [self._cam_c, self._cam_s, self.theta0, self.radii, self._slot_x, self._slot_y, self._slot_obs]
+            [self._cam_c, self._cam_s, self.theta0, self.radii, self._slot_x, self._slot_y, self._slot_obs,
+             beta, 1.0 / beta, self.speed_scale, 1.0 / self.speed_scale, own]
         )  # (N, len(ROBOT_CONST)), the layout step_observe reads
         assert self._robot_const.shape[1] == len(ROBOT_CONST)
         self.obs_fields = obs_fields(cfg)
@@ -227,12 +238,9 @@ class EncloseCore:
                 "occlude": float(cfg.occlusion and cfg.sensing == "camera")}
         self._opar = np.array([opar[name] for name in OPAR], dtype=float)
         par = {
-            "max_speed": cfg.max_speed, "max_turn_rate": cfg.max_turn_rate, "dt": cfg.dt,
-            "inv_observation_scale": 1.0 / cfg.observation_scale, "fov_half_angle": cfg.fov_half_angle,
+            "dt": cfg.dt, "inv_observation_scale": 1.0 / cfg.observation_scale,
             "target_radius": cfg.target_radius, "w_fov": w.fov, "w_fov_excess": w.fov_excess,
             "w_formation": w.formation, "w_control": w.control, "obs_clip": OBS_CLIP, "horizon": float(cfg.horizon),
-            "inv_max_speed": self._vel_obs_scale[0], "inv_max_turn_rate": self._vel_obs_scale[1],
-            "inv_max_speed_dot": self._vel_obs_scale[2], "inv_max_turn_rate_dot": self._vel_obs_scale[3],
             "camera": float(cfg.sensing == "camera"),
             "camera_range": np.inf if cfg.camera_range is None else float(cfg.camera_range),
             "share": float(cfg.communication == "share"), "sense_in_kernel": float(not self._measured_path),
@@ -433,10 +441,10 @@ class EncloseCore:
         )
         m_ang = m_beta + self.camera  # bearing in the robot frame
         inv = 1.0 / cfg.observation_scale
-        usable = usable_half_angle(cfg.fov_half_angle, cfg.target_radius, m_rng)
+        usable = usable_half_angle(self.fov_half_angles, cfg.target_radius, m_rng)
         cols = [
             m_beta / np.pi,
-            (usable - np.abs(m_beta)) / cfg.fov_half_angle,
+            (usable - np.abs(m_beta)) / self.fov_half_angles,
             m_rng * inv,
             m_rng * np.cos(m_ang) * inv,
             m_rng * np.sin(m_ang) * inv,

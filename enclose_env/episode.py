@@ -26,9 +26,10 @@ key                  shape, dtype      content (units)
 
 Robots are stored in the order 1..N of the paper (index i holds robot i + 1). ``meta`` holds
 ``format`` ("enclose-episode"), ``version`` (1), ``n_robots``, ``n_steps`` (T), ``dt`` (s),
-``fov_half_angle`` (beta, rad), ``camera_angle`` (N, rad: camera axis relative to the robot heading),
+``fov_half_angle`` (beta, rad; N values for a team with per-robot cameras), ``camera_angle`` (N, rad:
+camera axis relative to the robot heading, mounting offset included),
 ``formation_radii`` (N, d_0i m), ``formation_angles`` (N, theta_0i rad), ``target_radius`` (R, m),
-``max_speed`` (m/s), ``max_turn_rate`` (rad/s), ``target`` (the config's target source),
+``max_speed`` (m/s), ``max_turn_rate`` (rad/s) (each one value or N), ``target`` (the config's target source),
 ``terminated``, ``truncated``, ``config`` (the full :class:`~enclose_env.config.EnvConfig` as a dict),
 ``policy``, ``seed``, ``versions`` (python, numpy, enclose-env) and ``created`` (UTC, ISO 8601).
 """

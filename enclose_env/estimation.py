@@ -83,7 +83,7 @@ class TargetVelocityEstimator:
         self.cfg = cfg
         self.B, self.N = int(batch_size), cfg.n_robots
         self.dt = cfg.dt
-        self.camera = camera_angles(cfg.angles)  # (N,)
+        self.camera = camera_angles(cfg.angles, cfg.camera_offsets)  # (N,)
         self.F_pos, self.Q_pos = _ca_model(cfg.dt, q_position)
         self.F_phi, self.Q_phi = _ca_model(cfg.dt, q_heading)
         self.r_pos_floor = 1e-3**2

@@ -34,9 +34,10 @@ def default_formation_angles(n_robots: int) -> np.ndarray:
     return np.pi * (2.0 * i / n_robots - 1.0)  # (N,)
 
 
-def camera_angles(formation_angles) -> np.ndarray:
-    """Fixed camera axis of each robot relative to its heading: wrap(theta_0i + pi) (Section II)."""
-    return wrap_angle(np.asarray(formation_angles, dtype=float) + np.pi)
+def camera_angles(formation_angles, camera_offsets=0.0) -> np.ndarray:
+    """Fixed camera axis of each robot relative to its heading: wrap(theta_0i + pi) (Section II), turned
+    by each camera's mounting offset delta_i (``EnvConfig.camera_offset``; 0 in the paper)."""
+    return wrap_angle(np.asarray(formation_angles, dtype=float) + np.pi + np.asarray(camera_offsets, dtype=float))
 
 
 def check_finite(name: str, value) -> None:

@@ -131,18 +131,24 @@ def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
     return f"{v}{unit}"
 
 
+def _per_robot(value: Any, n: int) -> np.ndarray:
+    """A meta entry that is one number for the team or one per robot, as (n,) floats."""
+    return np.broadcast_to(np.asarray(value, dtype=float), (n,)).astype(float)
+
+
 def _header(arrays: Mapping[str, np.ndarray], meta: dict[str, Any], n: int) -> dict[str, Any]:
     valid = np.asarray(arrays["valid"], dtype=bool)
     in_fov = np.asarray(arrays["in_fov"], dtype=bool)[valid]
     margin = np.asarray(arrays["fov_margin"], dtype=float)[valid]
     cfg = meta.get("config") or {}
-    beta = float(meta["fov_half_angle"])
+    betas = _per_robot(meta["fov_half_angle"], n)
+    beta_txt = "/".join(f"{math.degrees(b):.1f}" for b in (betas if np.ptp(betas) > 0 else betas[:1]))
     radii = meta.get("formation_radii") or [cfg.get("d0")]
     d0 = max((float(r) for r in radii if r is not None), default=float("nan"))
     lines = [
         f"policy {meta.get('policy') or 'unknown'} · seed {meta.get('seed')} · target {meta.get('target') or cfg.get('target')}"
         f" · {n} robots · {meta.get('n_steps')} steps of dt = {_fmt(float(meta['dt']), ' s')}",
-        f"FOV half-angle \u03b2 = {math.degrees(beta):.1f}\u00b0 · d\u2080 = {_fmt(d0, ' m')} · target radius R = "
+        f"FOV half-angle \u03b2 = {beta_txt}\u00b0 · d\u2080 = {_fmt(d0, ' m')} · target radius R = "
         f"{_fmt(float(meta.get('target_radius') or 0.0), ' m')} · max speed {_fmt(meta.get('max_speed'), ' m/s')}"
         f" · {'terminated' if meta.get('terminated') else 'truncated' if meta.get('truncated') else 'ran to the horizon'}",
     ]
@@ -170,7 +176,8 @@ def episode_page_data(episode: Any, plans: Sequence[PlanTrack] = (), *, title: s
     S, n = pose.shape[0], pose.shape[1]
     if S < 1 or t.shape != (S,) or tgt.shape != (S, 3):
         raise ValueError(f"episode arrays do not match: t {t.shape}, robot_pose {pose.shape}, target_pose {tgt.shape}")
-    beta = float(meta["fov_half_angle"])
+    betas = _per_robot(meta["fov_half_angle"], n)
+    beta = float(np.max(betas))  # the bearing plot's guide: the widest camera
     cam = [float(c) for c in (meta.get("camera_angle") or [0.0] * n)]
     radii = [float(r) for r in (meta.get("formation_radii") or [])] or [float(np.nanmax(arrays["d"]))]
     wedge = 1.05 * max(radii)
@@ -214,6 +221,7 @@ def episode_page_data(episode: Any, plans: Sequence[PlanTrack] = (), *, title: s
         "n_samples": int(S),
         "n_robots": int(n),
         "fov_half_angle": beta,
+        "fov_half_angles": [float(b) for b in betas],
         "camera_angle": cam,
         "colors": robot_colors(n),
         "wedge_range": wedge,

@@ -167,7 +167,7 @@ def summarize(
     ``arrays``: at least ``in_fov``, ``fov_margin``, ``scale_error``, ``angle_error``, ``collision``
     (T, B, N) and ``actions`` (T - 1, B, N, 2) normalised; optional ``valid`` (T, B) and
     ``action_valid`` (T - 1, B) masks, ``times`` (T,). ``radii`` d_0i (N,), ``speed_scale``
-    (max_speed, max_turn_rate); ``theta0`` (N,) rad is echoed in degrees when given.
+    (max_speed, max_turn_rate), or (N, 2) per robot; ``theta0`` (N,) rad is echoed in degrees when given.
     Per-robot entries are lists of N floats; overall entries are floats; everything is JSON-able.
     """
     if not (math.isfinite(float(dt)) and dt > 0):
@@ -178,8 +178,9 @@ def summarize(
     T, B, N = in_fov.shape
     radii = np.broadcast_to(np.asarray(radii, dtype=float), (N,))
     scale = np.asarray(speed_scale, dtype=float)
-    if scale.shape != (2,):
-        raise ValueError(f"speed_scale must be (max_speed, max_turn_rate), got shape {scale.shape}")
+    if scale.shape not in ((2,), (N, 2)):
+        raise ValueError(f"speed_scale must be (max_speed, max_turn_rate) or one such row per robot (N, 2), "
+                         f"got shape {scale.shape}")
     margin = np.asarray(arrays["fov_margin"], dtype=float)
     serr = np.abs(np.asarray(arrays["scale_error"], dtype=float))
     aerr = np.abs(np.asarray(arrays["angle_error"], dtype=float))

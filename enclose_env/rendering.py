@@ -236,8 +236,9 @@ class Renderer:
         from matplotlib.colors import to_rgba
 
         c = self.core
-        beta_deg = np.degrees(c.cfg.fov_half_angle)
+        beta_all = np.degrees(c.fov_half_angles)  # each robot's wedge has its own camera's width
         for i in range(c.N):
+            beta_deg = beta_all[i]
             axis = np.degrees(robots[i, 2] + c.camera[i])  # camera axis, fixed in the robot's frame
             w = layer["wedges"][i]
             w.set_center((robots[i, 0], robots[i, 1]))

@@ -268,12 +268,11 @@ def _matplotlib_frame(core: EncloseCore, env: int) -> np.ndarray:
     ax = fig.add_subplot(111)
     tgt = core.target_state()[env]
     rob = core.robots[env]
-    beta = core.cfg.fov_half_angle
     ax.plot(tgt[0], tgt[1], "k*", ms=10)
     ray = 1.2 * float(np.max(core.radii))
     for i in range(core.N):
         x, y, phi = rob[i]
-        axis = phi + core.camera[i]
+        axis, beta = phi + core.camera[i], core.fov_half_angles[i]
         for s in (-1, 1):
             ax.plot([x, x + ray * np.cos(axis + s * beta)], [y, y + ray * np.sin(axis + s * beta)], "c-", lw=0.6)
         ax.plot(x, y, "o", color=f"C{i}")

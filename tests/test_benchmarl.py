@@ -68,7 +68,7 @@ def test_train_export_load_evaluate(marl, algo, tmp_path):
     assert exp.task.group_map(env) == {"robots": [f"robot_{i}" for i in range(5)]}
     td = env.reset()
     obs = td["robots", "observation"]
-    assert tuple(obs.shape) == (5, 22)
+    assert tuple(obs.shape) == (5, 26)
     np.testing.assert_array_equal(td["state"].numpy(), obs.numpy().reshape(-1))
     critic_keys = {k for m in exp.losses["robots"].critic_network.modules() for k in getattr(m, "in_keys", [])}
     assert ("state" in critic_keys) == (algo == "mappo")

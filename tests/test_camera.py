@@ -27,7 +27,7 @@ def test_default_is_camera_sensing_and_the_masked_fields_are_the_measured_ones()
     assert cfg.sensing == "camera" and cfg.communication == "none" and cfg.camera_range is None
     assert MASKED_FIELDS == ("bearing", "fov_margin", "range", "target_fx", "target_fy",
                              "target_cos_heading", "target_sin_heading")
-    assert OBS_DIM == 22
+    assert OBS_DIM == 26
 
 
 @pytest.mark.parametrize("extra", [{}, {"bearing_noise_std": 0.01, "range_noise_std": 0.05}])
@@ -203,7 +203,7 @@ def test_faces_carry_the_camera_fields():
     o_pz, _ = pz.reset(seed=4)
     o_gym, _ = gym.reset(seed=4)
     o_core, _ = core.reset(seeds=[4])
-    assert pz.observation_space("robot_0").shape == (28,) and gym.observation_space.shape == (140,)
+    assert pz.observation_space("robot_0").shape == (32,) and gym.observation_space.shape == (160,)
     a = np.zeros((5, 2))
     a[0, 1] = 1.0
     for _ in range(20):

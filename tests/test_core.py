@@ -133,15 +133,19 @@ def numpy_reference(core, prev, acts):
     from enclose_env.geometry import wrap_angle
 
     cfg = core.cfg
+    n = cfg.n_robots
+    per = {k: np.broadcast_to(np.asarray(getattr(cfg, k), dtype=float), (n,))
+           for k in ("fov_half_angle", "max_speed", "max_turn_rate", "camera_offset")}  # per robot
     a = np.clip(acts, -1, 1)
-    v, w = a[..., 0] * cfg.max_speed, a[..., 1] * cfg.max_turn_rate
+    v, w = a[..., 0] * per["max_speed"], a[..., 1] * per["max_turn_rate"]
     x, y, phi = unicycle_step(prev[..., 0], prev[..., 1], prev[..., 2], v, w, cfg.dt)
     phi = wrap_angle(phi)
     tgt = core.target_state()
     dx, dy = tgt[:, None, 0] - x, tgt[:, None, 1] - y
     d = np.hypot(dx, dy)
-    beta = wrap_angle(np.arctan2(dy, dx) - phi - core.camera)
-    usable = cfg.fov_half_angle - np.arcsin(np.minimum(cfg.target_radius / d, 1.0))
+    camera = core.theta0 + np.pi + per["camera_offset"]  # the paper's mounting, turned by the offset
+    beta = wrap_angle(np.arctan2(dy, dx) - phi - camera)
+    usable = per["fov_half_angle"] - np.arcsin(np.minimum(cfg.target_radius / d, 1.0))
     margin = usable - np.abs(beta)
     theta = wrap_angle(np.arctan2(-dy, -dx) - tgt[:, None, 2])
     slot = tgt[:, None, :2] + core.radii[:, None] * np.stack(
@@ -152,9 +156,9 @@ def numpy_reference(core, prev, acts):
     c, s = np.cos(phi), np.sin(phi)
     obs = np.stack(
         [
-            beta / np.pi, margin / cfg.fov_half_angle, d / 20, (c * dx + s * dy) / 20, (c * dy - s * dx) / 20,
+            beta / np.pi, margin / per["fov_half_angle"], d / 20, (c * dx + s * dy) / 20, (c * dy - s * dx) / 20,
             np.cos(tgt[:, None, 2] - phi), np.sin(tgt[:, None, 2] - phi),
-            *(np.broadcast_to(tgt[:, None, 3 + k] / sc, d.shape) for k, sc in enumerate([1.5, 1.0, 1.5, 1.0])),
+            *(tgt[:, None, 3 + k] / per[sc] for k, sc in enumerate(["max_speed", "max_turn_rate"] * 2)),
             a[..., 0], a[..., 1], (c * sd[..., 0] + s * sd[..., 1]) / 20, (c * sd[..., 1] - s * sd[..., 0]) / 20,
             np.broadcast_to(np.cos(core.theta0), d.shape), np.broadcast_to(np.sin(core.theta0), d.shape),
             np.broadcast_to(core.radii / 20, d.shape), np.broadcast_to(core.step_count[:, None] / cfg.horizon, d.shape),
@@ -177,6 +181,16 @@ def numpy_reference(core, prev, acts):
     return np.stack([x, y, phi], -1), obs, reward, info
 
 
+def own_fields(core):
+    """The four per-robot constant columns after target_shared: beta_i / pi, delta_i / pi,
+    max_speed_i / observation_scale, max_turn_rate_i / pi; (B, N, 4)."""
+    cfg = core.cfg
+    own = np.stack([np.broadcast_to(np.asarray(getattr(cfg, k), dtype=float), (cfg.n_robots,)) / s
+                    for k, s in (("fov_half_angle", np.pi), ("camera_offset", np.pi),
+                                 ("max_speed", cfg.observation_scale), ("max_turn_rate", np.pi))], axis=-1)
+    return np.broadcast_to(own, (core.B, cfg.n_robots, 4))
+
+
 class CameraReference:
     """The camera model written apart from the kernel: what each robot holds (numpy, per step)."""
 
@@ -187,10 +201,10 @@ class CameraReference:
         self.shared = np.zeros((core.B, core.N))
 
     def apply(self, true_obs, visible):
-        """true_obs (B, N, 19) as if every camera saw the target -> the camera-sensing obs (B, N, 22)."""
+        """true_obs (B, N, 19) as if every camera saw the target -> the camera-sensing obs (B, N, 26)."""
         cfg, k = self.core.cfg, self.core.step_count
         share = cfg.communication == "share"
-        out = np.concatenate([true_obs, np.zeros(true_obs.shape[:2] + (3,))], axis=-1)
+        out = np.concatenate([true_obs, np.zeros(true_obs.shape[:2] + (3,)), own_fields(self.core)], axis=-1)
         for b in range(self.core.B):
             team = visible[b].any() and share
             for i in range(self.core.N):
@@ -210,7 +224,11 @@ class CameraReference:
 @pytest.mark.parametrize(
     "radius, sensing",
     [(0.0, {"sensing": "full"}), (0.8, {"sensing": "full", "robot_safety_radius": 2.0, "target_safety_radius": 3.0}),
-     (0.0, {}), (0.8, {"communication": "share"}), (0.0, {"camera_range": 4.9, "communication": "share"})],
+     (0.0, {}), (0.8, {"communication": "share"}), (0.0, {"camera_range": 4.9, "communication": "share"}),
+     # a heterogeneous team: per-robot cameras (one mounted off-axis) and speed limits
+     (0.3, {"fov_half_angle": (0.35, 0.5, 0.8, 0.5, 0.5), "camera_offset": (0.0, 0.0, 0.0, 0.3, -0.2),
+            "max_speed": (1.0, 1.5, 2.0, 1.5, 0.8), "max_turn_rate": (0.5, 1.0, 1.5, 1.0, 2.0)}),
+     (0.0, {"sensing": "full", "fov_half_angle": (0.3, 0.5, 0.7, 0.5, 0.9), "max_speed": (1.0, 1.5, 2.0, 1.5, 0.8)})],
 )
 def test_compiled_step_matches_numpy_transcription(radius, sensing):
     cfg = EnvConfig(target="random", horizon=40, init_position_noise=1.0, init_heading_noise=0.5, target_radius=radius,
@@ -238,7 +256,8 @@ def test_compiled_step_matches_numpy_transcription(radius, sensing):
             n_shared += int((obs_ref[..., 21] > 0).sum())
         else:
             visible[:] = True
-            obs_ref = np.concatenate([obs_ref, np.broadcast_to([1.0, 0.0, 0.0], obs_ref.shape[:2] + (3,))], axis=-1)
+            obs_ref = np.concatenate([obs_ref, np.broadcast_to([1.0, 0.0, 0.0], obs_ref.shape[:2] + (3,)),
+                                      own_fields(core)], axis=-1)
         np.testing.assert_allclose(core.robots, pose, atol=1e-12)
         np.testing.assert_allclose(obs, obs_ref, atol=2e-6)  # float32 observations
         np.testing.assert_array_equal(info["target_visible"], visible)
