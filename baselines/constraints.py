@@ -2,6 +2,10 @@
 
 Everything here is a pure function on arrays; time series are (T,), per-robot series (T, N).
 
+Per-robot cameras: every ``fov_half_angle`` argument may be one number or an (N,) array, one
+half-angle per robot (a heterogeneous team); the per-robot quantities then use each robot's own value,
+and the team-wide worst cases (kappa_L, kappa_U) the binding robot's.
+
 Sign conventions (derived from eq. 9-11, ``shared/paper/README.md``): in the target frame the
 reference velocity of robot i is ``p' = (v_t + ddot cos th - d W sin th, ddot sin th + d W cos th)``
 with ``W = omega_t + thdot``; its camera is fixed at ``theta_0i + pi`` from its heading, so the
@@ -103,10 +107,42 @@ def target_size_angle(target_radius: float, d: ArrayLike) -> np.ndarray:
     return 0.0 - usable_half_angle(0.0, float(target_radius), d)
 
 
-def effective_fov(fov_half_angle: float, target_radius: float, d: ArrayLike, fov_margin: float = 0.0) -> np.ndarray:
+def effective_fov(fov_half_angle: ArrayLike, target_radius: float, d: ArrayLike, fov_margin: float = 0.0) -> np.ndarray:
     """The usable half-angle beta - beta_R(d) - margin (Section IV-F, eq. 44; margin of Section IV-E):
-    :func:`enclose_env.sensing.usable_half_angle` (the one formula) less the planner's margin."""
-    return usable_half_angle(float(fov_half_angle), float(target_radius), np.asarray(d, dtype=float)) - fov_margin
+    :func:`enclose_env.sensing.usable_half_angle` (the one formula) less the planner's margin.
+    ``fov_half_angle`` one value or (N,) per robot (broadcast against ``d`` (..., N))."""
+    beta = np.asarray(fov_half_angle, dtype=float)
+    return usable_half_angle(beta, float(target_radius), np.asarray(d, dtype=float)) - fov_margin
+
+
+def per_robot_value(value: ArrayLike) -> float | tuple[float, ...]:
+    """How plans and their metadata store a per-robot quantity (half-angle, speed limits): one float
+    for the whole team, a tuple of N floats when the robots differ (the form of the EnvConfig field)."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return float(arr)
+    return tuple(float(x) for x in arr.ravel())
+
+
+def planning_fov_half_angle(cfg) -> float | np.ndarray:
+    """The half-angle the planner keeps around each robot's paper axis theta_0i + pi for a config:
+    ``cfg.fov_half_angle`` for one camera model mounted as in the paper, else the (N,) array
+    beta_i - |delta_i| (:attr:`EnvConfig.planning_half_angles`: an offset camera's window
+    [delta_i - beta_i, delta_i + beta_i] contains the symmetric one, so Proposition 1 with it is
+    sufficient). ValueError naming the robot when a camera's offset leaves it no such window."""
+    if not cfg.heterogeneous:
+        return float(cfg.fov_half_angle)
+    u = cfg.planning_half_angles
+    bad = np.flatnonzero(u <= 0)
+    if bad.size:
+        i = int(bad[0])
+        off, beta = float(cfg.camera_offsets[i]), float(cfg.fov_half_angles[i])
+        raise ValueError(
+            f"camera_offset[{i}] = {off!r} rad must be smaller in magnitude than that robot's fov_half_angle = "
+            f"{beta!r} rad for planning (robot {i + 1}'s camera must see the target at its formation slot); "
+            f"allowed range ({-beta!r}, {beta!r})"
+        )
+    return u
 
 
 def projection_angles(v: ArrayLike, omega: ArrayLike, d: ArrayLike, ddot: ArrayLike, theta: ArrayLike, thetadot: ArrayLike,
@@ -139,22 +175,24 @@ def case1_projection(v: ArrayLike, omega: ArrayLike, d: ArrayLike, ddot: ArrayLi
     return np.arctan2(-num, den)
 
 
-def kappa_robots(v: ArrayLike, omega: ArrayLike, formation_angles: ArrayLike, fov_half_angle: float) -> np.ndarray:
+def kappa_robots(v: ArrayLike, omega: ArrayLike, formation_angles: ArrayLike, fov_half_angle: ArrayLike) -> np.ndarray:
     """Case 2, eq. 20 per robot with the sign of omega_t kept: the least 1/d_i keeping robot i in FOV.
 
     From |beta_ri| <= beta with ddot = 0: kappa >= omega cos(th0 - beta) / (v sin beta) and
-    kappa >= -omega cos(th0 + beta) / (v sin beta) (and kappa >= 0). Returns (T, N).
+    kappa >= -omega cos(th0 + beta) / (v sin beta) (and kappa >= 0); beta one value or (N,) per robot.
+    Returns (T, N).
     """
     k = signed_curvature(v, omega)[..., None]
     th0 = np.asarray(formation_angles, dtype=float)
-    sb = math.sin(fov_half_angle)
+    beta = np.asarray(fov_half_angle, dtype=float)
+    sb = np.sin(beta)
     with np.errstate(invalid="ignore"):
-        a = np.where(k == 0, 0.0, k * np.cos(th0 - fov_half_angle) / sb)
-        b = np.where(k == 0, 0.0, -k * np.cos(th0 + fov_half_angle) / sb)
+        a = np.where(k == 0, 0.0, k * np.cos(th0 - beta) / sb)
+        b = np.where(k == 0, 0.0, -k * np.cos(th0 + beta) / sb)
     return np.maximum(0.0, np.maximum(a, b))
 
 
-def kappa_for_curvature(kappa_t: ArrayLike, fov_half_angle: float, target_radius: float = 0.0,
+def kappa_for_curvature(kappa_t: ArrayLike, fov_half_angle: ArrayLike, target_radius: float = 0.0,
                         fov_margin: float = 0.0) -> np.ndarray:
     """Worst-case inverse scale for a curvature |kappa_t| (eq. 21 with eq. 23; eq. 44 with a size R).
 
@@ -162,31 +200,37 @@ def kappa_for_curvature(kappa_t: ArrayLike, fov_half_angle: float, target_radius
     beta - beta_R with sin(beta_R) = R kappa, so kappa must satisfy kappa sin(beta - asin(R kappa))
     >= |kappa_t|; with u = asin(R kappa) this is sin(u) sin(beta - u) >= R |kappa_t|, whose smallest
     root is u = (beta - acos(2 R |kappa_t| + cos beta)) / 2. No root (2 R |kappa_t| + cos beta > 1):
-    inf (no scale works, Remark 2 with a size).
+    inf (no scale works, Remark 2 with a size). ``kappa_t`` and ``fov_half_angle`` broadcast together.
     """
-    beta = fov_half_angle - fov_margin
-    if not (0 < beta < math.pi):
+    beta = np.asarray(fov_half_angle, dtype=float) - fov_margin
+    if not np.all((0 < beta) & (beta < math.pi)):
+        bad = beta[~((0 < beta) & (beta < math.pi))].ravel()[0] if beta.ndim else beta
         raise ValueError(
-            f"usable half-angle beta - fov_margin = {beta!r} must be in (0, pi); "
-            f"fov_half_angle = {fov_half_angle!r}, fov_margin = {fov_margin!r}"
+            f"usable half-angle beta - fov_margin = {float(bad)!r} must be in (0, pi); "
+            f"fov_half_angle = {per_robot_value(fov_half_angle)!r}, fov_margin = {fov_margin!r}"
         )
     k = np.abs(np.asarray(kappa_t, dtype=float))
     if target_radius <= 0:
-        return k / math.sin(beta)
-    arg = 2.0 * target_radius * k + math.cos(beta)
+        return k / np.sin(beta)
+    arg = 2.0 * target_radius * k + np.cos(beta)
     ok = arg <= 1.0
     u = 0.5 * (beta - np.arccos(np.clip(arg, -1.0, 1.0)))
     out = np.where(ok, np.sin(u) / target_radius, np.inf)
     return np.where(k == 0, 0.0, out)
 
 
-def kappa_worst_case(v: ArrayLike, omega: ArrayLike, fov_half_angle: float, target_radius: float = 0.0,
+def kappa_worst_case(v: ArrayLike, omega: ArrayLike, fov_half_angle: ArrayLike, target_radius: float = 0.0,
                      fov_margin: float = 0.0) -> np.ndarray:
-    """kappa_wc(t) (eq. 21 in the worst case of eq. 23, as plotted in Fig. 5; eq. 44 with a size); (T,)."""
-    return kappa_for_curvature(signed_curvature(v, omega), fov_half_angle, target_radius, fov_margin)
+    """kappa_wc(t) (eq. 21 in the worst case of eq. 23, as plotted in Fig. 5; eq. 44 with a size); (T,).
+    Per-robot half-angles (N,): the largest over robots (the narrowest camera binds)."""
+    k = signed_curvature(v, omega)
+    beta = np.asarray(fov_half_angle, dtype=float)
+    if beta.ndim == 0:
+        return kappa_for_curvature(k, beta, target_radius, fov_margin)
+    return np.max(kappa_for_curvature(k[..., None], beta, target_radius, fov_margin), axis=-1)
 
 
-def kappa_wc(v: ArrayLike, omega: ArrayLike, formation_angles: ArrayLike, fov_half_angle: float, *, shape: ArrayLike | None = None,
+def kappa_wc(v: ArrayLike, omega: ArrayLike, formation_angles: ArrayLike, fov_half_angle: ArrayLike, *, shape: ArrayLike | None = None,
              target_radius: float = 0.0,
              fov_margin: float = 0.0) -> np.ndarray:
     """kappa_wc(t) = max_i kappa_i(t) (eq. 21) for the actual formation angles; (T,).
@@ -194,25 +238,32 @@ def kappa_wc(v: ArrayLike, omega: ArrayLike, formation_angles: ArrayLike, fov_ha
     ``shape`` s_i = d_0i / max_j d_0j expresses it as the inverse scale of the farthest robot
     (robot i needs 1/d_i = kappa / s_i >= kappa_i). Without a target size this is exact (eq. 20
     with the sign of omega kept, :func:`kappa_robots`); with a size R it uses the worst case over
-    angles (eq. 44 with eq. 23), which is conservative. Always <= the eq. 22 worst case.
+    angles (eq. 44 with eq. 23), which is conservative. Always <= the eq. 22 worst case. ``fov_half_angle`` one value or (N,).
     """
     th0 = np.asarray(formation_angles, dtype=float)
     s = np.ones_like(th0) if shape is None else np.asarray(shape, dtype=float)
+    beta = np.asarray(fov_half_angle, dtype=float)
     if target_radius > 0:
-        return kappa_worst_case(v, omega, fov_half_angle, target_radius, fov_margin) * float(np.max(s))
-    kr = kappa_robots(v, omega, th0, fov_half_angle - fov_margin)
+        if beta.ndim == 0:
+            return kappa_worst_case(v, omega, beta, target_radius, fov_margin) * float(np.max(s))
+        k = signed_curvature(v, omega)[..., None]  # each robot's own worst case, in the farthest's units
+        return np.max(kappa_for_curvature(k, beta, target_radius, fov_margin) * s, axis=-1)
+    kr = kappa_robots(v, omega, th0, beta - fov_margin)
     return np.max(kr * s, axis=-1)
 
 
-def kappa_limit(kappa_t_max: float, fov_half_angle: float, target_radius: float = 0.0,
+def kappa_limit(kappa_t_max: float, fov_half_angle: ArrayLike, target_radius: float = 0.0,
                 fov_margin: float = 0.0) -> float:
-    """kappa_L = max_t kappa_wc = kappa_t_max / sin(beta) (eq. 22; eq. 44 with a target size)."""
-    return float(kappa_for_curvature(kappa_t_max, fov_half_angle, target_radius, fov_margin))
+    """kappa_L = max_t kappa_wc = kappa_t_max / sin(beta) (eq. 22; eq. 44 with a target size); with
+    per-robot half-angles the largest over robots (the narrowest camera sets the team's scale)."""
+    return float(np.max(kappa_for_curvature(kappa_t_max, fov_half_angle, target_radius, fov_margin)))
 
 
-def kappa_upper(fov_half_angle: float, target_radius: float) -> float:
-    """kappa_U = sin(beta) / R (Section IV-F): closer than this the target fills the FOV."""
-    return math.inf if target_radius <= 0 else math.sin(fov_half_angle) / target_radius
+def kappa_upper(fov_half_angle: ArrayLike, target_radius: float) -> float:
+    """kappa_U = sin(beta) / R (Section IV-F): closer than this the target fills the FOV; with
+    per-robot half-angles the smallest over robots."""
+    beta = np.asarray(fov_half_angle, dtype=float)
+    return math.inf if target_radius <= 0 else float(np.min(np.sin(beta))) / target_radius
 
 
 def scale_collision_limit(formation_radii: ArrayLike, formation_angles: ArrayLike, robot_safety_radius: float,

@@ -49,6 +49,7 @@ from enclose_env.references import (
 )
 from enclose_env.target import TARGETS, TargetState
 
+from .constraints import planning_fov_half_angle
 from .plan import FormationPlan, rigid_plan
 from .policies import step_from_observation
 from .prediction import compensate
@@ -100,7 +101,7 @@ def noise_sigma(cfg: EnvConfig) -> float:
 def resolve_fov_margin(value: str | float, cfg: EnvConfig, strategy: str | None = None) -> float:
     """A planning margin given as degrees or ``"auto"`` (:func:`auto_fov_margin` for ``strategy``),
     in rad; ValueError naming the value and the allowed range otherwise."""
-    beta = math.degrees(cfg.fov_half_angle)
+    beta = math.degrees(float(np.min(planning_fov_half_angle(cfg))))  # the narrowest camera bounds it
     if isinstance(value, str) and value.strip().lower() == "auto":
         return auto_fov_margin(cfg, strategy=strategy)
     try:
@@ -129,7 +130,7 @@ def auto_fov_margin(cfg: EnvConfig, k: float | None = None, strategy: str | None
     k = auto_margin_k(strategy) if k is None else k
     if not (math.isfinite(float(k)) and float(k) >= 0):
         raise ValueError(f"k = {k!r} is outside the allowed range [0, inf)")
-    return min(DEFAULT_FOV_MARGIN + float(k) * noise_sigma(cfg), 0.5 * cfg.fov_half_angle)
+    return min(DEFAULT_FOV_MARGIN + float(k) * noise_sigma(cfg), 0.5 * float(np.min(planning_fov_half_angle(cfg))))
 
 
 def curvature_bound(core: EncloseCore, env: int = 0) -> tuple[float, float] | None:
@@ -151,13 +152,13 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
     """The plan an expert uses in env ``env`` of ``core`` (raises InfeasiblePlanError)."""
     cfg = core.cfg
     if strategy == "rigid":
-        return rigid_plan(core.radii, core.theta0, cfg.fov_half_angle)
+        return rigid_plan(core.radii, core.theta0, planning_fov_half_angle(cfg))
     from .strategies import ONLINE, make_plan  # the planner
 
     kw: dict[str, Any] = {
         "formation_radii": core.radii,
         "formation_angles": core.theta0,
-        "fov_half_angle": cfg.fov_half_angle,
+        "fov_half_angle": planning_fov_half_angle(cfg),  # per robot for mixed cameras
         "target_radius": cfg.target_radius,
         "robot_safety_radius": cfg.robot_safety_radius,
         "target_safety_radius": cfg.target_safety_radius,
@@ -242,9 +243,10 @@ class ExpertPolicy:
         if self.core is not core:
             self.core = core
             self.plans = [None] * core.B
-        if self.fov_margin >= core.cfg.fov_half_angle:
+        beta_min = float(np.min(planning_fov_half_angle(core.cfg)))
+        if self.fov_margin >= beta_min:
             raise ValueError(
-                f"fov_margin = {self.fov_margin!r} rad is outside the allowed range [0, {core.cfg.fov_half_angle!r})"
+                f"fov_margin = {self.fov_margin!r} rad is outside the allowed range [0, {beta_min!r})"
             )
         mask = np.ones(core.B, dtype=bool) if env_mask is None else np.asarray(env_mask, dtype=bool)
         shared: FormationPlan | None = None
@@ -352,8 +354,8 @@ class ExpertPolicy:
             self._dr_k = np.full(core.B, -10, dtype=np.int64)
         same = (k == self._dr_k)[:, None]  # predict() again on the same step: same answer
         follow = (k == self._dr_k + 1)[:, None] & ~fresh  # propagate the previous estimate
-        v = obs[..., _COL["last_v"]] * cfg.max_speed
-        w = obs[..., _COL["last_omega"]] * cfg.max_turn_rate
+        v = obs[..., _COL["last_v"]] * core.speed_scale[:, 0]  # (B, N): each robot's own limits
+        w = obs[..., _COL["last_omega"]] * core.speed_scale[:, 1]
         h, ht = 0.5 * w * dt, 0.5 * 0.5 * (st[..., 4] + wt) * dt
         cr = v * dt * np.sinc(h / np.pi)  # robot's chord and the target's (mean told velocities)
         ct = 0.5 * (st[..., 3] + vt) * dt * np.sinc(ht / np.pi)
@@ -383,10 +385,11 @@ class ExpertPolicy:
         sc = cfg.observation_scale
         fx, fy = obs[..., _COL["target_fx"]] * sc, obs[..., _COL["target_fy"]] * sc  # (B, N)
         rel = np.arctan2(obs[..., _COL["target_sin_heading"]], obs[..., _COL["target_cos_heading"]])
-        vt = obs[..., _COL["target_v"]] * cfg.max_speed
-        wt = obs[..., _COL["target_omega"]] * cfg.max_turn_rate
-        vdt = obs[..., _COL["target_vdot"]] * cfg.max_speed
-        wdt = obs[..., _COL["target_omegadot"]] * cfg.max_turn_rate
+        vmax, wmax = core.speed_scale[:, 0], core.speed_scale[:, 1]  # (N,): the observation is per robot
+        vt = obs[..., _COL["target_v"]] * vmax
+        wt = obs[..., _COL["target_omega"]] * wmax
+        vdt = obs[..., _COL["target_vdot"]] * vmax
+        wdt = obs[..., _COL["target_omegadot"]] * wmax
         k = step_from_observation(obs[:, 0], core.horizon)  # (B,)
         fx, fy, rel = self._dead_reckon(obs, k, fx, fy, rel, vt, wt)
         vdd, wdd = self._second_derivatives(k, vdt, wdt)
@@ -418,7 +421,7 @@ class ExpertPolicy:
         ephi = wrap_angle(psi + rel)
         if not self.feedback:
             ex, ey, ephi = np.zeros_like(ex), np.zeros_like(ey), np.zeros_like(ephi)
-        cmd = tracking_command(ex, ey, ephi, v_ff, w_ff, cfg.max_speed, cfg.max_turn_rate, self.gains)
+        cmd = tracking_command(ex, ey, ephi, v_ff, w_ff, vmax, wmax, self.gains)
         if latency > 0:  # provisional: the next observation reports what was really applied
             self._remember(k, latency, cmd)
         return cmd

@@ -16,6 +16,8 @@ from enclose_env.geometry import camera_angles
 from enclose_env.references import FormationState, References, compute_references
 from enclose_env.target import TargetMotion
 
+from . import constraints as C
+
 
 @dataclass(frozen=True, eq=False)
 class FormationPlan:
@@ -27,7 +29,7 @@ class FormationPlan:
 
     strategy: str
     formation_angles: np.ndarray
-    fov_half_angle: float
+    fov_half_angle: float | tuple[float, ...]  #: one camera model, or one half-angle per robot
     feasible: bool = True
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -61,14 +63,14 @@ class ConstantFormationPlan(FormationPlan):
         return FormationState.constant(self.radii, self.angles, t.size)
 
 
-def rigid_plan(formation_radii, formation_angles, fov_half_angle: float) -> ConstantFormationPlan:
+def rigid_plan(formation_radii, formation_angles, fov_half_angle: float | tuple[float, ...]) -> ConstantFormationPlan:
     """The desired formation held rigidly (d_i = d_0i, theta_i = theta_0i), as in the paper's Fig. 3."""
     radii = np.asarray(formation_radii, dtype=float)
     angles = np.asarray(formation_angles, dtype=float)
     return ConstantFormationPlan(
         strategy="rigid",
         formation_angles=angles,
-        fov_half_angle=float(fov_half_angle),
+        fov_half_angle=C.per_robot_value(fov_half_angle),
         meta={"strategy": "rigid"},
         radii=radii,
         angles=angles,

@@ -30,7 +30,7 @@ def plan_arrays(plan: FormationPlan, target: TargetMotion, t=None) -> dict[str, 
     meta = dict(plan.meta)
     meta.setdefault("strategy", plan.strategy)
     meta["feasible"] = bool(plan.feasible)
-    meta["fov_half_angle"] = float(plan.fov_half_angle)
+    meta["fov_half_angle"] = C.per_robot_value(plan.fov_half_angle)
     meta["n_robots"] = int(plan.n_robots)
     meta["theta0"] = [float(x) for x in plan.formation_angles]
     meta["camera_angle"] = [float(x) for x in camera_angles(plan.formation_angles)]

@@ -453,9 +453,9 @@ def _check_path(path: RobotPath, i: int, sf, tf, radii, angles, usable: float, m
     return excess, bool(np.all(v_ok) and np.all(w_ok))
 
 
-def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angles: np.ndarray, beta: float, *,
-                   target_radius: float = 0.0, fov_margin: float = 0.0, max_speed: float = 1.5,
-                   max_turn_rate: float = 1.0, thetadot_max: float | None = None,
+def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angles: np.ndarray, beta, *,
+                   target_radius: float = 0.0, fov_margin: float = 0.0, max_speed=1.5,
+                   max_turn_rate=1.0, thetadot_max: float | None = None,
                    thetaddot_max: float | None = None, strategy: str = "reachable-angles", evaluate=None):
     """Plan every robot on the samples ``t`` and check the plan on the grid 4x finer.
 
@@ -472,6 +472,8 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
     sf = evaluate(tf)
     n = angles.size
     usable = C.effective_fov(beta, target_radius, radii, fov_margin)  # (N,)
+    vmax = np.broadcast_to(np.asarray(max_speed, dtype=float), (n,))  # one limit or one per robot
+    wmax = np.broadcast_to(np.asarray(max_turn_rate, dtype=float), (n,))
     if np.any(usable >= 0.5 * math.pi) or np.any(usable <= 0):
         raise ValueError(f"reachable-angles needs a usable half-angle in (0, 90) deg, got "
                          f"{np.degrees(usable).round(3).tolist()} deg (fov_half_angle - target size - fov_margin)")
@@ -488,7 +490,7 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
 
     def solve_one(i: int):
         """(path or None, W, A, None or (proven, time))."""
-        W, A = derived_bounds(st.v, st.omega, float(radii[i]), max_speed, max_turn_rate)
+        W, A = derived_bounds(st.v, st.omega, float(radii[i]), float(vmax[i]), float(wmax[i]))
         W = W if thetadot_max is None else float(thetadot_max)
         A = A if thetaddot_max is None else float(thetaddot_max)
         best_raw, extra = None, 0.0
@@ -499,10 +501,10 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
             except ReachabilityError as e:
                 return best_raw, W, A, (None if best_raw is not None else (e.proven, float(t[e.time_index])))
             smooth = replace(raw, smooth=hs)
-            ex_s, uni_s = _check_path(smooth, i, sf, tf, radii, angles, usable[i], max_speed, max_turn_rate)
+            ex_s, uni_s = _check_path(smooth, i, sf, tf, radii, angles, usable[i], float(vmax[i]), float(wmax[i]))
             if ex_s <= 0 and uni_s:
                 return smooth, W, A, None
-            ex_r, uni_r = _check_path(raw, i, sf, tf, radii, angles, usable[i], max_speed, max_turn_rate)
+            ex_r, uni_r = _check_path(raw, i, sf, tf, radii, angles, usable[i], float(vmax[i]), float(wmax[i]))
             if ex_r <= 0 and uni_r and best_raw is None:
                 best_raw = raw
             if not (uni_s or uni_r):  # the turn-rate rule was optimistic: halve A (see derived_bounds)
@@ -541,6 +543,6 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
             "reachable set stays non-empty); the inner set empties first at "
             + ", ".join(f"t = {unsure[r]:.2f} s for robot {r + 1}" for r in sorted(unsure)),
             robots=sorted(unsure), times=sorted(unsure.values()), formation_angles=angles)
-    plan = ReachableAnglesPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+    plan = ReachableAnglesPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
                                feasible=True, meta={}, radii=radii.copy(), paths=tuple(paths))
     return plan, info

@@ -71,17 +71,17 @@ def tracking_command(
     ephi: ArrayLike,
     v_ref: ArrayLike,
     omega_ref: ArrayLike,
-    max_speed: float,
-    max_turn_rate: float,
+    max_speed: ArrayLike,
+    max_turn_rate: ArrayLike,
     gains: TrackingGains | None = None,
 ) -> np.ndarray:
     """Kanayama law on errors already in the robot frame; returns (..., 2) (v, omega) in SI units,
-    saturated to the limits. Every input broadcasts to a common shape (e.g. (B, N))."""
+    saturated to the limits. Every input broadcasts to a common shape (e.g. (B, N)); the limits too
+    (one per robot, (N,), for a heterogeneous team)."""
     g = TrackingGains() if gains is None else gains
-    if not (max_speed > 0 and np.isfinite(max_speed)):
-        raise ValueError(f"max_speed = {max_speed!r} is outside the allowed range (0, inf)")
-    if not (max_turn_rate > 0 and np.isfinite(max_turn_rate)):
-        raise ValueError(f"max_turn_rate = {max_turn_rate!r} is outside the allowed range (0, inf)")
+    for name, lim in (("max_speed", max_speed), ("max_turn_rate", max_turn_rate)):
+        if not np.all((np.asarray(lim, dtype=float) > 0) & np.isfinite(lim)):
+            raise ValueError(f"{name} = {lim!r} is outside the allowed range (0, inf)")
     ex, ey, ephi, v_ref, omega_ref = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (ex, ey, ephi, v_ref, omega_ref)))
     v = v_ref * np.cos(ephi) + g.k_x * ex
     w = omega_ref + v_ref * g.k_y * ey + g.k_phi * np.sin(ephi)

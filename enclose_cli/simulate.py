@@ -25,6 +25,47 @@ from .output import json_line, round_floats
 DEFAULT_DURATION = 200.0  #: s, the paper's scenario length (every built-in target)
 
 
+class PerRobot(click.ParamType):
+    """One number for the whole team or a comma-separated list of one number per robot (1..N), each
+    in [lo, hi] (open ends where asked): a float or a tuple of floats. The count is checked against
+    --n-robots once every option is known (:func:`_per_robot`)."""
+
+    name = "X|X1,..,XN"
+
+    def __init__(self, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
+        self.lo, self.hi, self.lo_open, self.hi_open = lo, hi, lo_open, hi_open
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (float, int, tuple)):
+            return value
+        parts = [p.strip() for p in str(value).split(",")]
+        out = []
+        for p in parts:
+            try:
+                x = float(p)
+            except ValueError:
+                self.fail(f"{value!r}: {p!r} is not a number (give one value or one per robot, comma-separated)",
+                          param, ctx)
+            bad = (not math.isfinite(x) or (x <= self.lo if self.lo_open else x < self.lo)
+                   or (x >= self.hi if self.hi_open else x > self.hi))
+            if bad:
+                rng = f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+                self.fail(f"{value!r}: {p} is outside the allowed range {rng}", param, ctx)
+            out.append(x)
+        return out[0] if len(out) == 1 else tuple(out)
+
+
+def _per_robot(value, n: int, option: str, scale: float = 1.0):
+    """A PerRobot value times ``scale``, with a list's length checked against N (one-line error)."""
+    if isinstance(value, tuple):
+        if len(value) != n:
+            raise click.BadParameter(
+                f"{','.join(f'{x:g}' for x in value)} has {len(value)} values; give one value or "
+                f"--n-robots = {n} (one per robot, robots 1..{n})", param_hint=option)
+        return tuple(x * scale for x in value)
+    return value * scale
+
+
 def _default_horizon(target: str, target_csv: str | None, dt: float) -> int:
     """Steps that cover the target's whole motion: 200 s for the built-ins, the CSV's own length."""
     duration = DEFAULT_DURATION
@@ -40,16 +81,18 @@ def _build_config(opts: dict[str, Any]) -> EnvConfig:
     if horizon is None:
         horizon = _default_horizon(opts["target"], opts["target_csv"], opts["dt"])
     sv, sw_deg = opts["velocity_noise"]
+    n, rad = opts["n_robots"], math.pi / 180.0
+    turn = opts["max_turn_rate_deg"]
     return EnvConfig(
-        n_robots=opts["n_robots"],
-        fov_half_angle=math.radians(opts["fov_deg"]),
+        n_robots=n,
+        fov_half_angle=_per_robot(opts["fov_deg"], n, "--fov-deg", rad),
+        camera_offset=_per_robot(opts["camera_offset_deg"], n, "--camera-offset-deg", rad),
         formation_radius=opts["d0"],
         target_radius=opts["target_radius"],
         dt=opts["dt"],
         horizon=horizon,
-        max_speed=opts["max_speed"],
-        max_turn_rate=(EnvConfig.max_turn_rate if opts["max_turn_rate_deg"] is None
-                       else math.radians(opts["max_turn_rate_deg"])),
+        max_speed=_per_robot(opts["max_speed"], n, "--max-speed"),
+        max_turn_rate=(EnvConfig.max_turn_rate if turn is None else _per_robot(turn, n, "--max-turn-rate-deg", rad)),
         target=opts["target"],
         target_csv=opts["target_csv"],
         init_position_noise=opts["init_noise"],
@@ -79,7 +122,8 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
     n = cfg.n_robots
     lines = [
         f"policy {policy} | target {cfg.target} | {summary['n_steps']} steps of dt = {cfg.dt:g} s "
-        f"({summary['duration']:.1f} s) | N = {n} | beta = {math.degrees(cfg.fov_half_angle):.1f} deg | "
+        f"({summary['duration']:.1f} s) | N = {n} | beta = "
+        f"{'/'.join(f'{math.degrees(b):.1f}' for b in cfg._per_robot('fov_half_angle'))} deg | "
         f"d0 = {cfg.formation_radius:g} m | seed {seed}",
         "",
         f"{'robot':>5} {'theta_0i':>9} {'in FOV':>7} {'min margin':>10} {'|d-d0| mean/max':>16} "
@@ -126,14 +170,18 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
                    "evader.safetensors) steers it instead of its scripted law.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--n-robots", type=click.IntRange(min=1), default=5, show_default=True)
-@click.option("--fov-deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=30.0, show_default=True, help="FOV half-angle beta (deg).")
+@click.option("--fov-deg", type=PerRobot(0, 180, lo_open=True, hi_open=True), default=30.0, show_default=True,
+              help="FOV half-angle beta (deg): one value, or one per robot (e.g. 20,30,45,30,30).")
+@click.option("--camera-offset-deg", type=PerRobot(-180, 180), default=0.0, show_default=True,
+              help="Camera mounting offset from the paper's axis (deg): one value or one per robot.")
 @click.option("--d0", type=click.FloatRange(0, MAX_LENGTH, min_open=True), default=5.0, show_default=True, help="Formation radius d_0 (m).")
 @click.option("--target-radius", type=click.FloatRange(0, MAX_LENGTH), default=0.0, show_default=True, help="Target size R (m), Sec. IV-F.")
 @click.option("--dt", type=click.FloatRange(0, min_open=True), default=0.1, show_default=True, help="Control period (s).")
 @click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps [default: the target's 200 s, or the CSV's length].")
-@click.option("--max-speed", type=click.FloatRange(0, min_open=True), default=1.5, show_default=True, help="Robot speed limit (m/s).")
-@click.option("--max-turn-rate-deg", type=click.FloatRange(0, min_open=True), default=None,
-              help="Robot turn-rate limit (deg/s)  [default: 57.3, i.e. the config's 1 rad/s].")
+@click.option("--max-speed", type=PerRobot(0, MAX_LENGTH, lo_open=True), default=1.5, show_default=True,
+              help="Robot speed limit (m/s): one value or one per robot.")
+@click.option("--max-turn-rate-deg", type=PerRobot(0, 1e6, lo_open=True), default=None,
+              help="Robot turn-rate limit (deg/s): one value or one per robot  [default: 57.3, i.e. the config's 1 rad/s].")
 @click.option("--init-noise", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Start position noise std (m).")
 @click.option("--init-heading-noise-deg", type=click.FloatRange(0, 180), default=0.0, show_default=True,
               help="Start heading noise std (deg).")

@@ -311,6 +311,7 @@ class EnvConfig:
             object.__setattr__(self, name, tuple(float(x) for x in val))
 
     def _per_robot(self, name: str) -> tuple[float, ...]:
+        """The field as given: (value,) for one number, the N values otherwise."""
         val = getattr(self, name)
         return tuple(val) if isinstance(val, tuple) else (val,)
 

@@ -31,10 +31,11 @@ from enclose_env import budget
 from enclose_env.config import EnvConfig
 from enclose_env.target import TargetMotion
 
+from .. import constraints as C
 from ..constraints import InfeasiblePlanError
 from ..plan import FormationPlan
 from . import registry
-from .common import SampledTarget, check_inputs, guard_plan, with_midpoints
+from .common import SampledTarget, check_inputs, fov_array, guard_plan, with_midpoints
 
 #: modules that hold machinery, not strategies
 _INFRASTRUCTURE = ("registry", "common", "gaussian", "angle_solver")
@@ -86,7 +87,7 @@ def make_plan(
     *,
     formation_radii: ArrayLike,
     formation_angles: ArrayLike,
-    fov_half_angle: float,
+    fov_half_angle: ArrayLike,
     kappa_max: float | None = None,
     target_radius: float = 0.0,
     robot_safety_radius: float = 0.0,
@@ -95,15 +96,16 @@ def make_plan(
     fov_margin: float = 0.0,
     times: np.ndarray | None = None,
     kappa_min: float | None = None,
-    max_speed: float | None = None,
-    max_turn_rate: float | None = None,
+    max_speed: ArrayLike | None = None,
+    max_turn_rate: ArrayLike | None = None,
 ) -> FormationPlan:
     """Plan the formation with one of :data:`STRATEGIES` (Section IV).
 
     ``target`` may be None for the online strategies (``ONLINE[strategy]``) when ``kappa_max``
     (the curvature bound of Assumption 1, 1/m) is given; ``kappa_min`` optionally gives a signed
     lower curvature bound (default -kappa_max). ``fov_margin`` (rad) plans with beta - margin
-    (Section IV-E). ``times`` is the grid the offline strategies check the FOV on (default: the
+    (Section IV-E). ``fov_half_angle`` (and ``max_speed``, ``max_turn_rate``) are one value for the
+    team or one per robot (a heterogeneous team: each robot's constraints use its own). ``times`` is the grid the offline strategies check the FOV on (default: the
     target's knots; they also check every midpoint). ``alpha`` weights eq. 43 (combined only).
     Raises :class:`InfeasiblePlanError` when no plan satisfies the constraints, ``ValueError`` on
     bad input.
@@ -125,7 +127,7 @@ def make_plan(
         sampled = SampledTarget.sample(target, grid)
     # the robots' unicycle limits (m/s, rad/s), for strategies that bound their references by them
     options = {"alpha": float(alpha), "max_speed": max_speed, "max_turn_rate": max_turn_rate}
-    plan = spec.build(sampled, radii, angles, float(fov_half_angle), kappa_max=kappa_max,
+    plan = spec.build(sampled, radii, angles, fov_array(fov_half_angle, angles.size), kappa_max=kappa_max,
                       target_radius=float(target_radius), robot_safety_radius=float(robot_safety_radius),
                       target_safety_radius=float(target_safety_radius), fov_margin=float(fov_margin),
                       kappa_min=kappa_min, **{k: options[k] for k in spec.options if options[k] is not None})
@@ -137,11 +139,12 @@ def make_plan(
 
 
 def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, **kw: Any) -> FormationPlan:
-    """:func:`make_plan` with the formation, FOV, size and safety radii of an :class:`EnvConfig`."""
+    """:func:`make_plan` with the formation, FOV, size and safety radii of an :class:`EnvConfig`
+    (per-robot cameras: :func:`~baselines.constraints.planning_fov_half_angle`)."""
     args = dict(
         formation_radii=cfg.radii,
         formation_angles=cfg.angles,
-        fov_half_angle=cfg.fov_half_angle,
+        fov_half_angle=C.planning_fov_half_angle(cfg),
         target_radius=cfg.target_radius,
         robot_safety_radius=cfg.robot_safety_radius,
         target_safety_radius=cfg.target_safety_radius,

@@ -104,7 +104,7 @@ def make_constant_angles(target: SampledTarget | None, radii: np.ndarray, angles
                 theta_c_max=[float(x) if e else None for x, e in zip(tmax, exists.all(axis=0))],
                 moved_robots=[int(i) for i in moved],
                 a=0.0, c=None, feasible=True)
-    return ConstantFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+    return ConstantFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
                                  feasible=True, meta=meta, radii=radii.copy(), angles=thc)
 
 
@@ -135,7 +135,7 @@ def make_variable_angles(target: SampledTarget, radii: np.ndarray, angles: np.nd
         lambda tc: (np.broadcast_to(radii, (np.size(tc), radii.size)), np.zeros((np.size(tc), radii.size))), target,
         angles, beta, target_radius, fov_margin, basis, coarse_basis, angles, fallback=fallback)
     dmax = float(np.max(radii))
-    plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+    plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
                                  feasible=True, meta=meta, shape=radii / dmax, kappa_base=1.0 / dmax,
                                  angle_gauss=gauss, angle_offset=tuple(info["angle_offset"]))
     z = np.zeros_like(th)

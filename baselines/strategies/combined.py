@@ -6,6 +6,7 @@ import numpy as np
 
 from enclose_env.references import FormationState
 
+from .. import constraints as C
 from ..constraints import InfeasiblePlanError
 from .angle_solver import solve_angles
 from .angles import constant_angle_fallback
@@ -72,7 +73,7 @@ def make_combined(target: SampledTarget, radii: np.ndarray, angles: np.ndarray, 
         kg = None
         if B.kappa_gauss is not None and lam < 1:
             kg = GaussianSum(B.kappa_gauss.centers, (1 - lam) * B.kappa_gauss.weights, B.kappa_gauss.width)
-        plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+        plan = GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
                                      feasible=True, meta={}, shape=shape,
                                      kappa_base=float((1 - lam) * B.kappa_base + lam * k0),
                                      kappa_gauss=kg, angle_gauss=gauss, angle_offset=tuple(info["angle_offset"]))

@@ -116,10 +116,10 @@ def check_inputs(strategy, target, radii, angles, beta, kappa_max, target_radius
     if not np.all(np.isfinite(radii)) or np.any(radii <= 0) or np.any(radii > MAX_LENGTH):
         bad = radii[~(np.isfinite(radii) & (radii > 0) & (radii <= MAX_LENGTH))]
         raise ValueError(f"formation_radii holds d_0 = {float(bad[0])!r}, outside the allowed range (0, {MAX_LENGTH:g}] m")
-    if not (MIN_FOV_HALF_ANGLE <= float(beta) < math.pi):
-        raise ValueError(f"fov_half_angle = {beta!r} is outside the allowed range [{MIN_FOV_HALF_ANGLE:g}, pi) rad")
-    if not (0 <= float(margin) < float(beta)):
-        raise ValueError(f"fov_margin = {margin!r} is outside the allowed range [0, fov_half_angle = {beta!r})")
+    beta = fov_array(beta, angles.size)
+    bmin = float(np.min(beta))
+    if not (0 <= float(margin) < bmin):
+        raise ValueError(f"fov_margin = {margin!r} is outside the allowed range [0, fov_half_angle = {C.per_robot_value(bmin)!r})")
     for name, val in (("target_radius", target_radius), ("robot_safety_radius", rr),
                       ("target_safety_radius", rt)):
         if not (math.isfinite(float(val)) and 0 <= float(val) <= MAX_LENGTH):
@@ -144,11 +144,25 @@ def check_inputs(strategy, target, radii, angles, beta, kappa_max, target_radius
     return radii, angles
 
 
+def fov_array(beta, n: int) -> float | np.ndarray:
+    """A half-angle argument as the planner uses it: a float for one camera model, an (n,) array of
+    per-robot half-angles otherwise; ValueError naming the value and the allowed range."""
+    arr = np.asarray(beta, dtype=float)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.size != n):
+        raise ValueError(f"fov_half_angle must be one number or {n} (one per robot), got {np.shape(beta)} values")
+    bad = ~((arr >= MIN_FOV_HALF_ANGLE) & (arr < math.pi))
+    if np.any(bad):
+        where = "" if arr.ndim == 0 else f"[{int(np.flatnonzero(bad)[0])}]"
+        value = float(arr) if arr.ndim == 0 else float(arr[bad][0])
+        raise ValueError(f"fov_half_angle{where} = {value!r} is outside the allowed range [{MIN_FOV_HALF_ANGLE:g}, pi) rad")
+    return float(arr) if arr.ndim == 0 else arr.copy()
+
+
 def base_meta(strategy, radii, angles, beta, margin, target_radius, rr, rt, kappa_max) -> dict:
     return {
         "strategy": strategy,
         "online": registry.get(strategy).online,
-        "fov_half_angle": float(beta),
+        "fov_half_angle": C.per_robot_value(beta),
         "fov_margin": float(margin),
         "d0": float(np.max(radii)),
         "formation_radii": [float(x) for x in radii],

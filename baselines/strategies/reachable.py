@@ -10,6 +10,7 @@ import numpy as np
 
 from enclose_env.config import EnvConfig
 
+from .. import constraints as C
 from .. import reachability as RA
 from .common import SampledTarget, base_meta, check_plan, require_target
 from .registry import Strategy, register
@@ -32,8 +33,9 @@ def make_reachable_angles(target: SampledTarget | None, radii: np.ndarray, angle
     plan (FOV, collisions) on that grid. Offline."""
     target = require_target(target, STRATEGY)
     for name, val in (("max_speed", max_speed), ("max_turn_rate", max_turn_rate)):
-        if not (np.isfinite(val) and val > 0):
-            raise ValueError(f"{name} = {val!r} is outside the allowed range (0, inf)")
+        arr = np.asarray(val, dtype=float)  # one limit for the team or one per robot
+        if arr.ndim > 1 or (arr.ndim == 1 and arr.size != angles.size) or not np.all(np.isfinite(arr) & (arr > 0)):
+            raise ValueError(f"{name} = {val!r} is outside the allowed range (0, inf) (one value or one per robot)")
     t = target.t
     if t.size >= 3 and np.allclose(t[1::2], 0.5 * (t[:-2:2] + t[2::2]), rtol=0, atol=1e-12):
         t = t[::2]  # the knots, when the planner interleaved midpoints
@@ -49,8 +51,8 @@ def make_reachable_angles(target: SampledTarget | None, radii: np.ndarray, angle
                      target_safety_radius, float(np.max(np.abs(k))) if k.size else None)
     theta_end = plan.formation(t[-1:]).theta[0]
     meta.update(info, theta_c=[float(x) for x in angles], theta_end=[float(x) for x in theta_end],
-                min_fov_margin=margin, fine_grid_factor=4, max_speed=float(max_speed),
-                max_turn_rate=float(max_turn_rate), a=0.0, c=None, feasible=True)
+                min_fov_margin=margin, fine_grid_factor=4, max_speed=C.per_robot_value(max_speed),
+                max_turn_rate=C.per_robot_value(max_turn_rate), a=0.0, c=None, feasible=True)
     object.__setattr__(plan, "meta", meta)
     return plan
 

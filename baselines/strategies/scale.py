@@ -79,7 +79,7 @@ def make_constant_scale(target: SampledTarget | None, radii: np.ndarray, angles:
     d = shape / kL_used
     meta.update(kappa_L=float(kL), d_c=float(1.0 / kL_used), kappa_U=C.kappa_upper(beta - fov_margin, target_radius),
                 theta_c=[float(x) for x in angles], a=0.0, c=None, feasible=True)
-    return ConstantFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+    return ConstantFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
                                  feasible=True, meta=meta, radii=d, angles=angles.copy())
 
 
@@ -169,7 +169,7 @@ def make_variable_scale(target: SampledTarget, radii: np.ndarray, angles: np.nda
     shape = radii / dmax
     if kL == 0.0:  # straight line: any scale works; keep the prescribed one
         meta.update(a=0.0, c=None, area=0.0, kappa_r_min=1.0 / dmax, kappa_r_max=1.0 / dmax)
-        return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+        return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
                                      feasible=True, meta=meta, shape=shape, kappa_base=1.0 / dmax,
                                      angle_gauss=(None,) * angles.size)
     basis = Basis(t, n_delta)
@@ -189,7 +189,7 @@ def make_variable_scale(target: SampledTarget, radii: np.ndarray, angles: np.nda
                 n_delta=int(basis.n_delta), area=float(area),
                 kappa_r_min=float(kr.min()), kappa_r_max=float(kr.max()),
                 d_r_max=float(1.0 / kr.min()), d_r_min=float(1.0 / kr.max()))
-    return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+    return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
                                  feasible=True, meta=meta, shape=shape, kappa_base=float(kL),
                                  kappa_gauss=gs, angle_gauss=(None,) * angles.size)
 
@@ -210,7 +210,7 @@ def variable_scale_plan(target: TargetMotion, *, formation_radii: ArrayLike, for
                          basis, sampled)
     gs = GaussianSum(basis.centers, a * prob.weights[:, 0], c)
     return GaussianFormationPlan(strategy="variable-scale", formation_angles=angles,
-                                 fov_half_angle=float(fov_half_angle), meta={"a": a, "c": c, "kappa_L": kL},
+                                 fov_half_angle=C.per_robot_value(fov_half_angle), meta={"a": a, "c": c, "kappa_L": kL},
                                  shape=radii / np.max(radii), kappa_base=kL, kappa_gauss=gs,
                                  angle_gauss=(None,) * angles.size)
 
