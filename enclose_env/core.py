@@ -91,9 +91,9 @@ def observation_table() -> str:
         rng, meaning = OBS_DOCS[name]
         rows.append(f"| {k} | `{name}` | {rng} | {'held' if name in MASKED_FIELDS else ''} | {meaning} |")
     n = len(OBS_FIELDS)
-    rows.append(f"| {n} + 2 (j - 1) | `preview_v_j` | [-10, 10] | | target's v_t / max_speed at preview offset j (told) |")
+    rows.append(f"| {n} + 2 (j - 1) | `preview_v_j` | [-10, 10] | | target's v_t / own max_speed at preview offset j (told) |")
     rows.append(
-        f"| {n + 1} + 2 (j - 1) | `preview_omega_j` | [-10, 10] | | target's omega_t / max_turn_rate at preview offset j |"
+        f"| {n + 1} + 2 (j - 1) | `preview_omega_j` | [-10, 10] | | target's omega_t / own max_turn_rate at preview offset j |"
     )
     return "\n".join(rows)
 

@@ -70,7 +70,7 @@ class EncloseGymEnv(gymnasium.Env):
     >>> env = gymnasium.make("Enclose-v0", horizon=20)
     >>> obs, info = env.reset(seed=0)
     >>> obs.shape
-    (110,)
+    (130,)
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     """
 

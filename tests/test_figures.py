@@ -268,3 +268,24 @@ def test_evader_figures_on_synthetic_results(tmp_path, drawn):
     _check(tmp_path / "evader_fov.png", drawn["evader_fov.png"], None)  # bars, not lines: the key is checked below
     assert sorted(drawn["evader_fov.png"]["key"]) == list(range(1, N + 1))
     _check(tmp_path / "evader_learning.png", drawn["evader_learning.png"], None)
+
+
+def test_mixed_team_figure_draws_each_camera_at_its_own_width(tmp_path, drawn, monkeypatch):
+    import math
+
+    from matplotlib.patches import Wedge
+
+    from baselines.figures import teams
+
+    widths = []
+    real = teams._wedges
+
+    def spy(ax, poses, core, reach, inside):
+        real(ax, poses, core, reach, inside)
+        widths.extend(p.theta2 - p.theta1 for p in ax.patches if isinstance(p, Wedge))
+
+    monkeypatch.setattr(teams, "_wedges", spy)
+    path = teams.draw_mixed_team(tmp_path)
+    _check(path, drawn[path.name], 5)
+    beta = [math.degrees(b) for b in teams.MIXED_TEAM["fov_half_angle"]]
+    assert widths == pytest.approx([2 * b for b in beta])

@@ -34,7 +34,7 @@ def test_sb3_check_env_without_warnings():
 def test_registered_spaces_and_info():
     env = gymnasium.make("Enclose-v0", n_robots=3, horizon=5)
     assert env.spec.id == "Enclose-v0" and env.spec.max_episode_steps is None
-    assert env.observation_space.shape == (66,) and env.observation_space.dtype == np.float32
+    assert env.observation_space.shape == (78,) and env.observation_space.dtype == np.float32
     assert env.action_space.shape == (6,) and np.all(env.action_space.high == 1.0)
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)

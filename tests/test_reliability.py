@@ -114,7 +114,7 @@ def test_plan_estimate_bounds_what_the_planner_allocates():
 
 # ---------------------------------------------------------------------------------------- types
 @pytest.mark.parametrize("kw, pattern", [
-    ({"fov_half_angle": "0.5"}, r"fov_half_angle must be a finite real number, got '0.5' \(str\)"),
+    ({"fov_half_angle": "0.5"}, r"fov_half_angle must be a finite real number or a list of finite real numbers, got '0.5' \(str\)"),
     ({"dt": "0.1"}, r"dt must be a finite real number, got '0.1'"),
     ({"formation_radius": "5"}, r"formation_radius must be a finite real number, got '5'"),
     ({"terminate_on_collision": "no"}, r"terminate_on_collision must be true or false \(a bool\), got 'no'"),

@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from agents.vec_env import EncloseVecEnv
 from enclose_env.config import EnvConfig
-from enclose_env.core import OBS_DIM, EncloseCore
+from enclose_env.core import OBS_DIM, OBS_FIELDS, EncloseCore
 from enclose_env.parallel_env import EncloseParallelEnv
 
 torch.set_num_threads(1)
@@ -147,7 +147,7 @@ def test_partial_auto_reset_only_resets_finished_envs():
     assert np.array_equal(venv.core.step_count, np.where(d, 0, 1))
     for k in np.flatnonzero(dones):
         assert infos[k]["TimeLimit.truncated"] is False
-        assert obs[k, -1] == 0.0  # time fraction of a fresh episode
+        assert obs[k, OBS_FIELDS.index("time_fraction")] == 0.0  # a fresh episode
     for k in np.flatnonzero(~dones):
         assert infos[k] == {}
 
