@@ -7,7 +7,6 @@ figure, outside the axes, so it covers no data), math labels, 200 dpi.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -87,7 +86,7 @@ def _trajectories(result, names, out: Path) -> str:
 
 def _bearings(result, names, out: Path) -> str:
     n = len(names)
-    beta_deg = math.degrees(result.bank.config.fov_half_angle)
+    beta_all = np.degrees(result.bank.config.fov_half_angles)  # (N,): a team may mix cameras
     fig = ps.figure(ps.PAGE_WIDTH, 1.7 * n + 0.9)
     axes = fig.subplots(n, 1, squeeze=False, sharex=True)
     N = 0
@@ -96,8 +95,9 @@ def _bearings(result, names, out: Path) -> str:
         N = arr["bearing"].shape[1]
         for i in range(N):
             ax.plot(arr["times"], np.degrees(arr["bearing"][:, i]), color=ps.robot_color(i + 1), lw=0.9)
-        for s in (-1, 1):
-            ax.axhline(s * beta_deg, color=ps.LIMIT_COLOR, ls="--", lw=0.8)
+        for beta_deg in np.unique(beta_all):
+            for s in (-1, 1):
+                ax.axhline(s * beta_deg, color=ps.LIMIT_COLOR, ls="--", lw=0.8)
         ax.set_ylabel(ps.label("bearing"))
         ax.set_title(name, loc="left")
     axes[-1, 0].set_xlabel(ps.label("t"))
