@@ -232,3 +232,22 @@ def test_experts_keep_every_mixed_camera_in_view(strategy):
     assert np.all(np.abs(bearing) <= BETAS)
     speed = np.abs(a["actions"][:, 0, :, 0]) * np.array(cfg.max_speed)
     assert np.all(speed <= np.array(cfg.max_speed) + 1e-12)
+
+
+def test_episode_file_and_viewer_data_carry_each_camera(tmp_path):
+    """The saved episode keeps the per-robot values; the viewer draws each wedge from them."""
+    from enclose_env.episode import load_episode, save_episode
+    from enclose_env.html_view import episode_page_data
+
+    core = EncloseCore(MIXED.replace(horizon=20), 1)
+    res = rollout(core, make_expert("constant-angles"), 0, start=start_on_plan)
+    path = save_episode(tmp_path / "mixed.npz", res, policy="expert:constant-angles", seed=0)
+    ep = load_episode(path)
+    assert ep.meta["fov_half_angle"] == pytest.approx(list(BETAS))
+    assert ep.meta["max_speed"] == pytest.approx(list(MIXED.max_speed))
+    assert EnvConfig.from_dict(ep.meta["config"]) == MIXED.replace(horizon=20)
+    data = episode_page_data(path)
+    assert data["fov_half_angles"] == pytest.approx(list(BETAS))
+    expect = _wrap(MIXED.angles + np.pi + OFFSETS)
+    assert _wrap(np.array(data["camera_angle"]) - expect) == pytest.approx(np.zeros(5), abs=1e-12)
+    assert "20.0/30.0/45.0/30.0/30.0" in " ".join(data["header"]["lines"])

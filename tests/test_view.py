@@ -273,3 +273,15 @@ def test_evaluation_report_links_the_paper_and_worst_episodes(tmp_path):
         assert 100 * fov.mean() == pytest.approx(worst["time_in_fov_mean"], abs=1e-9)
     expert_paper = (tmp_path / "episodes" / "expert_constant-scale-paper.html").read_text()
     assert '"plans":[{"name":"constant-scale"' in expert_paper
+
+
+def test_browser_draws_each_camera_at_its_own_width(browser, tmp_path):
+    """A team with mixed cameras: every wedge the page draws has its own robot's half-angle."""
+    ep = make_episode()
+    betas = [math.radians(b) for b in (20.0, 30.0, 45.0)]
+    ep.meta["fov_half_angle"] = betas
+    page = write_episode_html(tmp_path / "mixed.html", ep)
+    browser.get(page.as_uri())
+    browser.execute_script("window.enclosePlayer.seek(1.0)")
+    wedges = browser.execute_script("return window.enclosePlayer.wedgeState()")
+    assert [w["halfAngle"] for w in wedges] == pytest.approx(betas)
