@@ -152,7 +152,7 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
     """The plan an expert uses in env ``env`` of ``core`` (raises InfeasiblePlanError)."""
     cfg = core.cfg
     if strategy == "rigid":
-        return rigid_plan(core.radii, core.theta0, planning_fov_half_angle(cfg))
+        return rigid_plan(core.radii, core.theta0, cfg.fov_half_angle)
     from .strategies import ONLINE, make_plan  # the planner
 
     kw: dict[str, Any] = {
@@ -243,7 +243,10 @@ class ExpertPolicy:
         if self.core is not core:
             self.core = core
             self.plans = [None] * core.B
-        beta_min = float(np.min(planning_fov_half_angle(core.cfg)))
+        # the half-angle the plans keep (the narrowest camera, offsets taken off); the rigid formation
+        # plans nothing, so its cameras may be mounted anyhow
+        beta_min = float(np.min(core.cfg.fov_half_angles if self.strategy == "rigid"
+                                else planning_fov_half_angle(core.cfg)))
         if self.fov_margin >= beta_min:
             raise ValueError(
                 f"fov_margin = {self.fov_margin!r} rad is outside the allowed range [0, {beta_min!r})"

@@ -20,7 +20,6 @@ import numpy as np
 
 from enclose_env.core import OBS_FIELDS, EncloseCore
 
-from .constraints import planning_fov_half_angle
 from .plan import FormationPlan, rigid_plan
 
 TIME_COL = OBS_FIELDS.index("time_fraction")
@@ -71,4 +70,4 @@ class FeedForwardPolicy:
 
 def rigid_formation_policy() -> FeedForwardPolicy:
     """Feed-forward of the rigid formation (d_0i, theta_0i): no FOV handling (paper Fig. 3)."""
-    return FeedForwardPolicy(lambda core, b: rigid_plan(core.radii, core.theta0, planning_fov_half_angle(core.cfg)))
+    return FeedForwardPolicy(lambda core, b: rigid_plan(core.radii, core.theta0, core.cfg.fov_half_angle))

@@ -251,3 +251,12 @@ def test_episode_file_and_viewer_data_carry_each_camera(tmp_path):
     expect = _wrap(MIXED.angles + np.pi + OFFSETS)
     assert _wrap(np.array(data["camera_angle"]) - expect) == pytest.approx(np.zeros(5), abs=1e-12)
     assert "20.0/30.0/45.0/30.0/30.0" in " ".join(data["header"]["lines"])
+
+
+def test_the_rigid_formation_runs_with_any_camera_mounting():
+    """Only planning needs |delta_i| < beta_i; the rigid formation plans nothing."""
+    cfg = EnvConfig(camera_offset=(0.0, 0.0, 0.0, math.pi, 0.0), horizon=30)  # robot 4 looks backwards
+    core = EncloseCore(cfg, 1)
+    res = rollout(core, make_expert("rigid"), 0)
+    in_fov = res.arrays["in_fov"][:, 0]
+    assert not in_fov[:, 3].any() and in_fov[:, [0, 1, 2, 4]].all()
