@@ -181,7 +181,7 @@ def test_a_real_process_prints_one_line_and_no_traceback(tmp_path):
 
 def test_usage_errors_are_one_line_too():
     line = assert_one_line(invoke("simulate", "--fov-deg", "200"))
-    assert "--fov-deg" in line and "0<x<180" in line and "enclose simulate --help" in line
+    assert "--fov-deg" in line and "200" in line and "(0, 180)" in line and "enclose simulate --help" in line
     assert_one_line(invoke("no-such-command"))
 
 
