@@ -86,7 +86,7 @@ def _trajectories(result, names, out: Path) -> str:
 
 def _bearings(result, names, out: Path) -> str:
     n = len(names)
-    beta_all = np.degrees(result.bank.config.fov_half_angles)  # (N,): a team may mix cameras
+    beta_all = np.degrees(np.atleast_1d(result.bank.config.fov_half_angle))  # a team may mix cameras
     fig = ps.figure(ps.PAGE_WIDTH, 1.7 * n + 0.9)
     axes = fig.subplots(n, 1, squeeze=False, sharex=True)
     N = 0

@@ -111,7 +111,9 @@ def test_csv_target_at_rest(tmp_path):
         (["--target", "csv"], "target_csv must name a CSV file"),
         (["--target", "csv", "--target-csv", "/no/such.csv"], "does not exist"),
         (["--video", "ep.avi"], "must end with .mp4 or .gif"),
-        (["--fov-deg", "nan"], "fov_half_angle must be finite"),
+        (["--fov-deg", "nan"], "nan is outside the allowed range (0, 180)"),
+        (["--fov-deg", "20,30"], "has 2 values; give one value or --n-robots = 5"),
+        (["--camera-offset-deg", "0,0,0,40,0", "--policy", "expert:constant-angles"], "camera_offset[3] = 0.698"),
         (["--target-radius", "6"], "target_radius = 6.0 must be smaller"),
     ],
 )
