@@ -17,6 +17,7 @@ from click.testing import CliRunner
 
 from agents.rllib_train import load_settings
 from enclose_cli.main import main
+from enclose_env.core import OBS_FIELDS
 
 HAS_RAY = importlib.util.find_spec("ray") is not None
 TINY = {
@@ -123,7 +124,7 @@ def test_batched_runner_episodes_replay_on_the_parallel_env(tmp_path, algo):
     firsts = [v for v in full.values() if v[0] == 0 and len(v[2]) == 20]
     assert len(firsts) >= B * N * 2  # two complete episodes per row in 60 steps of horizon 20
     assert all(v[4] for v in firsts)
-    d = 22
+    d = len(OBS_FIELDS)
     for b in range(B):
         env = EncloseParallelEnv(target="random", horizon=20, init_position_noise=0.3)
         for k in range(2):  # the second episode was cut between the two sample() calls
@@ -199,7 +200,7 @@ def test_rllib_multi_agent_runner_path_trains_and_exports(ray_local, tmp_path):
     path = train_rllib(None, 800, run, seed=2, algo="ppo", settings=_settings(tmp_path), runner="pettingzoo", progress=False)
     timing = json.loads((run / "timing.json").read_text())
     assert timing["runner"] == "pettingzoo" and timing["timesteps_this_run"] >= 800
-    act, _ = load_policy(path).predict(np.zeros((3, 22), np.float32))
+    act, _ = load_policy(path).predict(np.zeros((3, len(OBS_FIELDS)), np.float32))
     assert act.shape == (3, 2)
     with pytest.raises(ValueError, match="ppo"):
         train_rllib(None, 800, tmp_path / "x", algo="mappo", settings=_settings(tmp_path), runner="pettingzoo")
