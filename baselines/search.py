@@ -92,7 +92,7 @@ class TargetSearch:
         turning = (phase == SWEEP) | (phase == RETURN)
         # clock: the angle turned while searching (from the turn the env applied, last_omega), the
         # time the limit has been idle while recovering
-        w_applied = obs[..., _COL["last_omega"]] * cfg.max_turn_rate
+        w_applied = obs[..., _COL["last_omega"]] * core.speed_scale[:, 1]  # each robot's own limit
         # (a second call on the same step starts from the same state with the same observation, so it
         # repeats these increments exactly)
         clock = np.where(turning, clock + direction * w_applied * dt, np.where(phase == RECOVER, clock + dt, clock))
@@ -133,7 +133,7 @@ class TargetSearch:
         if turning.any():
             out = out.copy() if out is cmd else out
             out[..., 0] = np.where(turning, 0.0, out[..., 0])
-            out[..., 1] = np.where(turning, direction * cfg.max_turn_rate, out[..., 1])
+            out[..., 1] = np.where(turning, direction * core.speed_scale[:, 1], out[..., 1])
         self._out = np.stack([phase, direction, clock], axis=-1)
         self._k = k.copy()
         return out
