@@ -153,7 +153,7 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
     cfg = core.cfg
     if strategy == "rigid":
         return rigid_plan(core.radii, core.theta0, cfg.fov_half_angle)
-    from .strategies import ONLINE, make_plan  # the planner
+    from .strategies import ONLINE, get_strategy, make_plan  # the planner
 
     kw: dict[str, Any] = {
         "formation_radii": core.radii,
@@ -166,6 +166,8 @@ def plan_for_env(core: EncloseCore, env: int, strategy: str, fov_margin: float =
         "max_speed": cfg.max_speed,
         "max_turn_rate": cfg.max_turn_rate,
     }
+    if cfg.obstacles and "obstacles" in get_strategy(strategy).options:
+        kw["obstacles"] = cfg.obstacles  # the scene's walls bound the plan (the others ignore them)
     kw.update(plan_kw)
     online = ONLINE.get(strategy, False) if isinstance(ONLINE, dict) else strategy in ONLINE
     if not online and TARGETS[cfg.target].reactive:

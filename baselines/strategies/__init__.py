@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 import time as _time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -29,6 +30,7 @@ from numpy.typing import ArrayLike
 
 from enclose_env import budget
 from enclose_env.config import EnvConfig
+from enclose_env.obstacles import obstacle_from
 from enclose_env.target import TargetMotion
 
 from ..constraints import InfeasiblePlanError
@@ -97,6 +99,8 @@ def make_plan(
     kappa_min: float | None = None,
     max_speed: float | None = None,
     max_turn_rate: float | None = None,
+    obstacles: Sequence[Any] = (),
+    obstacle_margin: float | None = None,
 ) -> FormationPlan:
     """Plan the formation with one of :data:`STRATEGIES` (Section IV).
 
@@ -105,6 +109,10 @@ def make_plan(
     lower curvature bound (default -kappa_max). ``fov_margin`` (rad) plans with beta - margin
     (Section IV-E). ``times`` is the grid the offline strategies check the FOV on (default: the
     target's knots; they also check every midpoint). ``alpha`` weights eq. 43 (combined only).
+    ``obstacles`` (circles, polygons, walls of :mod:`enclose_env.obstacles`, or their config
+    mappings; world frame) are planned around by the strategies whose registry entry lists the
+    option (variable-scale: d(t) <= d_max(t), each robot's disc of robot_safety_radius +
+    ``obstacle_margin`` m kept clear); any other strategy refuses them with a ValueError.
     Raises :class:`InfeasiblePlanError` when no plan satisfies the constraints, ``ValueError`` on
     bad input.
     """
@@ -112,6 +120,11 @@ def make_plan(
                                  kappa_max, target_radius, robot_safety_radius, target_safety_radius,
                                  alpha, fov_margin)
     spec = registry.get(strategy)
+    obstacles = tuple(obstacle_from(o) for o in (obstacles or ()))
+    if (obstacles or obstacle_margin is not None) and "obstacles" not in spec.options:
+        takes = [s.name for s in registry.strategies() if "obstacles" in s.options]
+        raise ValueError(f"strategy {strategy!r} does not plan around obstacles (obstacles = {len(obstacles)} given); "
+                         f"the ones that do: {takes}")
     if target is not None:  # refuse before allocating what cannot fit (N x T references)
         budget.check_plan(2 * (target.t.size if times is None else np.size(times)), len(angles))
     t0 = _time.perf_counter()
@@ -124,7 +137,8 @@ def make_plan(
             grid = with_midpoints(grid)
         sampled = SampledTarget.sample(target, grid)
     # the robots' unicycle limits (m/s, rad/s), for strategies that bound their references by them
-    options = {"alpha": float(alpha), "max_speed": max_speed, "max_turn_rate": max_turn_rate}
+    options = {"alpha": float(alpha), "max_speed": max_speed, "max_turn_rate": max_turn_rate,
+               "obstacles": obstacles or None, "obstacle_margin": obstacle_margin}
     plan = spec.build(sampled, radii, angles, float(fov_half_angle), kappa_max=kappa_max,
                       target_radius=float(target_radius), robot_safety_radius=float(robot_safety_radius),
                       target_safety_radius=float(target_safety_radius), fov_margin=float(fov_margin),
@@ -137,7 +151,8 @@ def make_plan(
 
 
 def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, **kw: Any) -> FormationPlan:
-    """:func:`make_plan` with the formation, FOV, size and safety radii of an :class:`EnvConfig`."""
+    """:func:`make_plan` with the formation, FOV, size and safety radii of an :class:`EnvConfig`, and
+    its obstacles for the strategies that plan around them."""
     args = dict(
         formation_radii=cfg.radii,
         formation_angles=cfg.angles,
@@ -148,6 +163,8 @@ def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, 
         max_speed=cfg.max_speed,
         max_turn_rate=cfg.max_turn_rate,
     )
+    if cfg.obstacles and "obstacles" in registry.get(strategy).options:
+        args["obstacles"] = cfg.obstacles  # the others ignore the scene, as the rigid formation does
     if target is None and "kappa_max" not in kw and cfg.target == "random":
         args["kappa_max"] = cfg.random_kappa_max
     args.update(kw)

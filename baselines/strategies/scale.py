@@ -1,7 +1,9 @@
 """Scale strategies (Sections IV-A, IV-B): the shape theta_i = theta_0i is kept and the scale adapts.
 
 * ``constant-scale`` (A): d_i = d_c = 1/kappa_L for all t (eq. 22, 33); online, needs kappa_t_max only.
-* ``variable-scale`` (B): d_r(t) = 1/kappa_r(t), Gaussian-based (eq. 34-36); offline.
+* ``variable-scale`` (B): d_r(t) = 1/kappa_r(t), Gaussian-based (eq. 34-36); offline. With
+  ``obstacles`` (walls, pillars) it also keeps every robot's safety disc clear of them: d(t) <= d_max(t)
+  (see :func:`wall_bound`), one more lower bound on kappa_r in eq. 36.
 
 Arbitrary polar shapes (per-robot d_0i, Conclusion): the whole shape is scaled,
 d_i(t) = (d_0i / max_j d_0j) / kappa(t), so kappa is the inverse scale of the farthest robot and the
@@ -11,10 +13,13 @@ worst case applies to all robots.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.ndimage import maximum_filter1d
 
+from enclose_env.obstacles import ray_clearance
 from enclose_env.target import TargetMotion
 
 from .. import constraints as C
@@ -34,7 +39,7 @@ from .gaussian import (
 )
 from .registry import Strategy, register
 
-__all__ = ["make_constant_scale", "make_variable_scale", "variable_scale_plan"]
+__all__ = ["OBSTACLE_MARGIN", "WallBound", "make_constant_scale", "make_variable_scale", "variable_scale_plan", "wall_bound"]
 
 
 def make_constant_scale(target: SampledTarget | None, radii: np.ndarray, angles: np.ndarray, beta: float, *,
@@ -88,7 +93,7 @@ class _ScaleProblem:
     """Eq. 34-36 on a sample grid: kappa_r = kappa_L + a sum_b (kappa_wc(b) - kappa_L) G_c(t - b)."""
 
     def __init__(self, t, st, radii, angles, beta, target_radius, fov_margin, kappa_L, kappa_floor,
-                 basis: Basis, target: SampledTarget):
+                 basis: Basis, target: SampledTarget, wall: np.ndarray | None = None):
         self.t, self.v, self.w = t, st.v, st.omega
         self.shape = radii / np.max(radii)
         self.angles = angles
@@ -100,6 +105,12 @@ class _ScaleProblem:
         cst = target.at(basis.centers)
         kwc_b = np.maximum(C.kappa_wc(cst.v, cst.omega, angles, beta, **kw), kappa_floor)
         self.weights = (np.minimum(kwc_b, kappa_L) - kappa_L)[:, None]  # (M, 1), <= 0
+        self.kwc_b, self.wall_b = kwc_b, None
+        if wall is not None:
+            # the obstacles' bound kappa >= kappa_wall(t) joins the lower bound on every sample; at the
+            # centres it is held at the ends of the horizon, like the target's motion
+            self.kwc = np.maximum(self.kwc, wall)
+            self.wall_b = np.interp(basis.centers, t, wall)
         self.basis = basis
         self.dt_w = np.gradient(t)  # trapezoid-like weights for the area integral
         self.stride = 4  # of the coarse checks in best_a(full=False)
@@ -121,10 +132,23 @@ class _ScaleProblem:
             return bool(np.max(np.abs(y) - np.tan(usable) * x * (1 + 1e-12)) <= 0 and np.min(x) > 0)
         return bool(np.all(np.abs(np.arctan2(-y, x)) <= usable + 1e-12))
 
+    def weights_for(self, c: float) -> np.ndarray:
+        """The bound terms (kappa_wc(b) - kappa_L) of eq. 34 at the centres for width c, (M, 1).
+
+        With obstacles the wall bound at a centre is its largest value within WALL_REACH c: a
+        Gaussian reaches that far, and one centred just outside a narrow passage would otherwise
+        pull the scale above d_max inside it, where the bound leaves no room (kappa_wall = kappa_top),
+        so that no a > 0 would be feasible."""
+        if self.wall_b is None:
+            return self.weights
+        r = int(math.ceil(WALL_REACH * c / self.basis.spacing))
+        wall = maximum_filter1d(self.wall_b, size=2 * r + 1, mode="nearest")
+        return (np.minimum(np.maximum(self.kwc_b, wall), self.kL) - self.kL)[:, None]
+
     def best_a(self, c: float, full: bool = True):
         """Largest feasible a for width c and its area (eq. 36); ``full=False`` checks every 4th
         sample only (the width search), ``full=True`` every sample (the answer)."""
-        s0, s1, _ = self.basis.sums(self.weights, c)
+        s0, s1, _ = self.basis.sums(self.weights_for(c), c)
         s0, s1 = s0[:, 0], s1[:, 0]
         neg = s0 < -1e-15
         if not np.any(neg):
@@ -144,23 +168,122 @@ class _ScaleProblem:
         return a, area, (s0, s1)
 
 
+#: m kept between each robot's safety disc and the obstacles beyond robot_safety_radius, by default:
+#: the tracking controller follows its references closely but not exactly, and the plan's narrowest
+#: point sits on its bound
+OBSTACLE_MARGIN = 0.05
+#: resolution of the ray search for the obstacles' bound, m (the clearance is rounded down to it)
+RAY_STEP = 0.01
+#: with obstacles the scale is searched up to this multiple of max(d_0, d_c): farther walls never
+#: bind, and the ray search costs its length
+RAY_REACH = 3.0
+#: a Gaussian of width c counts as reaching WALL_REACH c from its centre (its weight there:
+#: exp(-8) = 3e-4), see _ScaleProblem.weights_for
+WALL_REACH = 4.0
+#: relative room kept below the obstacles' tightest bound (the constant scale of a = 0 is
+#: d_max / (1 + WALL_SLACK)): the Gaussians' tails beyond WALL_REACH c need some room to land in
+WALL_SLACK = 1e-3
+
+
+@dataclass(frozen=True)
+class WallBound:
+    """The obstacles' bound on the scale at the planning samples ``t``.
+
+    ``clearance`` (T, N): how far robot i can sit from the target along its formation ray before its
+    disc (radius ``disc``: the safety radius plus the margin) touches an obstacle, m
+    (:func:`enclose_env.obstacles.ray_clearance`, capped at ``reach``). ``kappa`` (T,): the least
+    kappa the obstacles allow, max_i shape_i / clearance_i (d_i = shape_i / kappa); inf where the
+    target itself comes within ``disc`` of an obstacle. ``robot`` (T,): the binding robot (0-based).
+    """
+
+    t: np.ndarray
+    clearance: np.ndarray
+    kappa: np.ndarray
+    robot: np.ndarray
+    disc: float
+    reach: float
+    kappa_each: np.ndarray  # (T, N) shape_i / clearance_i: each robot's own bound
+
+    @property
+    def d_max(self) -> np.ndarray:
+        """d_max(t) = 1 / kappa_wall(t): the largest scale (distance of the farthest robot), m."""
+        with np.errstate(divide="ignore"):
+            return 1.0 / self.kappa
+
+
+def wall_bound(target: SampledTarget, shape: np.ndarray, angles: np.ndarray, obstacles, disc: float,
+               reach: float) -> WallBound:
+    """The obstacles' bound d(t) <= d_max(t) on the samples of ``target`` for a formation of
+    ``shape`` (d_i = shape_i d, max 1) and ``angles``: see :class:`WallBound`."""
+    st = target.states
+    poses = np.column_stack([st.x, st.y, st.phi])
+    clear = ray_clearance(obstacles, poses, angles, disc, step=RAY_STEP, d_hi=float(reach))
+    with np.errstate(divide="ignore"):
+        need = np.where(clear > 0, shape[None, :] / np.where(clear > 0, clear, 1.0), math.inf)  # (T, N)
+    robot = np.argmax(need, axis=1)
+    return WallBound(target.t, clear, need[np.arange(need.shape[0]), robot], robot, float(disc), float(reach), need)
+
+
+def _check_walls(strategy, wall: WallBound, radii, angles, beta, target_radius, rr, rt, fov_margin) -> None:
+    """InfeasiblePlanError where the obstacles leave less room than the FOV (the target's size, eq.
+    44) or collision avoidance (eq. 45) needs: d_max(t) < d_min, naming the times and robots."""
+    t, dmax = wall.t, float(np.max(radii))
+    lam_min, pairs = C.scale_collision_limit(radii, angles, rr, rt)
+    k_size = C.kappa_upper(beta - fov_margin, target_radius)
+    k_coll = math.inf if lam_min <= 0 else 1.0 / (lam_min * dmax)
+    touch = ~np.isfinite(wall.kappa)
+    if np.any(touch):
+        raise InfeasiblePlanError(
+            strategy, f"the target passes within {wall.disc:.4g} m (robot safety radius + obstacle margin) of an "
+            f"obstacle, so no robot disc fits between them",
+            robots=range(angles.size), times=t[touch], formation_angles=angles,
+            remedies=("move the target's path away from the obstacles", "lower robot_safety_radius or the obstacle margin"))
+    k_hi, need = (k_size, f"the target's size (R = {target_radius:g} m, eq. 44) needs d >= {1 / k_size:.4g} m") \
+        if k_size <= k_coll else (k_coll, f"collision avoidance (eq. 45) needs d >= {1 / k_coll:.4g} m")
+    bad = wall.kappa > k_hi * (1 + 1e-12)
+    if np.any(bad):
+        k = int(np.argmax(wall.kappa))
+        raise InfeasiblePlanError(
+            strategy, f"the obstacles allow a scale of at most d = {1 / wall.kappa[k]:.4g} m at t = {t[k]:.2f} s "
+            f"(robot {int(wall.robot[k]) + 1}'s safety disc along its formation ray), but {need}",
+            robots=np.flatnonzero((wall.kappa_each[bad] > k_hi * (1 + 1e-12)).any(axis=0)), times=t[bad],
+            formation_angles=angles,
+            remedies=("widen the passage or move the target's path", "lower robot_safety_radius or the obstacle margin",
+                      "a smaller target radius or a wider FOV" if k_size <= k_coll else "fewer robots or smaller safety radii"))
+
+
 def make_variable_scale(target: SampledTarget, radii: np.ndarray, angles: np.ndarray, beta: float, *,
         kappa_max: float | None = None, target_radius: float = 0.0, robot_safety_radius: float = 0.0,
         target_safety_radius: float = 0.0, fov_margin: float = 0.0,
-        kappa_min: float | None = None, n_delta: int = N_DELTA) -> GaussianFormationPlan:
+        kappa_min: float | None = None, n_delta: int = N_DELTA, obstacles=(),
+        obstacle_margin: float = OBSTACLE_MARGIN) -> GaussianFormationPlan:
     """Strategy B (Section IV-B): kappa_r(t) of eq. 34 with (a, c) maximising eq. 36,
     area = int (kappa_L - kappa_r) dt, subject to |beta_ri| <= beta at every sample, where beta_ri
     is Case 1 (eq. 19) evaluated with the plan's own ddot_r, and kappa_wc <= kappa_r <= kappa_L.
 
     Offline: the whole future v_t, omega_t is used. Starts from strategy A (a = 0, always feasible),
     so it never does worse than A.
+
+    ``obstacles`` (:class:`enclose_env.obstacles.Circle` / ``Polygon``, world frame, the target's
+    frame of motion): every robot's disc of radius robot_safety_radius + ``obstacle_margin`` (m) stays
+    clear of them along its formation ray, d(t) <= d_max(t) (:func:`wall_bound`): one more lower bound
+    kappa_r >= kappa_wall(t) = 1/d_max(t) beside kappa_wc, with kappa_L replaced by
+    kappa_top = max(kappa_L, max_t kappa_wall) (the constant scale that fits everywhere, strategy A's
+    counterpart, a = 0). On a straight target the scale then keeps d_0 where the obstacles allow it
+    (kappa >= 1/d_0) instead of growing. InfeasiblePlanError names the times and robots where the
+    obstacles leave less room than the FOV or collision avoidance needs.
     """
     strategy = "variable-scale"
     target = require_target(target, strategy)
+    if not (math.isfinite(float(obstacle_margin)) and 0.0 <= float(obstacle_margin) <= 100.0):
+        raise ValueError(f"obstacle_margin = {obstacle_margin!r} is outside the allowed range [0, 100] m")
     base = make_constant_scale(target, radii, angles, beta, kappa_max=kappa_max, target_radius=target_radius,
                                robot_safety_radius=robot_safety_radius,
                                target_safety_radius=target_safety_radius, fov_margin=fov_margin,
                                kappa_min=kappa_min)
+    if len(obstacles):
+        return _around_obstacles(target, radii, angles, beta, base, tuple(obstacles), float(obstacle_margin),
+                                 target_radius, robot_safety_radius, target_safety_radius, fov_margin, n_delta)
     kL = base.meta["kappa_L"]
     dmax = float(np.max(radii))
     t, st = target.t, target.states
@@ -194,6 +317,50 @@ def make_variable_scale(target: SampledTarget, radii: np.ndarray, angles: np.nda
                                  kappa_gauss=gs, angle_gauss=(None,) * angles.size)
 
 
+def _around_obstacles(target: SampledTarget, radii, angles, beta, base: ConstantFormationPlan, obstacles,
+                      margin, target_radius, rr, rt, fov_margin, n_delta) -> GaussianFormationPlan:
+    """make_variable_scale with obstacles (see its docstring)."""
+    strategy = "variable-scale"
+    kL = base.meta["kappa_L"]
+    dmax = float(np.max(radii))
+    shape = radii / dmax
+    t, st = target.t, target.states
+    floor = 1.0 / dmax if kL == 0.0 else 1e-3 * kL  # a straight target keeps d_0 where there is room
+    # how far out walls can bind: a straight target's plan never exceeds d_0 (the floor)
+    reach = (1.0 + 1e-3) * dmax + RAY_STEP if kL == 0.0 else RAY_REACH * max(dmax, 1.0 / kL)
+    wall = wall_bound(target, shape, angles, obstacles, rr + margin, reach)
+    _check_walls(strategy, wall, radii, angles, beta, target_radius, rr, rt, fov_margin)
+    top = max(kL if kL > 0 else floor, float(np.max(wall.kappa)) * (1.0 + WALL_SLACK))
+    basis = Basis(t, n_delta)
+    prob = _ScaleProblem(t, st, radii, angles, beta, target_radius, fov_margin, top, floor, basis, target, wall.kappa)
+    q = stride(t)
+    tc, stc = target.every(q)
+    coarse = _ScaleProblem(tc, stc, radii, angles, beta, target_radius, fov_margin, top, floor, Basis(tc, n_delta),
+                           target, wall.kappa[::q]) if tc.size < t.size else prob
+    coarse.stride = 1 if tc.size < t.size else 4
+    lo, hi = basis.width_range()
+    c, _ = search_width(lambda c: coarse.best_a(c, full=False)[1], lo, hi)
+    a, area, (s0, _) = prob.best_a(c)
+    kr = top + a * s0
+    gs = GaussianSum(basis.centers, a * prob.weights_for(c)[:, 0], c) if a > 0 else None
+    d = shape[None, :] / kr[:, None]
+    meta = dict(base.meta)
+    meta.update(strategy=strategy, online=False, a=float(a), c=float(c),
+                a_normalised=float(a * c * math.sqrt(2 * math.pi) / basis.spacing), n_delta=int(basis.n_delta),
+                area=float(area), kappa_top=float(top), kappa_r_min=float(kr.min()), kappa_r_max=float(kr.max()),
+                d_r_max=float(1.0 / kr.min()), d_r_min=float(1.0 / kr.max()), n_obstacles=len(obstacles),
+                obstacle_margin=float(margin), d_wall_min=float(1.0 / np.max(wall.kappa)),
+                min_obstacle_clearance=float(np.min(wall.clearance - d)))
+    if not meta["min_obstacle_clearance"] >= -1e-9:  # the plan itself, on every sample
+        bad = (wall.clearance - d < -1e-9)
+        raise InfeasiblePlanError(strategy, "the optimised plan leaves d_max(t) (numerical failure)",
+                                  robots=np.flatnonzero(bad.any(axis=0)), times=t[bad.any(axis=1)],
+                                  formation_angles=angles)
+    return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
+                                 feasible=True, meta=meta, shape=shape, kappa_base=float(top),
+                                 kappa_gauss=gs, angle_gauss=(None,) * angles.size)
+
+
 def variable_scale_plan(target: TargetMotion, *, formation_radii: ArrayLike, formation_angles: ArrayLike,
                         fov_half_angle: float, a: float, c: float, times: np.ndarray | None = None,
                         target_radius: float = 0.0, fov_margin: float = 0.0,
@@ -219,4 +386,6 @@ def variable_scale_plan(target: TargetMotion, *, formation_radii: ArrayLike, for
 register(Strategy("constant-scale", make_constant_scale, online=True, section="IV-A",
                   description="d_i = d_c = 1/kappa_L for all t (eq. 22, 33); needs kappa_t_max only"))
 register(Strategy("variable-scale", make_variable_scale, online=False, section="IV-B",
-                  description="d_r(t) = 1/kappa_r(t), Gaussian-based (eq. 34-36); the whole future v_t, omega_t"))
+                  description="d_r(t) = 1/kappa_r(t), Gaussian-based (eq. 34-36); the whole future v_t, omega_t; "
+                              "keeps clear of obstacles (d(t) <= d_max(t))",
+                  options=("obstacles", "obstacle_margin")))
