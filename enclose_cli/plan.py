@@ -1,7 +1,7 @@
 """``enclose plan`` and ``enclose figures``: the paper's planner from the command line (Sections III-IV).
 
-``enclose plan`` plans one strategy on a scenario (or a CSV target), prints a summary (or one JSON
-line), writes the plan as NPZ and draws it. ``enclose figures OUTDIR`` draws the paper's Fig. 4-8.
+``enclose plan`` plans one strategy for a target motion (built in or a CSV file) or a scene with its
+own target and obstacles, prints a summary (or one JSON line), writes the plan as NPZ and draws it. ``enclose figures OUTDIR`` draws the paper's Fig. 4-8.
 Exit status: 0 success, 2 bad arguments, 3 infeasible plan (nothing is written then).
 """
 
@@ -14,6 +14,7 @@ import click
 
 from enclose_env.config import MAX_LENGTH, EnvConfig
 from enclose_env.geometry import default_formation_angles
+from enclose_env.scenarios import SCENARIO_NAMES, scenario_config
 from enclose_env.target import FIXED_TARGETS, from_csv, make_target
 
 from baselines.expert import resolve_fov_margin
@@ -48,12 +49,16 @@ def _nonneg(ctx, param, value):
     f"whole future motion (Section IV-G): {_STRATEGY_HELP}.\n\n"
     "Exit status: 0 ok, 2 bad arguments, 3 infeasible (the error names robots, times and remedies; "
     "nothing is written)."))
-@click.option("--strategy", type=click.Choice(STRATEGIES), default="constant-scale", show_default=True,
-              help=_STRATEGY_HELP)
-@click.option("--scenario", type=click.Choice(FIXED_TARGETS), default=None,
-              help="built-in target motion [default: paper-ellipse]")
+@click.option("--strategy", type=click.Choice(STRATEGIES), default=None,
+              help=_STRATEGY_HELP + "  [default: constant-scale; variable-scale in a scene with obstacles]")
+@click.option("--target", type=click.Choice(FIXED_TARGETS), default=None,
+              help="built-in target motion [default: paper-ellipse, or the scene's]")
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
-              help="target velocity profile, CSV with header t,v,omega (instead of --scenario)")
+              help="target velocity profile, CSV with header t,v,omega (instead of --target)")
+@click.option("--scenario", type=click.Choice(SCENARIO_NAMES), default=None,
+              help="scene (enclose_env.scenarios): its target motion (unless --target or --target-csv is "
+                   "given), obstacles and safety radii; the strategies that plan around obstacles keep clear "
+                   "of them, the others are refused")
 @click.option("--n-robots", type=click.IntRange(min=1), default=5, show_default=True)
 @click.option("--fov-deg", type=click.FloatRange(min=0, max=180, min_open=True, max_open=True), default=30.0,
               show_default=True, help="camera half-angle beta, degrees")
@@ -63,10 +68,13 @@ def _nonneg(ctx, param, value):
               help="eq. 43 weight (combined): 0 gives variable-scale, 1 gives variable-angles")
 @click.option("--target-radius", type=float, default=0.0, show_default=True, callback=_nonneg,
               help="target size R, m (eq. 44)")
-@click.option("--robot-safety-radius", type=float, default=0.0, show_default=True, callback=_nonneg,
-              help="R_r, m (eq. 45-46)")
-@click.option("--target-safety-radius", type=float, default=0.0, show_default=True, callback=_nonneg,
-              help="R_t, m (eq. 45)")
+@click.option("--robot-safety-radius", type=float, default=None, callback=_nonneg,
+              help="R_r, m (eq. 45-46)  [default: 0, or the scene's]")
+@click.option("--target-safety-radius", type=float, default=None, callback=_nonneg,
+              help="R_t, m (eq. 45)  [default: 0, or the scene's]")
+@click.option("--obstacle-margin", type=float, default=None, callback=_nonneg,
+              help="clearance kept between each robot's safety disc and the scene's obstacles, m "
+                   "(variable-scale)  [default: 0.05]")
 @click.option("--fov-margin-deg", "--fov-margin", "fov_margin_deg", default="0", show_default=True, metavar="DEG|auto",
               help="plan with beta - margin (safety margin of Section IV-E), degrees; 'auto' derives it from "
                    "the noise options below (baselines.expert.auto_fov_margin)")
@@ -83,26 +91,43 @@ def _nonneg(ctx, param, value):
 @click.option("--json", "as_json", is_flag=True, help="print a one-line JSON summary")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
               help="draw the plan (motion, kappa/theta, beta, v, omega) as PNG into this folder")
-def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_radius, robot_safety_radius,
-         target_safety_radius, fov_margin_deg, bearing_noise_deg, range_noise, velocity_noise, kappa_max, out,
-         as_json, plot_dir):
-    if scenario is not None and target_csv is not None:
-        raise click.UsageError("give either --scenario or --target-csv, not both")
+def plan(strategy, target, target_csv, scenario, n_robots, fov_deg, d0, alpha, target_radius, robot_safety_radius,
+         target_safety_radius, obstacle_margin, fov_margin_deg, bearing_noise_deg, range_noise, velocity_noise,
+         kappa_max, out, as_json, plot_dir):
+    if target is not None and target_csv is not None:
+        raise click.UsageError("give either --target or --target-csv, not both")
     check_writable(out, "--out")
     check_writable(plot_dir, "--plot", folder=True)
+    cfg = EnvConfig(n_robots=n_robots, fov_half_angle=math.radians(fov_deg), formation_radius=d0,
+                    bearing_noise_std=math.radians(bearing_noise_deg), range_noise_std=range_noise,
+                    velocity_noise_std=(velocity_noise[0], math.radians(velocity_noise[1])))
+    obstacles: tuple = ()
+    if scenario is not None:
+        cfg = scenario_config(scenario, cfg)
+        obstacles = cfg.obstacles
+        if robot_safety_radius is None:
+            robot_safety_radius = cfg.robot_safety_radius
+        if target_safety_radius is None:
+            target_safety_radius = cfg.target_safety_radius
+    if strategy is None:
+        strategy = "variable-scale" if obstacles else "constant-scale"
     # an infeasible plan raises InfeasiblePlanError: exit 3 through the error boundary, nothing written
-    target = from_csv(target_csv) if target_csv else make_target(scenario or "paper-ellipse")
+    motion = from_csv(target_csv) if target_csv else make_target(target or (cfg.target if scenario else "paper-ellipse"))
     angles = default_formation_angles(n_robots)
-    margin = resolve_fov_margin(fov_margin_deg, EnvConfig(
-        n_robots=n_robots, fov_half_angle=math.radians(fov_deg), formation_radius=d0,
-        bearing_noise_std=math.radians(bearing_noise_deg), range_noise_std=range_noise,
-        velocity_noise_std=(velocity_noise[0], math.radians(velocity_noise[1]))), strategy)
-    p = make_plan(strategy, target, formation_radii=d0, formation_angles=angles,
+    margin = resolve_fov_margin(fov_margin_deg, cfg, strategy)
+    extra = {"obstacles": obstacles} if obstacles else {}
+    if obstacle_margin is not None:
+        extra["obstacle_margin"] = obstacle_margin
+    p = make_plan(strategy, motion, formation_radii=d0, formation_angles=angles,
                   fov_half_angle=math.radians(fov_deg), kappa_max=kappa_max, target_radius=target_radius,
-                  robot_safety_radius=robot_safety_radius, target_safety_radius=target_safety_radius,
-                  alpha=alpha, fov_margin=margin)
+                  robot_safety_radius=robot_safety_radius or 0.0, target_safety_radius=target_safety_radius or 0.0,
+                  alpha=alpha, fov_margin=margin, **extra)
+    target = motion
     arrays = plan_arrays(p, target)
     info = plan_summary(p, arrays)
+    if scenario is not None:
+        info.update(scenario=scenario, n_obstacles=len(obstacles),
+                    **{k: p.meta[k] for k in ("d_wall_min", "min_obstacle_clearance", "obstacle_margin") if k in p.meta})
     if out:
         save_npz_atomic(out, arrays)
     if plot_dir:
@@ -116,6 +141,12 @@ def plan(strategy, scenario, target_csv, n_robots, fov_deg, d0, alpha, target_ra
             d_c = "inf (straight target)" if info["d_c"] is None else f"{info['d_c']:.4f} m"
             click.echo(f"kappa_L         {info['kappa_L']:.4f} 1/m   d_c = {d_c}")
         click.echo("theta_c (deg)   " + " ".join(f"{x:.2f}" for x in info["theta_c_deg"]))
+        if scenario is not None:
+            m = p.meta
+            room = (f"d_max >= {m['d_wall_min']:.4f} m, scale {m['d_r_min']:.4f}-{m['d_r_max']:.4f} m, least clearance "
+                    f"beyond the safety discs {m['obstacle_margin'] + m['min_obstacle_clearance']:.4f} m"
+                    if "d_wall_min" in m else "none in this scene")
+            click.echo(f"scene           {scenario}: {len(obstacles)} obstacles; {room}")
         click.echo(f"min FOV margin  {info['min_fov_margin_deg']:.4f} deg (planned with a margin of "
                    f"{math.degrees(margin):.4f} deg{', auto' if str(fov_margin_deg).lower() == 'auto' else ''})")
         click.echo(f"solve time      {info['solve_time_s'] * 1e3:.1f} ms")

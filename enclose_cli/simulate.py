@@ -18,6 +18,7 @@ from enclose_env.config import MAX_LENGTH, VELOCITY_SOURCES, EnvConfig
 from enclose_env.metrics import format_intervals
 from enclose_env.target import TARGETS
 from enclose_env.rollout import reset_perturbation, run_episode
+from enclose_env.scenarios import SCENARIO_NAMES, scenario_fields
 
 from .errors import GuardedCommand, check_writable
 from .output import json_line, round_floats
@@ -36,11 +37,15 @@ def _default_horizon(target: str, target_csv: str | None, dt: float) -> int:
 
 
 def _build_config(opts: dict[str, Any]) -> EnvConfig:
+    scene = scenario_fields(opts["scenario"]) if opts.get("scenario") else {}
+    if opts["target"] is None:  # the scene's target motion, or the paper's
+        opts["target"] = scene.get("target", "paper-ellipse")
+    scene.pop("target", None)
     horizon = opts["horizon"]
     if horizon is None:
         horizon = _default_horizon(opts["target"], opts["target_csv"], opts["dt"])
     sv, sw_deg = opts["velocity_noise"]
-    return EnvConfig(
+    return EnvConfig(**scene).replace(
         n_robots=opts["n_robots"],
         fov_half_angle=math.radians(opts["fov_deg"]),
         formation_radius=opts["d0"],
@@ -80,7 +85,7 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
     lines = [
         f"policy {policy} | target {cfg.target} | {summary['n_steps']} steps of dt = {cfg.dt:g} s "
         f"({summary['duration']:.1f} s) | N = {n} | beta = {math.degrees(cfg.fov_half_angle):.1f} deg | "
-        f"d0 = {cfg.formation_radius:g} m | seed {seed}",
+        f"d0 = {cfg.formation_radius:g} m | seed {seed}" + (f" | {len(cfg.obstacles)} obstacles" if cfg.obstacles else ""),
         "",
         f"{'robot':>5} {'theta_0i':>9} {'in FOV':>7} {'min margin':>10} {'|d-d0| mean/max':>16} "
         f"{'|th err| mean/max':>18}  FOV violations",
@@ -118,7 +123,11 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
               help="'rigid', 'expert:<strategy>' or a trained model (RUNDIR/model.safetensors or RUNDIR).")
 @click.option("--trust-pickle", is_flag=True,
               help="Allow an SB3 .zip model: loading one can run code from the file; only for files you trust.")
-@click.option("--target", type=click.Choice(tuple(TARGETS)), default="paper-ellipse", show_default=True)
+@click.option("--target", type=click.Choice(tuple(TARGETS)), default=None,
+              help="Target motion  [default: paper-ellipse, or the scene's].")
+@click.option("--scenario", type=click.Choice(SCENARIO_NAMES), default=None,
+              help="Scene (enclose_env.scenarios): its target motion (unless --target is given), obstacles and "
+                   "occlusion; expert:variable-scale plans around the obstacles, other policies meet them.")
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
               help="CSV with header t,v,omega (with --target csv).")
 @click.option("--target-policy", type=click.Path(dir_okay=False), default=None,

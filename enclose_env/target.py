@@ -451,7 +451,7 @@ class TargetSource:
     ``make(dt, duration, rng, options)`` returns the motion on a grid of step ``dt`` over ``duration``
     s; ``rng`` is the env's generator (used only when ``seeded``), ``options`` the config's
     ``random_speed_range``, ``random_kappa_max`` and ``target_csv``. ``scenario``: a fixed built-in
-    motion (needs neither a generator nor a file), offered by ``enclose plan --scenario``.
+    motion (needs neither a generator nor a file), offered by ``enclose plan --target``.
     ``evasion``: a reactive target that steers itself away from the robots in the core's step by
     this scripted law (``enclose_env.evader.EVASION_LAWS``); ``make`` then gives its start (the
     straight continuation of its start pose at full speed), not its motion."""

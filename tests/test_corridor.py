@@ -119,3 +119,38 @@ def test_only_the_strategies_that_plan_around_obstacles_take_them():
     free = make_plan("variable-scale", make_target("paper-ellipse"), **kw)
     again = make_plan("variable-scale", make_target("paper-ellipse"), obstacles=(), **kw)
     assert free.meta["a"] == again.meta["a"] and "n_obstacles" not in again.meta
+
+
+# ------------------------------------------------------------------------------ the CLI
+def test_cli_plan_and_simulate_in_the_corridor(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from enclose_cli.main import main
+
+    r = CliRunner()
+    res = r.invoke(main, ["plan", "--scenario", "corridor", "--json"])
+    assert res.exit_code == 0, res.output
+    info = json.loads(res.output)
+    assert info["strategy"] == "variable-scale" and info["scenario"] == "corridor" and info["n_obstacles"] == 6
+    assert info["d_wall_min"] == pytest.approx(3.45 / math.sin(0.6 * math.pi), abs=0.011)
+    # a strategy that ignores obstacles is refused in a scene that has them; walls too tight: exit 3
+    bad = r.invoke(main, ["plan", "--scenario", "corridor", "--strategy", "constant-angles"])
+    assert bad.exit_code == 2 and "does not plan around obstacles" in bad.output
+    tight = r.invoke(main, ["plan", "--scenario", "corridor", "--robot-safety-radius", "2.5"])
+    assert tight.exit_code == 3 and "the obstacles allow a scale of at most" in tight.output
+    # the same scene in simulate: the expert goes through, the rigid formation hits the walls
+    out = {}
+    for policy in ("expert:variable-scale", "rigid"):
+        res = r.invoke(main, ["simulate", "--scenario", "corridor", "--policy", policy, "--json"])
+        assert res.exit_code == 0, res.output
+        out[policy] = json.loads(res.output)
+    exp, rigid = out["expert:variable-scale"], out["rigid"]
+    assert exp["config"]["target"] == "line" and len(exp["config"]["obstacles"]) == 6
+    assert exp["metrics"]["time_all_in_fov"] == 100.0 and exp["metrics"]["collision_steps_overall"] == 0
+    assert rigid["metrics"]["collision_steps_overall"] > 0
+    # --target overrides the scene's motion and keeps its walls
+    res = r.invoke(main, ["simulate", "--scenario", "corridor", "--target", "circle", "--horizon", "5", "--json"])
+    cfg = json.loads(res.output)["config"]
+    assert cfg["target"] == "circle" and len(cfg["obstacles"]) == 6

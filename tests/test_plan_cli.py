@@ -77,7 +77,7 @@ def test_infeasible_exit_3_no_file(runner, tmp_path):
 
 @pytest.mark.parametrize("args", [
     ["--fov-deg", "0"], ["--fov-deg", "190"], ["--d0", "-1"], ["--alpha", "2"], ["--n-robots", "0"],
-    ["--strategy", "bogus"], ["--target-radius", "-0.1"], ["--scenario", "circle", "--target-csv", "x.csv"],
+    ["--strategy", "bogus"], ["--target-radius", "-0.1"], ["--target", "circle", "--target-csv", "x.csv"], ["--scenario", "nowhere"],
     ["--target-csv", "/nonexistent/file.csv"], ["--target-radius", "6"],
 ])
 def test_bad_arguments_exit_2(runner, args):
@@ -98,7 +98,7 @@ def test_plan_from_csv(runner, tmp_path):
 
 @pytest.mark.parametrize("strategy", ["constant-scale", "constant-angles", "variable-angles", "combined"])
 def test_plan_straight_line(runner, strategy):
-    res = runner.invoke(main, ["plan", "--scenario", "line", "--strategy", strategy])
+    res = runner.invoke(main, ["plan", "--target", "line", "--strategy", strategy])
     assert res.exit_code == 0, res.output
     assert "-108.00 -36.00 36.00 108.00 -180.00" in res.output  # nothing needs to change
 
