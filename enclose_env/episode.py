@@ -19,7 +19,10 @@ key                  shape, dtype      content (units)
 ``d``                (T+1, N) f8       achieved distance robot-target, m
 ``theta``            (T+1, N) f8       achieved polar angle of the robot in the target's frame, rad
 ``reward``           (T, N) f8         each robot's reward for step k
-``collision``        (T+1, N) bool     robot within a safety radius (of another robot or the target)
+``collision``        (T+1, N) bool     robot within a safety radius (of another robot, the target or an obstacle)
+``unseen_reason``    (T+1, N) i1       why the camera does not see the target: 0 seen, 1 outside the FOV,
+                                       2 occluded, 3 out of range (enclose_env.obstacles.UNSEEN_REASONS);
+                                       optional: files written before it lack it
 ``valid``            (T+1,) bool       sample belongs to the episode (all True for a single env)
 ``meta``             () str            JSON, see below
 ===================  ================  =====================================================================
@@ -67,9 +70,12 @@ ARRAYS: dict[str, tuple[tuple[str, ...], str]] = {
     "theta": (("S", "N"), "f"),
     "reward": (("A", "N"), "f"),
     "collision": (("S", "N"), "b"),
+    "unseen_reason": (("S", "N"), "i"),
     "valid": (("S",), "b"),
 }
 KEYS = (*ARRAYS, "meta")
+#: arrays a file of this version may lack (added later; loading leaves them out)
+OPTIONAL = ("unseen_reason",)
 
 
 @dataclass(frozen=True)
@@ -139,6 +145,7 @@ def episode_arrays(res: Rollout, env: int = 0) -> dict[str, np.ndarray]:
         "theta": np.asarray(a["theta"][:, env], dtype=float),
         "reward": np.asarray(a["reward"][:, env], dtype=float),
         "collision": np.asarray(a["collision"][:, env], dtype=bool),
+        "unseen_reason": np.asarray(a["unseen_reason"][:, env], dtype=np.int8),
         "valid": np.asarray(a["valid"][:, env], dtype=bool),
     }
 
@@ -195,10 +202,10 @@ def load_episode(path: str | os.PathLike) -> Episode:
     try:
         with np.load(path, allow_pickle=False) as z:
             files = set(z.files)
-            missing = [k for k in KEYS if k not in files]
+            missing = [k for k in KEYS if k not in files and k not in OPTIONAL]
             if missing:
                 raise ValueError(f"episode file {name!r} lacks the key(s) {missing}; is it an episode file?")
-            arrays = {k: z[k] for k in ARRAYS}
+            arrays = {k: z[k] for k in ARRAYS if k in files}
             meta_raw = z["meta"]
     except (zipfile.BadZipFile, EOFError) as exc:
         raise ValueError(f"episode file {name!r} is not an .npz file ({exc})") from None
@@ -220,9 +227,11 @@ def load_episode(path: str | os.PathLike) -> Episode:
         raise ValueError(f"episode file {name!r}: {sizes['S']} samples and {sizes['A']} steps do not match "
                          f"n_steps = {meta.get('n_steps')!r}")
     for key, (dims, kind) in ARRAYS.items():
+        if key not in arrays:
+            continue
         want = tuple(sizes[d] for d in dims)
         arr = arrays[key]
         if arr.shape != want or arr.dtype.kind != kind:
             raise ValueError(f"episode file {name!r}: {key} has shape {arr.shape} {arr.dtype}, expected {want} "
-                             f"({'bool' if kind == 'b' else 'float'})")
+                             f"({ {'b': 'bool', 'i': 'int'}.get(kind, 'float')})")
     return Episode(arrays, meta)

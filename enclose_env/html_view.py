@@ -12,13 +12,16 @@ What is drawn, at the sample nearest the chosen time: the target (black) and the
 project's robot colour key, :func:`enclose_env.plotstyle.robot_color`) as oriented triangles, each
 robot's FOV wedge (half-angle beta about its camera axis) green when the saved ``in_fov`` flag says
 the target is in view and red when not, the trails so far, the planned reference slots of each plan,
-obstacles when the episode's meta lists them (``obstacles``: ``{"type": "circle", "x", "y", "r"}`` or
-``{"type": "polygon", "points": [[x, y], ...]}``) and, when the episode holds an ``occluded`` (T+1, N)
-array, each blocked line of sight as a dashed line; under it beta_ti(t) with the +-beta band, d_i(t)
-and theta_i(t) against the plans, with a cursor at the current time.
+the obstacles of the episode's config (``meta["config"]["obstacles"]``, the config's own mappings
+``{"kind": "circle", "center": [x, y], "radius": r}`` and ``{"kind": "polygon", "vertices": [[x, y],
+...]}``; a two-vertex polygon is a wall, drawn as a thick line) and, when the episode holds
+``unseen_reason``, each line of sight blocked by an obstacle or a robot (reason 2, occluded) as a
+dashed red line from the robot to the target; under it beta_ti(t) with the +-beta band, d_i(t) and
+theta_i(t) against the plans, with a cursor at the current time.
 
 The page's state is scriptable (``window.enclosePlayer``: ``seek(t)``, ``time``, ``drawnPoses()``,
-``wedgeState()``, ``worldToPage(x, y)``, ``stats()``), which is how the browser test checks it.
+``wedgeState()`` (per robot: in view, occluded, the unseen reason), ``drawnObstacles()``,
+``worldToPage(x, y)``, ``stats()``), which is how the browser test checks it.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from .atomic import write_text_atomic
+from .obstacles import Circle, obstacle_from
 from .plotstyle import robot_colors
 
 #: keys of a plan file (``enclose plan --out``) the page uses
@@ -125,6 +129,25 @@ def _episode_parts(episode: Any) -> tuple[Mapping[str, np.ndarray], dict[str, An
     return arrays, meta
 
 
+def page_obstacles(meta: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The obstacles of an episode's config (``meta["config"]["obstacles"]``, or ``meta["obstacles"]``)
+    in the config's own form, each checked by :func:`enclose_env.obstacles.obstacle_from`."""
+    raw = meta.get("obstacles")
+    if raw is None:
+        raw = (meta.get("config") or {}).get("obstacles")
+    out = []
+    for o in raw or ():
+        try:
+            ob = obstacle_from(o)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"episode meta: obstacle {o!r} is not a circle or polygon ({exc})") from None
+        if isinstance(ob, Circle):
+            out.append({"kind": "circle", "center": [float(c) for c in ob.center], "radius": float(ob.radius)})
+        else:
+            out.append({"kind": "polygon", "vertices": [[float(x), float(y)] for x, y in ob.vertices]})
+    return out
+
+
 def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
     if isinstance(v, float):
         return f"{v:.{digits}g}{unit}"
@@ -150,6 +173,11 @@ def _header(arrays: Mapping[str, np.ndarray], meta: dict[str, Any], n: int) -> d
         all_in = 100.0 * float(np.mean(np.all(in_fov, axis=1)))
         lines.append(f"time in FOV, mean over robots {100.0 * float(np.mean(in_fov)):.2f} % · all robots at once {all_in:.2f} %"
                      f" · worst robot {100.0 * float(np.min(np.mean(in_fov, axis=0))):.2f} %")
+    if "unseen_reason" in arrays:
+        reason = np.asarray(arrays["unseen_reason"])[valid]
+        n_obs = len(page_obstacles(meta))
+        lines.append(f"{n_obs} obstacles · target seen by the cameras {100.0 * float(np.mean(reason == 0)):.2f} % of robot-samples"
+                     f" · occluded {100.0 * float(np.mean(reason == 2)):.2f} %")
     extra = {k: v for k, v in cfg.items() if k not in ("target",) and not isinstance(v, (list, dict))}
     if extra:
         lines.append("config: " + ", ".join(f"{k}={_fmt(v)}" for k, v in sorted(extra.items())))
@@ -180,13 +208,14 @@ def episode_page_data(episode: Any, plans: Sequence[PlanTrack] = (), *, title: s
     for p, _ in tracks:
         xs.append(p.arrays["ref_pose"][..., 0].ravel())
         ys.append(p.arrays["ref_pose"][..., 1].ravel())
-    obstacles = list(meta.get("obstacles") or [])
+    obstacles = page_obstacles(meta)
     for o in obstacles:
-        if o.get("type") == "circle":
-            xs.append(np.array([o["x"] - o["r"], o["x"] + o["r"]]))
-            ys.append(np.array([o["y"] - o["r"], o["y"] + o["r"]]))
-        elif o.get("type") == "polygon":
-            q = np.asarray(o["points"], dtype=float).reshape(-1, 2)
+        if o["kind"] == "circle":
+            (cx, cy), r = o["center"], o["radius"]
+            xs.append(np.array([cx - r, cx + r]))
+            ys.append(np.array([cy - r, cy + r]))
+        else:
+            q = np.asarray(o["vertices"], dtype=float).reshape(-1, 2)
             xs.append(q[:, 0])
             ys.append(q[:, 1])
     x, y = np.concatenate(xs), np.concatenate(ys)
@@ -205,8 +234,11 @@ def episode_page_data(episode: Any, plans: Sequence[PlanTrack] = (), *, title: s
         "d": _b64(arrays["d"], "f4"),
         "theta": _b64(arrays["theta"], "f4"),
     }
-    if "occluded" in arrays:
-        data_arrays["occluded"] = _b64(np.asarray(arrays["occluded"], dtype=bool), "u1")
+    if "unseen_reason" in arrays:
+        reason = np.asarray(arrays["unseen_reason"])
+        if reason.shape != pose.shape[:2] or reason.dtype.kind not in "iu" or reason.min(initial=0) < 0 or reason.max(initial=0) > 3:
+            raise ValueError(f"episode unseen_reason must be ({S}, {n}) integers in [0, 3], got {reason.shape} {reason.dtype}")
+        data_arrays["unseen_reason"] = _b64(reason, "u1")
     if title is None:
         title = f"Episode: {meta.get('policy') or 'policy'} on {meta.get('target') or 'target'}, seed {meta.get('seed')}"
     return {
