@@ -170,12 +170,13 @@ def latency(workers, outdir, strategies, latencies, arms):
 @click.option("--quick", is_flag=True, help="5 repetitions per sigma and sigma, tau in {0, 5, 10} (for tests)")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="worker processes (default: every core)")
 def reproduce(outdir, quick, workers):
-    """Regenerate the paper's figures (Fig. 3-10) into OUTDIR, with an index.md."""
+    """Regenerate the paper's figures (Fig. 3-10) into OUTDIR, with an index.md, and the figures beyond
+    the paper (latency, the corridor)."""
     from tqdm.auto import tqdm
 
     check_writable(outdir, "OUTDIR", folder=True)
     t0 = time.perf_counter()
-    with tqdm(total=5, desc="reproduce", unit="stage") as bar:
+    with tqdm(total=6, desc="reproduce", unit="stage") as bar:
         def step(name):
             bar.set_postfix_str(name)
             bar.update(1)

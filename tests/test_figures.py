@@ -224,6 +224,13 @@ def test_eval_report_figures_on_a_synthetic_report(tmp_path, drawn):
         _check(tmp_path / f, drawn[f], None if f == "fov_bank.png" else 5)
 
 
+def test_corridor_figure(tmp_path, drawn):
+    from baselines.figures.scenarios import draw_corridor
+
+    p = draw_corridor(tmp_path)
+    _check(p, drawn[p.name], 5)
+
+
 def test_index_has_one_distinct_caption_per_figure():
     entries = [(fig, name, "") for name, (fig, _, _) in paper_figs.CAPTIONS.items()]
     text = paper_figs.index_markdown(entries, {"fig3": 1.0}, quick=True, missing=[])

@@ -133,7 +133,7 @@ def test_reproduce_quick(tmp_path):
     res = CliRunner().invoke(reproduce, [str(tmp_path), "--quick", "--workers", "1"])
     assert res.exit_code == 0, res.output
     index = (tmp_path / "index.md").read_text()
-    for name in ("fig3_rigid.png", "fig9_noise.png", "fig10_delay.png", "latency.png"):
+    for name in ("fig3_rigid.png", "fig9_noise.png", "fig10_delay.png", "latency.png", "scenario_corridor.png"):
         assert (tmp_path / name).stat().st_size > 10_000
         assert name in index
 

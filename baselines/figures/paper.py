@@ -168,6 +168,17 @@ CAPTIONS: dict[str, tuple[str, str, str]] = {
         "the target and the differences reach +-180 deg, so that row uses a symmetric log axis; whiskers "
         "are the 1st-99th percentiles and crosses the extremes over every (t, i) sample.",
     ),
+    "scenario_corridor.png": (
+        "Corridor",
+        "Not among the paper's figures: its accompanying video shows the team passing a narrow corridor.",
+        "The corridor scene (enclose_env.scenarios: the line target through walls narrowing from 18 m to "
+        "8 m) with the variable-scale expert planned around the walls (d(t) <= d_max(t), one more bound "
+        "in eq. 36), seed 0: (a) the motion with the pentagon every 20 s; (b) d_i(t) (all five "
+        "coincide), the plan and the walls' bound d_max(t); (c) each camera's bearing recomputed from "
+        "the poses, inside +-beta; (d) each robot's distance to the nearest wall from the poses (robots 1 "
+        "and 4 coincide, as do 2 and 3), above the safety radius; shaded, the steps on which the rigid "
+        "formation collides with the walls.",
+    ),
 }
 
 
@@ -266,6 +277,14 @@ def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | Non
     entries += [("latency", lat_out.png.name, "closed loop under measurement latency, delay compensation off/on"),
                 ("latency", lat_out.csv.name, "every run"), ("latency", lat_out.report.name, "time-in-FOV tables")]
     step("latency")
+
+    # beyond the paper: the corridor of its video, planned around the walls
+    from .scenarios import draw_corridor
+
+    t0 = time.perf_counter()
+    entries.append(("Corridor", draw_corridor(out).name, "beyond the paper: variable-scale through a corridor"))
+    timings["corridor"] = time.perf_counter() - t0
+    step("corridor")
 
     missing = [s for s in R.PAPER_STRATEGIES if s not in strategies]
     R.write_text(out / "index.md", index_markdown(entries, timings, quick, missing))

@@ -74,3 +74,101 @@ def draw_pillars(outdir: str | Path) -> Path:
         b.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=4, frameon=False)
         ps.robot_key(fig, n)
         return ps.save_figure(fig, Path(outdir) / "scenario_pillars.png")
+
+
+def wall_distance(points: np.ndarray, obstacles) -> np.ndarray:
+    """(..., 2) points -> (...) distance to the nearest wall segment (two-vertex polygon) of
+    ``obstacles``, m; inf when there are none."""
+    p = np.asarray(points, dtype=float)
+    best = np.full(p.shape[:-1], np.inf)
+    for o in obstacles:
+        if isinstance(o, Circle) or len(o.vertices) != 2:
+            continue
+        a, b = (np.asarray(v, dtype=float) for v in o.vertices)
+        ab = b - a
+        s = np.clip(((p - a) @ ab) / float(ab @ ab), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(p - (a + s[..., None] * ab), axis=-1))
+    return best
+
+
+def corridor_runs(seed: int = 0) -> dict:
+    """The corridor scene run twice: the variable-scale expert (planned around the walls, started on
+    its plan) and the rigid formation; the records, the expert's plan and the walls' bound d_max(t)."""
+    from ..expert import make_expert, start_on_plan
+    from ..strategies import SampledTarget
+    from ..strategies.scale import wall_bound
+    from enclose_env.rollout import reset_perturbation
+
+    cfg = scenario_config("corridor")
+    core = EncloseCore(cfg, 1)
+    expert = make_expert("variable-scale")
+    rec = rollout(core, expert, seed, start=lambda c, p: start_on_plan(c, p, reset_perturbation(c)))
+    plan = expert.plans[0]
+    rigid = rollout(EncloseCore(cfg, 1), rigid_formation_policy(), seed)
+    tm = core.target_motion(0)
+    shape = np.asarray(plan.shape, dtype=float)
+    bound = wall_bound(SampledTarget.sample(tm), shape, plan.formation_angles, cfg.obstacles,
+                       cfg.robot_safety_radius + plan.meta["obstacle_margin"], 1.01 * float(np.max(core.radii)) + 0.01)
+    return {"cfg": cfg, "core": core, "expert": rec, "rigid": rigid, "plan": plan, "motion": tm, "d_max": bound.d_max}
+
+
+def draw_corridor(outdir: str | Path, runs: dict | None = None) -> Path:
+    """The ``corridor`` scene: (a) the variable-scale expert's motion between the walls; (b) its
+    scale d_i(t) against the walls' bound d_max(t) and the plan; (c) each camera's bearing, recomputed
+    from the poses, inside +-beta; (d) each robot's distance to the nearest wall (from the poses),
+    with the times the rigid formation collides shaded."""
+    r = corridor_runs() if runs is None else runs
+    cfg, core, rec, rigid, plan = r["cfg"], r["core"], r["expert"], r["rigid"], r["plan"]
+    n, rr, beta = cfg.n_robots, cfg.robot_safety_radius, float(np.degrees(cfg.fov_half_angle))
+    t = np.arange(rec["bearing"].shape[0]) * cfg.dt
+    pos, tgt = rec["poses"][:, 0], rec["target"][:, 0, :3]
+    d = np.hypot(pos[..., 0] - tgt[:, None, 0], pos[..., 1] - tgt[:, None, 1])
+    look = np.arctan2(tgt[:, None, 1] - pos[..., 1], tgt[:, None, 0] - pos[..., 0])
+    bearing = np.degrees(np.angle(np.exp(1j * (look - pos[..., 2] - core.camera[None, :]))))
+    clear = wall_distance(pos[..., :2], cfg.obstacles)
+    in_fov = 100.0 * float(np.mean(np.abs(bearing) <= beta))
+    with ps.style():
+        fig = ps.figure(ps.PAGE_WIDTH, 7.6)
+        gs = fig.add_gridspec(4, 1, height_ratios=(1.25, 1, 1, 1))
+        a = fig.add_subplot(gs[0])
+        motion_panel(a, tgt[:, :2], pos[..., :2], None, snapshot_every=200)
+        obstacle_patches(a, cfg.obstacles)
+        a.set_title(f"variable-scale expert: {in_fov:.1f} % in view, "
+                    f"{int(rec['collision'][:, 0].any(axis=1).sum())} collision steps; rigid formation: "
+                    f"{int(rigid['collision'][:, 0].any(axis=1).sum())}")
+        b = fig.add_subplot(gs[1])
+        for i in range(n):
+            b.plot(t, d[:, i], color=ps.robot_color(i + 1), lw=1.0)
+        tp = r["motion"].t
+        b.plot(tp, plan.formation(tp).d.max(axis=1), color="k", lw=0.8, ls=":", label="plan $d(t)$")
+        b.plot(tp, np.minimum(r["d_max"], 1e3), color=ps.LIMIT_COLOR, lw=1.0, ls="--",
+               label=r"walls' bound $d_{\max}(t)$")
+        b.set_ylim(0.9 * float(d.min()), 1.08 * float(np.max(core.radii)))
+        b.set_ylabel(ps.label("d"))
+        c = fig.add_subplot(gs[2], sharex=b)
+        for i in range(n):
+            c.plot(t, bearing[:, i], color=ps.robot_color(i + 1), lw=0.9)
+        for s in (-1, 1):
+            c.axhline(s * beta, color=ps.LIMIT_COLOR, ls="--", lw=0.8)
+        c.set_ylim(-1.2 * beta, 1.2 * beta)
+        c.set_ylabel(r"$\beta_{ti}$ (deg), from poses")
+        e = fig.add_subplot(gs[3], sharex=b)
+        for i in range(n):
+            e.plot(t, clear[:, i], color=ps.robot_color(i + 1), lw=1.0)
+        hit = rigid["collision"][:, 0].any(axis=1)
+        e.fill_between(t, 0, 6, where=hit, color="0.85", lw=0, label="rigid formation collides")
+        e.axhline(rr, color="#d62728", lw=0.9, ls="--", label=r"safety radius $R_r$ (closer: collision)")
+        e.set_ylim(0.0, 6.0)
+        e.set_ylabel("distance to wall (m)")
+        e.set_xlabel(ps.label("t"))
+        b.set_xlim(t[0], t[-1])
+        ps.panel_letters([a, b, c, e])
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Patch
+
+        extra = [(Line2D([], [], color="k", lw=0.8, ls=":"), "plan $d(t)$"),
+                 (Line2D([], [], color=ps.LIMIT_COLOR, lw=1.0, ls="--"), r"walls' bound $d_{\max}(t)$, $\pm\beta$"),
+                 (Line2D([], [], color="#d62728", lw=0.9, ls="--"), r"safety radius $R_r$"),
+                 (Patch(facecolor="0.85"), "rigid formation collides")]
+        ps.robot_key(fig, n, extra=extra, ncol=5)
+        return ps.save_figure(fig, Path(outdir) / "scenario_corridor.png")
