@@ -101,6 +101,11 @@ def test_walls_that_leave_less_room_than_collision_avoidance_are_named():
     e = err.value
     assert e.robots == [0, 3] and "collision avoidance (eq. 45) needs d >= 1 m" in str(e)
     assert e.times.min() > 70.0 and e.times.max() < 130.0  # x = 0.5 t within the narrow part
+    # the FOV: a target of radius 2 m fills a 30 deg half-angle closer than 2 / sin(30 deg) = 4 m, but
+    # the 8 m passage allows robots 1 and 4 at most (4 - 0.55) / sin(108 deg) = 3.63 m
+    with pytest.raises(InfeasiblePlanError, match=r"the target's size \(R = 2 m, eq. 44\) needs d >= 4 m") as err:
+        make_plan("variable-scale", make_target("line"), obstacles=corridor_walls(), target_radius=2.0, **kw)
+    assert err.value.robots == [0, 3] and 84.0 < err.value.times.min() < err.value.times.max() < 121.0
     # a pillar on the target's path: no disc fits between the target and it
     with pytest.raises(InfeasiblePlanError, match="the target passes within 0.55 m"):
         make_plan("variable-scale", make_target("line"), obstacles=(Circle((50.0, 0.3), 0.5),), **kw)
