@@ -18,7 +18,11 @@ def test_every_reader_lists_the_registry():
     assert T.TARGET_NAMES == tuple(T.TARGETS) == (
         "paper-ellipse", "line", "circle", "figure-eight", "random", "csv", "evader", "evader-gap")
     assert _choices(simulate_cmd, "target") == T.TARGET_NAMES
-    assert _choices(plan_cmd, "scenario") == T.FIXED_TARGETS == ("paper-ellipse", "line", "circle", "figure-eight")
+    assert _choices(plan_cmd, "target") == T.FIXED_TARGETS == ("paper-ellipse", "line", "circle", "figure-eight")
+    # a scene (target, obstacles) is one name in both commands, from the one scene registry
+    from enclose_env.scenarios import SCENARIOS
+
+    assert _choices(plan_cmd, "scenario") == _choices(simulate_cmd, "scenario") == tuple(SCENARIOS)
     with pytest.raises(ValueError) as err:
         EnvConfig(target="spiral")
     assert str(list(T.TARGETS)) in str(err.value)
