@@ -173,9 +173,9 @@ def _header(arrays: Mapping[str, np.ndarray], meta: dict[str, Any], n: int) -> d
         all_in = 100.0 * float(np.mean(np.all(in_fov, axis=1)))
         lines.append(f"time in FOV, mean over robots {100.0 * float(np.mean(in_fov)):.2f} % · all robots at once {all_in:.2f} %"
                      f" · worst robot {100.0 * float(np.min(np.mean(in_fov, axis=0))):.2f} %")
-    if "unseen_reason" in arrays:
+    n_obs = len(page_obstacles(meta))
+    if "unseen_reason" in arrays and n_obs:
         reason = np.asarray(arrays["unseen_reason"])[valid]
-        n_obs = len(page_obstacles(meta))
         lines.append(f"{n_obs} obstacles · target seen by the cameras {100.0 * float(np.mean(reason == 0)):.2f} % of robot-samples"
                      f" · occluded {100.0 * float(np.mean(reason == 2)):.2f} %")
     extra = {k: v for k, v in cfg.items() if k not in ("target",) and not isinstance(v, (list, dict))}
