@@ -19,10 +19,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from enclose_env import EncloseCore, EnvConfig  # noqa: E402
+from bench_obstacles import make_step as _obstacle_step  # noqa: E402
+
+from enclose_env import EnvConfig  # noqa: E402
 
 GOAL = 1.05
 MIXED = {"fov_half_angle": tuple(math.radians(b) for b in (20.0, 30.0, 45.0, 30.0, 30.0)),
@@ -31,18 +32,8 @@ MIXED = {"fov_half_angle": tuple(math.radians(b) for b in (20.0, 30.0, 45.0, 30.
 
 
 def make_step(cfg: EnvConfig, batch: int):
-    core = EncloseCore(cfg, batch_size=batch)
-    core.reset(seeds=0)
-    rng = np.random.default_rng(0)
-    actions = np.clip(rng.normal(0.3, 0.1, (batch, cfg.n_robots, 2)), -1, 1)
-
-    def step():
-        if core.step_count[0] >= cfg.horizon - 1:
-            core.reset()
-        core.step(actions)
-
-    step()
-    return step
+    """The same near-formation stepping loop as bench_obstacles (one of each), its step alone."""
+    return _obstacle_step(cfg, batch)[0]
 
 
 def main(argv=None) -> int:
