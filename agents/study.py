@@ -106,7 +106,7 @@ __all__ = [
 #: the StudyConfig fields that define the bank and its evaluation (an expert unit depends on these only)
 BANK_FIELDS = ("n_random", "horizon", "stress", "conditions")
 #: the fields that say how many units there are and their budgets (each unit carries its own)
-_COUNTS = ("seeds", "recurrent_seeds", "marl_seeds", "timesteps", "recurrent_timesteps", "marl_timesteps",
+_COUNTS = ("seeds", "recurrent_seeds", "marl_seeds", "timesteps", "scratch_timesteps", "recurrent_timesteps", "marl_timesteps",
            "learners", "experts")
 HYPERPARAMS_RLLIB = Path(__file__).parent / "hyperparams" / "rllib_ppo.yml"
 LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo", "mappo", "ippo", "rllib-ppo", "rllib-mappo")
@@ -123,6 +123,7 @@ class StudyConfig:
     n_random: int = 50
     horizon: int = 2000  #: evaluation steps per episode (200 s at dt = 0.1 s)
     timesteps: int = 2_000_000  #: PPO time steps per training run (agent slots, as SB3 counts)
+    scratch_timesteps: int = 20_480_000  #: ppo-scratch's (it starts from nothing: about 10 min per 16 M)
     recurrent_timesteps: int = 500_000
     marl_seeds: int = 3  #: seeds of the other engines' learners (BenchMARL MAPPO / IPPO, RLlib PPO / MAPPO)
     marl_timesteps: int = 240_000  #: their time steps per run (robot slots; BenchMARL frames x N)
@@ -143,7 +144,7 @@ class StudyConfig:
     conditions: tuple[str, ...] = tuple(CONDITIONS)
 
     def __post_init__(self):
-        for name in ("seeds", "recurrent_seeds", "marl_seeds", "marl_timesteps", "horizon", "timesteps",
+        for name in ("seeds", "recurrent_seeds", "marl_seeds", "marl_timesteps", "horizon", "timesteps", "scratch_timesteps",
                      "recurrent_timesteps", "n_envs", "n_steps",
                      "batch_size", "n_epochs", "train_horizon", "bc_steps", "dagger_steps", "bc_epochs"):
             v = getattr(self, name)
@@ -165,18 +166,20 @@ class StudyConfig:
         """The small version (<= 10 min on 2 cores): 2 seeds per learner, 5 random targets,
         300-step episodes, a few PPO rollouts per run, short BC / DAgger."""
         return cls(seeds=2, recurrent_seeds=2, marl_seeds=2, marl_timesteps=1280, n_random=5, horizon=300,
-                   timesteps=5120, recurrent_timesteps=2560,
+                   timesteps=5120, scratch_timesteps=51_200, recurrent_timesteps=2560,
                    n_envs=4, n_steps=64, batch_size=320, n_epochs=2, train_horizon=300, bc_steps=100,
                    dagger_iterations=1, dagger_steps=50, bc_epochs=5, critic_warmup_rollouts=1)
 
     @classmethod
     def short(cls) -> StudyConfig:
-        """The full bank and seeds with training budgets that fit a 2-core machine in about an hour:
-        40 960 PPO (ppo-scratch 409 600) / 20 480 recurrent time steps per run, 200-step BC and 2
-        DAgger rounds of 200 steps (a larger warm start lifts the cloned learners a little at several
-        times the time; the full budget has one, see docs/agents.md)."""
-        return cls(timesteps=40_960, recurrent_timesteps=20_480, marl_timesteps=20_480, bc_steps=200,
-                   dagger_iterations=2, dagger_steps=200, bc_epochs=10)
+        """The full bank and seeds with training budgets that fit a 2-core machine in about an hour
+        with two workers: 40 960 PPO time steps per cloned learner's run, 16 384 000 for ppo-scratch
+        (about 10 min each: the from-scratch agent settles in the formation only after about 10 M),
+        20 480 per recurrent run; 200-step BC and 2 DAgger rounds of 200 steps (a larger warm start
+        lifts the cloned learners a little at several times the time; the full budget has one, see
+        docs/agents.md)."""
+        return cls(timesteps=40_960, scratch_timesteps=16_384_000, recurrent_timesteps=20_480,
+                   marl_timesteps=20_480, bc_steps=200, dagger_iterations=2, dagger_steps=200, bc_epochs=10)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -261,15 +264,17 @@ def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
     learner_units = []
     for k, learner in enumerate(cfg.learners):
         ls = LEARNER_SPECS[learner]
-        n, steps = {"recurrent-ppo": (cfg.recurrent_seeds, cfg.recurrent_timesteps),
-                    "benchmarl": (cfg.marl_seeds, cfg.marl_timesteps),
-                    "rllib": (cfg.marl_seeds, cfg.marl_timesteps)}.get(ls["algo"], (cfg.seeds, cfg.timesteps))
+        # (seeds, time steps) per learner: by name first (ppo-scratch), then by algorithm
+        n, steps = {"ppo-scratch": (cfg.seeds, cfg.scratch_timesteps)}.get(learner) or {
+            "recurrent-ppo": (cfg.recurrent_seeds, cfg.recurrent_timesteps),
+            "benchmarl": (cfg.marl_seeds, cfg.marl_timesteps),
+            "rllib": (cfg.marl_seeds, cfg.marl_timesteps)}.get(ls["algo"], (cfg.seeds, cfg.timesteps))
         for seed in range(n):
             learner_units.append((seed, k, {
                 "id": f"{learner}-seed{seed}", "kind": "learner", "policy": learner, "algo": ls["algo"],
                 "seed": seed, "warm_start": ls.get("warm_start"),
                 "preview_steps": cfg.preview_steps if ls.get("preview") else 0,
-                "timesteps": int(steps * ls.get("timesteps_factor", 1)), "study": per_learner, **{k: ls[k] for k in ("marl", "rllib") if k in ls},
+                "timesteps": int(steps), "study": per_learner, **{k: ls[k] for k in ("marl", "rllib") if k in ls},
             }))
     for _, _, u in learner_units:
         hp = _train_config(u)

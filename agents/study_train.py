@@ -233,12 +233,12 @@ def _train_ppo(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str, Any]
 
 
 #: Each learner: ``algo``, optional ``warm_start`` (expert spec), ``preview``, ``hp`` (training settings
-#: deep-merged over agents/hyperparams/ppo.yml and the study's budgets) and ``timesteps_factor`` (its
-#: run is that many times the study's ``timesteps``). Why these values: docs/agents.md, "Learner settings".
+#: deep-merged over agents/hyperparams/ppo.yml and the study's budgets); ppo-scratch's time steps are
+#: the study's own ``scratch_timesteps``. Why these values: docs/agents.md, "Learner settings".
 LEARNER_SPECS: dict[str, dict[str, Any]] = {
     "ppo-warm": {"algo": "ppo", "warm_start": WARM_EXPERT},
-    # nothing to start from: 10x the steps of the cloned learners (410 k at the short budget)
-    "ppo-scratch": {"algo": "ppo", "timesteps_factor": 10},
+    # nothing to start from: it trains for StudyConfig.scratch_timesteps, not timesteps
+    "ppo-scratch": {"algo": "ppo"},
     "ppo-preview": {"algo": "ppo", "warm_start": PREVIEW_EXPERT, "preview": True},
     # cloned on sequences, then DAgger with its LSTM state (agents.imitation.RecurrentLearner); the
     # windowed cloning needs more data and epochs than the MLP's: 200 + 2 x 200 steps gave 25 %, this 97 %

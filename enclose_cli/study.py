@@ -16,11 +16,14 @@ from .errors import GuardedCommand, check_writable
               help="Small version (<= 10 min on 2 cores): 2 seeds, 5 random targets, 300-step episodes, "
                    "a few PPO rollouts and short BC / DAgger per run.")
 @click.option("--budget", type=click.Choice(["quick", "short", "full"]), default=None,
-              help="Training budgets: quick (as --quick), short (full bank and seeds, 40 960 PPO steps per run) "
-                   "or full (2 M PPO / 500 k recurrent / 240 k MAPPO-IPPO steps per run; the default).")
+              help="Training budgets: quick (as --quick), short (full bank and seeds, 40 960 PPO steps per run, "
+                   "16 M for ppo-scratch) or full (2 M PPO / 20 M ppo-scratch / 500 k recurrent / 240 k MAPPO-IPPO "
+                   "steps per run; the default).")
 @click.option("--seeds", type=click.IntRange(1, 100), default=None, help="Training seeds per learner.")
 @click.option("--recurrent-seeds", type=click.IntRange(1, 100), default=None, help="Training seeds of recurrent-ppo.")
 @click.option("--timesteps", type=click.IntRange(1), default=None, help="PPO time steps per training run.")
+@click.option("--scratch-timesteps", type=click.IntRange(1), default=None,
+              help="ppo-scratch's time steps per run (it starts from nothing).")
 @click.option("--recurrent-timesteps", type=click.IntRange(1), default=None, help="RecurrentPPO time steps per run.")
 @click.option("--n-random", type=click.IntRange(0, 10_000), default=None, help="Held-out random targets in the bank.")
 @click.option("--horizon", type=click.IntRange(1, 100_000), default=None, help="Evaluation steps per episode.")
@@ -42,7 +45,8 @@ from .errors import GuardedCommand, check_writable
 @click.option("--report-only", is_flag=True,
               help="Run nothing: write the report of the units done so far (same settings as the run).")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
-def study(outdir: str, quick: bool, budget: str | None, seeds, recurrent_seeds, timesteps, recurrent_timesteps, n_random, horizon,
+def study(outdir: str, quick: bool, budget: str | None, seeds, recurrent_seeds, timesteps, scratch_timesteps,
+          recurrent_timesteps, n_random, horizon,
           marl_seeds, marl_timesteps, learners, engine: str, workers: int, address: str | None,
           report_only: bool, no_progress: bool) -> None:
     """Train every learner with several seeds, evaluate them and every expert on one fixed bank under
@@ -70,6 +74,7 @@ def study(outdir: str, quick: bool, budget: str | None, seeds, recurrent_seeds, 
     budget = "quick" if quick else budget or "full"
     cfg = {"quick": StudyConfig.quick, "short": StudyConfig.short, "full": StudyConfig}[budget]()
     over = {k: v for k, v in dict(seeds=seeds, recurrent_seeds=recurrent_seeds, timesteps=timesteps,
+                                   scratch_timesteps=scratch_timesteps,
                                    recurrent_timesteps=recurrent_timesteps, n_random=n_random,
                                    horizon=horizon, marl_seeds=marl_seeds, marl_timesteps=marl_timesteps,
                                    learners=names).items() if v is not None}

@@ -136,7 +136,7 @@ class RewardWeights:
 
     fov: float = 1.0  #: penalty per step with the target outside the usable FOV
     fov_excess: float = 1.0  #: penalty per unit of (|beta_ti| - beta_usable) / beta_usable
-    formation: float = 0.5  #: penalty per unit of slot distance / d_0i
+    formation: float = 1.5  #: penalty per unit of slot distance / d_0i
     control: float = 0.01  #: penalty per unit of |action|^2
     collision: float = 10.0  #: penalty per step in collision (robot-target or robot-robot)
 

@@ -107,7 +107,7 @@ class EncloseParallelEnv(ParallelEnv):
 
         r_i = - w_fov        [1.0]  * 1[|beta_ti| > beta_usable]
               - w_fov_excess [1.0]  * min((|beta_ti| - beta_usable)^+ / beta_usable, 10)
-              - w_formation  [0.5]  * min(|p_i - slot_i| / d_0i, 10)
+              - w_formation  [1.5]  * min(|p_i - slot_i| / d_0i, 10)
               - w_control    [0.01] * |a_i|^2          (a_i the normalised action)
               - w_collision  [10.0] * 1[collision_i]
 

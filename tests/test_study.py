@@ -108,7 +108,7 @@ SB3_LEARNERS = ("ppo-warm", "ppo-scratch", "ppo-preview", "recurrent-ppo")
 
 def _tiny():
     return st.StudyConfig.quick().replace(
-        seeds=2, recurrent_seeds=2, n_random=2, horizon=40, timesteps=640, recurrent_timesteps=320, n_envs=2,
+        seeds=2, recurrent_seeds=2, n_random=2, horizon=40, timesteps=640, scratch_timesteps=640, recurrent_timesteps=320, n_envs=2,
         n_steps=32, batch_size=64, n_epochs=1, train_horizon=40, bc_steps=20, dagger_steps=10, bc_epochs=1,
         stress=False, learners=SB3_LEARNERS, experts=("online:constant-scale",),
         conditions=("nominal", "latency"))
@@ -162,7 +162,7 @@ def test_tiny_study_end_to_end_then_resumes_without_work(tmp_path):
     st.run_study(cfg.replace(seeds=3, recurrent_seeds=2), tmp_path, progress=False, trial_fn=record)
     assert sorted(ran) == ["ppo-preview-seed2", "ppo-scratch-seed2", "ppo-warm-seed2"]
     ran.clear()
-    st.run_study(cfg.replace(seeds=3, timesteps=1280, learners=("ppo-scratch",)), tmp_path, progress=False,
+    st.run_study(cfg.replace(seeds=3, scratch_timesteps=1280, learners=("ppo-scratch",)), tmp_path, progress=False,
                  trial_fn=record)
     assert ran == ["ppo-scratch-seed0", "ppo-scratch-seed1", "ppo-scratch-seed2"]  # the expert is kept
     s3 = json.loads((tmp_path / "summary.json").read_text())
@@ -285,8 +285,8 @@ def test_learner_settings_reach_the_training_config():
             continue
         spec = units[name]
         base = st.StudyConfig.short()
-        assert spec["timesteps"] == int(ls.get("timesteps_factor", 1) * (
-            base.recurrent_timesteps if ls["algo"] == "recurrent-ppo" else base.timesteps))
+        assert spec["timesteps"] == {"ppo-scratch": base.scratch_timesteps,
+                                     "recurrent-ppo": base.recurrent_timesteps}.get(name, base.timesteps)
         hp = st._train_config(spec)
         for key, val in (ls.get("hp") or {}).items():
             if not isinstance(val, dict):

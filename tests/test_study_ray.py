@@ -32,7 +32,8 @@ print(json.dumps(run.ran))
 
 def _tiny() -> st.StudyConfig:
     return st.StudyConfig.quick().replace(
-        seeds=1, n_random=2, horizon=40, timesteps=640, n_envs=2, n_steps=32, batch_size=64, n_epochs=1,
+        seeds=1, n_random=2, horizon=40, timesteps=640, scratch_timesteps=640, n_envs=2, n_steps=32, batch_size=64,
+        n_epochs=1,
         train_horizon=40, stress=False, learners=("ppo-scratch",), experts=("online:constant-scale",),
         conditions=("nominal", "noise"))
 
