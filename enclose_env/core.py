@@ -23,7 +23,7 @@ from . import budget
 from . import target as target_mod
 from .config import EnvConfig
 from ._kernels import (
-    I_REWARD, INFO_ROWS, N_MEASURED, O_BEARING, O_TARGET_OMEGADOT, O_TARGET_SIN_HEADING, O_TARGET_V, OBS_FIELDS,
+    FLAG_ROWS, I_REWARD, INFO_ROWS, N_MEASURED, O_BEARING, O_TARGET_OMEGADOT, O_TARGET_SIN_HEADING, O_TARGET_V, OBS_FIELDS,
     PAR, ROBOT_CONST, sense, step_observe,
 )
 from ._kernels import TABLE_COLUMNS as TABLE_COLUMNS  # columns of target_table (re-exported)
@@ -45,6 +45,10 @@ INFO_KEYS = (
     "bearing", "in_fov", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance", "collision",
     "target_visible", "unseen_reason",
 )
+# EncloseCore.info_lists: its rows come as INFO_ROWS, FLAG_ROWS; these put them in INFO_KEYS order
+_INFO_SOURCE = (*INFO_ROWS, *FLAG_ROWS)
+_INFO_SLOT_VISIBLE = _INFO_SOURCE.index("target_visible")
+_INFO_ORDER = tuple(_INFO_SOURCE.index(k) for k in INFO_KEYS)
 #: the observation fields a camera measures: with ``sensing='camera'`` they hold the last measurement
 #: while the robot does not see the target (with ``communication='share'``: the team's, when a
 #: teammate sees it); a robot with no measurement yet reads the unknown value UNKNOWN_TARGET
@@ -431,7 +435,18 @@ class EncloseCore:
         if self.evader is not None:
             self.evader.observe(self, reason == 0)
         self.last_info = info
+        self._last_blocks = (block, flags)
         return obs, info, block[I_REWARD], done
+
+    def info_lists(self, env: int = 0) -> list[list]:
+        """The last step's info of env ``env`` as one Python list (over robots) per ``INFO_KEYS``
+        field: floats, bools and the int unseen_reason, equal to ``last_info[k][env].tolist()``. What
+        the ParallelEnv builds its per-agent dicts from, in four conversions instead of one per field."""
+        block, flags = self._last_blocks
+        rows = block[:I_REWARD, env].tolist() + flags[:3, env].view(np.bool_).tolist()
+        rows[_INFO_SLOT_VISIBLE] = self.last_info["target_visible"][env].tolist()  # delayed detections
+        rows.append(flags[3, env].tolist())
+        return [rows[j] for j in _INFO_ORDER]
 
     def _observe_measured(self, obs, info, visible, tgt, mask_reset):
         """Overwrite the sensed entries of ``obs`` with noisy, delayed or estimated measurements, then

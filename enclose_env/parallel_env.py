@@ -308,8 +308,8 @@ class EncloseParallelEnv(ParallelEnv):
         return out
 
     def _infos(self, info: Mapping[str, np.ndarray], obs: np.ndarray) -> dict[str, dict[str, Any]]:
-        # one tolist() per field gives python floats/bools for every robot at once
-        cols = [info[k].tolist()[0] for k in INFO_FIELDS]
+        # python floats / bools / ints for every robot at once, from the kernel's blocks (4 tolist calls)
+        cols = self.core.info_lists(0) if info is self.core.last_info else [info[k].tolist()[0] for k in INFO_FIELDS]
         out = {ag: dict(zip(INFO_FIELDS, vals)) for ag, vals in zip(self.agents, zip(*cols))}
         if self.target_agent and self.agents:
             tgt = self.core.target_state()[0]

@@ -139,6 +139,22 @@ def test_info_fields_are_python_scalars():
         assert all(isinstance(info[k], float) for k in INFO_FIELDS if k not in flags)
 
 
+@pytest.mark.parametrize("extra", [{}, {"sensing": "full"}, {"bearing_noise_std": 0.03, "latency_steps": 3},
+                                   {"communication": "share"}, {"target": "evader"}])
+def test_info_dicts_equal_the_cores_info_arrays(extra):
+    """The per-agent info dicts (built from the kernel's blocks in a few conversions) hold exactly
+    the core's info arrays, field by field and type by type, with delayed detections too."""
+    e = EncloseParallelEnv(horizon=80, **extra)
+    e.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        _, _, _, _, infos = e.step({a: rng.uniform(-1, 1, 2) for a in e.agents})
+        for i, ag in enumerate(e.robot_agents):
+            want = {k: e.core.last_info[k][0, i].item() for k in INFO_FIELDS}
+            got = {k: infos[ag][k] for k in INFO_FIELDS}
+            assert got == want and [type(v) for v in got.values()] == [type(v) for v in want.values()]
+
+
 def test_bad_actions():
     e = EncloseParallelEnv(**SHORT)
     e.reset(seed=0)
