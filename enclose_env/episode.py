@@ -98,20 +98,25 @@ class Episode:
         return int(self.meta["n_steps"])
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any, digits: int | None = None) -> Any:
+    """``x`` as plain JSON values: numpy scalars and arrays as Python numbers and lists, dict keys as
+    strings, non-finite floats as None, floats rounded to ``digits`` significant digits (None: every
+    digit kept). The one converter of episode files and of what the CLI prints."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v, digits) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v, digits) for v in x]
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist(), digits)
     if isinstance(x, (bool, np.bool_)):
         return bool(x)
     if isinstance(x, (int, np.integer)):
         return int(x)
     if isinstance(x, (float, np.floating)):
         v = float(x)
-        return v if math.isfinite(v) else None
+        if not math.isfinite(v):
+            return None
+        return v if digits is None else float(f"{v:.{digits}g}")
     return x
 
 
@@ -155,7 +160,7 @@ def episode_meta(res: Rollout, env: int = 0, *, policy: str | None = None, seed:
     """The ``meta`` dict of the file for env ``env`` of ``res`` (see the module docstring)."""
     core = res.core
     cfg = core.cfg
-    return _jsonable({
+    return jsonable({
         "format": FORMAT,
         "version": VERSION,
         "n_robots": core.N,
