@@ -6,10 +6,10 @@ evaluates it on a reduced study bank (the paper scenario, the stress profiles an
 held-out random targets, nominal condition unless asked). One JSON line per run goes to stdout and
 to ``--out`` (appended), so a series of tries is a file of comparable rows.
 
-    python benchmarks/bench_learners.py --learner ppo-scratch --timesteps 409600 --seeds 0 1 \\
+    python benchmarks/bench_learners.py --learner ppo-scratch --timesteps 16384000 --seeds 0 \\
         --label new-rewards --out tries.jsonl
-    # the version 0.1 reward defaults (safety radii 0, formation weight 0.1):
-    python benchmarks/bench_learners.py --learner ppo-scratch --timesteps 409600 --seeds 0 1 --label old-rewards \\
+    # the version 0.1 reward defaults (safety radii 0, formation weight 0.1; the same as --old-rewards):
+    python benchmarks/bench_learners.py --learner ppo-scratch --timesteps 16384000 --seeds 0 --label old-rewards \\
         --hp '{"env": {"robot_safety_radius": 0, "target_safety_radius": 0, "reward": {"formation": 0.1}}}'
 
 ``--hp`` is JSON deep-merged over the learner's settings (the keys of ``agents/hyperparams/ppo.yml``);
