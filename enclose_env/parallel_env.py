@@ -22,6 +22,18 @@ INFO_FIELDS = INFO_KEYS
 TARGET_AGENT = "target"
 
 
+def _agent_infos(agents: list[str], cols: list[list]) -> dict[str, dict[str, Any]]:
+    """One info dict per agent from one list per INFO_FIELDS field. A dict display with the keys
+    written out builds in half the time of ``dict(zip(INFO_FIELDS, row))`` (about 2 us of a 20 us
+    ParallelEnv step); the assert below keeps the keys and INFO_FIELDS the same."""
+    return {ag: {"bearing": c0, "in_fov": c1, "fov_margin": c2, "d": c3, "theta": c4, "scale_error": c5,
+                 "angle_error": c6, "slot_distance": c7, "collision": c8, "target_visible": c9, "unseen_reason": c10}
+            for ag, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10 in zip(agents, *cols)}
+
+
+assert tuple(_agent_infos(["a"], [[k] for k in INFO_FIELDS])["a"].values()) == INFO_FIELDS
+
+
 def resolve_config(config: EnvConfig | Mapping[str, Any] | None, overrides: Mapping[str, Any]) -> EnvConfig:
     """An EnvConfig from a config, a plain mapping (unknown keys raise) or None, then ``overrides``
     (EnvConfig field names; unknown ones raise with the list of known ones)."""
@@ -310,7 +322,7 @@ class EncloseParallelEnv(ParallelEnv):
     def _infos(self, info: Mapping[str, np.ndarray], obs: np.ndarray) -> dict[str, dict[str, Any]]:
         # python floats / bools / ints for every robot at once, from the kernel's blocks (4 tolist calls)
         cols = self.core.info_lists(0) if info is self.core.last_info else [info[k].tolist()[0] for k in INFO_FIELDS]
-        out = {ag: dict(zip(INFO_FIELDS, vals)) for ag, vals in zip(self.agents, zip(*cols))}
+        out = _agent_infos(self.agents, cols)
         if self.target_agent and self.agents:
             tgt = self.core.target_state()[0]
             out[TARGET_AGENT] = {"detected_by": int(-self.core.evader.reward[0]), "x": float(tgt[0]),
