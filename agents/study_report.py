@@ -276,6 +276,10 @@ def _markdown(s: dict[str, Any], best: str | None, links: list[tuple[str, str, s
     for g in s["goals"]:
         L.append(f"| {g['goal']} | {g['value']:.4g} | {g['limit']:.4g} | {'yes' if g['met'] else 'no'} | "
                  f"{g['missed_by']:.4g} |")
+    if any(not g["met"] for g in s["goals"]):
+        L += ["", "Where a goal is missed, what was tried to meet it (each learner's settings, one change at a "
+              "time, with the figures measured) is in the documentation, docs/agents.md, \"Learner settings: "
+              "what was tried\"."]
     L += ["", "## Training time", "", "| unit | learn wall (s) | warm start (s) | env fraction |", "|---|---|---|---|"]
     for u, t in s["timing"].items():
         if "learn_wall_s" in t:

@@ -131,6 +131,8 @@ def test_tiny_study_end_to_end_then_resumes_without_work(tmp_path):
         assert (tmp_path / f).stat().st_size > 0
     assert (tmp_path / "units/ppo-warm-seed0/run/warm_start.json").is_file()  # BC + DAgger happened
     _check_episode_pages(tmp_path, s, (*SB3_LEARNERS, "online:constant-scale"))
+    # at these budgets goals are missed, and the report says where the tries are documented
+    assert any(not g["met"] for g in s["goals"]) and "what was tried" in (tmp_path / "report.md").read_text()
     markers = {p: p.stat().st_mtime_ns for p in tmp_path.glob("units/*/done")}
     assert len(markers) == 9
 
