@@ -264,8 +264,8 @@ def study_units(cfg: StudyConfig) -> list[dict[str, Any]]:
     learner_units = []
     for k, learner in enumerate(cfg.learners):
         ls = LEARNER_SPECS[learner]
-        # (seeds, time steps) per learner: by name first (ppo-scratch), then by algorithm
-        n, steps = {"ppo-scratch": (cfg.seeds, cfg.scratch_timesteps)}.get(learner) or {
+        # (seeds, time steps) per learner: ppo-scratch has its own budget, the others go by algorithm
+        n, steps = (cfg.seeds, cfg.scratch_timesteps) if learner == "ppo-scratch" else {
             "recurrent-ppo": (cfg.recurrent_seeds, cfg.recurrent_timesteps),
             "benchmarl": (cfg.marl_seeds, cfg.marl_timesteps),
             "rllib": (cfg.marl_seeds, cfg.marl_timesteps)}.get(ls["algo"], (cfg.seeds, cfg.timesteps))

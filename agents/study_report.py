@@ -251,7 +251,7 @@ def _markdown(s: dict[str, Any], best: str | None, links: list[tuple[str, str, s
          f"{', '.join(s['bank']['conditions'])}.",
          f"Learners: {c['seeds']} training seeds each ({c['recurrent_seeds']} for recurrent-ppo, whose LSTM "
          f"updates cost most), {c['timesteps']} time steps per PPO run (ppo-scratch "
-         f"{c.get('scratch_timesteps', 10 * c['timesteps'])}), {c['recurrent_timesteps']} per recurrent run. Study wall time of this invocation: {s['wall_s']:.0f} s.", "",
+         f"{c['scratch_timesteps']}), {c['recurrent_timesteps']} per recurrent run. Study wall time of this invocation: {s['wall_s']:.0f} s.", "",
          "Time in FOV: IQM over seeds x episodes with its 95 % stratified bootstrap CI; other metrics are means.", ""]
     hdr = ("| policy | runs | condition | IQM % | 95 % CI | mean % | worst % | scale err / d_0 | angle err (deg) | "
            "effort | collision steps | lost events | recovery (s) |")
