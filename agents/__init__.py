@@ -1,6 +1,4 @@
-"""Learned agents: the SB3 parameter-sharing VecEnv, training with warm start (BC / DAgger) and the
-evaluation of any ``predict()`` policy against the paper's planned references."""
-
-from .vec_env import EncloseVecEnv
-
-__all__ = ["EncloseVecEnv"]
+"""Learned agents: SB3 training with warm start (``agents.sb3``), the model format (``agents.models``),
+the learned-versus-planned evaluation (``agents.evaluation``), the study (``agents.study``), the
+evasive target's training (``agents.evader``) and the optional engines (``agents.rllib``,
+``agents.benchmarl``, ``agents.tune``)."""

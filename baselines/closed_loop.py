@@ -9,8 +9,10 @@ plan, with and without its delay compensation (:mod:`baselines.prediction`). Rep
 in FOV (mean over the robots and the worst robot), the time with every robot in view, the largest
 |beta_ri| and the largest distance of a robot from its reference slot.
 
-Each run is one task, seeded only by the scenario (no noise), so results do not depend on the number
-of worker processes; progress is reported from the parent process as tasks complete.
+Each (compensation, latency) is one task: one batched core whose env b runs strategy b (the experts'
+law is elementwise over the envs, so env b is the run of strategy b alone), seeded only by the
+scenario (no noise); results do not depend on the number of worker processes, and progress is
+reported from the parent process as tasks complete.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 
 from enclose_env.config import EnvConfig
 
-from .robustness import _check_strategies, _run_tasks, paper_config
+from baselines.robustness import _check_strategies, _run_tasks, paper_config
 
 #: latencies tau (s) of ``enclose robustness latency`` (0-3 s)
 LATENCIES_S = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
@@ -34,39 +36,48 @@ LATENCY_FIELDS = ("strategy", "compensation", "latency_s", "latency_steps", "tim
 
 
 def _default_strategies() -> tuple[str, ...]:
-    from .strategies import STRATEGIES
+    from baselines.strategies import STRATEGIES
 
     return tuple(STRATEGIES)
 
 
-def latency_task(strategy: str, latency_s: float, compensation: str, cfg: EnvConfig | None = None,
-                 fov_margin: float | None = None) -> dict[str, Any]:
-    """One closed-loop episode with measurement latency ``latency_s`` (rounded to whole steps)."""
+def latency_task(strategy: str | Sequence[str], latency_s: float, compensation: str, cfg: EnvConfig | None = None,
+                 fov_margin: float | None = None) -> dict[str, Any] | list[dict[str, Any]]:
+    """Closed-loop episodes with measurement latency ``latency_s`` (rounded to whole steps): one
+    strategy (a name: one row) or several (a sequence: one row each, in order), all in one batched
+    core (env b follows strategy b, :func:`baselines.robustness.mixed_expert`)."""
     from enclose_env.core import EncloseCore
     from enclose_env.rollout import rollout
 
-    from .expert import DEFAULT_FOV_MARGIN, make_expert, start_on_plan
+    from baselines.expert import DEFAULT_FOV_MARGIN, start_on_plan
+    from baselines.robustness import mixed_expert
 
+    single = isinstance(strategy, str)
+    strategies = [strategy] if single else list(strategy)
     cfg = paper_config() if cfg is None else cfg
     steps = round(float(latency_s) / cfg.dt)
-    core = EncloseCore(cfg.replace(latency_steps=steps), 1)
-    pol = make_expert(strategy, fov_margin=DEFAULT_FOV_MARGIN if fov_margin is None else fov_margin,
-                      delay_compensation=(compensation == "on"))
+    core = EncloseCore(cfg.replace(latency_steps=steps), len(strategies))
+    pol = mixed_expert(core, strategies, DEFAULT_FOV_MARGIN if fov_margin is None else fov_margin,
+                       delay_compensation=(compensation == "on"))
     rec = rollout(core, pol, 0, start=start_on_plan)
-    in_fov = rec["in_fov"][:, 0]  # (T + 1, N)
-    per_robot = in_fov.mean(axis=0)
-    return {
-        "strategy": strategy, "compensation": compensation, "latency_s": float(latency_s), "latency_steps": steps,
-        "time_in_fov": float(per_robot.mean()), "worst_robot_time_in_fov": float(per_robot.min()),
-        "all_in_fov": float(in_fov.all(axis=1).mean()),
-        "max_abs_bearing_deg": float(np.degrees(np.abs(rec["bearing"]).max())),
-        "max_slot_distance_m": float(rec["slot_distance"].max()),
-    }
+    rows = []
+    for b, s in enumerate(strategies):
+        in_fov = rec["in_fov"][:, b]  # (T + 1, N)
+        per_robot = in_fov.mean(axis=0)
+        rows.append({
+            "strategy": s, "compensation": compensation, "latency_s": float(latency_s), "latency_steps": steps,
+            "time_in_fov": float(per_robot.mean()), "worst_robot_time_in_fov": float(per_robot.min()),
+            "all_in_fov": float(in_fov.all(axis=1).mean()),
+            "max_abs_bearing_deg": float(np.degrees(np.abs(rec["bearing"][:, b]).max())),
+            "max_slot_distance_m": float(rec["slot_distance"][:, b].max()),
+        })
+    return rows[0] if single else rows
 
 
 def latency_task_count(strategies: Sequence[str], latencies: Sequence[float], compensation: Sequence[str]) -> int:
-    """How many tasks (progress-bar steps) :func:`latency_sweep` runs."""
-    return len(strategies) * len(latencies) * len(compensation)
+    """How many tasks (progress steps) :func:`latency_sweep` runs: one batched core per (compensation,
+    latency), every strategy in it."""
+    return len(latencies) * len(compensation)
 
 
 def latency_sweep(strategies: Sequence[str] | None = None, latencies: Sequence[float] = LATENCIES_S,
@@ -83,8 +94,10 @@ def latency_sweep(strategies: Sequence[str] | None = None, latencies: Sequence[f
     for c in compensation:
         if c not in COMPENSATION:
             raise ValueError(f"compensation = {c!r} is not one of {list(COMPENSATION)}")
-    tasks = [(s, float(tau), c, cfg) for c in compensation for s in strategies for tau in latencies]
-    return _run_tasks(latency_task, tasks, workers, progress)
+    tasks = [(strategies, float(tau), c, cfg) for c in compensation for tau in latencies]
+    res = _run_tasks(latency_task, tasks, workers, progress)
+    by_key = {(r["compensation"], r["strategy"], r["latency_s"]): r for rows in res for r in rows}
+    return [by_key[(c, s, float(tau))] for c in compensation for s in strategies for tau in latencies]
 
 
 def latency_table(rows: list[dict[str, Any]], key: str = "time_in_fov") -> str:
@@ -124,10 +137,10 @@ def noise_margin_task(strategy: str, cfg: EnvConfig, k: float, seeds: int = NOIS
     over ``seeds`` noise draws (seeds 0..seeds-1, one batched core)."""
     from enclose_env.core import EncloseCore
 
-    from .constraints import InfeasiblePlanError
+    from baselines.constraints import InfeasiblePlanError
     from enclose_env.rollout import rollout
 
-    from .expert import auto_fov_margin, make_expert, start_on_plan
+    from baselines.expert import auto_fov_margin, make_expert, start_on_plan
 
     margin = auto_fov_margin(cfg, k=k)
     row = {"strategy": strategy, "sigma_deg": round(math.degrees(cfg.bearing_noise_std), 9), "k": float(k),
@@ -152,7 +165,7 @@ def margin_price(core: Any, plan: Any, strategy: str) -> tuple[float, float]:
     (m) and the largest angle change max_{t,i} |theta_i(t) - theta_i(t; default)| (deg)."""
     from enclose_env.geometry import wrap_angle
 
-    from .expert import plan_for_env
+    from baselines.expert import plan_for_env
 
     t = np.arange(core.horizon + 1) * core.dt
     ref = plan_for_env(core, 0, strategy).formation(t)
@@ -245,8 +258,8 @@ def run_noise_margin(outdir: Any, *, strategies: Sequence[str] | None = None,
     ``outdir`` (the table, the smallest k per noise level, the price at the rule's k)."""
     from pathlib import Path
 
-    from .expert import auto_margin_k
-    from .robustness import write_csv, write_text
+    from baselines.expert import auto_margin_k
+    from baselines.robustness import write_csv, write_text
 
     rows = noise_margin_sweep(strategies, sigmas_deg, multiples, seeds, workers, progress)
     text = ("# Closed loop under bearing noise: which planning margin keeps the target in view\n\n"

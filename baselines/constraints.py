@@ -155,11 +155,6 @@ def projection_angles(v: ArrayLike, omega: ArrayLike, d: ArrayLike, ddot: ArrayL
     return wrap_angle(np.arctan2(y, x) - np.asarray(formation_angles, dtype=float))
 
 
-def proposition1_satisfied(beta_r: ArrayLike, usable_fov: ArrayLike) -> np.ndarray:
-    """Eq. 16: |beta_ri| <= beta (or the usable beta - beta_R), element-wise."""
-    return np.abs(beta_r) <= usable_fov
-
-
 # ---------------------------------------------------------------------- Cases 1 and 2 (scale)
 def case1_projection(v: ArrayLike, omega: ArrayLike, d: ArrayLike, ddot: ArrayLike, formation_angles: ArrayLike) -> np.ndarray:
     """Case 1 (eq. 18-19): beta_ri with theta_i = theta_0i and variable d_r(t); (T, N).
@@ -296,13 +291,7 @@ def scale_collision_limit(formation_radii: ArrayLike, formation_angles: ArrayLik
     return lam, pairs
 
 
-# ---------------------------------------------------------------------- Cases 3 and 4 (angles)
-def case3_projection(v: ArrayLike, omega: ArrayLike, d0: ArrayLike, theta: ArrayLike, thetadot: ArrayLike,
-                     formation_angles: ArrayLike) -> np.ndarray:
-    """Case 3 (eq. 25-26): beta_ri with constant d_0i and variable theta_ri(t); (T, N)."""
-    return projection_angles(v, omega, d0, 0.0, theta, thetadot, formation_angles)
-
-
+# ---------------------------------------------------------------------- Case 4 (angles)
 def case4_existence(rho: ArrayLike, formation_angles: ArrayLike, usable_fov: ArrayLike) -> np.ndarray:
     """Remark 2, eq. 32: v^2 >= d0^2 omega^2 cos^2(th0 +- beta), i.e. |rho cos(th0 +- beta)| <= 1
     with rho = d_0 omega_t / v_t. ``rho`` (T, N) or (T, 1); returns a (T, N) boolean mask."""

@@ -16,7 +16,7 @@ from enclose_env.geometry import camera_angles
 from enclose_env.references import FormationState, References, compute_references
 from enclose_env.target import TargetMotion
 
-from . import constraints as C
+from baselines import constraints as C
 
 
 @dataclass(frozen=True, eq=False)

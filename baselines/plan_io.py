@@ -1,24 +1,23 @@
-"""A plan as arrays: the content of the NPZ written by ``enclose plan --out`` (keys in NPZ_KEYS)."""
+"""A plan as arrays: the content of the plan file written by ``enclose plan --out`` (its format:
+:mod:`enclose_env.io.plan_file`), and the summary ``enclose plan`` prints."""
 
 from __future__ import annotations
 
 import json
 import math
-import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from enclose_env.atomic import atomic_path
+from enclose_env.io.episode import jsonable
+from enclose_env.io.plan_file import NPZ_KEYS, save_plan_file  # noqa: F401 (NPZ_KEYS: what plan_arrays fills)
 from enclose_env.geometry import camera_angles, wrap_angle
 from enclose_env.references import compute_references
 from enclose_env.target import TargetMotion
 
-from . import constraints as C
-from .plan import FormationPlan
+from baselines import constraints as C
+from baselines.plan import FormationPlan
 
-NPZ_KEYS = ("t", "target", "target_vel", "ref_pose", "ref_vel", "d", "theta", "bearing", "meta")
 
 
 def plan_arrays(plan: FormationPlan, target: TargetMotion, t=None) -> dict[str, np.ndarray]:
@@ -54,35 +53,12 @@ def plan_arrays(plan: FormationPlan, target: TargetMotion, t=None) -> dict[str, 
     }
 
 
-def jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    return x
-
-
-def save_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> Path:
-    """Write ``arrays`` to ``path`` through a temporary file in the same folder and os.replace."""
-    with atomic_path(path, suffix=".npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-    return Path(path)
-
-
 def plan_summary(plan: FormationPlan, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
     """The figures a user reads first about a plan (``enclose plan --json``): strategy, whether it is
     online, feasibility, kappa_L and d_c (scale strategies), theta_ci (deg), the minimum FOV margin (deg,
     against the usable FOV: beta less the target's angular size), the planning margin (deg) and the
     solve time; JSON-able (non-finite numbers become None)."""
-    from .strategies import ONLINE
+    from baselines.strategies import ONLINE
 
     meta = json.loads(str(arrays["meta"]))
     return jsonable({
@@ -92,7 +68,8 @@ def plan_summary(plan: FormationPlan, arrays: dict[str, np.ndarray]) -> dict[str
         "n_robots": plan.n_robots,
         "kappa_L": meta.get("kappa_L"),
         "d_c": meta.get("d_c"),
-        "theta_c_deg": [math.degrees(x) for x in wrap_angle(np.asarray(meta.get("theta_c", plan.formation_angles)))],
+        # in (-180, 180], as eq. 6 numbers the robots (robot N at +180) and `enclose simulate` prints them
+        "theta_c_deg": [-math.degrees(x) for x in wrap_angle(-np.asarray(meta.get("theta_c", plan.formation_angles)))],
         "min_fov_margin_deg": math.degrees(meta["min_fov_margin"]),
         "fov_margin_deg": math.degrees(float(meta.get("fov_margin", 0.0))),
         "solve_time_s": meta.get("solve_time_s"),

@@ -5,7 +5,7 @@ Protocol (shared with SB3 models so one evaluator serves both):
 ``predict(observation, state=None, episode_start=None, deterministic=True) -> (actions, state)``
 
 ``observation`` is (B * N, OBS_DIM), rows ordered env-major then robot (row = b * N + i), exactly the
-parameter-sharing layout of :mod:`agents.vec_env`; ``actions`` is (B * N, 2) in [-1, 1]. Analytic
+parameter-sharing layout of :mod:`enclose_env.envs.vec_env`; ``actions`` is (B * N, 2) in [-1, 1]. Analytic
 policies that need the plan or the target's known future also have ``reset(core, env_mask=None)``,
 which the evaluator and the CLI call after every reset of a :class:`~enclose_env.core.EncloseCore`.
 Time is read from the observation's ``time_fraction`` entry (rounded to the step), so a policy needs
@@ -20,7 +20,7 @@ import numpy as np
 
 from enclose_env.core import OBS_FIELDS, EncloseCore
 
-from .plan import FormationPlan, rigid_plan
+from baselines.plan import FormationPlan, rigid_plan
 
 TIME_COL = OBS_FIELDS.index("time_fraction")
 

@@ -19,7 +19,7 @@ The compensation is a Smith-predictor-style forward model, using only what the r
 3. the current relative pose (position in the robot's present frame, relative heading) and the
    target's velocities and their derivatives at step k, from 1 and 2. The derivatives matter: the
    feed-forward omega_ri is far more sensitive to omegadot_t than to omega_t near a slow reference
-   (see ``ExpertPolicy._second_derivatives``), so a stale omegadot_t alone pushes a robot that sits
+   (see ``baselines.experts.estimate.TargetEstimate._second_derivatives``), so a stale omegadot_t alone pushes a robot that sits
    on the FOV edge (strategies A and C) out of it.
 
 With exact velocity data and no noise the prediction error is that of the Taylor extrapolation of
@@ -31,20 +31,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from enclose_env.dynamics import unicycle_chain
 from enclose_env.geometry import wrap_angle
 
 
 def arc_chain(x: np.ndarray, y: np.ndarray, phi: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pose after the steps j = 0..D-1 of (v[j], omega[j]) (arrays (D, ...)) from (x, y, phi): the
-    composition of D exact arcs (``enclose_env.dynamics.unicycle_step``), vectorised over j (the
-    heading at each step's start is a cumulative sum, the chords then add up)."""
-    half = 0.5 * omega * dt
-    start = phi + np.cumsum(omega * dt, axis=0) - omega * dt  # heading at the start of each step
-    chord = v * dt * np.sinc(half / np.pi)
-    mid = start + half
-    return (x + np.sum(chord * np.cos(mid), axis=0), y + np.sum(chord * np.sin(mid), axis=0),
-            phi + np.sum(omega * dt, axis=0))
+    composition of D exact arcs, the simulator's own (:func:`enclose_env.dynamics.unicycle_chain`)."""
+    return unicycle_chain(x, y, phi, v, omega, dt)
 
 
 def integrate_commands(commands: np.ndarray, active: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

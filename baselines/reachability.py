@@ -49,13 +49,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from enclose_env.compiled import njit_cached
+from enclose_env.util.compiled import njit_cached
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import TargetMotion
 
-from . import constraints as C
-from .constraints import InfeasiblePlanError
-from .plan import FormationPlan
+from baselines import constraints as C
+from baselines.constraints import InfeasiblePlanError
+from baselines.plan import FormationPlan
 
 #: deviations |theta - theta_0| considered (rad); the FOV set is one interval per thetadot inside it
 WINDOW = 0.5 * math.pi
@@ -552,8 +552,8 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
     hs = SMOOTH_SAMPLES * float(np.min(np.diff(t)))  # the moving average that makes theta C2
     # the speed limit, exact in theta and thetadot; the outer set allows what the final check allows
     # where the target alone already goes faster (v_t + d |omega_t| bounds the held angles' speed)
-    speed_in = max_speed * (1.0 - SPEED_SLACK)
-    speed_out = [np.maximum(max_speed, np.abs(st.v) + float(r) * np.abs(st.omega)) for r in radii]
+    speed_in = vmax * (1.0 - SPEED_SLACK)  # (N,): each robot's own limit
+    speed_out = [np.maximum(vmax[i], np.abs(st.v) + float(r) * np.abs(st.omega)) for i, r in enumerate(radii)]
 
     def solve_one(i: int):
         """(path or None, W, A, None or (proven, time))."""
@@ -564,7 +564,7 @@ def plan_reachable(motion: TargetMotion, t: np.ndarray, radii: np.ndarray, angle
         for _ in range(5):
             try:
                 raw = solve_robot(t, st.v, st.omega, float(radii[i]), float(angles[i]), float(usable[i]), W, A,
-                                  extra_slack=extra, speed_inner=speed_in, speed_outer=speed_out[i])
+                                  extra_slack=extra, speed_inner=float(speed_in[i]), speed_outer=speed_out[i])
             except ReachabilityError as e:
                 return best_raw, W, A, (None if best_raw is not None else (e.proven, float(t[e.time_index])))
             smooth = replace(raw, smooth=hs)

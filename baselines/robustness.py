@@ -40,7 +40,8 @@ repetition in view at each sigma (the safety margin the paper recommends, Sectio
 strategy with beta - margin (the paper's safety margin); margins are always reported against the
 nominal beta.
 
-Work is split into tasks (one per sigma; per strategy for Fig. 10), seeded from (seed, sigma index, repetition) only,
+Work is split into tasks (chunks of repetitions of one sigma for Fig. 9; one batched core per mode for
+Fig. 10, every strategy and tau in it), the noise seeded from (seed, sigma index, repetition) only,
 so results are identical whatever the number of worker processes.
 """
 
@@ -57,15 +58,15 @@ from typing import Any
 
 import numpy as np
 
-from enclose_env.atomic import atomic_path, write_text_atomic
-from enclose_env.processes import exit_with_parent
+from enclose_env.util.atomic import atomic_path, write_text_atomic
+from baselines.processes import exit_with_parent
 from enclose_env.config import EnvConfig
 from enclose_env.geometry import wrap_angle
-from enclose_env.references import FormationState, compute_references
+from enclose_env.references import FormationState, reference_bearing
 from enclose_env.target import TargetMotion, TargetState, paper_ellipse
 
-from .constraints import InfeasiblePlanError
-from .plan import FormationPlan
+from baselines.constraints import InfeasiblePlanError
+from baselines.plan import FormationPlan
 
 #: the four strategies of Fig. 9-10 (Sections IV-A to IV-D)
 PAPER_STRATEGIES = ("constant-scale", "variable-scale", "constant-angles", "variable-angles")
@@ -102,7 +103,7 @@ def plan_from_data(strategy: str, motion: TargetMotion, cfg: EnvConfig, fov_marg
     [min kappa_t, max kappa_t] (measured by the planner on the profile, between the samples too, as
     ``enclose plan`` does; a one-sided profile keeps its one-sided range), offline ones from the whole
     profile. Raises InfeasiblePlanError."""
-    from .strategies import make_plan
+    from baselines.strategies import make_plan
 
     kw: dict[str, Any] = {
         "formation_radii": cfg.radii, "formation_angles": cfg.angles, "fov_half_angle": cfg.fov_half_angle,
@@ -114,6 +115,35 @@ def plan_from_data(strategy: str, motion: TargetMotion, cfg: EnvConfig, fov_marg
 
 def _stack_state(states: Sequence[TargetState]) -> TargetState:
     return TargetState(*(np.concatenate([np.asarray(getattr(s, f), float) for s in states]) for f in TargetState._fields))
+
+
+def _rows_state(states: Sequence[TargetState]) -> TargetState:
+    """The repetitions' target states as one TargetState of (R, K) fields (one row per repetition)."""
+    return TargetState(*(np.stack([np.asarray(getattr(s, f), float) for s in states]) for f in TargetState._fields))
+
+
+#: repetitions per call of compute_references in :func:`_bearings` (temporaries that fit in cache)
+BEARING_CHUNK = 8
+
+
+def _bearings(states: TargetState, f: FormationState, theta0: np.ndarray) -> np.ndarray:
+    """beta_ri (R, K, N), with the robots on their references, of one formation ``f`` ((K, N)
+    fields) against R target profiles (``states``: (R, K) fields), or of R formations ((R, K, N))
+    against one profile ((K,)): :func:`~enclose_env.references.reference_bearing` on chunks of :data:`BEARING_CHUNK`
+    repetitions, the shared side broadcast over them rather than copied. Every operation is
+    elementwise, so the values are those of one call on the stacked and tiled arrays, bit for bit."""
+    rows_target = np.ndim(states.x) == 2
+    R = np.shape(states.x)[0] if rows_target else np.shape(f.d)[0]
+    K = np.shape(states.x)[-1]
+    out = np.empty((R, K, np.shape(f.d)[-1]))
+    for a in range(0, R, BEARING_CHUNK):
+        part = slice(a, a + BEARING_CHUNK)
+        if rows_target:
+            st, fp = TargetState(*(np.asarray(x)[part] for x in states)), f
+        else:
+            st, fp = states, FormationState(*(np.asarray(x)[part] for x in f))
+        out[part] = reference_bearing(st, fp, theta0)
+    return out
 
 
 def _tile_formation(f: FormationState, reps: int) -> FormationState:
@@ -139,31 +169,37 @@ def noisy_motions(tm0: TargetMotion, sigma_index: int, sigma: float, reps: int |
 
 
 def noise_task(strategies: Sequence[str], sigma_index: int, sigma: float, reps: int | range, seed: int,
-               fov_margin: float, cfg: EnvConfig | None = None) -> list[dict[str, Any]]:
+               fov_margin: float, cfg: EnvConfig | None = None,
+               ideal: dict[str, np.ndarray | None] | None = None) -> list[dict[str, Any]]:
     """Repetitions ``reps`` (a count or a range) of one sigma of Fig. 9, every strategy, both rows
-    (the noise is drawn once and shared by the strategies). Returns CSV rows."""
+    (the noise is drawn once and shared by the strategies). ``ideal``: strategy -> its noise-free
+    plan's formation arrays (6, K, N) or None when infeasible, as :func:`_ideal_formation` gives them
+    (planned here when not given; :func:`noise_sweep` plans them once for every task). Returns CSV rows."""
     cfg = paper_config() if cfg is None else cfg
     reps = range(reps) if isinstance(reps, int) else reps
     tm0 = paper_ellipse(dt=cfg.dt, duration=cfg.duration)
     motions = noisy_motions(tm0, sigma_index, sigma, reps, seed)
     rows: list[dict[str, Any]] = []
     for strategy in strategies:
-        cell = _noise_cell(strategy, tm0, motions, sigma, cfg, fov_margin)
+        if ideal is not None and strategy in ideal:
+            f0 = None if ideal[strategy] is None else FormationState(*ideal[strategy])
+        else:
+            f0 = _ideal_formation(strategy, fov_margin, cfg)[2]
+            f0 = None if f0 is None else FormationState(*f0)
+        cell = _noise_cell(strategy, tm0, motions, sigma, cfg, fov_margin, f0)
         for row in cell:  # local index -> repetition index
             row["rep"] = reps[row["rep"]]
         rows.extend(cell)
     return rows
 
 
-def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
+def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin, f0):
+    """One strategy's rows of one noise task; ``f0``: the noise-free plan's formation on the knots
+    (None when infeasible, e.g. too large a planning margin: reported, the sweep goes on)."""
     reps = len(noisy_motions)
     t = tm0.t
     K, theta0 = t.size, cfg.angles
     beta = cfg.fov_half_angle
-    try:
-        f0 = plan_from_data(strategy, tm0, cfg, fov_margin).formation(t)
-    except InfeasiblePlanError:  # e.g. too large a planning margin: report it, do not stop the sweep
-        f0 = None
     scale_strategy = strategy in SCALE_STRATEGIES
     unit = "m" if scale_strategy else "deg"
     rows: list[dict[str, Any]] = []
@@ -180,14 +216,14 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
             forms.append(done[id(m)])
         feasible.append(done[id(m)] is not None)
     if forms:
-        fs = FormationState(*(np.concatenate([getattr(f, n) for f in forms]) for n in FormationState._fields))
-        ref = compute_references(_stack_state([tm0.knots_state()] * len(forms)), fs, theta0)
-        margins = (beta - np.abs(ref.bearing)).reshape(len(forms), K, -1).min(axis=(1, 2))
+        fs = FormationState(*(np.stack([np.broadcast_to(getattr(f, n), (K, theta0.size)) for f in forms])
+                              for n in FormationState._fields))  # (R, K, N) fields
+        margins = (beta - np.abs(_bearings(tm0.knots_state(), fs, theta0))).min(axis=(1, 2))
         change = None
         if f0 is not None and scale_strategy:
-            change = (_scale(f0)[None] - fs.d.max(axis=1).reshape(len(forms), K)).max(axis=1)
+            change = (_scale(f0)[None] - fs.d.max(axis=2)).max(axis=1)
         elif f0 is not None:
-            dth = np.abs(wrap_angle(fs.theta.reshape(len(forms), K, -1) - f0.theta[None]))
+            dth = np.abs(wrap_angle(fs.theta - f0.theta[None]))
             change = np.degrees(dth.max(axis=(1, 2)))
     j = 0
     for r in range(reps):
@@ -203,8 +239,8 @@ def _noise_cell(strategy, tm0, noisy_motions, sigma, cfg, fov_margin):
         rows.extend({"strategy": strategy, "row": "ideal-plan", "sigma": sigma, "rep": r, "feasible": 0,
                      "min_margin_deg": "", "change": "", "change_unit": unit} for r in range(reps))
         return rows
-    ref = compute_references(_stack_state([m.knots_state() for m in noisy_motions]), _tile_formation(f0, reps), theta0)
-    margins2 = (beta - np.abs(ref.bearing)).reshape(reps, K, -1).min(axis=(1, 2))
+    bearing = _bearings(_rows_state([m.knots_state() for m in noisy_motions]), f0, theta0)
+    margins2 = (beta - np.abs(bearing)).min(axis=(1, 2))
     for r in range(reps):
         rows.append({"strategy": strategy, "row": "ideal-plan", "sigma": sigma, "rep": r, "feasible": 1,
                      "min_margin_deg": float(np.degrees(margins2[r])), "change": 0.0, "change_unit": unit})
@@ -251,15 +287,14 @@ def margin_task(plans: list[tuple[str, float, np.ndarray | None]], sigma_index: 
     repetitions (same noise draws as :func:`noise_task`)."""
     tm0 = paper_ellipse(dt=cfg.dt, duration=cfg.duration)
     motions = noisy_motions(tm0, sigma_index, sigma, reps, seed)
-    st = _stack_state([m.knots_state() for m in motions])
-    K = tm0.t.size
+    st = _rows_state([m.knots_state() for m in motions])
     rows = []
     for strategy, margin, f in plans:
         row = {"strategy": strategy, "sigma": sigma, "fov_margin_deg": round(math.degrees(margin), 9),
                "feasible": int(f is not None), "worst_margin_deg": "", "in_view": ""}
         if f is not None:
-            ref = compute_references(st, _tile_formation(FormationState(*f), reps), cfg.angles)
-            worst = (cfg.fov_half_angle - np.abs(ref.bearing)).reshape(reps, K, -1).min(axis=(1, 2))
+            bearing = _bearings(st, FormationState(*f), cfg.angles)
+            worst = (cfg.fov_half_angle - np.abs(bearing)).min(axis=(1, 2))
             row["worst_margin_deg"] = float(np.degrees(worst.min()))
             row["in_view"] = float(np.mean(np.degrees(worst) >= -IN_VIEW_TOL_DEG))
         rows.append(row)
@@ -356,13 +391,15 @@ def noise_sweep(
         if not (math.isfinite(float(s)) and float(s) >= 0):
             raise ValueError(f"sigma = {s!r} is outside the allowed range [0, inf)")
     _check_strategies(strategies)
+    # the noise-free plans, once for every task (they do not depend on sigma)
+    ideal = {s: f for s, _, f in (_ideal_formation(s, fov_margin, cfg) for s in strategies)}
     # chunks of repetitions (noise is seeded per repetition, so chunking changes nothing) balance
     # the load: sigma = 0 is cheap (one plan), every other sigma is split in NOISE_CHUNKS tasks
     tasks = []
     for k, sig in enumerate(sigmas):
         n_chunks = 1 if float(sig) == 0 else min(NOISE_CHUNKS, int(reps))
         bounds = np.linspace(0, int(reps), n_chunks + 1).round().astype(int)
-        tasks += [(tuple(strategies), k, float(sig), range(int(a), int(b)), int(seed), fov_margin, cfg)
+        tasks += [(tuple(strategies), k, float(sig), range(int(a), int(b)), int(seed), fov_margin, cfg, ideal)
                   for a, b in itertools.pairwise(bounds)]
     res = _run_tasks(noise_task, tasks, workers, progress)
     rows = [r for task_rows in res for r in task_rows]
@@ -372,7 +409,7 @@ def noise_sweep(
 
 
 def _check_strategies(strategies: Iterable[str]) -> None:
-    from .strategies import STRATEGIES
+    from baselines.strategies import STRATEGIES
 
     for s in strategies:
         if s not in STRATEGIES:
@@ -410,9 +447,32 @@ class DelayedVelocityPolicy:
         return self.policy.predict(obs.reshape(-1, obs.shape[-1]), state, episode_start, deterministic)
 
 
-def delay_task(strategy: str, taus: Sequence[float], fov_margin: float, cfg: EnvConfig | None = None,
-               mode: str = "closed-loop") -> dict[str, Any]:
-    """One strategy of Fig. 10, simulated in the env (one batched core, env b = tau_b).
+def mixed_expert(core: Any, strategies: Sequence[str], fov_margin: float, **kwargs: Any) -> Any:
+    """One expert for a core whose env b follows ``strategies[b]``: each distinct strategy is planned
+    once (``plan_for_env`` on env 0: the envs share one target motion) and handed to the envs that
+    follow it. The law is elementwise over the envs, so env b runs exactly as the expert of
+    ``strategies[b]`` alone would; one batched call per step serves every strategy. ``kwargs`` go to
+    :class:`~baselines.expert.ExpertPolicy` (``feedback``, ``delay_compensation``, ...)."""
+    from baselines.expert import make_expert, plan_for_env
+
+    strategies = list(strategies)
+    if len(strategies) != core.B:
+        raise ValueError(f"strategies must have {core.B} entries (one per env), got {len(strategies)}")
+    if not core.shared_target:
+        raise ValueError("mixed_expert needs envs that share one target motion")
+    plans: dict[str, FormationPlan] = {}
+    for s in dict.fromkeys(strategies):
+        plans[s] = plan_for_env(core, 0, s, fov_margin)
+    # the name only decides what is not plan-specific (no strategy here is "rigid")
+    return make_expert(strategies[0], fov_margin=fov_margin, plan_factory=lambda _core, b: plans[strategies[b]],
+                       **kwargs)
+
+
+def delay_task(strategy: str | Sequence[str], taus: Sequence[float], fov_margin: float, cfg: EnvConfig | None = None,
+               mode: str = "closed-loop") -> dict[str, Any] | list[dict[str, Any]]:
+    """Fig. 10 for one strategy (a name: one result) or several (a sequence: one result each, in
+    order), simulated in the env through :func:`enclose_env.rollout.rollout` on one batched core:
+    env (s, b) runs strategy s with tau_b.
 
     The expert plans from the exact data and starts on its plan; its target-velocity inputs are
     delayed by tau (bearing, range and relative heading are current). ``mode`` "closed-loop" tracks
@@ -420,36 +480,42 @@ def delay_task(strategy: str, taus: Sequence[float], fov_margin: float, cfg: Env
     kinematic simulation of eq. 12-13 would. Returns per tau the samples beta_ri(0) - beta_ri(tau)
     (deg, over every step and robot) and max |beta_ri(tau)| (deg)."""
     from enclose_env.core import EncloseCore
+    from enclose_env.rollout import rollout
 
-    from .expert import make_expert, start_on_plan
+    from baselines.expert import start_on_plan
 
     if mode not in DELAY_MODES:
         raise ValueError(f"mode = {mode!r} is not one of {list(DELAY_MODES)}")
+    single = isinstance(strategy, str)
+    strategies = [strategy] if single else list(strategy)
     cfg = paper_config() if cfg is None else cfg
     taus = [float(x) for x in taus]
     lags = [round(tau / cfg.dt) for tau in taus]
-    base = 0 in lags
-    all_lags = lags if base else [0] + lags  # tau = 0 is the reference run
-    core = EncloseCore(cfg, len(all_lags))
-    pol = DelayedVelocityPolicy(make_expert(strategy, fov_margin=fov_margin, feedback=(mode == "closed-loop")), all_lags)
-    core.reset(seeds=0)
-    pol.reset(core)
-    obs, info = start_on_plan(core, pol.policy)
-    betas = [info["bearing"].copy()]
-    for _ in range(core.horizon):
-        act, _ = pol.predict(obs.reshape(core.B * core.N, -1))
-        obs, _, _, _, info = core.step(np.asarray(act, dtype=float).reshape(core.B, core.N, 2))
-        betas.append(info["bearing"].copy())
-    beta = np.stack(betas)  # (T + 1, B, N)
-    ref = beta[:, all_lags.index(0)]
-    diffs, maxabs, in_fov = [], [], []
-    for lag in lags:
-        b = beta[:, all_lags.index(lag)]
-        diffs.append(np.degrees(wrap_angle(ref - b)).ravel())
-        maxabs.append(float(np.degrees(np.abs(b).max())))
-        in_fov.append(float(np.mean(np.abs(b) <= cfg.fov_half_angle)))
-    return {"strategy": strategy, "mode": mode, "taus": taus, "diffs": diffs, "max_abs_beta_deg": maxabs,
-            "time_in_fov": in_fov}
+    all_lags = lags if 0 in lags else [0] + lags  # tau = 0 is the reference run
+    L = len(all_lags)
+    core = EncloseCore(cfg, len(strategies) * L)
+    expert = mixed_expert(core, [s for s in strategies for _ in all_lags], fov_margin, feedback=(mode == "closed-loop"))
+    pol = DelayedVelocityPolicy(expert, all_lags * len(strategies))
+    rec = rollout(core, pol, 0, start=lambda c, p: start_on_plan(c, p.policy))
+    beta = rec["bearing"]  # (T + 1, B, N)
+    out = []
+    for j, s in enumerate(strategies):
+        col = {lag: j * L + k for k, lag in enumerate(all_lags)}
+        ref = beta[:, col[0]]
+        diffs, maxabs, in_fov = [], [], []
+        for lag in lags:
+            b = beta[:, col[lag]]
+            diffs.append(np.degrees(wrap_angle(ref - b)).ravel())
+            maxabs.append(float(np.degrees(np.abs(b).max())))
+            in_fov.append(float(np.mean(np.abs(b) <= cfg.fov_half_angle)))
+        out.append({"strategy": s, "mode": mode, "taus": taus, "diffs": diffs, "max_abs_beta_deg": maxabs,
+                    "time_in_fov": in_fov})
+    return out[0] if single else out
+
+
+def delay_task_count(strategies: Sequence[str], modes: Sequence[str] = DELAY_MODES) -> int:
+    """How many tasks (progress steps) :func:`delay_sweep` runs: one batched core per mode."""
+    return len(modes)
 
 
 def delay_sweep(
@@ -471,8 +537,9 @@ def delay_sweep(
     for m in modes:
         if m not in DELAY_MODES:
             raise ValueError(f"mode = {m!r} is not one of {list(DELAY_MODES)}")
-    tasks = [(s, tuple(taus), fov_margin, cfg, m) for m in modes for s in strategies]
-    return _run_tasks(delay_task, tasks, workers, progress)
+    # one task per mode, every strategy and tau in one batched core (one expert call per step)
+    tasks = [(tuple(strategies), tuple(taus), fov_margin, cfg, m) for m in modes]
+    return [r for res in _run_tasks(delay_task, tasks, workers, progress) for r in res]
 
 
 def delay_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:

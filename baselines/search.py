@@ -1,7 +1,7 @@
 """Searching for a lost target, from the observation alone (camera sensing).
 
 Without a measurement the expert tracks its dead-reckoned estimate of the target
-(:meth:`baselines.expert.ExpertPolicy._dead_reckon`): exact while nothing unseen happens to the robot,
+(:meth:`baselines.experts.estimate.TargetEstimate.dead_reckon`): exact while nothing unseen happens to the robot,
 but a push, a slip or a collision turns the robot without a command, and the estimate then says the
 target is where it no longer is. Tracking a wrong estimate can keep the camera pointed away for the
 rest of the episode. So a robot that holds no fresh measurement *searches* when
@@ -63,6 +63,16 @@ class TargetSearch:
         self._state: np.ndarray | None = None  # (B, N, 3) before the last call: phase, direction, clock
         self._out: np.ndarray | None = None  # (B, N, 3) after it
 
+    def reset(self, core: EncloseCore, mask: np.ndarray | None = None) -> None:
+        """Allocate the state for ``core``'s (B, N) and restart the envs of ``mask`` (B,) bool (all by
+        default): their robots track, with no search under way."""
+        shape = (core.B, core.N, 3)
+        if self._state is None or self._state.shape != shape:
+            self._state = np.zeros(shape)
+            self._out = np.zeros(shape)
+            self._k = np.full(core.B, -10, dtype=np.int64)
+        self._k[slice(None) if mask is None else np.asarray(mask, dtype=bool)] = -10  # no previous step
+
     def phase(self) -> np.ndarray | None:
         """(B, N) phase of each robot after the last call (TRACK, SWEEP, RETURN, RECOVER), None before."""
         return None if self._out is None else self._out[..., 0]
@@ -79,11 +89,8 @@ class TargetSearch:
         ``k`` (B,) each env's step, ``fx``, ``fy`` (B, N) the dead-reckoned target position in each
         robot's frame (m)."""
         cfg, dt = core.cfg, core.dt
-        shape = (core.B, core.N, 3)
-        if self._state is None or self._state.shape != shape:
-            self._state = np.zeros(shape)
-            self._out = np.zeros(shape)
-            self._k = np.full(core.B, -10, dtype=np.int64)
+        if self._state is None or self._state.shape != (core.B, core.N, 3):
+            self.reset(core)
         same = (k == self._k)[:, None, None]  # predict() again on the same step: the same answer
         follow = (k == self._k + 1)[:, None, None]  # the next step carries the state on; else (a reset) restart
         prev = np.where(same, self._state, np.where(follow, self._out, 0.0))

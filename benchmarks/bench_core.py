@@ -63,7 +63,7 @@ def rounds(contenders: dict, steps: dict, n_rounds: int) -> dict:
 
 
 def make_ours_parallel(sensing: str = "camera"):
-    from enclose_env.parallel_env import EncloseParallelEnv
+    from enclose_env.envs.parallel_env import EncloseParallelEnv
 
     env = EncloseParallelEnv(horizon=10**6, sensing=sensing)
     env.reset(seed=0)

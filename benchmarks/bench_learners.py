@@ -1,7 +1,7 @@
 """Short controlled training runs of the study's learners: one change at a time, same seeds, same budget.
 
-Each run trains one learner of ``agents.study.LEARNER_SPECS`` exactly as ``enclose study`` does
-(``agents.study.run_trial``'s trainers), with optional overrides of its training settings, and
+Each run trains one learner of ``agents.study.runner.LEARNER_SPECS`` exactly as ``enclose study`` does
+(``agents.study.runner.run_trial``'s trainers), with optional overrides of its training settings, and
 evaluates it on a reduced study bank (the paper scenario, the stress profiles and ``--n-random``
 held-out random targets, nominal condition unless asked). One JSON line per run goes to stdout and
 to ``--out`` (appended), so a series of tries is a file of comparable rows.
@@ -36,7 +36,7 @@ def run_one(learner: str, seed: int, timesteps: int, hp: dict, study_over: dict,
             warm_start: str | None = None) -> dict:
     import torch
 
-    from agents import study
+    from agents.study import runner as study
     from enclose_env.config import EnvConfig
 
     torch.set_num_threads(1)
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     hp = json.loads(a.hp)
     if a.old_rewards:
-        from agents.study import _merge
+        from agents.study.runner import _merge
 
         _merge(hp, copy.deepcopy(OLD_REWARDS))
     work = Path(a.work)

@@ -3,7 +3,7 @@ multi-agent runner on ``ParallelPettingZooEnv``, same PPO settings, module and b
 env runners (Ray actors), all in one run on one private local Ray.
 
 For each runner kind and env-runner count the script builds the PPO algorithm
-(:func:`agents.rllib_train.algo_config`), trains one warm-up iteration, then measures
+(:func:`agents.rllib.train.algo_config`), trains one warm-up iteration, then measures
 
 * sampling alone: ``synchronous_parallel_sample`` (what PPO's training step calls) for one training
   batch, wall time, ``--repeats`` times; the learner is not involved;
@@ -39,8 +39,8 @@ def _env_steps(per_runner, runner: str, n_robots: int) -> int:
 def measure(runner: str, n_envs: int, n_runners: int, batch: int, repeats: int, iterations: int) -> dict:
     from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 
-    from agents.rllib_runner import SAMPLE_WALL_S
-    from agents.rllib_train import algo_config, load_settings
+    from agents.rllib.runner import SAMPLE_WALL_S
+    from agents.rllib.train import algo_config, load_settings
 
     cfg = load_settings(n_envs=n_envs)
     cfg["training"] = {**cfg["training"], "train_batch_size": int(batch), "minibatch_size": min(int(batch), cfg["training"]["minibatch_size"])}
@@ -94,7 +94,7 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from agents.rllib_train import ray_session
+    from agents.rllib.train import ray_session
 
     torch.set_num_threads(1)
     load0 = os.getloadavg()

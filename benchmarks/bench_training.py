@@ -20,8 +20,8 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from agents.train import HYPERPARAMS_DIR, load_config, quiet_logger
-from agents.vec_env import EncloseVecEnv
+from agents.sb3.train import HYPERPARAMS_DIR, load_config, quiet_logger
+from enclose_env.envs.vec_env import EncloseVecEnv
 from enclose_env.config import EnvConfig
 
 
@@ -57,7 +57,7 @@ class TimedVecEnv(VecEnvWrapper):
 def supersuit_env(cfg: EnvConfig, n_envs: int):
     import supersuit as ss
 
-    from enclose_env.parallel_env import EncloseParallelEnv
+    from enclose_env.envs.parallel_env import EncloseParallelEnv
 
     vec = ss.pettingzoo_env_to_vec_env_v1(EncloseParallelEnv(cfg))
     return ss.concat_vec_envs_v1(vec, n_envs, num_cpus=0, base_class="stable_baselines3")
@@ -99,7 +99,7 @@ def main() -> None:
     torch.set_num_threads(1)
     cfg_yaml = load_config(HYPERPARAMS_DIR / "ppo.yml")
     cfg = EnvConfig.from_dict(cfg_yaml["env"])
-    from agents.train import _policy_kwargs
+    from agents.sb3.train import _policy_kwargs
 
     pk = _policy_kwargs(cfg_yaml)
     ak = dict(cfg_yaml["algo_kwargs"])

@@ -29,8 +29,9 @@ import numpy as np
 from click.testing import CliRunner
 
 from enclose_cli.main import main as cli
-from enclose_env.episode import load_episode
-from enclose_env.html_view import load_plan, write_episode_html
+from enclose_env.io.episode import load_episode
+from enclose_env.io.plan_file import load_plan
+from enclose_env.viz.html_view import write_episode_html
 
 
 def _make_files(folder: Path) -> tuple[Path, Path]:

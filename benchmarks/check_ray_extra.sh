@@ -13,4 +13,4 @@ if "$venv/bin/pip" list 2>/dev/null | grep -i '^nvidia-'; then
     echo "check_ray_extra: a CUDA (nvidia-*) package came in" >&2; exit 1
 fi
 "$venv/bin/pip" list 2>/dev/null | grep -iE '^(ray|torch|gymnasium|numpy|pettingzoo|stable.baselines3) '
-"$venv/bin/python" -c "import ray, ray.tune, ray.rllib, agents.ray_tune; print('check_ray_extra: ok')"
+"$venv/bin/python" -c "import ray, ray.tune, ray.rllib, agents.tune; print('check_ray_extra: ok')"

@@ -1,6 +1,6 @@
 """Rewrite the tables in README.md and docs/ that mirror the code.
 
-Three tables are generated, each between a pair of HTML comment markers that stay in the page:
+Four blocks are generated, each between a pair of HTML comment markers that stay in the page:
 
 * ``<!-- cli-commands -->`` (README.md, docs/cli.md): every ``enclose`` subcommand registered in
   ``enclose_cli.main.SUBCOMMANDS`` (with a group's own subcommands) and its click help summary;
@@ -8,7 +8,9 @@ Three tables are generated, each between a pair of HTML comment markers that sta
   ``enclose_env.core.OBS_FIELDS`` in order, with the description of each field in
   ``enclose_env.core.OBS_DOCS`` (``enclose_env.core.observation_table``);
 * ``<!-- target-obs-fields -->`` (docs/evader.md): the target agent's observation layout
-  (``enclose_env.evader.target_observation_table``).
+  (``enclose_env.evader.target_observation_table``);
+* ``<!-- simulate-sample -->`` (docs/environment.md): what ``enclose simulate`` prints with its
+  defaults (less the wall-time line).
 
 Run ``python docs/build_docs.py`` after changing either; ``tests/test_readme.py`` fails while a page
 is stale and names this command. Adding an observation field means adding its line to ``OBS_DOCS``
@@ -31,7 +33,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
 PAGES: dict[str, tuple[str, ...]] = {
     "README.md": ("cli-commands",),
     "docs/cli.md": ("cli-commands",),
-    "docs/environment.md": ("obs-fields",),
+    "docs/environment.md": ("obs-fields", "simulate-sample"),
     "docs/evader.md": ("target-obs-fields",),
 }
 
@@ -84,7 +86,22 @@ def target_obs_table() -> str:
     return target_observation_table()
 
 
-GENERATORS = {"cli-commands": cli_table, "obs-fields": obs_table, "target-obs-fields": target_obs_table}
+def simulate_sample() -> str:
+    """What ``enclose simulate`` prints with its defaults (the paper's Fig. 3-4), less the wall-time
+    line, which differs from run to run."""
+    from click.testing import CliRunner
+
+    from enclose_cli.main import main as cli
+
+    result = CliRunner().invoke(cli, ["simulate"], catch_exceptions=False)
+    if result.exit_code != 0:
+        raise SystemExit(f"docs/build_docs.py: enclose simulate exited {result.exit_code}: {result.output}")
+    lines = [line for line in result.output.splitlines() if not line.startswith("wall time ")]
+    return "```\n" + "\n".join(lines).rstrip() + "\n```"
+
+
+GENERATORS = {"cli-commands": cli_table, "obs-fields": obs_table, "target-obs-fields": target_obs_table,
+              "simulate-sample": simulate_sample}
 
 
 def render(text: str, blocks: tuple[str, ...], cache: dict[str, str]) -> str:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from .errors import CliError, GuardedCommand
+from enclose_cli.errors import CliError, GuardedCommand
 
 #: benchmark name -> script in benchmarks/
 SCRIPTS = {

@@ -117,10 +117,12 @@ def describe(exc: BaseException, where: str) -> tuple[str, int] | None:
     return None
 
 
-def usage_error_line(exc: click.ClickException) -> str:
-    """One line for click's own errors (unknown option, value out of range, missing argument)."""
+def usage_error_line(exc: click.ClickException, fallback_where: str = "enclose") -> str:
+    """One line for click's own errors (unknown option, value out of range, missing argument).
+    ``fallback_where``: the command the arguments named, for errors click raises without a context
+    (an option given too few values)."""
     ctx = getattr(exc, "ctx", None)
-    where = ctx.command_path if ctx is not None else "enclose"
+    where = ctx.command_path if ctx is not None else fallback_where
     if not isinstance(exc, click.UsageError):
         return f"error: {where}: {_one_line(exc.format_message())}"
     return f"error: invalid arguments ({where}): {_one_line(exc.format_message())}; see '{where} --help'"
@@ -131,8 +133,8 @@ def error_boundary(ctx: click.Context) -> Iterator[None]:
     """Turn expected failures raised inside into one line and an exit status (see the module doc)."""
     try:
         yield
-    except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit, KeyboardInterrupt):
-        raise
+    except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit, KeyboardInterrupt, BrokenPipeError):
+        raise  # a closed pipe (output piped into `head`) is not a failure of the command
     except Exception as exc:
         path = ctx.command_path.split()
         if not path or path[0] != "enclose":  # a command invoked on its own (tests, embedding)

@@ -1,10 +1,10 @@
-"""``enclose evader OUTDIR``: the online experts against evasive targets (:mod:`agents.evader_study`)."""
+"""``enclose evader OUTDIR``: the online experts against evasive targets (:mod:`agents.evader.study`)."""
 
 from __future__ import annotations
 
 import click
 
-from .errors import GuardedCommand, check_writable
+from enclose_cli.errors import GuardedCommand, check_writable
 
 
 @click.command(cls=GuardedCommand, short_help="Train an evasive target and test the online experts against it.")
@@ -28,7 +28,7 @@ def evader(outdir: str, timesteps: int, envs: int, episodes: int, horizon: int, 
     evader_learning.png. Rerun with the same training options, it reuses OUTDIR/learned and only
     evaluates again."""
     check_writable(outdir, "OUTDIR", folder=True)
-    from agents.evader_study import StudySettings, results_table, run_study
+    from agents.evader.study import StudySettings, results_table, run_study
 
     settings = StudySettings(timesteps=timesteps, n_envs=envs, episodes=episodes, horizon=horizon, seed=seed,
                              warm_start_steps=warm_start_steps)

@@ -13,7 +13,7 @@ import sys
 
 import click
 
-from .errors import error_boundary, usage_error_line
+from enclose_cli.errors import error_boundary, usage_error_line
 
 #: subcommand name -> "module:attribute" of a click.Command
 SUBCOMMANDS = {
@@ -49,6 +49,20 @@ class LazyGroup(click.Group):
             raise
         return getattr(mod, attr)
 
+    def _command_path(self, args: list[str]) -> str:
+        """``enclose SUB [SUBSUB]`` as far as ``args`` name registered commands (options skipped)."""
+        words = [a for a in args if not a.startswith("-")]
+        path, cmd = ["enclose"], None
+        if words and words[0] in SUBCOMMANDS:
+            path.append(words[0])
+            try:
+                cmd = self.get_command(None, words[0])
+            except Exception:  # an import failure is reported by the command's own run
+                cmd = None
+            if isinstance(cmd, click.Group) and len(words) > 1 and words[1] in cmd.list_commands(None):
+                path.append(words[1])
+        return " ".join(path)
+
     def invoke(self, ctx):
         with error_boundary(ctx):
             return super().invoke(ctx)
@@ -63,7 +77,7 @@ class LazyGroup(click.Group):
             exc.show()
             sys.exit(exc.exit_code)
         except click.ClickException as exc:
-            click.echo(usage_error_line(exc), err=True)
+            click.echo(usage_error_line(exc, self._command_path(sys.argv[1:] if args is None else list(args))), err=True)
             sys.exit(exc.exit_code)
         except click.Abort:
             click.echo("Aborted!", err=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from enclose_env.episode import jsonable
+from enclose_env.io.episode import jsonable
 
 #: significant digits kept in printed JSON: every figure we compute is far less accurate than that,
 #: and 1e-10 relative is below any tolerance a user compares with
@@ -15,7 +15,7 @@ JSON_DIGITS = 10
 def round_floats(x: Any, digits: int | None = JSON_DIGITS) -> Any:
     """``x`` with every float rounded to ``digits`` significant digits (-35.99999999999999 -> -36.0;
     None keeps every digit), numpy scalars and arrays turned into Python numbers and lists, non-finite
-    floats into None (:func:`enclose_env.episode.jsonable`)."""
+    floats into None (:func:`enclose_env.io.episode.jsonable`)."""
     return jsonable(x, digits)
 
 

@@ -11,19 +11,24 @@ import math
 from pathlib import Path
 
 import click
+import numpy as np
 
-from enclose_env.config import MAX_LENGTH, EnvConfig
+from enclose_env.config import MAX_LENGTH, MAX_ROBOTS, MAX_SPEED, MAX_TURN_RATE, EnvConfig
 from enclose_env.geometry import default_formation_angles
 from enclose_env.scenarios import SCENARIO_NAMES, scenario_config
 from enclose_env.target import FIXED_TARGETS, from_csv, make_target
 
+from baselines.constraints import planning_fov_half_angle
 from baselines.expert import resolve_fov_margin
 from baselines.figures.planner import draw_plan, draw_planner_figures
-from baselines.plan_io import plan_arrays, plan_summary, save_npz_atomic
+from enclose_env.io.plan_file import save_plan_file
+
+from baselines.plan_io import plan_arrays, plan_summary
 from baselines.strategies import ONLINE, STRATEGIES, make_plan
 
-from .errors import GuardedCommand, check_writable
-from .output import json_line
+from enclose_cli.errors import GuardedCommand, check_writable
+from enclose_cli.options import PerRobot, per_robot, resolve_target
+from enclose_cli.output import json_line
 
 
 
@@ -51,17 +56,24 @@ def _nonneg(ctx, param, value):
     "nothing is written)."))
 @click.option("--strategy", type=click.Choice(STRATEGIES), default=None,
               help=_STRATEGY_HELP + "  [default: constant-scale; variable-scale in a scene with obstacles]")
-@click.option("--target", type=click.Choice(FIXED_TARGETS), default=None,
-              help="built-in target motion [default: paper-ellipse, or the scene's]")
+@click.option("--target", type=click.Choice((*FIXED_TARGETS, "csv")), default=None,
+              help="target motion: a built-in one, or csv with --target-csv [default: paper-ellipse, or the scene's]")
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
-              help="target velocity profile, CSV with header t,v,omega (instead of --target)")
+              help="target velocity profile, CSV with header t,v,omega (the target 'csv'; --target may be omitted)")
 @click.option("--scenario", type=click.Choice(SCENARIO_NAMES), default=None,
               help="scene (enclose_env.scenarios): its target motion (unless --target or --target-csv is "
                    "given), obstacles and safety radii; the strategies that plan around obstacles keep clear "
                    "of them, the others are refused")
-@click.option("--n-robots", type=click.IntRange(min=1), default=5, show_default=True)
-@click.option("--fov-deg", type=click.FloatRange(min=0, max=180, min_open=True, max_open=True), default=30.0,
-              show_default=True, help="camera half-angle beta, degrees")
+@click.option("--n-robots", type=click.IntRange(1, MAX_ROBOTS), default=5, show_default=True)
+@click.option("--fov-deg", type=PerRobot(0, 180, lo_open=True, hi_open=True), default=30.0, show_default=True,
+              help="camera half-angle beta, degrees: one value, or one per robot (e.g. 20,30,45,30,30)")
+@click.option("--camera-offset-deg", type=PerRobot(-180, 180), default=0.0, show_default=True,
+              help="camera mounting offset from the paper's axis, degrees: one value or one per robot")
+@click.option("--max-speed", type=PerRobot(0, MAX_SPEED, lo_open=True), default=None,
+              help="robot speed limit, m/s, one value or one per robot (strategies that bound their references "
+                   "by it)  [default: none]")
+@click.option("--max-turn-rate-deg", type=PerRobot(0, math.degrees(MAX_TURN_RATE), lo_open=True), default=None,
+              help="robot turn-rate limit, deg/s, one value or one per robot  [default: none]")
 @click.option("--d0", type=click.FloatRange(0, MAX_LENGTH, min_open=True), default=5.0, show_default=True, callback=_positive,
               help="prescribed formation radius d_0, m")
 @click.option("--alpha", type=click.FloatRange(0.0, 1.0), default=0.5, show_default=True,
@@ -80,7 +92,7 @@ def _nonneg(ctx, param, value):
                    "the noise options below (baselines.expert.auto_fov_margin)")
 @click.option("--bearing-noise-deg", type=click.FloatRange(0, 180), default=0.0, show_default=True,
               help="camera bearing noise std, degrees (for --fov-margin auto)")
-@click.option("--range-noise", type=click.FloatRange(min=0), default=0.0, show_default=True,
+@click.option("--range-noise", type=click.FloatRange(0, MAX_LENGTH), default=0.0, show_default=True,
               help="range noise std, m (for --fov-margin auto)")
 @click.option("--velocity-noise", type=(float, float), default=(0.0, 0.0), show_default=True,
               metavar="SIGMA_V SIGMA_OMEGA_DEG", help="noise std on the told target velocities (for --fov-margin auto)")
@@ -91,14 +103,15 @@ def _nonneg(ctx, param, value):
 @click.option("--json", "as_json", is_flag=True, help="print a one-line JSON summary")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
               help="draw the plan (motion, kappa/theta, beta, v, omega) as PNG into this folder")
-def plan(strategy, target, target_csv, scenario, n_robots, fov_deg, d0, alpha, target_radius, robot_safety_radius,
+def plan(strategy, target, target_csv, scenario, n_robots, fov_deg, camera_offset_deg, max_speed, max_turn_rate_deg,
+         d0, alpha, target_radius, robot_safety_radius,
          target_safety_radius, obstacle_margin, fov_margin_deg, bearing_noise_deg, range_noise, velocity_noise,
          kappa_max, out, as_json, plot_dir):
-    if target is not None and target_csv is not None:
-        raise click.UsageError("give either --target or --target-csv, not both")
     check_writable(out, "--out")
     check_writable(plot_dir, "--plot", folder=True)
-    cfg = EnvConfig(n_robots=n_robots, fov_half_angle=math.radians(fov_deg), formation_radius=d0,
+    rad = math.pi / 180.0
+    cfg = EnvConfig(n_robots=n_robots, fov_half_angle=per_robot(fov_deg, n_robots, "--fov-deg", rad),
+                    camera_offset=per_robot(camera_offset_deg, n_robots, "--camera-offset-deg", rad), formation_radius=d0,
                     bearing_noise_std=math.radians(bearing_noise_deg), range_noise_std=range_noise,
                     velocity_noise_std=(velocity_noise[0], math.radians(velocity_noise[1])))
     obstacles: tuple = ()
@@ -112,14 +125,19 @@ def plan(strategy, target, target_csv, scenario, n_robots, fov_deg, d0, alpha, t
     if strategy is None:
         strategy = "variable-scale" if obstacles else "constant-scale"
     # an infeasible plan raises InfeasiblePlanError: exit 3 through the error boundary, nothing written
-    motion = from_csv(target_csv) if target_csv else make_target(target or (cfg.target if scenario else "paper-ellipse"))
+    target = resolve_target(target, target_csv, cfg.target if scenario else "paper-ellipse")
+    motion = from_csv(target_csv) if target == "csv" else make_target(target)
     angles = default_formation_angles(n_robots)
     margin = resolve_fov_margin(fov_margin_deg, cfg, strategy)
     extra = {"obstacles": obstacles} if obstacles else {}
     if obstacle_margin is not None:
         extra["obstacle_margin"] = obstacle_margin
+    if max_speed is not None:
+        extra["max_speed"] = np.asarray(per_robot(max_speed, n_robots, "--max-speed"), dtype=float)
+    if max_turn_rate_deg is not None:
+        extra["max_turn_rate"] = np.asarray(per_robot(max_turn_rate_deg, n_robots, "--max-turn-rate-deg", rad), dtype=float)
     p = make_plan(strategy, motion, formation_radii=d0, formation_angles=angles,
-                  fov_half_angle=math.radians(fov_deg), kappa_max=kappa_max, target_radius=target_radius,
+                  fov_half_angle=planning_fov_half_angle(cfg), kappa_max=kappa_max, target_radius=target_radius,
                   robot_safety_radius=robot_safety_radius or 0.0, target_safety_radius=target_safety_radius or 0.0,
                   alpha=alpha, fov_margin=margin, **extra)
     target = motion
@@ -129,7 +147,7 @@ def plan(strategy, target, target_csv, scenario, n_robots, fov_deg, d0, alpha, t
         info.update(scenario=scenario, n_obstacles=len(obstacles),
                     **{k: p.meta[k] for k in ("d_wall_min", "min_obstacle_clearance", "obstacle_margin") if k in p.meta})
     if out:
-        save_npz_atomic(out, arrays)
+        save_plan_file(out, arrays)
     if plot_dir:
         draw_plan(p, target, Path(plot_dir) / f"plan_{strategy}.png", arrays)
     if as_json:

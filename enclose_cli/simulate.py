@@ -14,63 +14,24 @@ from typing import Any
 
 import click
 
-from enclose_env.config import MAX_LENGTH, VELOCITY_SOURCES, EnvConfig
+from enclose_env.config import (MAX_DT, MAX_LENGTH, MAX_ROBOTS, MAX_SPEED, MAX_STEPS, MAX_TURN_RATE, MIN_DT,
+                                VELOCITY_SOURCES, EnvConfig)
 from enclose_env.metrics import format_intervals
 from enclose_env.target import TARGETS
 from enclose_env.rollout import reset_perturbation, run_episode
 from enclose_env.scenarios import SCENARIO_NAMES, scenario_fields
 
-from .errors import GuardedCommand, check_writable
-from .output import json_line, round_floats
+from enclose_cli.errors import GuardedCommand, check_writable
+from enclose_cli.options import PerRobot, per_robot, resolve_target
+from enclose_cli.output import json_line, round_floats
 
 DEFAULT_DURATION = 200.0  #: s, the paper's scenario length (every built-in target)
-
-
-class PerRobot(click.ParamType):
-    """One number for the whole team or a comma-separated list of one number per robot (1..N), each
-    in [lo, hi] (open ends where asked): a float or a tuple of floats. The count is checked against
-    --n-robots once every option is known (:func:`_per_robot`)."""
-
-    name = "X|X1,..,XN"
-
-    def __init__(self, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
-        self.lo, self.hi, self.lo_open, self.hi_open = lo, hi, lo_open, hi_open
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, (float, int, tuple)):
-            return value
-        parts = [p.strip() for p in str(value).split(",")]
-        out = []
-        for p in parts:
-            try:
-                x = float(p)
-            except ValueError:
-                self.fail(f"{value!r}: {p!r} is not a number (give one value or one per robot, comma-separated)",
-                          param, ctx)
-            bad = (not math.isfinite(x) or (x <= self.lo if self.lo_open else x < self.lo)
-                   or (x >= self.hi if self.hi_open else x > self.hi))
-            if bad:
-                rng = f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
-                self.fail(f"{value!r}: {p} is outside the allowed range {rng}", param, ctx)
-            out.append(x)
-        return out[0] if len(out) == 1 else tuple(out)
-
-
-def _per_robot(value, n: int, option: str, scale: float = 1.0):
-    """A PerRobot value times ``scale``, with a list's length checked against N (one-line error)."""
-    if isinstance(value, tuple):
-        if len(value) != n:
-            raise click.BadParameter(
-                f"{','.join(f'{x:g}' for x in value)} has {len(value)} values; give one value or "
-                f"--n-robots = {n} (one per robot, robots 1..{n})", param_hint=option)
-        return tuple(x * scale for x in value)
-    return value * scale
 
 
 def _default_horizon(target: str, target_csv: str | None, dt: float) -> int:
     """Steps that cover the target's whole motion: 200 s for the built-ins, the CSV's own length."""
     duration = DEFAULT_DURATION
-    if target == "csv" and target_csv:
+    if target == "csv":
         from enclose_env.target import from_csv
 
         duration = from_csv(target_csv).duration
@@ -79,8 +40,8 @@ def _default_horizon(target: str, target_csv: str | None, dt: float) -> int:
 
 def _build_config(opts: dict[str, Any]) -> EnvConfig:
     scene = scenario_fields(opts["scenario"]) if opts.get("scenario") else {}
-    if opts["target"] is None:  # the scene's target motion, or the paper's
-        opts["target"] = scene.get("target", "paper-ellipse")
+    # a CSV means the csv target; else the one named, the scene's, or the paper's ellipse
+    opts["target"] = resolve_target(opts["target"], opts["target_csv"], scene.get("target", "paper-ellipse"))
     scene.pop("target", None)
     horizon = opts["horizon"]
     if horizon is None:
@@ -90,14 +51,14 @@ def _build_config(opts: dict[str, Any]) -> EnvConfig:
     turn = opts["max_turn_rate_deg"]
     return EnvConfig(**scene).replace(
         n_robots=n,
-        fov_half_angle=_per_robot(opts["fov_deg"], n, "--fov-deg", rad),
-        camera_offset=_per_robot(opts["camera_offset_deg"], n, "--camera-offset-deg", rad),
+        fov_half_angle=per_robot(opts["fov_deg"], n, "--fov-deg", rad),
+        camera_offset=per_robot(opts["camera_offset_deg"], n, "--camera-offset-deg", rad),
         formation_radius=opts["d0"],
         target_radius=opts["target_radius"],
         dt=opts["dt"],
         horizon=horizon,
-        max_speed=_per_robot(opts["max_speed"], n, "--max-speed"),
-        max_turn_rate=(EnvConfig.max_turn_rate if turn is None else _per_robot(turn, n, "--max-turn-rate-deg", rad)),
+        max_speed=per_robot(opts["max_speed"], n, "--max-speed"),
+        max_turn_rate=(EnvConfig.max_turn_rate if turn is None else per_robot(turn, n, "--max-turn-rate-deg", rad)),
         target=opts["target"],
         target_csv=opts["target_csv"],
         init_position_noise=opts["init_noise"],
@@ -128,7 +89,7 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
     lines = [
         f"policy {policy} | target {cfg.target} | {summary['n_steps']} steps of dt = {cfg.dt:g} s "
         f"({summary['duration']:.1f} s) | N = {n} | beta = "
-        f"{'/'.join(f'{math.degrees(b):.1f}' for b in cfg._per_robot('fov_half_angle'))} deg | "
+        f"{'/'.join(f'{math.degrees(b):.1f}' for b in cfg.per_robot_as_given('fov_half_angle'))} deg | "
         f"d0 = {cfg.formation_radius:g} m | seed {seed}" + (f" | {len(cfg.obstacles)} obstacles" if cfg.obstacles else ""),
         "",
         f"{'robot':>5} {'theta_0i':>9} {'in FOV':>7} {'min margin':>10} {'|d-d0| mean/max':>16} "
@@ -173,33 +134,33 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
               help="Scene (enclose_env.scenarios): its target motion (unless --target is given), obstacles and "
                    "occlusion; expert:variable-scale plans around the obstacles, other policies meet them.")
 @click.option("--target-csv", type=click.Path(dir_okay=False), default=None,
-              help="CSV with header t,v,omega (with --target csv).")
+              help="Target velocity profile, CSV with header t,v,omega (the target 'csv'; --target may be omitted).")
 @click.option("--target-policy", type=click.Path(dir_okay=False), default=None,
               help="With an evasive --target: a trained target policy (enclose evader's OUTDIR/learned/"
                    "evader.safetensors) steers it instead of its scripted law.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
-@click.option("--n-robots", type=click.IntRange(min=1), default=5, show_default=True)
+@click.option("--n-robots", type=click.IntRange(1, MAX_ROBOTS), default=5, show_default=True)
 @click.option("--fov-deg", type=PerRobot(0, 180, lo_open=True, hi_open=True), default=30.0, show_default=True,
               help="FOV half-angle beta (deg): one value, or one per robot (e.g. 20,30,45,30,30).")
 @click.option("--camera-offset-deg", type=PerRobot(-180, 180), default=0.0, show_default=True,
               help="Camera mounting offset from the paper's axis (deg): one value or one per robot.")
 @click.option("--d0", type=click.FloatRange(0, MAX_LENGTH, min_open=True), default=5.0, show_default=True, help="Formation radius d_0 (m).")
 @click.option("--target-radius", type=click.FloatRange(0, MAX_LENGTH), default=0.0, show_default=True, help="Target size R (m), Sec. IV-F.")
-@click.option("--dt", type=click.FloatRange(0, min_open=True), default=0.1, show_default=True, help="Control period (s).")
-@click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps [default: the target's 200 s, or the CSV's length].")
-@click.option("--max-speed", type=PerRobot(0, MAX_LENGTH, lo_open=True), default=1.5, show_default=True,
+@click.option("--dt", type=click.FloatRange(MIN_DT, MAX_DT), default=0.1, show_default=True, help="Control period (s).")
+@click.option("--horizon", type=click.IntRange(1, MAX_STEPS), default=None, help="Steps [default: the target's 200 s, or the CSV's length].")
+@click.option("--max-speed", type=PerRobot(0, MAX_SPEED, lo_open=True), default=1.5, show_default=True,
               help="Robot speed limit (m/s): one value or one per robot.")
-@click.option("--max-turn-rate-deg", type=PerRobot(0, 1e6, lo_open=True), default=None,
+@click.option("--max-turn-rate-deg", type=PerRobot(0, math.degrees(MAX_TURN_RATE), lo_open=True), default=None,
               help="Robot turn-rate limit (deg/s): one value or one per robot  [default: 57.3, i.e. the config's 1 rad/s].")
-@click.option("--init-noise", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Start position noise std (m).")
+@click.option("--init-noise", type=click.FloatRange(0, MAX_LENGTH), default=0.0, show_default=True, help="Start position noise std (m).")
 @click.option("--init-heading-noise-deg", type=click.FloatRange(0, 180), default=0.0, show_default=True,
               help="Start heading noise std (deg).")
 @click.option("--velocity-source", type=click.Choice(VELOCITY_SOURCES), default="exact", show_default=True)
 @click.option("--bearing-noise-deg", type=click.FloatRange(0, 180), default=0.0, show_default=True, help="Camera bearing noise std (deg).")
-@click.option("--range-noise", type=click.FloatRange(min=0), default=0.0, show_default=True, help="Range noise std (m).")
+@click.option("--range-noise", type=click.FloatRange(0, MAX_LENGTH), default=0.0, show_default=True, help="Range noise std (m).")
 @click.option("--velocity-noise", type=(float, float), default=(0.0, 0.0), show_default=True,
               metavar="SIGMA_V SIGMA_OMEGA_DEG", help="Noise std on the told target (v m/s, omega deg/s).")
-@click.option("--latency-steps", type=click.IntRange(min=0), default=0, show_default=True, help="Measurement delay (steps).")
+@click.option("--latency-steps", type=click.IntRange(0, MAX_STEPS), default=0, show_default=True, help="Measurement delay (steps).")
 @click.option("--fov-margin", "fov_margin", default=None, metavar="DEG|auto",
               help="Expert planning margin on the FOV (deg), or 'auto' to derive it from the noise options "
                    "(baselines.expert.auto_fov_margin)  [default: 0.25].")
@@ -227,16 +188,22 @@ def simulate(**opts: Any) -> None:
     if save is not None and Path(save).suffix.lower() != ".npz":
         raise click.BadParameter(f"{save!r} must end with .npz", param_hint="--save")
     check_writable(save, "--save")
+    from baselines.policy_spec import parse_policy_spec
+
     from enclose_cli.policies import make_policy
 
+    try:
+        spec = parse_policy_spec(opts["policy"])
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--policy") from None
     kw: dict[str, Any] = {"trust_pickle": True} if opts["trust_pickle"] else {}
-    if opts["policy"].startswith("expert:"):
+    if spec.kind == "expert":
         from baselines.expert import resolve_fov_margin
 
         kw["delay_compensation"] = opts["delay_compensation"]
         if opts["fov_margin"] is not None:
             try:
-                kw["fov_margin"] = resolve_fov_margin(opts["fov_margin"], cfg, opts["policy"].split(":", 1)[1])
+                kw["fov_margin"] = resolve_fov_margin(opts["fov_margin"], cfg, spec.strategy)
             except ValueError as exc:
                 raise click.BadParameter(str(exc), param_hint="--fov-margin") from None
     target_policy = None
@@ -245,19 +212,20 @@ def simulate(**opts: Any) -> None:
             evasive = [n for n, s in TARGETS.items() if s.reactive]
             raise click.BadParameter(f"needs an evasive --target (one of {evasive}), got {cfg.target!r}",
                                      param_hint="--target-policy")
-        from agents.model_format import load_policy
+        from agents.models.format import load_policy
 
         target_policy = load_policy(opts["target_policy"], agent="target")
-    policy = make_policy(opts["policy"], **kw)
+    policy = make_policy(spec, **kw)
     summary, res = run_episode(
         cfg, policy, opts["seed"], start=plan_start if opts["start_on_plan"] else None,
         video=video, video_fps=opts["video_fps"], video_speed=opts["video_speed"], progress=opts["progress"],
         target_policy=target_policy,
     )
     if save is not None:
-        from enclose_env.episode import save_episode
+        from enclose_env.io.episode import save_episode
 
-        summary["episode_file"] = str(save_episode(save, res, policy=opts["policy"], seed=opts["seed"]))
+        summary["episode_file"] = str(save_episode(save, res, policy=opts["policy"], seed=opts["seed"],
+                                                       target_policy=opts["target_policy"]))
     if opts["as_json"]:
         # the config exactly (it must rebuild the run), the measured figures without float noise
         record = {"policy": opts["policy"], "seed": opts["seed"], "config": cfg.to_dict(), "metrics": round_floats(summary)}

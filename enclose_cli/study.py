@@ -1,4 +1,4 @@
-"""``enclose study OUTDIR``: the learned-vs-planned experiment (:mod:`agents.study`)."""
+"""``enclose study OUTDIR``: the learned-vs-planned experiment (:mod:`agents.study.runner`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .errors import GuardedCommand, check_writable
+from enclose_cli.errors import GuardedCommand, check_writable
 
 
 @click.command(cls=GuardedCommand, short_help="Run the learned-vs-planned study (resumable).")
@@ -55,7 +55,7 @@ def study(outdir: str, quick: bool, budget: str | None, seeds, recurrent_seeds, 
     if address is not None and engine != "ray":
         raise click.UsageError("--address is for --engine ray only")
     check_writable(outdir, "OUTDIR", folder=True)
-    from agents.study import LEARNERS, StudyConfig, run_study
+    from agents.study.runner import LEARNERS, StudyConfig, run_study
 
     if engine == "ray" and not report_only:
         import importlib.util

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 
-from .errors import GuardedCommand, check_writable
+from enclose_cli.errors import GuardedCommand, check_writable
 
 @click.command("train", cls=GuardedCommand, short_help="Train a parameter-sharing agent (SB3, BenchMARL or RLlib).")
 @click.option(
@@ -77,12 +77,19 @@ def train(engine, algo, config_path, timesteps, out_dir, seed, warm, dagger, res
         click.echo("train: loading torch and Stable-Baselines3, building the envs and the model ...", err=True)
     import torch
 
-    from agents.train import HYPERPARAMS_DIR
-    from agents.train import train as run_train
+    from agents.sb3.train import HYPERPARAMS_DIR
+    from agents.sb3.train import train as run_train
 
     torch.set_num_threads(threads)
-    if warm is not None and not warm.startswith("expert:"):
-        raise click.UsageError(f"--warm-start = {warm!r} must be expert:<strategy>")
+    if warm is not None:
+        from baselines.policy_spec import parse_policy_spec
+
+        try:
+            warm_kind = parse_policy_spec(warm).kind
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--warm-start") from None
+        if warm_kind != "expert":
+            raise click.UsageError(f"--warm-start = {warm!r} must be expert:<strategy>")
     if dagger and warm is None:
         raise click.UsageError("--dagger needs --warm-start expert:<strategy>")
     if out_dir is None and resume is None:
@@ -112,7 +119,7 @@ def _train_benchmarl(algo, config_path, timesteps, out_dir, seed, warm, dagger, 
         raise click.UsageError("--warm-start, --dagger and --resume are for --engine sb3 only")
     if out_dir is None:
         raise click.UsageError("give --out RUNDIR")
-    from agents.benchmarl_task import require_marl, train_run
+    from agents.benchmarl.task import require_marl, train_run
 
     try:
         require_marl()
@@ -136,7 +143,7 @@ def _train_rllib(algo, config_path, timesteps, out_dir, seed, warm, dagger, resu
         raise click.UsageError("--warm-start, --dagger and --resume are for --engine sb3 only")
     if out_dir is None:
         raise click.UsageError("give --out RUNDIR")
-    from agents.rllib_train import load_settings, require_ray
+    from agents.rllib.train import load_settings, require_ray
 
     load_settings(config_path)  # a bad settings file fails the same with or without the extra
     try:
@@ -145,7 +152,7 @@ def _train_rllib(algo, config_path, timesteps, out_dir, seed, warm, dagger, resu
         raise click.UsageError(str(exc)) from None
     import torch
 
-    from agents.rllib_train import train_rllib
+    from agents.rllib.train import train_rllib
 
     torch.set_num_threads(threads)
     check_writable(out_dir, "--out", folder=True)
@@ -155,7 +162,7 @@ def _train_rllib(algo, config_path, timesteps, out_dir, seed, warm, dagger, resu
 
 
 def load_yaml_task(config_path):
-    from agents.benchmarl_task import load_task_config
+    from agents.benchmarl.task import load_task_config
 
     return load_task_config(config_path)
 
@@ -196,11 +203,12 @@ def load_yaml_task(config_path):
     help="Bank seed: random target j gets seed EVAL_SEED_BASE + 10000 * seed + j.",
 )
 @click.option("--horizon", type=click.IntRange(min=1), default=None, help="Steps per episode (default 2000).")
-def evaluate(policies, out_dir, n_random, seed, horizon, trust_pickle):
+@click.option("--no-progress", is_flag=True, help="No progress output.")
+def evaluate(policies, out_dir, n_random, seed, horizon, trust_pickle, no_progress):
     """Roll every policy out on one fixed bank of episodes and write a comparison report."""
     from enclose_cli.policies import make_policy
 
-    from agents.evaluate import EvalBank, evaluate_policies, write_report
+    from agents.evaluation.evaluate import EvalBank, evaluate_policies, write_report
 
     named = {}
     for spec in policies:
@@ -208,14 +216,10 @@ def evaluate(policies, out_dir, n_random, seed, horizon, trust_pickle):
         real = real or spec
         if name in named:
             raise click.UsageError(f"--policy {name!r} is given twice")
-        if real.startswith("expert:"):  # infeasible plans fall back to the rigid formation, reported
-            from agents.imitation import make_demo_expert
-
-            named[name] = make_demo_expert(real)
-        else:
-            named[name] = make_policy(real, trust_pickle=trust_pickle)
+        # an expert's infeasible plans fall back to the rigid formation, reported
+        named[name] = make_policy(real, trust_pickle=trust_pickle, default_fallback="rigid")
     check_writable(out_dir, "--out", folder=True)
     bank = EvalBank(n_random=n_random, seed=seed, horizon=horizon)
-    result = evaluate_policies(named, bank, progress=True)
+    result = evaluate_policies(named, bank, progress=not no_progress)
     path = write_report(result, out_dir)
     click.echo(f"report: {path}")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .errors import GuardedCommand, check_writable
+from enclose_cli.errors import GuardedCommand, check_writable
 
 
 @click.command("view", cls=GuardedCommand, short_help="Write a saved episode as one HTML page that plays it offline.")
@@ -20,7 +20,8 @@ def view(episode: str, plans: tuple[str, ...], out: str | None, title: str | Non
     `enclose plan --out`) as one HTML page that plays the episode in any browser, offline: the robots
     and their FOV wedges (green: target in view, red: not), trails and planned slots, a time slider,
     and beta_ti, d_i and theta_i over time, linked to the view."""
-    from enclose_env.html_view import load_plan, write_episode_html
+    from enclose_env.io.plan_file import load_plan
+    from enclose_env.viz.html_view import write_episode_html
 
     if out is None:
         out = str(Path(episode).with_suffix(".html"))

@@ -1,9 +1,11 @@
 """enclose-env: multi-robot target enclosing under camera field-of-view limits."""
 
-from .config import EnvConfig, RewardWeights
-from .core import OBS_DIM, OBS_FIELDS, EncloseCore
-from .target import TargetMotion
-from . import gym_env as _gym_env  # noqa: F401  (registers Enclose-v0)
+from enclose_env.config import EnvConfig, RewardWeights
+from enclose_env.core import OBS_DIM, OBS_FIELDS, EncloseCore
+from enclose_env.target import TargetMotion
+from enclose_env.envs.common import register_envs as _register_envs
+
+_register_envs()  # gymnasium.make("Enclose-v0") after `import enclose_env`
 
 __all__ = ["EnvConfig", "RewardWeights", "EncloseCore", "OBS_DIM", "OBS_FIELDS", "TargetMotion", "enclose_v0"]
 
@@ -14,6 +16,6 @@ def __getattr__(name: str):
     if name == "enclose_v0":
         import importlib
 
-        return importlib.import_module(".enclose_v0", __name__)
+        return importlib.import_module(".envs.enclose_v0", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 __version__ = "0.1.0"

@@ -18,94 +18,28 @@ import math
 
 import numpy as np
 
-from .compiled import njit_cached
-from .obstacles import obstacles_env
-
-from .sensing import usable_half_angle_scalar
+from enclose_env._layout import (  # noqa: F401  (the layout, re-exported for the core and the tests)
+    F_COLLISION, F_IN_FOV, F_TARGET_VISIBLE, F_UNSEEN_REASON, FLAG_ROWS, H_SHARED, I_ANGLE_ERROR, I_BEARING, I_D, I_FOV_MARGIN, I_REWARD, I_SCALE_ERROR, I_SLOT_DISTANCE,
+    I_THETA, INFO_ROWS, N_MEASURED, O_BEARING, O_CAMERA_OFFSET, O_FOV_HALF_ANGLE, O_FOV_MARGIN, O_LAST_OMEGA,
+    O_LAST_V, O_MAX_SPEED, O_MAX_TURN_RATE, O_PREVIEW, O_RANGE, O_SLOT_COS_ANGLE, O_SLOT_FX, O_SLOT_FY,
+    O_SLOT_RADIUS, O_SLOT_SIN_ANGLE, O_TARGET_AGE, O_TARGET_COS_HEADING, O_TARGET_FX, O_TARGET_FY,
+    O_TARGET_OMEGA, O_TARGET_OMEGADOT, O_TARGET_SHARED, O_TARGET_SIN_HEADING, O_TARGET_V, O_TARGET_VDOT,
+    O_TARGET_VISIBLE, O_TIME_FRACTION, OBS_FIELDS, OUT_OF_RANGE, OUTSIDE_FOV, P_CAMERA, P_CAMERA_RANGE, P_DT,
+    P_HORIZON, P_INV_AGE_SCALE, P_INV_SCALE, P_OBS_CLIP, P_OBSTACLES, P_ROBOT_SAFETY_RADIUS, P_SENSE_IN_KERNEL,
+    P_SHARE, P_TARGET_RADIUS, P_TARGET_SAFETY_RADIUS, P_TERMINATE_ON_COLLISION, P_W_COLLISION, P_W_CONTROL,
+    P_W_FORMATION, P_W_FOV, P_W_FOV_EXCESS, PAR, RC_CAMERA_COS, RC_CAMERA_SIN, RC_D0, RC_FOV_HALF_ANGLE,
+    RC_INV_FOV_HALF_ANGLE, RC_INV_MAX_SPEED, RC_INV_MAX_TURN_RATE, RC_MAX_SPEED, RC_MAX_TURN_RATE,
+    RC_OBS_CAMERA_OFFSET, RC_OBS_FOV_HALF_ANGLE, RC_OBS_MAX_SPEED, RC_OBS_MAX_TURN_RATE, RC_SLOT_COS,
+    RC_SLOT_RADIUS_OBS, RC_SLOT_SIN, RC_SLOT_X, RC_SLOT_Y, RC_THETA0, ROBOT_CONST, STEP_BAD_ACTION,
+    STEP_NEEDS_RESET, STEP_OK, T_OMEGA, T_OMEGADOT, T_PHI, T_V, T_VDOT, T_X, T_Y, TABLE_COLUMNS, VISIBLE,
+    StepCode, UnseenReason,
+)
+from enclose_env.dynamics import arc_step
+from enclose_env.obstacles import obstacles_env
+from enclose_env.sensing import usable_half_angle_scalar
+from enclose_env.util.compiled import njit_cached
 
 TWO_PI = 2.0 * math.pi
-
-#: rows of the ``info`` block filled by :func:`step_observe` (its row I_REWARD holds the rewards)
-INFO_ROWS = ("bearing", "fov_margin", "d", "theta", "scale_error", "angle_error", "slot_distance")
-#: rows of the int8 ``flags`` block of :func:`step_observe`: three 0/1 rows (read as bool) and the
-#: unseen_reason codes (``obstacles.UNSEEN_REASONS``)
-FLAG_ROWS = ("in_fov", "target_visible", "collision", "unseen_reason")
-#: entries of the ``par`` vector of :func:`step_observe`
-PAR = (
-    "dt", "inv_observation_scale", "target_radius",
-    "w_fov", "w_fov_excess", "w_formation", "w_control", "obs_clip", "horizon",
-    "camera", "camera_range", "share", "sense_in_kernel", "inv_age_scale",
-    "robot_safety_radius", "target_safety_radius", "w_collision", "terminate_on_collision",
-)
-#: observation layout, one row per robot (the meaning of each column: ``core.OBS_DOCS``)
-OBS_FIELDS = (
-    "bearing", "fov_margin", "range", "target_fx", "target_fy", "target_cos_heading", "target_sin_heading",
-    "target_v", "target_omega", "target_vdot", "target_omegadot", "last_v", "last_omega",
-    "slot_fx", "slot_fy", "slot_cos_angle", "slot_sin_angle", "slot_radius", "time_fraction",
-    "target_visible", "target_age", "target_shared",
-    "fov_half_angle", "camera_offset", "max_speed", "max_turn_rate",
-)
-#: columns of ``robot_const`` (N, len(ROBOT_CONST)): per-robot constants (a heterogeneous team's
-#: half-angle, speed limits and camera mounting are per robot; the last four are observation columns)
-ROBOT_CONST = (
-    "camera_cos", "camera_sin", "theta0", "d0", "slot_x", "slot_y", "slot_cos", "slot_sin", "slot_radius_obs",
-    "fov_half_angle", "inv_fov_half_angle", "max_speed", "max_turn_rate", "inv_max_speed", "inv_max_turn_rate",
-    "obs_fov_half_angle", "obs_camera_offset", "obs_max_speed", "obs_max_turn_rate",
-)
-#: columns of the target table (M, K + 1, 7)
-TABLE_COLUMNS = ("x", "y", "phi", "v", "omega", "vdot", "omegadot")
-
-# Named indices, used inside the compiled code (numba folds module-level ints into constants).
-(
-    P_DT, P_INV_SCALE, P_TARGET_RADIUS,
-    P_W_FOV, P_W_FOV_EXCESS, P_W_FORMATION, P_W_CONTROL, P_OBS_CLIP, P_HORIZON,
-    P_CAMERA, P_CAMERA_RANGE, P_SHARE, P_SENSE_IN_KERNEL, P_INV_AGE_SCALE,
-    P_ROBOT_SAFETY_RADIUS, P_TARGET_SAFETY_RADIUS, P_W_COLLISION, P_TERMINATE_ON_COLLISION,
-) = range(len(PAR))
-#: ``par`` holds PAR, then the obstacle scalars (``obstacles.OPAR``) from index P_OPAR on: one argument
-P_OPAR = len(PAR)
-(
-    O_BEARING, O_FOV_MARGIN, O_RANGE, O_TARGET_FX, O_TARGET_FY, O_TARGET_COS_HEADING, O_TARGET_SIN_HEADING,
-    O_TARGET_V, O_TARGET_OMEGA, O_TARGET_VDOT, O_TARGET_OMEGADOT, O_LAST_V, O_LAST_OMEGA,
-    O_SLOT_FX, O_SLOT_FY, O_SLOT_COS_ANGLE, O_SLOT_SIN_ANGLE, O_SLOT_RADIUS, O_TIME_FRACTION,
-    O_TARGET_VISIBLE, O_TARGET_AGE, O_TARGET_SHARED,
-    O_FOV_HALF_ANGLE, O_CAMERA_OFFSET, O_MAX_SPEED, O_MAX_TURN_RATE,
-) = range(len(OBS_FIELDS))
-(I_BEARING, I_FOV_MARGIN, I_D, I_THETA, I_SCALE_ERROR, I_ANGLE_ERROR, I_SLOT_DISTANCE) = range(len(INFO_ROWS))
-I_REWARD = len(INFO_ROWS)
-F_IN_FOV, F_TARGET_VISIBLE, F_COLLISION, F_UNSEEN_REASON = range(len(FLAG_ROWS))
-(
-    RC_CAMERA_COS, RC_CAMERA_SIN, RC_THETA0, RC_D0, RC_SLOT_X, RC_SLOT_Y, RC_SLOT_COS, RC_SLOT_SIN,
-    RC_SLOT_RADIUS_OBS, RC_FOV_HALF_ANGLE, RC_INV_FOV_HALF_ANGLE, RC_MAX_SPEED, RC_MAX_TURN_RATE,
-    RC_INV_MAX_SPEED, RC_INV_MAX_TURN_RATE, RC_OBS_FOV_HALF_ANGLE, RC_OBS_CAMERA_OFFSET, RC_OBS_MAX_SPEED,
-    RC_OBS_MAX_TURN_RATE,
-) = range(len(ROBOT_CONST))
-T_X, T_Y, T_PHI, T_V, T_OMEGA, T_VDOT, T_OMEGADOT = range(len(TABLE_COLUMNS))
-#: the observation columns a camera measures (held unchanged while the target is not seen): the first
-#: N_MEASURED fields, bearing .. target_sin_heading
-N_MEASURED = O_TARGET_SIN_HEADING + 1
-#: the first preview column (two per offset: v_t, omega_t) when ``preview_steps`` > 0
-O_PREVIEW = len(OBS_FIELDS)
-#: the held block: the N_MEASURED measured columns, then 1.0 where they came from the team
-H_SHARED = N_MEASURED
-
-
-def _check_names(names: tuple[str, ...], prefix: str, aliases: dict[str, str]) -> None:
-    """Each constant PREFIX_NAME must equal the index of its entry: a reordered tuple fails at import."""
-    g = globals()
-    for k, n in enumerate(names):
-        const = prefix + aliases.get(n, n).upper()
-        if g.get(const) != k:
-            raise ImportError(f"{const} must be {k} (the index of {n!r})")
-
-
-_check_names(PAR, "P_", {"inv_observation_scale": "inv_scale"})
-_check_names(OBS_FIELDS, "O_", {})
-_check_names(INFO_ROWS, "I_", {})
-_check_names(FLAG_ROWS, "F_", {})
-_check_names(ROBOT_CONST, "RC_", {})
-_check_names(TABLE_COLUMNS, "T_", {})
-
 
 @njit_cached(nogil=True)
 def _wrap(a: float) -> float:
@@ -136,49 +70,13 @@ def _write_measured(o, fx: float, fy: float, hc: float, hs: float, rc, par) -> N
     o[O_TARGET_SIN_HEADING] = hs
 
 
-# The camera model as helpers, for :func:`_sense_env` (the noisy or delayed path).
-# :func:`step_observe` writes the same logic out inline: calling these per robot there made the
-# camera model cost 30-40 % of the step at B = 4096, written out it costs a few per cent.
-@njit_cached(nogil=True)
-def _store(obs, held, seen_step, b: int, i: int, k_meas: int, shared: float) -> None:
-    """Robot i of env b has a measurement (its own, or the team's when ``shared`` = 1): keep it."""
-    for c in range(N_MEASURED):
-        held[b, i, c] = obs[b, i, c]
-    held[b, i, H_SHARED] = shared
-    seen_step[b, i] = k_meas
-
-
-@njit_cached(nogil=True)
-def _hold(obs, held, b: int, i: int, seen: int) -> None:
-    """Robot i of env b (whose measurement is from step ``seen``, -1: none) has no measurement now:
-    its last one, unchanged, or the unknown value."""
-    if seen >= 0:
-        for c in range(N_MEASURED):
-            obs[b, i, c] = held[b, i, c]
-    else:
-        for c in range(N_MEASURED):
-            obs[b, i, c] = 0.0
-        obs[b, i, O_TARGET_COS_HEADING] = 1.0
-
-
-@njit_cached(nogil=True)
-def _flags(obs, held, b: int, i: int, vis: float, seen: int, k_now: int, par) -> None:
-    """target_visible (``vis``), target_age, target_shared of robot i of env b."""
-    clip = par[P_OBS_CLIP]
-    obs[b, i, O_TARGET_VISIBLE] = vis
-    if seen >= 0:
-        obs[b, i, O_TARGET_AGE] = min((k_now - seen) * par[P_DT] * par[P_INV_AGE_SCALE], clip)
-        obs[b, i, O_TARGET_SHARED] = held[b, i, H_SHARED]
-    else:
-        obs[b, i, O_TARGET_AGE] = clip
-        obs[b, i, O_TARGET_SHARED] = 0.0
-
-
-@njit_cached(nogil=True)
+@njit_cached(nogil=True, inline="always")
 def _sense_env(b, obs, visible, robots, held, seen_step, k_now, k_meas, robot_const, par) -> None:
-    """Camera sensing of env b: turn the measured columns of ``obs[b]`` (all robots' measurements, as
-    if every camera saw the target, taken at step ``k_meas``) into what each robot knows at step
-    ``k_now`` (k_now - k_meas = the latency).
+    """Camera sensing of env b, the one camera model: turn the measured columns of ``obs[b]`` (all
+    robots' measurements, as if every camera saw the target, taken at step ``k_meas``) into what each
+    robot knows at step ``k_now`` (k_now - k_meas = the latency). :func:`step_observe` applies it to
+    the exact measurements of the step; the core applies it through :func:`sense` after replacing them
+    by noisy or delayed ones.
 
     * ``sensing = 'full'`` (par camera = 0): every robot measures; ``target_visible`` = 1.
     * ``'camera'``: robot i measures only where ``visible[b, i]`` (target in its usable FOV and within
@@ -189,44 +87,84 @@ def _sense_env(b, obs, visible, robots, held, seen_step, k_now, k_meas, robot_co
       does), marked ``target_shared`` = 1. Otherwise it keeps ``held`` unchanged; a robot with no
       measurement yet gets the unknown value (zeros, heading (1, 0), ``target_age`` at the clip).
     * ``target_age`` = (k_now - step of the measurement held) dt / age scale, clipped.
-
-    :func:`step_observe` does the same inline when the measurements are exact (no second pass).
     """
     N = robots.shape[1]
-    o_b = obs[b]
+    age = min((k_now - k_meas) * par[P_DT] * par[P_INV_AGE_SCALE], par[P_OBS_CLIP])  # of this step's measurement
     if par[P_CAMERA] == 0.0:
-        age = min((k_now - k_meas) * par[P_DT] * par[P_INV_AGE_SCALE], par[P_OBS_CLIP])
         for i in range(N):
-            o_b[i, O_TARGET_VISIBLE] = 1.0
-            o_b[i, O_TARGET_AGE] = age
-            o_b[i, O_TARGET_SHARED] = 0.0
+            obs[b, i, O_TARGET_VISIBLE] = 1.0
+            obs[b, i, O_TARGET_AGE] = age
+            obs[b, i, O_TARGET_SHARED] = 0.0
         return
+    share, delayed = par[P_SHARE] != 0.0, k_now != k_meas
+    inv_scale, clip, dt, inv_age = par[P_INV_SCALE], par[P_OBS_CLIP], par[P_DT], par[P_INV_AGE_SCALE]
     n_vis = 0
     px = py = hx = hy = 0.0
-    share = par[P_SHARE] != 0.0
-    scale = 1.0 / par[P_INV_SCALE]
+    for i in range(N):
+        o, h = obs[b, i], held[b, i]
+        if visible[b, i]:  # keeps its measurement (target_visible = 1, target_shared = 0 as the step wrote them)
+            for c in range(N_MEASURED):
+                h[c] = o[c]
+            h[H_SHARED] = 0.0
+            seen_step[b, i] = k_meas
+            if delayed:
+                o[O_TARGET_AGE] = age
+            if share:  # this robot's measurement of the target, in the world frame
+                n_vis += 1
+                c_i, s_i = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
+                fx, fy = o[O_TARGET_FX] / inv_scale, o[O_TARGET_FY] / inv_scale
+                hc, hs = o[O_TARGET_COS_HEADING], o[O_TARGET_SIN_HEADING]
+                px += robots[b, i, 0] + c_i * fx - s_i * fy
+                py += robots[b, i, 1] + s_i * fx + c_i * fy
+                hx += c_i * hc - s_i * hs
+                hy += s_i * hc + c_i * hs
+        elif not share:  # its last measurement, or the unknown value (with share: below)
+            o[O_TARGET_VISIBLE] = 0.0
+            seen = seen_step[b, i]
+            if seen >= 0:
+                for c in range(N_MEASURED):
+                    o[c] = h[c]
+                o[O_TARGET_AGE] = min((k_now - seen) * dt * inv_age, clip)
+                o[O_TARGET_SHARED] = h[H_SHARED]
+            else:
+                for c in range(N_MEASURED):
+                    o[c] = 0.0
+                o[O_TARGET_COS_HEADING] = 1.0
+                o[O_TARGET_AGE] = clip
+                o[O_TARGET_SHARED] = 0.0
+    if not share:
+        return
     for i in range(N):
         if visible[b, i]:
-            n_vis += 1
-            if share:
-                c, s = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
-                fx, fy = o_b[i, O_TARGET_FX] * scale, o_b[i, O_TARGET_FY] * scale
-                hc, hs = o_b[i, O_TARGET_COS_HEADING], o_b[i, O_TARGET_SIN_HEADING]
-                px += robots[b, i, 0] + c * fx - s * fy
-                py += robots[b, i, 1] + s * fx + c * fy
-                hx += c * hc - s * hs
-                hy += s * hc + c * hs
-    for i in range(N):
-        o, vis = o_b[i], visible[b, i]
-        if vis:
-            _store(obs, held, seen_step, b, i, k_meas, 0.0)
-        elif share and n_vis > 0:
-            c, s = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
-            _team(o, px, py, hx, hy, n_vis, robots[b, i, 0], robots[b, i, 1], c, s, robot_const[i], par)
-            _store(obs, held, seen_step, b, i, k_meas, 1.0)
+            continue
+        o = obs[b, i]
+        if n_vis > 0:  # the team's, in its own frame
+            o[O_TARGET_VISIBLE] = 0.0
+            c_i, s_i = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
+            _team(o, px, py, hx, hy, n_vis, robots[b, i, 0], robots[b, i, 1], c_i, s_i, robot_const[i], par)
+            for c in range(N_MEASURED):
+                held[b, i, c] = o[c]
+            held[b, i, H_SHARED] = 1.0
+            seen_step[b, i] = k_meas
+            o[O_TARGET_SHARED] = 1.0
+            if delayed:
+                o[O_TARGET_AGE] = age
+            continue
+        h = held[b, i]
+        # the same hold as above (written out twice: a helper call here slowed the whole step)
+        o[O_TARGET_VISIBLE] = 0.0
+        seen = seen_step[b, i]
+        if seen >= 0:
+            for c in range(N_MEASURED):
+                o[c] = h[c]
+            o[O_TARGET_AGE] = min((k_now - seen) * dt * inv_age, clip)
+            o[O_TARGET_SHARED] = h[H_SHARED]
         else:
-            _hold(obs, held, b, i, seen_step[b, i])
-        _flags(obs, held, b, i, 1.0 if vis else 0.0, seen_step[b, i], k_now, par)
+            for c in range(N_MEASURED):
+                o[c] = 0.0
+            o[O_TARGET_COS_HEADING] = 1.0
+            o[O_TARGET_AGE] = clip
+            o[O_TARGET_SHARED] = 0.0
 
 
 @njit_cached(nogil=True)
@@ -245,8 +183,9 @@ def _team(o, px, py, hx, hy, n_vis, x, y, c, s, rc, par) -> None:
 
 @njit_cached(nogil=True)
 def sense(obs, visible, robots, held, seen_step, step_count, meas_step, robot_const, par) -> None:
-    """:func:`_sense_env` for every env, after the core replaced the measured columns by noisy or
-    delayed ones (``meas_step`` (B,): the step each env's measurement was taken at)."""
+    """:func:`_sense_env` for every env, after :func:`step_observe` (with par sense_in_kernel = 0) wrote
+    the observations and the core replaced their measured columns by noisy or delayed ones
+    (``meas_step`` (B,): the step each env's measurement was taken at)."""
     for b in range(obs.shape[0]):
         _sense_env(b, obs, visible, robots, held, seen_step, step_count[b], meas_step[b], robot_const, par)
 
@@ -264,16 +203,16 @@ def step_observe(
     done: np.ndarray,  # (2, B) bool out: truncated (the horizon is reached), terminated (a collision
     # with par terminate_on_collision set; a terminated env is not truncated and needs a reset)
     robot_const: np.ndarray,  # (N, len(ROBOT_CONST))
-    par: np.ndarray,  # (len(PAR) + len(OPAR),) the scalars named in PAR, then obstacles.OPAR
+    par: np.ndarray,  # (len(PAR),) the scalars named in PAR
     preview: np.ndarray,  # (K,) int64 step offsets of the preview columns
     held: np.ndarray,  # (B, N, N_MEASURED + 1) float32: each robot's last measurement (camera sensing)
     seen_step: np.ndarray,  # (B, N) int64: the step of that measurement, -1 for none
     obs: np.ndarray,  # (B, N, O_PREVIEW + 2 K) float32 out
     info: np.ndarray,  # (len(INFO_ROWS) + 1, B, N) float64 out: INFO_ROWS, then the rewards (I_REWARD)
     flags: np.ndarray,  # (len(FLAG_ROWS), B, N) int8 out: in_fov; visible (the camera detects the
-    # target: in_fov and within camera_range); collision (each 0/1); unseen_reason (obstacles.UNSEEN_REASONS)
+    # target: in_fov and within camera_range); collision (each 0/1); unseen_reason (UnseenReason codes)
     obstacles: tuple,  # enclose_env.obstacles.pack(...): circles, vertices, boxes, offsets; obstacles_env
-    # runs when par[P_OPAR] (OPAR's "active") != 0
+    # runs when par[P_OBSTACLES] != 0
 ) -> int:
     """One step of every robot and its sensing.
 
@@ -286,27 +225,28 @@ def step_observe(
     Collisions (Section IV-F): d_i < R_r + R_t, or two robots closer than 2 R_r.
     Obstacles and occlusion (when active): :func:`enclose_env.obstacles.obstacles_env`, per env, after
     the collision test and before the camera model.
-    Returns 0, or without touching anything 1 (a NaN or inf action) or 2 (an env needs a reset).
+    Returns StepCode.OK, or without touching anything StepCode.BAD_ACTION (a NaN or inf action) or
+    StepCode.NEEDS_RESET (an env needs a reset).
     Few, merged arguments and outputs on purpose: at B = 1 each array argument costs the call about
     65 ns of type dispatch and each output the caller about 0.2 us to allocate, on a 5 us step.
     Reward = -w_fov [out of view] - w_excess min(excess, clip) - w_form min(|slot - p_i| / d_0i, clip)
     - w_ctrl |a|^2 - w_col [collision], excess = -margin / usable when out of view.
-    With par sense_in_kernel = 1 the camera model (:func:`_sense_env`) is applied here; the core
-    sets it to 0 and applies :func:`sense` itself when noise or latency change the measurements.
+    With par sense_in_kernel = 1 the camera model (:func:`_sense_env`) is applied here, per env after
+    its robots; the core sets it to 0 and applies :func:`sense` itself when noise or latency change the
+    measurements.
     """
     B, N = robots.shape[0], robots.shape[1]
     in_fov, visible, collision, reason = flags[F_IN_FOV], flags[F_TARGET_VISIBLE], flags[F_COLLISION], flags[F_UNSEEN_REASON]
     rewards = info[I_REWARD]
     truncated, terminated = done[0], done[1]
-    opar = par[P_OPAR:]
     terminate = do_step and par[P_TERMINATE_ON_COLLISION] != 0.0
     if do_step:  # validate before touching the state: a refused step leaves everything as it was
         for b in range(B):
             if needs_reset[b]:
-                return 2
+                return STEP_NEEDS_RESET
             for i in range(N):
                 if not (math.isfinite(actions[b, i, 0]) and math.isfinite(actions[b, i, 1])):
-                    return 1
+                    return STEP_BAD_ACTION
     dt = par[P_DT]
     inv_scale, target_radius = par[P_INV_SCALE], par[P_TARGET_RADIUS]
     w_fov, w_exc, w_form, w_ctrl = par[P_W_FOV], par[P_W_FOV_EXCESS], par[P_W_FORMATION], par[P_W_CONTROL]
@@ -316,9 +256,7 @@ def step_observe(
     hit_target, hit_robot = rr + rt, 2.0 * rr
     can_collide = hit_target > 0.0
     in_kernel = par[P_SENSE_IN_KERNEL] != 0.0
-    share = par[P_SHARE] != 0.0
-    inv_age = par[P_INV_AGE_SCALE]
-    obst_on = opar[0] != 0.0
+    obst_on = par[P_OBSTACLES] != 0.0
     circles, verts, boxes, offsets = obstacles
     last = table.shape[1] - 1
     K = preview.shape[0]
@@ -343,17 +281,8 @@ def step_observe(
             a0 = min(max(actions[b, i, 0], -1.0), 1.0)
             a1 = min(max(actions[b, i, 1], -1.0), 1.0)
             if do_step:
-                v, w = a0 * rc[RC_MAX_SPEED], a1 * rc[RC_MAX_TURN_RATE]
-                half = 0.5 * dt * w
-                sh, chh = math.sin(half), math.cos(half)
-                factor = sh / half if half != 0.0 else 1.0
-                chord = v * dt * factor
-                mid = phi + half
-                cm, sm = math.cos(mid), math.sin(mid)
-                x += chord * cm
-                y += chord * sm
-                phi = _wrap(mid + half)
-                ch, s_h = cm * chh - sm * sh, sm * chh + cm * sh  # cos, sin of the new heading
+                x, y, phi, ch, s_h = arc_step(x, y, phi, a0 * rc[RC_MAX_SPEED], a1 * rc[RC_MAX_TURN_RATE], dt)
+                phi = _wrap(phi)  # (ch, s_h: cos, sin of the new heading)
                 robots[b, i, 0], robots[b, i, 1], robots[b, i, 2] = x, y, phi
                 last_action[b, i, 0], last_action[b, i, 1] = a0, a1
             else:
@@ -383,7 +312,7 @@ def step_observe(
             in_fov[b, i] = margin >= 0.0
             vis = (margin >= 0.0 and rng <= cam_range) or not camera
             visible[b, i] = vis
-            reason[b, i] = 0 if vis else (1 if margin < 0.0 else 3)
+            reason[b, i] = VISIBLE if vis else (OUTSIDE_FOV if margin < 0.0 else OUT_OF_RANGE)
             la0, la1 = last_action[b, i, 0], last_action[b, i, 1]
             o = obs[b, i]
             o[O_BEARING] = _clip(beta * (1.0 / math.pi), clip)
@@ -425,7 +354,7 @@ def step_observe(
                 if collision[b, i]:
                     rewards[b, i] -= w_col
         if obst_on:
-            obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, opar, visible, collision, rewards, reason)
+            obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, par, visible, collision, rewards, reason)
         terminated[b] = False
         if terminate:
             for i in range(N):
@@ -440,65 +369,5 @@ def step_observe(
                 obs[b, i, O_PREVIEW + 2 * j] = _clip(pv[T_V] * robot_const[i, RC_INV_MAX_SPEED], clip)
                 obs[b, i, O_PREVIEW + 2 * j + 1] = _clip(pv[T_OMEGA] * robot_const[i, RC_INV_MAX_TURN_RATE], clip)
         if in_kernel and camera:
-            # The camera model of _sense_env, written out in a second pass over the env's robots:
-            # inside the loop above (or as helper calls) it slowed the whole step by 10-30 %.
-            k_now = step_count[b]
-            n_vis = 0
-            px = py = hx = hy = 0.0
-            for i in range(N):
-                o, h = obs[b, i], held[b, i]
-                if visible[b, i]:
-                    for c in range(N_MEASURED):
-                        h[c] = o[c]
-                    h[H_SHARED] = 0.0
-                    seen_step[b, i] = k_now
-                    if share:  # this robot's measurement of the target, in the world frame
-                        n_vis += 1
-                        c_i, s_i = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
-                        fx, fy = o[O_TARGET_FX] / inv_scale, o[O_TARGET_FY] / inv_scale
-                        hc, hs = o[O_TARGET_COS_HEADING], o[O_TARGET_SIN_HEADING]
-                        px += robots[b, i, 0] + c_i * fx - s_i * fy
-                        py += robots[b, i, 1] + s_i * fx + c_i * fy
-                        hx += c_i * hc - s_i * hs
-                        hy += s_i * hc + c_i * hs
-                elif not share:  # hold (with share: after the team's measurement is known, below)
-                    o[O_TARGET_VISIBLE] = 0.0
-                    seen = seen_step[b, i]
-                    if seen >= 0:
-                        for c in range(N_MEASURED):
-                            o[c] = h[c]
-                        o[O_TARGET_AGE] = min((k_now - seen) * dt * inv_age, clip)
-                        o[O_TARGET_SHARED] = h[H_SHARED]
-                    else:
-                        for c in range(N_MEASURED):
-                            o[c] = 0.0
-                        o[O_TARGET_COS_HEADING] = 1.0
-                        o[O_TARGET_AGE] = clip
-            if not share:
-                continue
-            for i in range(N):
-                if visible[b, i]:
-                    continue
-                o = obs[b, i]
-                o[O_TARGET_VISIBLE] = 0.0
-                if n_vis > 0:
-                    c_i, s_i = math.cos(robots[b, i, 2]), math.sin(robots[b, i, 2])
-                    _team(o, px, py, hx, hy, n_vis, robots[b, i, 0], robots[b, i, 1], c_i, s_i, robot_const[i], par)
-                    for c in range(N_MEASURED):
-                        held[b, i, c] = o[c]
-                    held[b, i, H_SHARED] = 1.0
-                    seen_step[b, i] = k_now
-                    o[O_TARGET_SHARED] = 1.0
-                    continue
-                seen = seen_step[b, i]
-                if seen >= 0:
-                    for c in range(N_MEASURED):
-                        o[c] = held[b, i, c]
-                    o[O_TARGET_AGE] = min((k_now - seen) * dt * inv_age, clip)
-                    o[O_TARGET_SHARED] = held[b, i, H_SHARED]
-                else:
-                    for c in range(N_MEASURED):
-                        o[c] = 0.0
-                    o[O_TARGET_COS_HEADING] = 1.0
-                    o[O_TARGET_AGE] = clip
-    return 0
+            _sense_env(b, obs, visible, robots, held, seen_step, step_count[b], step_count[b], robot_const, par)
+    return STEP_OK

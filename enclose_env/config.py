@@ -2,7 +2,9 @@
 
 Every field is in SI units (m, s, rad). Construction validates every value and raises ``ValueError``
 naming the field, the value and the allowed range; :meth:`EnvConfig.from_dict` also rejects unknown
-keys with the list of known ones.
+keys with the list of known ones. Every number has a bounded physical range (the field comments name
+it; the constants below, ``MAX_LENGTH``, ``MAX_SPEED``, ...), so that no accepted value makes a run
+overflow to inf or NaN.
 """
 
 from __future__ import annotations
@@ -18,9 +20,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .geometry import default_formation_angles
-from .obstacles import MAX_OBSTACLES, Circle, Polygon, obstacle_from
-from .target import TARGETS
+from enclose_env.geometry import default_formation_angles
+from enclose_env.obstacles import MAX_OBSTACLES, Circle, Polygon, obstacle_from
+from enclose_env.target import TARGETS
 
 VELOCITY_SOURCES = ("exact", "estimated")
 SENSING_MODES = ("camera", "full")
@@ -34,6 +36,23 @@ PREVIEW_HORIZON = 10.0
 #: the largest length a config accepts, m: far beyond any robot scene, and small enough that squared
 #: distances and reference speeds (omega_t d) stay finite in float64
 MAX_LENGTH = 1e6
+#: the most robots a config accepts (the core's budget, enclose_env.util.budget.check_core, refuses far
+#: fewer on most machines: every step checks every pair of robots)
+MAX_ROBOTS = 1_000_000
+#: the most steps of an episode and of a measurement delay (the memory budget refuses long before)
+MAX_STEPS = 1_000_000_000
+#: control period range, s: [MIN_DT, MAX_DT] (a shorter period overflows the preview's step offsets,
+#: a longer one is no control loop)
+MIN_DT = 1e-4
+MAX_DT = 10.0
+#: the largest robot or target speed, m/s, and turn rate, rad/s: far beyond any robot, and small
+#: enough that a step's motion (speed x dt) and its square stay finite
+MAX_SPEED = 1e3
+MAX_TURN_RATE = 1e3
+#: the largest curvature bound of a random or evasive target, 1/m (a 1 mm turning radius)
+MAX_CURVATURE = 1e3
+#: the largest reward weight
+MAX_WEIGHT = 1e6
 #: the per-robot fields (heterogeneous teams): each is one number for the whole team or N numbers
 PER_ROBOT_FIELDS = ("fov_half_angle", "max_speed", "max_turn_rate", "camera_offset")
 
@@ -69,7 +88,7 @@ def _matches(hint, value) -> bool:
     real and finite and never bool, booleans must be bool, tuples may come as lists (YAML)."""
     if hint is float:
         return (isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
-                and math.isfinite(float(value)))
+                and _finite_real(value))
     if hint is int:
         return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
     if hint is bool:
@@ -93,6 +112,14 @@ def _matches(hint, value) -> bool:
     return True  # an annotation this checker does not know: left to the range checks
 
 
+def _finite_real(value) -> bool:
+    """float(value) is finite (an int too large for a float, 2**1100, is not)."""
+    try:
+        return math.isfinite(float(value))
+    except (OverflowError, TypeError, ValueError):
+        return False
+
+
 def check_field_types(obj) -> None:
     """ValueError naming the field, the value and the expected type unless every field of the
     dataclass ``obj`` has the type its annotation asks for. Driven by the annotations, so new fields
@@ -101,11 +128,11 @@ def check_field_types(obj) -> None:
     for f in dataclasses.fields(obj):
         hint, value = hints[f.name], getattr(obj, f.name)
         if (isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_, int, np.integer))
-                and not math.isfinite(float(value)) and _matches(hint, 0.5)):
+                and not _finite_real(value) and _matches(hint, 0.5)):
             raise ValueError(f"{f.name} must be finite, got {value!r}")
         if not _matches(hint, value):
             raise ValueError(
-                f"{f.name} must be {_type_name(hint)}, got {value!r} ({type(value).__name__})"
+                f"{f.name} must be {_type_name(hint)}, got {value!r:.80} ({type(value).__name__})"
             )
         if isinstance(value, list):
             object.__setattr__(obj, f.name, tuple(value))
@@ -116,23 +143,25 @@ def check_field_types(obj) -> None:
 def _check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False) -> None:
     try:
         x = float(value)
+    except OverflowError:
+        x = math.copysign(math.inf, value)  # an int beyond float: outside every range below
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+        raise ValueError(f"{name} must be a number, got {value!r:.80}") from None
     lo_s = "-inf" if lo is None else repr(lo)
     hi_s = "inf" if hi is None else repr(hi)
     rng = f"{'(' if lo_open or lo is None else '['}{lo_s}, {hi_s}{')' if hi_open or hi is None else ']'}"
-    if not math.isfinite(x):
+    if x != x or (math.isinf(x) and not isinstance(value, (int, np.integer))):
         raise ValueError(f"{name} must be finite, got {value!r}; allowed range {rng}")
-    bad = (lo is not None and (x <= lo if lo_open else x < lo)) or (
+    bad = not math.isfinite(x) or (lo is not None and (x <= lo if lo_open else x < lo)) or (
         hi is not None and (x >= hi if hi_open else x > hi)
     )
     if bad:
-        raise ValueError(f"{name} = {value!r} is outside the allowed range {rng}")
+        raise ValueError(f"{name} = {value!r:.80} is outside the allowed range {rng}")
 
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the per-robot reward terms (see the README's MDP contract)."""
+    """Weights of the per-robot reward terms (see the README's MDP contract); each in [0, MAX_WEIGHT]."""
 
     fov: float = 1.0  #: penalty per step with the target outside the usable FOV
     fov_excess: float = 1.0  #: penalty per unit of (|beta_ti| - beta_usable) / beta_usable
@@ -143,7 +172,7 @@ class RewardWeights:
     def __post_init__(self):
         check_field_types(self)
         for f in dataclasses.fields(self):
-            _check_range(f"reward.{f.name}", getattr(self, f.name), lo=0.0)
+            _check_range(f"reward.{f.name}", getattr(self, f.name), 0.0, MAX_WEIGHT)
 
 
 @dataclass(frozen=True)
@@ -155,7 +184,7 @@ class EnvConfig:
     wrap(theta_0i + pi) from its heading.
     """
 
-    n_robots: int = 5  #: N >= 1
+    n_robots: int = 5  #: N in [1, MAX_ROBOTS]
     #: beta in (0, pi), rad; one value or N (per robot, a heterogeneous team)
     fov_half_angle: float | tuple[float, ...] = math.pi / 6
     formation_radius: float = 5.0  #: d_0 > 0, m (used where formation_radii is None)
@@ -164,28 +193,31 @@ class EnvConfig:
     target_radius: float = 0.0  #: R >= 0: the target's size (Section IV-F)
     robot_safety_radius: float = 0.5  #: R_r >= 0, m (Section IV-F; collision: robots < 2 R_r apart)
     target_safety_radius: float = 0.5  #: R_t >= 0, m (collision: a robot < R_r + R_t from the target)
-    dt: float = 0.1  #: control period, s
-    horizon: int = 2000  #: steps per episode (truncation)
-    max_speed: float | tuple[float, ...] = 1.5  #: |v_i| limit, m/s (action +-1 maps to +-max_speed); one or N
-    max_turn_rate: float | tuple[float, ...] = 1.0  #: |omega_i| limit, rad/s; one value or N
+    dt: float = 0.1  #: control period, s, in [MIN_DT, MAX_DT] = [1e-4, 10]
+    horizon: int = 2000  #: steps per episode (truncation), in [1, MAX_STEPS]
+    #: |v_i| limit, m/s in (0, MAX_SPEED] (action +-1 maps to +-max_speed); one value or N
+    max_speed: float | tuple[float, ...] = 1.5
+    max_turn_rate: float | tuple[float, ...] = 1.0  #: |omega_i| limit, rad/s in (0, MAX_TURN_RATE]; one or N
     #: camera mounting offset delta_i, rad in [-pi, pi]: the camera axis sits at wrap(theta_0i + pi +
     #: delta_i) from the heading (0: the paper's mounting, facing the target on the slot); one or N
     camera_offset: float | tuple[float, ...] = 0.0
     target: str = "paper-ellipse"  #: a name of the target registry, enclose_env.target.TARGETS
     target_csv: str | os.PathLike | None = None  #: CSV path (header t,v,omega) when target == "csv"
-    #: m/s, the target's speed range [v_min, v_max] for target == "random" and the evasive targets
+    #: m/s, the target's speed range [v_min, v_max] for target == "random" and the evasive targets;
+    #: 0 < v_min <= v_max <= MAX_SPEED
     random_speed_range: tuple[float, float] = (0.3, 0.8)
-    #: 1/m, the target's curvature bound for target == "random" and the evasive targets
+    #: 1/m, the target's curvature bound for target == "random" and the evasive targets, (0, MAX_CURVATURE]
     random_kappa_max: float = math.pi / 20
-    init_position_noise: float = 0.0  #: std of the seeded start perturbation, m
-    init_heading_noise: float = 0.0  #: std of the seeded start heading perturbation, rad
+    init_position_noise: float = 0.0  #: std of the seeded start perturbation, m in [0, MAX_LENGTH]
+    init_heading_noise: float = 0.0  #: std of the seeded start heading perturbation, rad in [0, pi]
     reward: RewardWeights = field(default_factory=RewardWeights)
     terminate_on_collision: bool = False
-    observation_scale: float = 20.0  #: metres that map to 1.0 in observations
-    bearing_noise_std: float = 0.0  #: camera bearing noise, rad
-    range_noise_std: float = 0.0  #: range measurement noise, m
-    velocity_noise_std: tuple[float, float] = (0.0, 0.0)  #: noise on told (v_t, omega_t)
-    latency_steps: int = 0  #: measurement delay, in steps
+    observation_scale: float = 20.0  #: metres that map to 1.0 in observations, (0, MAX_LENGTH]
+    bearing_noise_std: float = 0.0  #: camera bearing noise, rad in [0, pi]
+    range_noise_std: float = 0.0  #: range measurement noise, m in [0, MAX_LENGTH]
+    #: noise on the told (v_t, omega_t): m/s in [0, MAX_SPEED], rad/s in [0, MAX_TURN_RATE]
+    velocity_noise_std: tuple[float, float] = (0.0, 0.0)
+    latency_steps: int = 0  #: measurement delay, in steps, [0, MAX_STEPS]
     velocity_source: str = "exact"  #: "exact" (told) or "estimated" (from own measurements)
     sensing: str = "camera"  #: "camera" (measure only what the camera sees) or "full" (always measure)
     camera_range: float | None = None  #: m; with "camera", no detection beyond it (None: unlimited)
@@ -207,11 +239,11 @@ class EnvConfig:
         check_field_types(self)
         if isinstance(self.n_robots, bool) or not isinstance(self.n_robots, (int, np.integer)):
             raise ValueError(f"n_robots must be an integer >= 1, got {self.n_robots!r}")
-        if self.n_robots < 1:
-            raise ValueError(f"n_robots = {self.n_robots!r} is outside the allowed range [1, inf)")
+        if not 1 <= self.n_robots <= MAX_ROBOTS:
+            raise ValueError(f"n_robots = {self.n_robots!r:.80} is outside the allowed range [1, {MAX_ROBOTS}]")
         for name in PER_ROBOT_FIELDS:
             self._normalise_per_robot(name)
-        for k, x in enumerate(self._per_robot("fov_half_angle")):
+        for k, x in enumerate(self.per_robot_as_given("fov_half_angle")):
             _check_range(self._item("fov_half_angle", k), x, MIN_FOV_HALF_ANGLE, math.pi, hi_open=True)
         _check_range("formation_radius", self.formation_radius, 0.0, MAX_LENGTH, lo_open=True)
         for name in ("formation_radii", "formation_angles"):
@@ -233,39 +265,39 @@ class EnvConfig:
                 f"target_radius = {self.target_radius!r} must be smaller than every formation radius "
                 f"(min {float(np.min(self.radii))!r}): the camera would sit inside the target"
             )
-        _check_range("dt", self.dt, 0.0, lo_open=True)
+        _check_range("dt", self.dt, MIN_DT, MAX_DT)
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)):
             raise ValueError(f"horizon must be an integer >= 1, got {self.horizon!r}")
-        if self.horizon < 1:
-            raise ValueError(f"horizon = {self.horizon!r} is outside the allowed range [1, inf)")
-        for name in ("max_speed", "max_turn_rate"):
-            for k, x in enumerate(self._per_robot(name)):
-                _check_range(self._item(name, k), x, 0.0, lo_open=True)
-        for k, x in enumerate(self._per_robot("camera_offset")):
+        if not 1 <= self.horizon <= MAX_STEPS:
+            raise ValueError(f"horizon = {self.horizon!r:.80} is outside the allowed range [1, {MAX_STEPS}]")
+        for name, hi in (("max_speed", MAX_SPEED), ("max_turn_rate", MAX_TURN_RATE)):
+            for k, x in enumerate(self.per_robot_as_given(name)):
+                _check_range(self._item(name, k), x, 0.0, hi, lo_open=True)
+        for k, x in enumerate(self.per_robot_as_given("camera_offset")):
             _check_range(self._item("camera_offset", k), x, -math.pi, math.pi)
         if self.target not in TARGETS:
             raise ValueError(f"target = {self.target!r} is not one of {list(TARGETS)}")
         if TARGETS[self.target].from_file and not self.target_csv:
             raise ValueError("target_csv must name a CSV file (header t,v,omega) when target = 'csv'")
         lo, hi = self.random_speed_range
-        _check_range("random_speed_range[0]", lo, 0.0, lo_open=True)
-        _check_range("random_speed_range[1]", hi, lo)
-        _check_range("random_kappa_max", self.random_kappa_max, 0.0, lo_open=True)
-        _check_range("init_position_noise", self.init_position_noise, 0.0)
+        _check_range("random_speed_range[0]", lo, 0.0, MAX_SPEED, lo_open=True)
+        _check_range("random_speed_range[1]", hi, lo, MAX_SPEED)
+        _check_range("random_kappa_max", self.random_kappa_max, 0.0, MAX_CURVATURE, lo_open=True)
+        _check_range("init_position_noise", self.init_position_noise, 0.0, MAX_LENGTH)
         _check_range("init_heading_noise", self.init_heading_noise, 0.0, math.pi)
         if not isinstance(self.reward, RewardWeights):
             raise ValueError(f"reward must be a RewardWeights, got {type(self.reward).__name__}")
         _check_range("observation_scale", self.observation_scale, 0.0, MAX_LENGTH, lo_open=True)
         _check_range("bearing_noise_std", self.bearing_noise_std, 0.0, math.pi)
-        _check_range("range_noise_std", self.range_noise_std, 0.0)
+        _check_range("range_noise_std", self.range_noise_std, 0.0, MAX_LENGTH)
         if len(self.velocity_noise_std) != 2:
             raise ValueError(f"velocity_noise_std must be (sigma_v, sigma_omega), got {self.velocity_noise_std!r}")
-        _check_range("velocity_noise_std[0]", self.velocity_noise_std[0], 0.0)
-        _check_range("velocity_noise_std[1]", self.velocity_noise_std[1], 0.0)
+        _check_range("velocity_noise_std[0]", self.velocity_noise_std[0], 0.0, MAX_SPEED)
+        _check_range("velocity_noise_std[1]", self.velocity_noise_std[1], 0.0, MAX_TURN_RATE)
         if isinstance(self.latency_steps, bool) or not isinstance(self.latency_steps, (int, np.integer)):
             raise ValueError(f"latency_steps must be an integer >= 0, got {self.latency_steps!r}")
-        if self.latency_steps < 0:
-            raise ValueError(f"latency_steps = {self.latency_steps!r} is outside the allowed range [0, inf)")
+        if not 0 <= self.latency_steps <= MAX_STEPS:
+            raise ValueError(f"latency_steps = {self.latency_steps!r:.80} is outside the allowed range [0, {MAX_STEPS}]")
         if self.velocity_source not in VELOCITY_SOURCES:
             raise ValueError(f"velocity_source = {self.velocity_source!r} is not one of {list(VELOCITY_SOURCES)}")
         if self.sensing not in SENSING_MODES:
@@ -310,7 +342,7 @@ class EnvConfig:
                 )
             object.__setattr__(self, name, tuple(float(x) for x in val))
 
-    def _per_robot(self, name: str) -> tuple[float, ...]:
+    def per_robot_as_given(self, name: str) -> tuple[float, ...]:
         """The field as given: (value,) for one number, the N values otherwise."""
         val = getattr(self, name)
         return tuple(val) if isinstance(val, tuple) else (val,)

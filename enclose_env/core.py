@@ -19,20 +19,21 @@ from typing import Any
 
 import numpy as np
 
-from . import budget
-from . import target as target_mod
-from .config import EnvConfig
-from ._kernels import (
+from enclose_env.util import budget
+from enclose_env import target as target_mod
+from enclose_env.config import EnvConfig
+from enclose_env._kernels import sense, step_observe
+from enclose_env._layout import (
     FLAG_ROWS, I_REWARD, INFO_ROWS, N_MEASURED, O_BEARING, O_TARGET_OMEGADOT, O_TARGET_SIN_HEADING, O_TARGET_V, OBS_FIELDS,
-    PAR, ROBOT_CONST, sense, step_observe,
+    PAR, ROBOT_CONST, StepCode, UnseenReason,
 )
-from ._kernels import TABLE_COLUMNS as TABLE_COLUMNS  # columns of target_table (re-exported)
-from .geometry import camera_angles, wrap_angle
-from .obstacles import OPAR, pack
-from .evader import ReactiveTarget
-from .references import FormationState, compute_references
-from .sensing import usable_half_angle
-from .target import TargetMotion
+from enclose_env._layout import TABLE_COLUMNS as TABLE_COLUMNS  # columns of target_table (re-exported)
+from enclose_env.geometry import camera_angles, wrap_angle
+from enclose_env.obstacles import pack
+from enclose_env.evader import ReactiveTarget
+from enclose_env.references import FormationState, compute_references
+from enclose_env.sensing import usable_half_angle
+from enclose_env.target import TargetMotion
 
 #: observation width without preview (``EncloseCore.obs_dim`` adds 2 per preview step)
 OBS_DIM = len(OBS_FIELDS)
@@ -166,12 +167,15 @@ def _table(tm: TargetMotion, n: int) -> np.ndarray:
 class EncloseCore:
     """Batched enclosing simulation. Actions (B, N, 2) in [-1, 1]; see ``step``."""
 
-    def __init__(self, config: EnvConfig | None = None, batch_size: int = 1):
+    def __init__(self, config: EnvConfig | None = None, batch_size: int = 1, *, budget_checked: bool = False):
+        """``budget_checked``: the caller has already refused, with a budget that includes the core's
+        (:func:`enclose_env.util.budget.check_rollout`), what would not fit."""
         self.cfg = config if config is not None else EnvConfig()
         if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
         cfg = self.cfg
-        budget.check_core(cfg, int(batch_size))  # refuse before allocating what cannot fit
+        if not budget_checked:
+            budget.check_core(cfg, int(batch_size))  # refuse before allocating what cannot fit
         self.B, self.N = int(batch_size), cfg.n_robots
         self.dt, self.horizon = cfg.dt, cfg.horizon
         self.theta0 = cfg.angles  # (N,)
@@ -182,7 +186,7 @@ class EncloseCore:
         #: (N, 2) per robot (max_speed_i, max_turn_rate_i): action +-1 maps to +-these
         self.speed_scale = np.stack([cfg.max_speeds, cfg.max_turn_rates], axis=-1)
         source = target_mod.TARGETS[cfg.target]
-        self.shared_target = not (source.seeded or source.reactive)  # one motion for every env
+        self.shared_target = not source.per_env  # one motion for every env
         n_samples = cfg.horizon + 1
         #: an evasive target (enclose_env.evader): stepped here, one table row per env and step
         self.evader: ReactiveTarget | None = None
@@ -199,6 +203,8 @@ class EncloseCore:
             self.target_table = np.zeros((self.B, n_samples, 7))  # (B, K + 1, 7)
             self.target_index = np.arange(self.B)
         self.robots = np.zeros((self.B, self.N, 3))  # (B, N, 3) x, y, phi
+        # (B, N, 3) the seeded start perturbation of the last reset from the rigid formation's poses
+        self.start_perturbation = np.zeros((self.B, self.N, 3))
         self.last_action = np.zeros((self.B, self.N, 2))  # (B, N, 2) normalised
         self.step_count = np.zeros(self.B, dtype=np.int64)  # (B,)
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.B)]
@@ -207,7 +213,7 @@ class EncloseCore:
         self._meas_hist: np.ndarray | None = None
         self._estimator = None
         if cfg.velocity_source == "estimated":
-            from .estimation import TargetVelocityEstimator
+            from enclose_env.estimation import TargetVelocityEstimator
 
             self._estimator = TargetVelocityEstimator(cfg, self.B)
         self._needs_reset = np.ones(self.B, dtype=bool)
@@ -225,11 +231,18 @@ class EncloseCore:
         beta = self.fov_half_angles
         own = np.column_stack([beta / np.pi, cfg.camera_offsets / np.pi,
                                np.minimum(cfg.max_speeds / sc, OBS_CLIP), np.minimum(cfg.max_turn_rates / np.pi, OBS_CLIP)])
-        self._robot_const = np.column_stack(
-            [self._cam_c, self._cam_s, self.theta0, self.radii, self._slot_x, self._slot_y, self._slot_obs,
-             beta, 1.0 / beta, self.speed_scale, 1.0 / self.speed_scale, own]
-        )  # (N, len(ROBOT_CONST)), the layout step_observe reads
-        assert self._robot_const.shape[1] == len(ROBOT_CONST)
+        rc = {
+            "camera_cos": self._cam_c, "camera_sin": self._cam_s, "theta0": self.theta0, "d0": self.radii,
+            "slot_x": self._slot_x, "slot_y": self._slot_y, "slot_cos": self._slot_obs[:, 0],
+            "slot_sin": self._slot_obs[:, 1], "slot_radius_obs": self._slot_obs[:, 2],
+            "fov_half_angle": beta, "inv_fov_half_angle": 1.0 / beta,
+            "max_speed": self.speed_scale[:, 0], "max_turn_rate": self.speed_scale[:, 1],
+            "inv_max_speed": 1.0 / self.speed_scale[:, 0], "inv_max_turn_rate": 1.0 / self.speed_scale[:, 1],
+            "obs_fov_half_angle": own[:, 0], "obs_camera_offset": own[:, 1], "obs_max_speed": own[:, 2],
+            "obs_max_turn_rate": own[:, 3],
+        }
+        # (N, len(ROBOT_CONST)): the columns step_observe reads by RC_* index, by name
+        self._robot_const = np.column_stack([np.broadcast_to(rc[name], (self.N,)) for name in ROBOT_CONST])
         self.obs_fields = obs_fields(cfg)
         self.obs_dim = len(self.obs_fields)
         self._preview = cfg.preview_offsets  # (K,) int64
@@ -239,10 +252,6 @@ class EncloseCore:
         # Obstacles or occlusion: enclose_env.obstacles.obstacles_env, called by the kernel per env
         self._obstacle_path = bool(cfg.obstacles) or (cfg.occlusion and cfg.sensing == "camera")
         self._obstacles = pack(cfg.obstacles)
-        opar = {"active": float(self._obstacle_path), "robot_safety_radius": cfg.robot_safety_radius,
-                "w_collision": w.collision, "camera": float(cfg.sensing == "camera"),
-                "occlude": float(cfg.occlusion and cfg.sensing == "camera")}
-        self._opar = np.array([opar[name] for name in OPAR], dtype=float)
         par = {
             "dt": cfg.dt, "inv_observation_scale": 1.0 / cfg.observation_scale,
             "target_radius": cfg.target_radius, "w_fov": w.fov, "w_fov_excess": w.fov_excess,
@@ -253,9 +262,9 @@ class EncloseCore:
             "inv_age_scale": 1.0 / TARGET_AGE_SCALE, "robot_safety_radius": cfg.robot_safety_radius,
             "target_safety_radius": cfg.target_safety_radius, "w_collision": w.collision,
             "terminate_on_collision": float(cfg.terminate_on_collision),
+            "obstacles": float(self._obstacle_path), "occlude": float(cfg.occlusion and cfg.sensing == "camera"),
         }
-        # the kernel reads it by P_* index, then the obstacle scalars from P_OPAR on
-        self._par = np.concatenate([np.array([par[name] for name in PAR], dtype=float), self._opar])
+        self._par = np.array([par[name] for name in PAR], dtype=float)  # the kernel reads it by P_* index
         self._shapes = ((self.B, self.N, self.obs_dim), (I_REWARD + 1, self.B, self.N), (4, self.B, self.N), (2, self.B))
 
     # ------------------------------------------------------------------ helpers
@@ -341,6 +350,9 @@ class EncloseCore:
                 self.robots[b, :, 2] = wrap_angle(
                     self.robots[b, :, 2] + rng.normal(0.0, cfg.init_heading_noise, self.N)
                 )
+        pert = self.robots[idx] - ref.pose
+        pert[..., 2] = wrap_angle(pert[..., 2])
+        self.start_perturbation[idx] = pert
         self._needs_reset[idx] = False
         self._seen_step[idx] = -1
         if self._estimator is not None:
@@ -420,8 +432,8 @@ class EncloseCore:
             self.step_count, self._needs_reset, done, self._robot_const, self._par, self._preview,
             self._held, self._seen_step, obs, block, flags, self._obstacles,
         )
-        if code:
-            if code == 1:
+        if code != StepCode.OK:
+            if code == StepCode.BAD_ACTION:
                 raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
             raise RuntimeError(f"envs {np.flatnonzero(self._needs_reset).tolist()} must be reset before step")
         info = dict(zip(INFO_ROWS, block))
@@ -433,7 +445,7 @@ class EncloseCore:
         reason = flags[3]
         info["unseen_reason"] = reason
         if self.evader is not None:
-            self.evader.observe(self, reason == 0)
+            self.evader.observe(self, reason == UnseenReason.VISIBLE)
         self.last_info = info
         self._last_blocks = (block, flags)
         return obs, info, block[I_REWARD], done

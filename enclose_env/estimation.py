@@ -45,9 +45,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import EnvConfig
-from .dynamics import unicycle_step
-from .geometry import camera_angles, wrap_angle
+from enclose_env.config import EnvConfig
+from enclose_env.dynamics import unicycle_step
+from enclose_env.geometry import camera_angles, wrap_angle
 
 _PRIOR_STD = (1.0, 1.0)  # velocity, acceleration prior std (m/s, m/s^2 and rad/s, rad/s^2)
 #: time constant (s) of the decay of the estimated accelerations while a robot predicts blind

@@ -42,7 +42,9 @@ import math
 
 import numpy as np
 
-from .compiled import njit_cached
+from enclose_env._layout import STEP_BAD_ACTION, STEP_NEEDS_RESET, STEP_OK, StepCode
+from enclose_env.dynamics import arc_step
+from enclose_env.util.compiled import njit_cached
 
 TWO_PI = 2.0 * math.pi
 #: scripted laws by name (``TargetSource.evasion``)
@@ -144,14 +146,14 @@ def scripted_actions(law: int, table, target_index, step_count, robots, tpar, ou
 @njit_cached(nogil=True)
 def advance(table, target_index, step_count, needs_reset, actions, tpar) -> int:
     """Write each env's next table row (step k + 1) from its row k and its action (B, 2): the arc of
-    the command (v_t, omega_t) over dt. Returns 0, or without writing 1 (a NaN or inf action) or 2 (an
-    env needs a reset)."""
+    the command (v_t, omega_t) over dt. Returns StepCode.OK, or without writing StepCode.BAD_ACTION (a
+    NaN or inf action) or StepCode.NEEDS_RESET (an env needs a reset)."""
     B = actions.shape[0]
     for b in range(B):
         if needs_reset[b]:
-            return 2
+            return STEP_NEEDS_RESET
         if not (math.isfinite(actions[b, 0]) and math.isfinite(actions[b, 1])):
-            return 1
+            return STEP_BAD_ACTION
     v_min, v_max, kappa, dt = tpar[TP_V_MIN], tpar[TP_V_MAX], tpar[TP_KAPPA], tpar[TP_DT]
     resp = tpar[TP_RESPONSE_TIME]
     last = table.shape[1] - 1
@@ -173,14 +175,10 @@ def advance(table, target_index, step_count, needs_reset, actions, tpar) -> int:
         v1 = min(max(v1, v_min), v_max)
         w1 = k1 * kappa * v1
         v, w = 0.5 * (v0 + v1), 0.5 * (w0 + w1)
-        half = 0.5 * dt * w
-        factor = math.sin(half) / half if half != 0.0 else 1.0
-        mid = row[2] + half
-        nxt[0] = row[0] + v * dt * factor * math.cos(mid)
-        nxt[1] = row[1] + v * dt * factor * math.sin(mid)
-        nxt[2] = _wrap(mid + half)
+        x1, y1, p1, _, _ = arc_step(row[0], row[1], row[2], v, w, dt)
+        nxt[0], nxt[1], nxt[2] = x1, y1, _wrap(p1)
         nxt[3], nxt[4], nxt[5], nxt[6] = v1, w1, (v1 - v0) / dt, (w1 - w0) / dt
-    return 0
+    return STEP_OK
 
 
 @njit_cached(nogil=True)
@@ -252,9 +250,9 @@ class ReactiveTarget:
             if a.shape != (core.B, 2):
                 raise ValueError(f"target_actions must have shape ({core.B}, 2), got {a.shape}")
         code = advance(core.target_table, core.target_index, core.step_count, core._needs_reset, a, self.tpar)
-        if code == 1:
+        if code == StepCode.BAD_ACTION:
             raise ValueError("target_actions contain NaN or inf; every action must be a finite number in [-1, 1]")
-        if code == 2:
+        if code == StepCode.NEEDS_RESET:
             raise RuntimeError(f"envs {np.flatnonzero(core._needs_reset).tolist()} must be reset before step")
 
     def observe(self, core, visible: np.ndarray) -> None:

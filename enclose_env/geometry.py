@@ -22,12 +22,6 @@ def rotate_to_frame(dx, dy, heading):
     return c * dx + s * dy, -s * dx + c * dy
 
 
-def rotate_from_frame(fx, fy, heading):
-    """Inverse of :func:`rotate_to_frame`: a frame vector back to the world frame."""
-    c, s = np.cos(heading), np.sin(heading)
-    return c * fx - s * fy, s * fx + c * fy
-
-
 def default_formation_angles(n_robots: int) -> np.ndarray:
     """Paper eq. 6: theta_0i = pi (2 i / N - 1), i = 1..N (robot i-1 in code). The last one is +pi."""
     i = np.arange(1, n_robots + 1)

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from .core import INFO_KEYS  # the info keys the recorder keeps (every one (B, N) per sample)
+from enclose_env.core import INFO_KEYS  # the info keys the recorder keeps (every one (B, N) per sample)
 
 
 class EpisodeRecorder:
@@ -149,9 +149,35 @@ def _masked(x: np.ndarray, m: np.ndarray, fn, empty: float = 0.0) -> np.ndarray:
     return fn(x[m], axis=0).astype(float)
 
 
-def _finite(v: float) -> float:
-    # outputs must never carry NaN/inf (JSON, tables); every input is finite, this is a guard
-    return float(v) if math.isfinite(float(v)) else 0.0
+class NonFiniteError(ValueError):
+    """An episode's records hold NaN or inf: its metrics are refused rather than printed as finite numbers."""
+
+
+def _finite(v: float, name: str = "a metric") -> float:
+    # outputs never carry NaN/inf (JSON, tables) and never hide one behind a finite number
+    x = float(v)
+    if not math.isfinite(x):
+        raise NonFiniteError(f"{name} is {x!r}: the episode's records are not finite")
+    return x
+
+
+def check_finite_records(arrays: Mapping[str, np.ndarray], valid: np.ndarray | None = None,
+                         keys: Sequence[str] = ("fov_margin", "scale_error", "angle_error", "actions", "times")) -> None:
+    """NonFiniteError (a ValueError: exit 2 at the CLI) naming the record, the first sample (step,
+    env, robot) and its value when any recorded value of ``keys`` (at a valid sample) is NaN or inf."""
+    for key in keys:
+        if key not in arrays:
+            continue
+        x = np.asarray(arrays[key], dtype=float)
+        bad = ~np.isfinite(x)
+        if valid is not None and key != "times" and x.ndim >= 2 and x.shape[:2] == valid.shape:
+            bad &= valid.reshape(valid.shape + (1,) * (x.ndim - 2))
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise NonFiniteError(
+                f"the episode's {key} at index {idx} (step, env, robot) is {float(x[idx])!r}: the run left the "
+                "finite range, so no summary of it is given; use smaller speeds, noise or steps"
+            )
 
 
 def summarize(
@@ -191,6 +217,8 @@ def summarize(
         raise ValueError(f"arrays['actions'] must be (T - 1, {B}, {N}, 2), got shape {actions.shape}")
     avalid = np.asarray(arrays.get("action_valid", np.ones(actions.shape[:2], dtype=bool)), dtype=bool)
     times = np.asarray(arrays.get("times", dt * np.arange(T)), dtype=float)
+    check_finite_records({"fov_margin": margin, "scale_error": serr, "angle_error": aerr, "times": times,
+                          "actions": actions}, valid)
     a = np.clip(actions, -1.0, 1.0)
     vel = np.abs(a) * scale  # (S, B, N, 2) executed |v|, |omega|
     effort = np.sum(a * a, axis=-1)  # (S, B, N)

@@ -11,8 +11,9 @@ What they do (``EnvConfig.obstacles``):
   segment from its centre to the target's centre meets an obstacle, or passes closer than R_r to
   another robot's centre (robots are discs of radius R_r > 0).
 * ``info['unseen_reason']`` (B, N) int8: why ``target_visible`` is 0, the first test that fails in
-  the order the camera checks them: 0 visible, 1 outside the usable FOV, 3 beyond ``camera_range``,
-  2 occluded (so an occluded target is in the FOV and in range).
+  the order the camera checks them (:class:`~enclose_env._layout.UnseenReason`): 0 ``VISIBLE``,
+  1 ``OUTSIDE_FOV`` (the usable FOV), 3 ``OUT_OF_RANGE`` (beyond ``camera_range``), 2 ``OCCLUDED`` (so
+  an occluded target is in the FOV and in range).
 
 Why hand-written: the tests need a few point/segment/disc/convex-polygon predicates per robot inside
 the compiled step (no Python per step), which no geometry library offers in numba; shapely checks
@@ -27,14 +28,17 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .compiled import njit_cached
+from enclose_env._layout import (  # noqa: F401  (the codes, re-exported)
+    OCCLUDED, OUT_OF_RANGE, OUTSIDE_FOV, P_OCCLUDE, P_ROBOT_SAFETY_RADIUS, P_W_COLLISION, VISIBLE, UnseenReason,
+)
+from enclose_env.util.compiled import njit_cached
 
 #: the most obstacles a config may hold, and the most vertices of one polygon (memory bound)
 MAX_OBSTACLES = 1024
 MAX_VERTICES = 64
-#: ``info['unseen_reason']`` codes
-UNSEEN_REASONS = {0: "visible", 1: "outside FOV", 2: "occluded", 3: "out of range"}
-VISIBLE, OUTSIDE_FOV, OCCLUDED, OUT_OF_RANGE = 0, 1, 2, 3
+#: ``info['unseen_reason']`` codes (:class:`enclose_env._layout.UnseenReason`) and their words
+UNSEEN_REASONS = {int(UnseenReason.VISIBLE): "visible", int(UnseenReason.OUTSIDE_FOV): "outside FOV",
+                  int(UnseenReason.OCCLUDED): "occluded", int(UnseenReason.OUT_OF_RANGE): "out of range"}
 _LIMIT = 1e6  # MAX_LENGTH of config (not imported: config imports this module)
 
 
@@ -227,18 +231,15 @@ def _blocked(circles, verts, boxes, offsets, ax, ay, bx, by) -> bool:
     return False
 
 
-#: entries of the ``opar`` vector of :func:`obstacles_env`
-OPAR = ("active", "robot_safety_radius", "w_collision", "camera", "occlude")
-
-
 @njit_cached(nogil=True)
-def obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, opar, visible, collision, rewards,
+def obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, par, visible, collision, rewards,
                   reason) -> None:
     """Obstacles in env b (target at (xt, yt)), called by :func:`enclose_env._kernels.step_observe`
     after its collision test and before its camera model: add obstacle collisions (flag, reward) and,
-    with ``occlude``, remove occluded detections from ``visible``; ``reason[b]`` says why a target is
-    unseen (the codes of UNSEEN_REASONS)."""
-    rr, w_col, camera, occlude = opar[1], opar[2], opar[3] != 0.0, opar[4] != 0.0
+    with par ``occlude`` (occlusion under camera sensing), remove occluded detections from ``visible``;
+    ``reason[b]`` says why a target is unseen (:class:`~enclose_env._layout.UnseenReason`). ``par``: the
+    kernel's parameter vector (``enclose_env._layout.PAR``)."""
+    rr, w_col, occlude = par[P_ROBOT_SAFETY_RADIUS], par[P_W_COLLISION], par[P_OCCLUDE] != 0.0
     N = robots.shape[1]
     rr2 = rr * rr
     for i in range(N):
@@ -246,7 +247,7 @@ def obstacles_env(b, robots, xt, yt, circles, verts, boxes, offsets, opar, visib
         if not collision[b, i] and _hits(circles, verts, boxes, offsets, x, y, rr):
             collision[b, i] = True
             rewards[b, i] -= w_col
-        if not (camera and occlude and visible[b, i]):
+        if not (occlude and visible[b, i]):
             continue
         hidden = _blocked(circles, verts, boxes, offsets, x, y, xt, yt)
         if not hidden and rr2 > 0.0:

@@ -21,8 +21,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .geometry import camera_angles, wrap_angle
-from .target import TargetState
+from enclose_env.geometry import camera_angles, wrap_angle
+from enclose_env.target import TargetState
 
 #: below this reference speed (m/s) the heading is indeterminate (Remark 1).
 V_EPS = 1e-9
@@ -68,17 +68,24 @@ class References(NamedTuple):
         return np.stack([self.v, self.omega], axis=-1)  # (T, N, 2)
 
 
-def reference_velocity_target_frame(target: TargetState, f: FormationState):
-    """Reference velocity p' (eq. 10) and its derivative p'' in the target frame; each (T, N)."""
+def _slot_velocity(target: TargetState, f: FormationState):
+    """p' of eq. 10 in the target frame (px, py), with the slot direction's rate psid and (cos,
+    sin) of theta_i that its derivative reuses."""
     v = np.asarray(target.v, float)[..., None]
     w = np.asarray(target.omega, float)[..., None]
-    vd = np.asarray(target.vdot, float)[..., None]
-    wd = np.asarray(target.omegadot, float)[..., None]
     c, s = np.cos(f.theta), np.sin(f.theta)
     psid = w + f.thetadot  # angular rate of the robot's slot direction
-    psidd = wd + f.thetaddot
     px = v + f.ddot * c - f.d * psid * s
     py = f.ddot * s + f.d * psid * c
+    return px, py, psid, c, s
+
+
+def reference_velocity_target_frame(target: TargetState, f: FormationState):
+    """Reference velocity p' (eq. 10) and its derivative p'' in the target frame; each (T, N)."""
+    vd = np.asarray(target.vdot, float)[..., None]
+    wd = np.asarray(target.omegadot, float)[..., None]
+    px, py, psid, c, s = _slot_velocity(target, f)
+    psidd = wd + f.thetaddot
     # d/dt in the target frame; (c, s)' = thdot (-s, c)
     k_perp = f.ddot * f.thetadot + f.ddot * psid + f.d * psidd  # coefficient of (-s, c)
     k_par = f.dddot - f.d * psid * f.thetadot  # coefficient of (c, s)
@@ -93,8 +100,6 @@ def compute_references(target: TargetState, f: FormationState, formation_angles)
     ``target`` fields are (T,); ``f`` fields are (T, N); ``formation_angles`` theta_0i (N,) fixes
     each camera at wrap(theta_0i + pi) from the robot's heading.
     """
-    theta0 = np.asarray(formation_angles, dtype=float)
-    phit = np.asarray(target.phi, float)[..., None]
     w = np.asarray(target.omega, float)[..., None]
     px, py, pxd, pyd = reference_velocity_target_frame(target, f)
     v2 = px * px + py * py
@@ -102,6 +107,15 @@ def compute_references(target: TargetState, f: FormationState, formation_angles)
     moving = vr > V_EPS
     safe_v2 = np.where(moving, v2, 1.0)
     omega_r = np.where(moving, w + (px * pyd - py * pxd) / safe_v2, w)
+    xr, yr, phir, beta = _reference_pose_bearing(target, f, formation_angles, px, py, moving)
+    return References(xr, yr, phir, vr, omega_r, beta)
+
+
+def _reference_pose_bearing(target: TargetState, f: FormationState, formation_angles, px, py, moving):
+    """The reference pose (eq. 9, 11) and beta_ri (eq. 15) from p' = (px, py) (the one formula of
+    both :func:`compute_references` and :func:`reference_bearing`)."""
+    theta0 = np.asarray(formation_angles, dtype=float)
+    phit = np.asarray(target.phi, float)[..., None]
     rel_heading = np.where(moving, np.arctan2(py, px), f.theta - theta0)  # phi_r - phi_t
     phir = wrap_angle(phit + rel_heading)
     xr = np.asarray(target.x, float)[..., None] + f.d * np.cos(phit + f.theta)
@@ -112,7 +126,16 @@ def compute_references(target: TargetState, f: FormationState, formation_angles)
         phir,
         camera_angles(theta0),
     )
-    return References(xr, yr, phir, vr, omega_r, beta)
+    return xr, yr, phir, beta
+
+
+def reference_bearing(target: TargetState, f: FormationState, formation_angles) -> np.ndarray:
+    """beta_ri (eq. 15) alone, the robots on their references: ``compute_references(...).bearing``
+    bit for bit, without the reference velocities' derivatives (for Monte Carlo over many profiles)."""
+    px, py, _, _, _ = _slot_velocity(target, f)
+    v2 = px * px + py * py
+    moving = np.sqrt(v2) > V_EPS
+    return _reference_pose_bearing(target, f, formation_angles, px, py, moving)[3]
 
 
 def projection_angle(dx, dy, heading, camera_angle):

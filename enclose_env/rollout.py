@@ -10,7 +10,9 @@ same samples. The loop:
 3. up to ``steps`` times (default: the horizon): ``policy.predict`` on the (B * N, OBS_DIM)
    observations, ``core.step``, record. An env that ends (terminated or truncated) while others still
    run is reset (its generator continues), ``policy.reset(core, env_mask)`` is called for it, and its
-   later samples are recorded as not ``valid``. The loop stops when every env has ended once.
+   later samples are recorded as not ``valid`` (:func:`reset_finished`, the auto-reset that the
+   vectorised envs use too: the other envs keep the observation of their step). The loop stops when
+   every env has ended once.
 
 Recording is :class:`~enclose_env.metrics.EpisodeRecorder` (sample 0 is the state after reset, sample
 k the state after step k), plus the target's state and the rewards.
@@ -25,12 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from . import budget
-from .core import EncloseCore
-from .geometry import wrap_angle
-from .metrics import EpisodeRecorder, summarize
-from .references import FormationState, compute_references
-from .target import TargetState
+from enclose_env.util import budget
+from enclose_env.core import EncloseCore
+from enclose_env.metrics import EpisodeRecorder, summarize
 
 #: ``start(core, policy) -> (observations, info) | None``, called after the reset
 StartHook = Callable[[EncloseCore, Any], "tuple[np.ndarray, dict[str, np.ndarray]] | None"]
@@ -75,18 +74,34 @@ def reset_perturbation(core: EncloseCore) -> np.ndarray:
     """The seeded start perturbation (B, N, 3) of the current poses from the rigid formation's
     reference poses at t = 0 (what ``core.reset`` drew with ``init_position_noise`` and
     ``init_heading_noise``; heading part wrapped). Call right after the reset."""
-    tgt0 = core.target_table[core.target_index, 0]  # (B, 7)
-    f = FormationState.constant(core.radii, core.theta0, core.B)
-    nominal = compute_references(TargetState(*tgt0.T), f, core.theta0).pose  # (B, N, 3)
-    pert = core.robots - nominal
-    pert[..., 2] = wrap_angle(pert[..., 2])
-    return pert
+    return core.start_perturbation.copy()  # computed once, by the reset that drew it
+
+
+def reset_finished(core: EncloseCore, done: np.ndarray, obs: np.ndarray, info: dict[str, np.ndarray] | None = None,
+                   policy: Any = None) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
+    """Auto-reset: reset the envs of ``done`` (B,) bool (those that terminated or truncated this step)
+    and return the batch's ``(observations, info)`` for the next step: the finished envs' rows from
+    their reset, every other env's rows as the step gave them (``obs`` (B, N, D) and ``info`` are not
+    modified; copies come back). ``policy.reset(core, done)`` follows when ``policy`` has a ``reset``.
+    Nothing happens, and the inputs come back as they are, when no env is done."""
+    done = np.asarray(done, dtype=bool)
+    if not done.any():
+        return obs, info
+    reset_obs, reset_info = core.reset(env_mask=done)
+    out = obs.copy()
+    out[done] = reset_obs[done]
+    merged = None
+    if info is not None:
+        merged = {k: np.where(done.reshape((-1,) + (1,) * (np.ndim(v) - 1)), reset_info[k], v) for k, v in info.items()}
+    if policy is not None and callable(getattr(policy, "reset", None)):
+        policy.reset(core, done)
+    return out, merged
 
 
 def _bar(progress: bool | None, total: int, desc: str):
-    from tqdm.auto import tqdm
+    from enclose_env.util.progress import progress_bar
 
-    return tqdm(total=total, desc=desc, unit="step", leave=False, disable=None if progress is None else not progress)
+    return progress_bar(total, desc, "step", enabled=progress)
 
 
 def rollout(
@@ -103,8 +118,8 @@ def rollout(
 ) -> Rollout:
     """Run ``policy`` on every env of ``core`` (see the module docstring for the loop).
 
-    ``seeds`` goes to ``core.reset`` (an int gives env b the seed + b). ``progress``: a tqdm bar over
-    the steps (None: only on a terminal). ``target_policy``: with an evasive target, a ``predict()``
+    ``seeds`` goes to ``core.reset`` (an int gives env b the seed + b). ``progress``: progress over
+    the steps (:func:`enclose_env.util.progress.progress_bar`; None: only on a terminal). ``target_policy``: with an evasive target, a ``predict()``
     policy on the target's observations (B, ``core.evader.obs_dim``) whose actions (B, 2) steer it
     (None: the target's scripted law)."""
     if target_policy is not None and core.evader is None:
@@ -153,11 +168,9 @@ def rollout(
             bar.update(1)
             if not active.any():
                 break
-            restart = term | trunc  # envs that ended now, for the first time or again after a restart
-            if restart.any():  # the rest of the batch runs on: restart them, unrecorded
-                obs, info = core.reset(env_mask=restart)
-                if has_reset:
-                    policy.reset(core, restart)
+            # envs that ended now, for the first time or again after a restart: the rest of the
+            # batch runs on, so restart them, unrecorded
+            obs, info = reset_finished(core, term | trunc, obs, info, policy if has_reset else None)
     arrays = rec.arrays()
     arrays["target"] = np.stack(targets)
     arrays["reward"] = np.stack(rewards) if rewards else np.zeros((0, B, N))
@@ -182,13 +195,13 @@ def run_episode(
 
     Returns the metrics dict of :func:`~enclose_env.metrics.summarize` plus ``wall_time_s`` (the loop,
     policy included, rendering excluded), ``steps_per_s``, ``terminated`` and ``video`` (the path
-    written, or None), and the :class:`Rollout` itself (for :func:`enclose_env.episode.save_episode`)."""
+    written, or None), and the :class:`Rollout` itself (for :func:`enclose_env.io.episode.save_episode`)."""
     budget.check_rollout(cfg, 1)  # the core and every step's records, before allocating them
-    core = EncloseCore(cfg, batch_size=1)
+    core = EncloseCore(cfg, batch_size=1, budget_checked=True)
     renderer, frames, callback = None, [], None
     render_time = [0.0]
     if video is not None:
-        from .rendering import Renderer
+        from enclose_env.viz.rendering import Renderer
 
         every = max(1, int(round(video_speed / (video_fps * core.dt))))  # steps per video frame
 
@@ -214,7 +227,7 @@ def run_episode(
     summary["terminated"] = bool(res.terminated[0])
     summary["video"] = None
     if renderer is not None:
-        from .rendering import write_video
+        from enclose_env.viz.rendering import write_video
 
         written = write_video(frames, video, fps=video_fps)
         summary["video"] = str(written)

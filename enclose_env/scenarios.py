@@ -15,8 +15,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .config import EnvConfig
-from .obstacles import Circle, Polygon
+from enclose_env.config import EnvConfig
+from enclose_env.obstacles import Circle, Polygon
 
 
 @dataclass(frozen=True)

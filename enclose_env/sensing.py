@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from .compiled import njit_cached, vectorize_cached
+from enclose_env.util.compiled import njit_cached, vectorize_cached
 
 
 @njit_cached(nogil=True)

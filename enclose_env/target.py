@@ -14,6 +14,7 @@ Generators: :func:`paper_ellipse` (the scenario of ``shared/paper/README.md``), 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -22,12 +23,12 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .compiled import njit_cached
-from .geometry import check_finite
-from .target_csv import (  # noqa: F401 (re-exported: the profile limits are part of this module's API)
+from enclose_env.util.compiled import njit_cached
+from enclose_env.geometry import check_finite
+from enclose_env.target_csv import (  # noqa: F401 (re-exported: the profile limits are part of this module's API)
     PROFILE_MAX_SAMPLES, PROFILE_MAX_SPAN, PROFILE_MIN_STEP, PROFILE_RANGES, check_profile_range,
 )
-from .target_csv import csv_where, load_columns
+from enclose_env.target_csv import csv_where, load_columns
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 _GL_NODES01 = 0.5 * (_GL_NODES + 1.0)  # nodes on [0, 1]
@@ -436,11 +437,32 @@ def from_csv(path: str | Path) -> TargetMotion:
     :data:`PROFILE_RANGES` (and spans, steps and sizes outside :func:`check_profile_range`) too.
     """
     path = Path(path)
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    except OSError:  # load_columns says what is wrong with the path
+        key = None
+    if key is None:
+        return _read_csv(path)
+    return _read_csv_once(key, path)
+
+
+def _read_csv(path: Path) -> TargetMotion:
     t, v, w = load_columns(path)
     if t.size < 2:
         raise ValueError(f"{csv_where(path)} needs at least 2 data rows, got {t.size}")
     check_profile_range(t, v, w, f"{csv_where(path)}: ")
-    return TargetMotion.from_velocity_profile(t, v, w, name=path.stem)
+    motion = TargetMotion.from_velocity_profile(t, v, w, name=path.stem)
+    for name in ("t", "v", "omega", "vdot", "omegadot", "x", "y", "phi"):
+        getattr(motion, name).setflags(write=False)  # shared by every reader of the same file
+    return motion
+
+
+@functools.lru_cache(maxsize=8)
+def _read_csv_once(key: tuple, path: Path) -> TargetMotion:
+    """A file is read and checked once while it is unchanged (same inode, size and mtime): the command
+    line sizes the episode from it, the core then builds the target from the same motion."""
+    return _read_csv(path)
 
 
 # ---------------------------------------------------------------------- the registry
@@ -467,6 +489,12 @@ class TargetSource:
     def reactive(self) -> bool:
         """True when the target reacts to the robots (its motion is made step by step, not in advance)."""
         return self.evasion is not None
+
+    @property
+    def per_env(self) -> bool:
+        """True when each env of a batch gets a motion of its own (seeded, or reacting to its robots);
+        False when every env shares one motion (the built-in scenarios, a CSV)."""
+        return self.seeded or self.reactive
 
     @property
     def scenario(self) -> bool:

@@ -27,6 +27,11 @@ PROFILE_RANGES = {
 PROFILE_MAX_SPAN = 1e6
 PROFILE_MIN_STEP = 1e-4
 PROFILE_MAX_SAMPLES = 2_000_000
+#: the longest line of a target CSV, bytes (a row is three numbers: a few dozen bytes); longer lines are
+#: refused while streaming, before any parser sees them, so that no line is ever held whole in memory
+MAX_LINE_BYTES = 1 << 20
+#: the file is streamed in chunks of this many bytes to find its longest line
+_SCAN_CHUNK = 1 << 20
 _UNITS = {"t": "s", "v": "m/s", "omega": "rad/s"}
 _CSV_COLS = ("t", "v", "omega")
 
@@ -66,6 +71,42 @@ def _csv_error(exc: csv.Error) -> str:
     if "field limit" in str(exc):
         return f"{exc}: no number of a profile is that long"
     return str(exc)
+
+
+def check_line_lengths(path: Path, limit: int = MAX_LINE_BYTES) -> None:
+    """ValueError naming the 1-based line when a line of the file (its bytes up to ``\\n``) is longer than
+    ``limit`` bytes. The file is read in bounded chunks (memory: one chunk), and only the newlines at
+    each chunk's ends are looked at (``find``/``rfind``: C speed, about 1 % of the parse), since a line
+    that fits in a chunk is no longer than the chunk; the line number is counted only for the message."""
+    chunk_size = min(limit, _SCAN_CHUNK)
+    run = 0  # bytes of the current line so far
+    offset = 0  # bytes before the current chunk
+    with path.open("rb") as fh:
+        while True:
+            chunk = fh.read(chunk_size)
+            if not chunk:
+                return
+            first = chunk.find(b"\n")
+            if first < 0:
+                run += len(chunk)
+                if run > limit:
+                    start = offset + len(chunk) - run  # where the long line begins
+                    break
+            elif run + first > limit:
+                start = offset - run
+                break
+            else:
+                run = len(chunk) - chunk.rfind(b"\n") - 1
+            offset += len(chunk)
+        # count the newlines before the long line (bounded chunks again)
+        lines = 0
+        fh.seek(0)
+        while fh.tell() < start:
+            lines += fh.read(min(_SCAN_CHUNK, start - fh.tell())).count(b"\n")
+    raise ValueError(
+        f"{csv_where(path)} line {lines + 1} is longer than the allowed {limit} bytes (a row holds three numbers); "
+        "is it a target CSV?"
+    )
 
 
 def _read_header(path: Path) -> tuple[list[str], int]:
@@ -126,14 +167,17 @@ def _scan_rows(path: Path, cols: tuple[int, int, int], skip: int):
 def load_columns(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t, v, omega) of a target CSV, validated row by row (see :func:`from_csv`).
 
-    numpy's C reader (``np.loadtxt``) parses the file at C speed into one (rows, 3) array, at most
-    PROFILE_MAX_SAMPLES + 1 rows (so memory is bounded by the limit, not by the file); any file it
-    refuses, and any row that fails a check, is re-scanned by the csv module to name the line.
+    A line longer than MAX_LINE_BYTES is refused first, while streaming the file in bounded chunks
+    (:func:`check_line_lengths`). numpy's C reader (``np.loadtxt``) then parses the file at C speed into
+    one (rows, 3) array, at most PROFILE_MAX_SAMPLES + 1 rows (so memory is bounded by the limit, not by
+    the file); any file it refuses, and any row that fails a check, is re-scanned by the csv module to
+    name the line.
     """
     path = Path(path)
     where = csv_where(path)
     if not path.is_file():
         raise ValueError(f"{where} does not exist")
+    check_line_lengths(path)  # no parser below ever holds more than MAX_LINE_BYTES of a line
     try:
         header, skip = _read_header(path)
     except UnicodeDecodeError as exc:

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from enclose_env import plotstyle as ps
+from enclose_env.viz import plotstyle as ps
 
-from ..closed_loop import COMPENSATION, LATENCIES_S, LATENCY_FIELDS, latency_sweep, latency_table
-from ..robustness import write_csv, write_text
+from baselines.closed_loop import COMPENSATION, LATENCIES_S, LATENCY_FIELDS, latency_sweep, latency_table
+from baselines.robustness import write_csv, write_text
 
 #: the goals the compensated experts are held to (time in FOV at 1 s and 2 s of latency)
 GOALS = ((1.0, 0.999), (2.0, 0.99))
@@ -20,8 +20,14 @@ GOALS = ((1.0, 0.999), (2.0, 0.99))
 
 def plot_latency(rows: list[dict[str, Any]], path: str | Path) -> Path:
     """Time in FOV against latency, one panel per compensation arm, one colour per strategy (solid:
-    mean over the robots, dashed: the worst robot), the goals as grey marks. The strategies take the
-    muted half of the project palette, so they are never mistaken for the robot key."""
+    mean over the robots, dashed: the worst robot), the goals as grey marks (:func:`latency_figure`),
+    saved to ``path``. Each strategy has its colour of Fig. 9-10 (``plotstyle.STRATEGY_COLORS``)."""
+    with ps.style():
+        return ps.save_figure(latency_figure(rows), Path(path))
+
+
+def latency_figure(rows: list[dict[str, Any]]):
+    """The matplotlib figure of :func:`plot_latency`, unsaved."""
     from matplotlib.lines import Line2D
 
     arms = list(dict.fromkeys(r["compensation"] for r in rows))
@@ -38,7 +44,7 @@ def plot_latency(rows: list[dict[str, Any]], path: str | Path) -> Path:
                 tau = [r["latency_s"] for r in pts]
                 worst = [100 * r["worst_robot_time_in_fov"] for r in pts]
                 lo = min(lo, *worst)
-                colour = ps.robot_color(8 + j)
+                colour = ps.strategy_color(s, j)
                 ax.plot(tau, [100 * r["time_in_fov"] for r in pts], "o-", color=colour, ms=3, label=s)
                 ax.plot(tau, worst, "--", color=colour, lw=0.8, alpha=0.85)
             for tau_goal, frac in GOALS:
@@ -53,7 +59,7 @@ def plot_latency(rows: list[dict[str, Any]], path: str | Path) -> Path:
                     Line2D([], [], color=ps.LIMIT_COLOR, marker="_", ms=12, mew=2, ls="none")]
         labels += ["mean over robots", "worst robot", "goal: 99.9 % at 1 s, 99 % at 2 s"]
         fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False)
-        return ps.save_figure(fig, Path(path))
+        return fig
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ figure the project can make (Fig. 3-10) into one folder with an ``index.md``."""
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -11,26 +12,20 @@ from typing import Any
 
 import numpy as np
 
-from enclose_env import plotstyle as ps
+from enclose_env.viz import plotstyle as ps
 from enclose_env.core import EncloseCore
 from enclose_env.rollout import rollout
 
-from .. import robustness as R
-from ..policies import rigid_formation_policy
-from .planner import draw_planner_figures, motion_panel
-from .robustness import DELAY_MARGIN_DEG, run_delay, run_noise
+from baselines import robustness as R
+from baselines.policies import rigid_formation_policy
+from baselines.figures.planner import draw_planner_figures, motion_panel
+from baselines.figures.robustness import DELAY_MARGIN_DEG, run_delay, run_noise
 
 
 def _all_strategies() -> tuple[str, ...]:
-    from ..strategies import STRATEGIES
+    from baselines.strategies import STRATEGIES
 
     return tuple(STRATEGIES)
-
-
-def _progress_bar(total: int, desc: str):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit="task", leave=False)
 
 
 def draw_fig3(outdir: str | Path) -> Path:
@@ -119,8 +114,9 @@ CAPTIONS: dict[str, tuple[str, str, str]] = {
         "Inverse scale kappa = 1/d: the varying FOV limit kappa_wc (18) (dashed), the prescribed "
         "kappa_0 = 0.2 1/m (d_0 = 5 m, dashed) that violates it around t = 50 s and 150 s, and the "
         "constant kappa_L = 0.31 1/m (d_c = 3.2 m, solid, eq. 22) that never does.",
-        "kappa_wc for the pentagon (eq. 21) and in the worst case (eq. 23; the two coincide on this "
-        "scenario), kappa_L from eq. 22 and kappa_0; the shaded intervals are where kappa_0 < kappa_wc, "
+        "kappa_wc (eq. 21) for the pentagon (dashed) and for the worst-case angles of eq. 23 (thick, light): "
+        "the pentagon's is cos 6 deg = 0.995 times the worst case here, so the two nearly coincide and are "
+        "drawn in different styles; kappa_L from eq. 22 and kappa_0; the shaded intervals are where kappa_0 < kappa_wc, "
         "i.e. where d_0 = 5 m violates the FOV constraint. The key sits outside the axes.",
     ),
     "fig6_theta_bounds.png": (
@@ -164,9 +160,11 @@ CAPTIONS: dict[str, tuple[str, str, str]] = {
         "beta_ri(0) - beta_ri(tau) over the 200 s run and, dotted line, the maximum |beta_ri| per tau; "
         "for tau > 0 the target leaves the 30 deg FOV at some instants.",
         "The same per strategy (a)-(d), in two modes: closed loop with the experts' tracking feedback "
-        "(top) and feed-forward only (bottom, the paper's kinematic setting). Open loop the robots lose "
-        "the target and the differences reach +-180 deg, so that row uses a symmetric log axis; whiskers "
-        "are the 1st-99th percentiles and crosses the extremes over every (t, i) sample.",
+        "(top) and feed-forward only (bottom, the paper's kinematic setting). One y scale per row, named in "
+        "its label: a row where some strategy loses the target (differences beyond 3 beta, up to +-180 deg; "
+        "open loop always, closed loop for the scale strategies at large tau) uses a symmetric log axis, "
+        "linear within +-5 deg, for every panel; whiskers are the 1st-99th percentiles and crosses the "
+        "extremes over every (t, i) sample.",
     ),
     "scenario_corridor.png": (
         "Corridor",
@@ -203,89 +201,135 @@ def index_markdown(entries: list[tuple[str, str, str]], timings: dict[str, float
     return "\n".join(lines) + "\n"
 
 
+def _timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
+    """``fn()``, its wall time and this process's CPU time (s)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+def draw_single_runs(outdir: str | Path) -> tuple[list[tuple[str, str, str]], dict[str, float], dict[str, float]]:
+    """The figures drawn from single runs and plans: Fig. 3, Fig. 4-8 and the corridor. Returns
+    (index entries, wall times, CPU times of this process), keyed fig3, fig4_8, corridor."""
+    from baselines.figures.scenarios import draw_corridor
+
+    out = Path(outdir)
+    entries: list[tuple[str, str, str]] = []
+    wall: dict[str, float] = {}
+    cpu: dict[str, float] = {}
+    p, wall["fig3"], cpu["fig3"] = _timed(lambda: draw_fig3(out))
+    entries.append(("Fig. 3", p.name, "rigid formation, env rollout"))
+    ps_, wall["fig4_8"], cpu["fig4_8"] = _timed(lambda: draw_planner_figures(out, progress=False))
+    entries += [(CAPTIONS[Path(x).name][0], Path(x).name, "planner (Section IV)") for x in ps_]
+    p, wall["corridor"], cpu["corridor"] = _timed(lambda: draw_corridor(out))
+    entries.append(("Corridor", p.name, "beyond the paper: variable-scale through a corridor"))
+    return entries, wall, cpu
+
+
+def _children_cpu() -> float:
+    """CPU time (s) of this process's finished and collected children (the pools' workers)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+#: the stages of :func:`reproduce_all`, in the order their results are reported
+STAGES = ("fig3", "fig4_8", "fig9", "fig10", "latency", "corridor")
+_STAGE_NAMES = {"fig3": "Fig. 3", "fig4_8": "Fig. 4-8", "fig9": "Fig. 9", "fig10": "Fig. 10", "latency": "latency",
+                "corridor": "corridor"}
+
+
 def reproduce_all(outdir: str | Path, *, quick: bool = False, workers: int | None = None,
                   progress: Callable[[str], None] | None = None, inner_bars: bool = False) -> dict[str, Any]:
     """Every paper figure the project can make (Fig. 3-10) into ``outdir`` plus ``index.md``.
 
     ``quick`` uses 5 repetitions per sigma for Fig. 9 (instead of 100) and sigma, tau in {0, 5, 10};
     the latency study then runs two strategies at 2 s only.
-    ``progress(name)`` is called after each figure group; ``inner_bars`` shows a bar per sweep."""
+    ``workers`` (default: every core) processes run the sweeps' tasks (Fig. 9, Fig. 10, latency);
+    with more than one, the figures drawn from single runs (Fig. 3, 4-8, corridor) are made in one
+    more process meanwhile. Results do not depend on it.
+    ``progress(name)`` is called after each stage (:data:`STAGES`); ``inner_bars`` reports progress
+    inside each sweep (:func:`enclose_env.util.progress.progress_bar`: a bar on a terminal, plain
+    lines elsewhere).
+
+    Returns ``entries`` (figure, file, note), ``timings`` (wall time per stage, s), ``cpu_times``
+    (CPU time per stage, s, its worker processes included) and ``index`` (the path of index.md)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from enclose_env.util.progress import progress_bar
+
+    from baselines.closed_loop import COMPENSATION, LATENCIES_S, latency_task_count
+    from baselines.figures.latency import run_latency
+    from baselines.processes import exit_with_parent
+
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    entries: list[tuple[str, str, str]] = []  # (figure, file, note)
     timings: dict[str, float] = {}
+    cpu: dict[str, float] = {}
     step = progress or (lambda name: None)
+    n_workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if n_workers < 1:
+        raise ValueError(f"workers = {workers!r} is outside the allowed range [1, inf)")
 
-    t0 = time.perf_counter()
-    entries.append(("Fig. 3", draw_fig3(out).name, "rigid formation, env rollout"))
-    timings["fig3"] = time.perf_counter() - t0
-    step("Fig. 3")
+    def bar(total: int, desc: str):
+        return progress_bar(total, desc, "task", enabled=inner_bars, prefix="reproduce")
 
-    t0 = time.perf_counter()
-    for p in draw_planner_figures(out, progress=inner_bars):
-        entries.append((CAPTIONS[Path(p).name][0], Path(p).name, "planner (Section IV)"))
-    timings["fig4_8"] = time.perf_counter() - t0
-    step("Fig. 4-8")
+    def sweep(name: str, fn: Callable[[Callable[[int], None] | None], Any], total: int, desc: str) -> Any:
+        c0 = _children_cpu()
+        with bar(total, desc) as b:
+            res, timings[name], own = _timed(lambda: fn(b.update))
+        cpu[name] = own + _children_cpu() - c0
+        step(_STAGE_NAMES[name])
+        return res
 
-    strategies = R.PAPER_STRATEGIES
-    sigmas = (0, 5, 10) if quick else R.SIGMAS
-    taus = (0.0, 5.0, 10.0) if quick else R.TAUS
-    n_reps = 5 if quick else 100
-    t0 = time.perf_counter()
-    grid = (0.0, 1.0, 2.0) if quick else R.MARGIN_GRID_DEG
-    bar = _progress_bar(R.noise_task_count(sigmas, n_reps, grid, strategies), "Fig. 9 noise") if inner_bars else None
+    side = None
+    if n_workers > 1:  # Fig. 3, 4-8 and the corridor in a process of their own, during the sweeps
+        side = ProcessPoolExecutor(max_workers=1, initializer=exit_with_parent, initargs=(os.getpid(),))
+        single = side.submit(draw_single_runs, out)
     try:
-        noise_out = run_noise(out, reps=n_reps, workers=workers, strategies=strategies, sigmas=sigmas,
-                                progress=bar.update if bar else None, margin_grid_deg=grid)
+        strategies = R.PAPER_STRATEGIES
+        sigmas = (0, 5, 10) if quick else R.SIGMAS
+        taus = (0.0, 5.0, 10.0) if quick else R.TAUS
+        n_reps = 5 if quick else 100
+        grid = (0.0, 1.0, 2.0) if quick else R.MARGIN_GRID_DEG
+        noise_out = sweep("fig9", lambda upd: run_noise(out, reps=n_reps, workers=n_workers, strategies=strategies,
+                                                        sigmas=sigmas, progress=upd, margin_grid_deg=grid),
+                          R.noise_task_count(sigmas, n_reps, grid, strategies), "Fig. 9 noise")
+        csv_path, png = sweep("fig10", lambda upd: run_delay(out, fov_margin_deg=DELAY_MARGIN_DEG, workers=n_workers,
+                                                             strategies=strategies, taus=taus, progress=upd,
+                                                             modes=R.DELAY_MODES),
+                              R.delay_task_count(strategies, R.DELAY_MODES), "Fig. 10 delay")
+        # beyond the paper: latency on positions and velocities, with and without delay compensation
+        lat_strategies = ("constant-scale", "constant-angles") if quick else None
+        lats = (2.0,) if quick else LATENCIES_S
+        lat_out = sweep("latency", lambda upd: run_latency(out, strategies=lat_strategies, latencies=lats,
+                                                           workers=n_workers, progress=upd),
+                        latency_task_count(lat_strategies or _all_strategies(), lats, COMPENSATION), "latency")
+        if side is None:
+            single_entries, single_wall, single_cpu = draw_single_runs(out)
+        else:
+            single_entries, single_wall, single_cpu = single.result()
+        for k in ("fig3", "fig4_8", "corridor"):
+            step(_STAGE_NAMES[k])
     finally:
-        if bar:
-            bar.close()
-    timings["fig9"] = time.perf_counter() - t0
+        if side is not None:
+            side.shutdown(cancel_futures=True)
+    timings.update(single_wall)
+    cpu.update(single_cpu)
+    timings = {k: timings[k] for k in STAGES}
+    cpu = {k: cpu[k] for k in STAGES}
+
+    entries = [e for e in single_entries if e[0] in ("Fig. 3",) or e[2] == "planner (Section IV)"]
     entries += [("Fig. 9", noise_out.png.name, "noise"), ("Fig. 9", noise_out.csv.name, "every repetition"),
                 ("Fig. 9", noise_out.report.name, "margin report: which planning margin keeps the target in view")]
     if noise_out.margins_csv is not None:
         entries.append(("Fig. 9", noise_out.margins_csv.name, "margin search (ideal-plan row)"))
-    step("Fig. 9")
-    t0 = time.perf_counter()
-    bar = _progress_bar(len(strategies) * len(R.DELAY_MODES), "Fig. 10 delay") if inner_bars else None
-    try:
-        csv_path, png = run_delay(out, fov_margin_deg=DELAY_MARGIN_DEG, workers=workers, strategies=strategies, taus=taus,
-                                   progress=bar.update if bar else None, modes=R.DELAY_MODES)
-    finally:
-        if bar:
-            bar.close()
-    timings["fig10"] = time.perf_counter() - t0
     entries += [("Fig. 10", png.name, "latency"), ("Fig. 10", csv_path.name, "summary")]
-    step("Fig. 10")
-
-    # beyond the paper: latency on positions and velocities, with and without delay compensation
-    from ..closed_loop import COMPENSATION, LATENCIES_S, latency_task_count
-    from .latency import run_latency
-
-    lat_strategies = ("constant-scale", "constant-angles") if quick else None
-    lats = (2.0,) if quick else LATENCIES_S
-    t0 = time.perf_counter()
-    n_lat = latency_task_count(lat_strategies or _all_strategies(), lats, COMPENSATION)
-    bar = _progress_bar(n_lat, "latency") if inner_bars else None
-    try:
-        lat_out = run_latency(out, strategies=lat_strategies, latencies=lats, workers=workers,
-                              progress=bar.update if bar else None)
-    finally:
-        if bar:
-            bar.close()
-    timings["latency"] = time.perf_counter() - t0
     entries += [("latency", lat_out.png.name, "closed loop under measurement latency, delay compensation off/on"),
                 ("latency", lat_out.csv.name, "every run"), ("latency", lat_out.report.name, "time-in-FOV tables")]
-    step("latency")
-
-    # beyond the paper: the corridor of its video, planned around the walls
-    from .scenarios import draw_corridor
-
-    t0 = time.perf_counter()
-    entries.append(("Corridor", draw_corridor(out).name, "beyond the paper: variable-scale through a corridor"))
-    timings["corridor"] = time.perf_counter() - t0
-    step("corridor")
+    entries += [e for e in single_entries if e[0] == "Corridor"]
 
     missing = [s for s in R.PAPER_STRATEGIES if s not in strategies]
     R.write_text(out / "index.md", index_markdown(entries, timings, quick, missing))
-    return {"entries": entries, "timings": timings, "index": out / "index.md"}
+    return {"entries": entries, "timings": timings, "cpu_times": cpu, "index": out / "index.md"}

@@ -1,6 +1,6 @@
 """The planner's figures (paper Fig. 4-8 and one plan as in Fig. 7/8), drawn from the library.
 
-Every figure uses :mod:`enclose_env.plotstyle`: robot i in its colour of the shared key, math
+Every figure uses :mod:`enclose_env.viz.plotstyle`: robot i in its colour of the shared key, math
 labels, legends outside the axes (they cover no data), saved at 200 dpi.
 """
 
@@ -13,15 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from enclose_env import plotstyle as ps
+from enclose_env.viz import plotstyle as ps
 from enclose_env.geometry import default_formation_angles
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import TargetMotion, paper_ellipse
 
-from .. import constraints as C
-from ..plan import FormationPlan
-from ..plan_io import plan_arrays
-from ..strategies import make_plan
+from baselines import constraints as C
+from baselines.plan import FormationPlan
+from baselines.plan_io import plan_arrays
+from baselines.strategies import make_plan
 
 SCALE_FAMILY = ("constant-scale", "variable-scale", "combined")
 ANGLE_FAMILY = ("constant-angles", "variable-angles")
@@ -142,7 +142,7 @@ def _style_entries(strategies) -> list:
     out = []
     if any(s in SCALE_FAMILY for s in strategies):
         out += [(_line(color=ps.TARGET_COLOR, lw=1.3), r"$\kappa$ of the plan ($\kappa_L$, $\kappa_r$)"),
-                (_line(color=ps.LIMIT_COLOR, ls="--", lw=1.0), r"$\kappa_{wc}$ (18): FOV limit")]
+                (_line(color=ps.LIMIT_COLOR, ls="--", lw=1.0), r"$\kappa_{wc}$ (21): FOV limit")]
     if any(s in ANGLE_FAMILY for s in strategies):
         out += [(_line(color="0.3", ls=":", lw=1.0), r"lower bound $\underline{\theta}_i$"),
                 (_line(color="0.3", ls="--", lw=1.0), r"upper bound $\overline{\theta}_i$")]
@@ -165,17 +165,37 @@ def draw_plan(plan: FormationPlan, target: TargetMotion, path: Path, arrays=None
         return ps.save_figure(fig, Path(path))
 
 
+def same_ranges(axes, pad: float = 0.04) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Give the equal-aspect motion panels ``axes`` one x range and one y range (the union of their
+    data, padded by ``pad`` of its span), their boxes shrinking to the aspect instead of the limits
+    growing, so the panels compare at a glance. Returns (xlim, ylim)."""
+    import matplotlib.transforms as mtransforms
+
+    box = mtransforms.Bbox.union([ax.dataLim for ax in axes])
+    (x0, y0), (x1, y1) = box.get_points()
+    dx, dy = pad * (x1 - x0), pad * (y1 - y0)
+    xlim, ylim = (float(x0 - dx), float(x1 + dx)), (float(y0 - dy), float(y1 + dy))
+    for ax in axes:
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+    return xlim, ylim
+
+
 def _pair_figure(plans, target, beta, path, title):
     with ps.style():
         fig = ps.figure(ps.PAGE_WIDTH * 1.4, 8.6)
         gs = fig.add_gridspec(3, 4, height_ratios=(1.35, 1, 1))
+        motion_axes = []
         for j, plan in enumerate(plans):
             arrays = plan_arrays(plan, target)
-            motion_panel(fig.add_subplot(gs[0, 2 * j:2 * j + 2]), arrays["target"], arrays["ref_pose"],
+            motion_axes.append(fig.add_subplot(gs[0, 2 * j:2 * j + 2]))
+            motion_panel(motion_axes[-1], arrays["target"], arrays["ref_pose"],
                          f"{_title(plan.strategy)}: motion", snapshot_every=250)
             bounds = _case4_bounds(plan, target, arrays) if plan.strategy in ANGLE_FAMILY else None
             row = [fig.add_subplot(gs[1 + j, k]) for k in range(4)]
             _strategy_row(row, plan, arrays, math.degrees(beta), bounds)
+        same_ranges(motion_axes)
         ps.robot_key(fig, plans[0].n_robots, extra=_style_entries([p.strategy for p in plans]), ncol=5,
                      loc="outside lower center")
         fig.suptitle(title)
@@ -198,7 +218,7 @@ def fov_time_fraction(target: TargetMotion, d0_values, formation_angles, fov_hal
 def draw_planner_figures(outdir: str | os.PathLike, progress: bool = True) -> list[Path]:
     """Draw the paper's Fig. 4-8 on its ellipse scenario (N = 5, beta = 30 deg, d_0 = 5 m) as PNGs
     in ``outdir``; returns their paths."""
-    from tqdm import tqdm
+    from enclose_env.util.progress import progress_bar
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -206,7 +226,7 @@ def draw_planner_figures(outdir: str | os.PathLike, progress: bool = True) -> li
     th0 = default_formation_angles(5)
     beta, d0 = math.radians(30.0), 5.0
     paths: list[Path] = []
-    bar = tqdm(total=5, desc="planner figures", disable=not progress)
+    bar = progress_bar(5, "planner figures", "figure", enabled=progress)
     with ps.style():
         paths.append(draw_fig4(target, th0, beta, outdir / "fig4_fov_time_vs_d0.png"))
         bar.update()
@@ -261,8 +281,15 @@ def draw_fig5(target: TargetMotion, th0: np.ndarray, beta: float, d0: float, pat
     k0 = 1.0 / d0
     ax.fill_between(t, 0, 1, where=kwc > k0, transform=ax.get_xaxis_transform(), color="#D55E00", alpha=0.12,
                     lw=0, label=r"$\kappa_0 < \kappa_{wc}$: FOV violated")
-    ax.plot(t, kwc, "--", color="#0072B2", lw=1.3, label=r"$\kappa_{wc}$ (18), pentagon")
-    ax.plot(t, kwc_worst, ":", color="#CC79A7", lw=1.5, label=r"$\kappa_{wc}$ worst case (23)")
+    # the pentagon's kappa_wc is the worst case times max_i |cos(+-beta - theta_0i)| (eq. 20-23): a
+    # constant factor close to 1 on the paper's scenario, so the curves are told apart by style and
+    # the key gives the factor
+    ratio = kwc / np.where(kwc_worst > 0, kwc_worst, np.nan)
+    gap = 100.0 * (1.0 - float(np.nanmin(ratio)))
+    ax.plot(t, kwc_worst, "-", color="#CC79A7", lw=2.6, alpha=0.55,
+            label=r"$\kappa_{wc}$ (21), worst-case $\theta_{0i}$ (23)")
+    ax.plot(t, kwc, "--", color="#0072B2", lw=1.1,
+            label=r"$\kappa_{wc}$ (21), pentagon: " f"at most {gap:.1f} % lower")
     ax.axhline(kL, color=ps.TARGET_COLOR, lw=1.4, label=rf"$\kappa_L$ = {kL:.2f} m$^{{-1}}$ ($d_c$ = {1 / kL:.1f} m), (22)")
     ax.axhline(k0, color="#009E73", ls="--", lw=1.3, label=rf"$\kappa_0$ = {k0:.2f} m$^{{-1}}$ ($d_0$ = {d0:g} m)")
     ax.set_xlabel(ps.label("t"))

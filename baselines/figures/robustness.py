@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from enclose_env import plotstyle as ps
+from enclose_env.viz import plotstyle as ps
 
-from ..expert import DEFAULT_FOV_MARGIN
-from ..robustness import (
+from baselines.expert import DEFAULT_FOV_MARGIN
+from baselines.robustness import (
     DELAY_FIELDS,
     DELAY_MODES,
     MARGIN_FIELDS,
@@ -42,14 +42,15 @@ from ..robustness import (
 DELAY_MARGIN_DEG = round(math.degrees(DEFAULT_FOV_MARGIN), 6)
 
 
-#: one colour per strategy in Fig. 9-10 (not robot colours: these figures compare strategies)
-STRATEGY_COLORS = {"constant-scale": "#88CCEE", "variable-scale": "#44AA99", "constant-angles": "#DDCC77",
-                   "variable-angles": "#CC6677", "combined": "#AA4499"}
+#: one colour per strategy (not robot colours: these figures compare strategies), shared by every figure
+STRATEGY_COLORS = ps.STRATEGY_COLORS
 _LETTERS = "abcdefghijklmnop"
+#: Fig. 10 puts a row on a symmetric log axis when some |beta_ri(0) - beta_ri(tau)| exceeds this many beta
+SYMLOG_ABOVE_BETAS = 3.0
 
 
 def _strategy_color(s: str, k: int) -> str:
-    return STRATEGY_COLORS.get(s, ps.robot_color(k + 1))
+    return ps.strategy_color(s, k)
 
 
 def _boxes(ax, data: list, positions, color: str, width: float) -> None:
@@ -80,16 +81,23 @@ def _strategy_handles(strategies):
 def plot_noise(rows: list[dict[str, Any]], path: str | Path, fov_margin_deg: float = 0.0) -> Path:
     """Fig. 9 as in the paper: columns scale strategies | angle strategies, rows (a)/(c) FOV margin
     planned with noisy data, (b)/(d) change of the planned parameter, (e)/(f) margin of the ideal plan
-    with the noisy target; one box per strategy and sigma."""
+    with the noisy target; one box per strategy and sigma (:func:`noise_figure`), saved to ``path``."""
+    with ps.style():
+        return ps.save_figure(noise_figure(rows, fov_margin_deg), Path(path))
+
+
+def noise_figure(rows: list[dict[str, Any]], fov_margin_deg: float = 0.0):
+    """The matplotlib figure of :func:`plot_noise`, unsaved."""
     from matplotlib.lines import Line2D
 
     strategies = list(dict.fromkeys(r["strategy"] for r in rows))
     sigmas = sorted({r["sigma"] for r in rows})
     groups = [g for g in ([s for s in strategies if s in SCALE_STRATEGIES],
                           [s for s in strategies if s not in SCALE_STRATEGIES]) if g]
-    spec = [("noisy-plan", "min_margin_deg", r"$\beta - |\beta_{ri}(\sigma)|$ (deg)" "\nplanned with noisy data"),
+    margin = r"$\min_{t,i}\,(\beta - |\beta_{ri}(\sigma)|)$ (deg)"
+    spec = [("noisy-plan", "min_margin_deg", margin + "\nplanned with noisy data"),
             ("noisy-plan", "change", None),
-            ("ideal-plan", "min_margin_deg", r"$\beta - |\beta_{ri}(\sigma)|$ (deg)" "\nideal plan, noisy target")]
+            ("ideal-plan", "min_margin_deg", margin + "\nideal plan, noisy target")]
     # the paper's letters: (a) (c) first row, (b) (d) second, (e) (f) third
     letters = [["a", "c"], ["b", "d"], ["e", "f"]] if len(groups) == 2 else [["a"], ["b"], ["c"]]
     with ps.style():
@@ -120,13 +128,21 @@ def plot_noise(rows: list[dict[str, Any]], path: str | Path, fov_margin_deg: flo
         fig.suptitle(r"Fig. 9: noise on $v_t$, $\omega_t$ ($\sigma_v = \sigma/10^3$ m/s, "
                      r"$\sigma_\omega = \sigma/10^4$ rad/s); planning margin " f"{fov_margin_deg:g}" r"$^\circ$",
                      fontsize=9)
-        return ps.save_figure(fig, Path(path))
+        return fig
 
 
 def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_deg: float = 30.0) -> Path:
     """Fig. 10: per strategy (columns (a)-(d)) and mode (rows), box plots of beta_ri(0) - beta_ri(tau)
-    and the max |beta_ri(tau)| line. The open-loop row, where the target is lost altogether, uses a
-    symmetric log scale so the boxes near 0 and the 180 deg extremes are both visible."""
+    and the max |beta_ri(tau)| line (:func:`delay_figure`), saved to ``path``."""
+    with ps.style():
+        return ps.save_figure(delay_figure(results, fov_half_angle_deg), Path(path))
+
+
+def delay_figure(results: list[dict[str, Any]], fov_half_angle_deg: float = 30.0):
+    """The matplotlib figure of :func:`plot_delay`, unsaved. One y scale per row (mode): a row in
+    which the target is lost (some difference beyond :data:`SYMLOG_ABOVE_BETAS` beta) is drawn on a
+    symmetric log axis, linear within +-5 deg, so the boxes near 0 and the 180 deg extremes are both
+    visible; the other rows are linear. Each row's y label names its scale."""
     from matplotlib.lines import Line2D
 
     modes = list(dict.fromkeys(r["mode"] for r in results))
@@ -134,6 +150,12 @@ def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_d
     with ps.style():
         fig = ps.figure(ps.PAGE_WIDTH * 1.3, 2.5 * len(modes) + 0.7)
         axes = fig.subplots(len(modes), len(strategies), squeeze=False, sharex=True)
+
+        def biggest(res):
+            return max(float(np.max(np.abs(d))) if np.size(d) else 0.0 for d in res["diffs"])
+
+        symlog = {m: any(biggest(r) > SYMLOG_ABOVE_BETAS * fov_half_angle_deg for r in results if r["mode"] == m)
+                  for m in modes}
         for res in results:
             i, j = modes.index(res["mode"]), strategies.index(res["strategy"])
             ax = axes[i, j]
@@ -142,8 +164,7 @@ def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_d
             _boxes(ax, list(res["diffs"]), taus, _strategy_color(res["strategy"], j), 0.6 * step)
             ax.plot(taus, res["max_abs_beta_deg"], "o-", color="#D55E00", ms=3, lw=1.1)
             ax.axhline(fov_half_angle_deg, color=ps.LIMIT_COLOR, lw=0.8, ls="--")
-            big = max(float(np.max(np.abs(d))) if np.size(d) else 0.0 for d in res["diffs"])
-            if big > 3 * fov_half_angle_deg:  # the target is lost: a linear axis would hide the boxes
+            if symlog[res["mode"]]:  # the target is lost: a linear axis would hide the boxes
                 ax.set_yscale("symlog", linthresh=5.0, linscale=0.8)
                 ax.set_ylim(-200, 260)
                 ax.set_yticks([-180, -50, -10, 0, 10, 50, 180], ["-180", "-50", "-10", "0", "10", "50", "180"])
@@ -151,10 +172,10 @@ def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_d
             if i == 0:
                 ax.set_title(f"({_LETTERS[j]}) {res['strategy'].replace('-', ' ')}", loc="left", fontweight="bold",
                              fontsize=8.5)
-            if i == len(modes) - 1:
-                ax.set_xlabel(ps.label("tau"))
+            ax.set_xlabel(ps.label("tau"))
             if j == 0:
-                ax.set_ylabel(f"{res['mode']}\n" + r"$\beta_{ri}(0) - \beta_{ri}(\tau)$ (deg)")
+                scale = "symmetric log axis" if symlog[res["mode"]] else "linear axis"
+                ax.set_ylabel(f"{res['mode']} ({scale})\n" + r"$\beta_{ri}(0) - \beta_{ri}(\tau)$ (deg)")
         extra = [(Line2D([], [], color="#D55E00", marker="o", ms=3, lw=1.1), r"$\max |\beta_{ri}(\tau)|$"),
                  (Line2D([], [], color=ps.LIMIT_COLOR, ls="--", lw=0.8), r"$\beta$ = " f"{fov_half_angle_deg:g}" r"$^\circ$"),
                  (Line2D([], [], color="0.45", marker="x", ls="none", ms=4), "min / max over (t, i)")]
@@ -163,7 +184,7 @@ def plot_delay(results: list[dict[str, Any]], path: str | Path, fov_half_angle_d
         extra.insert(0, (Patch(facecolor="0.85", edgecolor="0.2", lw=0.7), "quartiles, whiskers 1-99 %"))
         fig.legend(*zip(*extra, strict=True), loc="outside lower center", ncol=len(extra), frameon=False)
         fig.suptitle(r"Fig. 10: latency $\tau$ of the target velocity estimates (200 s, $dt$ = 0.1 s)", fontsize=9)
-        return ps.save_figure(fig, Path(path))
+        return fig
 
 
 @dataclass(frozen=True)

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from enclose_env import plotstyle as ps
+from enclose_env.viz import plotstyle as ps
 from enclose_env.core import EncloseCore
 from enclose_env.obstacles import Circle
 from enclose_env.rollout import rollout
 from enclose_env.scenarios import scenario_config
 
-from ..policies import rigid_formation_policy
-from .planner import motion_panel
+from baselines.policies import rigid_formation_policy
+from baselines.figures.planner import motion_panel
 
 
 def obstacle_patches(ax, obstacles) -> None:
@@ -94,9 +94,9 @@ def wall_distance(points: np.ndarray, obstacles) -> np.ndarray:
 def corridor_runs(seed: int = 0) -> dict:
     """The corridor scene run twice: the variable-scale expert (planned around the walls, started on
     its plan) and the rigid formation; the records, the expert's plan and the walls' bound d_max(t)."""
-    from ..expert import make_expert, start_on_plan
-    from ..strategies import SampledTarget
-    from ..strategies.scale import wall_bound
+    from baselines.expert import make_expert, start_on_plan
+    from baselines.strategies import SampledTarget
+    from baselines.strategies.scale import wall_bound
     from enclose_env.rollout import reset_perturbation
 
     cfg = scenario_config("corridor")
@@ -133,9 +133,9 @@ def draw_corridor(outdir: str | Path, runs: dict | None = None) -> Path:
         a = fig.add_subplot(gs[0])
         motion_panel(a, tgt[:, :2], pos[..., :2], None, snapshot_every=200)
         obstacle_patches(a, cfg.obstacles)
-        a.set_title(f"variable-scale expert: {in_fov:.1f} % in view, "
-                    f"{int(rec['collision'][:, 0].any(axis=1).sum())} collision steps; rigid formation: "
-                    f"{int(rigid['collision'][:, 0].any(axis=1).sum())}")
+        n_exp, n_rig = (int(x["collision"][:, 0].any(axis=1).sum()) for x in (rec, rigid))
+        a.set_title(f"variable-scale expert: {in_fov:.1f} % in view, {n_exp} collision steps ({n_exp * cfg.dt:g} s)\n"
+                    f"rigid formation: {n_rig} collision steps ({n_rig * cfg.dt:g} s)")
         b = fig.add_subplot(gs[1])
         for i in range(n):
             b.plot(t, d[:, i], color=ps.robot_color(i + 1), lw=1.0)
@@ -145,6 +145,7 @@ def draw_corridor(outdir: str | Path, runs: dict | None = None) -> Path:
                label=r"walls' bound $d_{\max}(t)$")
         b.set_ylim(0.9 * float(d.min()), 1.08 * float(np.max(core.radii)))
         b.set_ylabel(ps.label("d"))
+        b.set_xlabel(ps.label("t"))
         c = fig.add_subplot(gs[2], sharex=b)
         for i in range(n):
             c.plot(t, bearing[:, i], color=ps.robot_color(i + 1), lw=0.9)
@@ -152,6 +153,7 @@ def draw_corridor(outdir: str | Path, runs: dict | None = None) -> Path:
             c.axhline(s * beta, color=ps.LIMIT_COLOR, ls="--", lw=0.8)
         c.set_ylim(-1.2 * beta, 1.2 * beta)
         c.set_ylabel(r"$\beta_{ti}$ (deg), from poses")
+        c.set_xlabel(ps.label("t"))
         e = fig.add_subplot(gs[3], sharex=b)
         for i in range(n):
             e.plot(t, clear[:, i], color=ps.robot_color(i + 1), lw=1.0)

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from enclose_env import plotstyle as ps
+from enclose_env.viz import plotstyle as ps
 from enclose_env.config import EnvConfig
 from enclose_env.core import EncloseCore
 from enclose_env.rollout import rollout
 
-from ..expert import make_expert, start_on_plan
-from ..policies import rigid_formation_policy
-from .planner import motion_panel
+from baselines.expert import make_expert, start_on_plan
+from baselines.policies import rigid_formation_policy
+from baselines.figures.planner import motion_panel
 
 #: the team of docs/scenarios.md: half-angles 20, 30, 45, 30, 30 deg; robot 4's camera mounted 10 deg
 #: off the paper's axis; robot 3 faster, robot 5 slower

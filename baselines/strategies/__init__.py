@@ -28,16 +28,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from enclose_env import budget
+from enclose_env.util import budget
 from enclose_env.config import EnvConfig
 from enclose_env.obstacles import obstacle_from
-from enclose_env.target import TargetMotion
+from enclose_env.target import TARGETS, TargetMotion
 
-from .. import constraints as C
-from ..constraints import InfeasiblePlanError
-from ..plan import FormationPlan
-from . import registry
-from .common import SampledTarget, check_inputs, fov_array, guard_plan, with_midpoints
+from baselines import constraints as C
+from baselines.constraints import InfeasiblePlanError
+from baselines.plan import FormationPlan
+from baselines.strategies import registry
+from baselines.strategies.common import SampledTarget, check_inputs, fov_array, guard_plan, with_midpoints
 
 #: modules that hold machinery, not strategies
 _INFRASTRUCTURE = ("registry", "common", "gaussian", "angle_solver")
@@ -49,11 +49,11 @@ _others = sorted(m.name for m in pkgutil.iter_modules(__path__)
 for _name in _PAPER_MODULES + tuple(_others):
     importlib.import_module(f"{__name__}.{_name}")
 
-from .angles import make_constant_angles, make_variable_angles  # noqa: E402
-from .combined import make_combined  # noqa: E402
-from .gaussian import N_DELTA, GaussianFormationPlan, GaussianSum  # noqa: E402
-from .registry import Strategy  # noqa: E402
-from .scale import make_constant_scale, make_variable_scale, variable_scale_plan  # noqa: E402
+from baselines.strategies.angles import make_constant_angles, make_variable_angles  # noqa: E402
+from baselines.strategies.combined import make_combined  # noqa: E402
+from baselines.strategies.gaussian import N_DELTA, GaussianFormationPlan, GaussianSum  # noqa: E402
+from baselines.strategies.registry import Strategy  # noqa: E402
+from baselines.strategies.scale import make_constant_scale, make_variable_scale, variable_scale_plan  # noqa: E402
 
 __all__ = [
     "N_DELTA",
@@ -172,7 +172,7 @@ def plan_for_config(cfg: EnvConfig, strategy: str, target: TargetMotion | None, 
     )
     if cfg.obstacles and "obstacles" in registry.get(strategy).options:
         args["obstacles"] = cfg.obstacles  # the others ignore the scene, as the rigid formation does
-    if target is None and "kappa_max" not in kw and cfg.target == "random":
+    if target is None and "kappa_max" not in kw and TARGETS[cfg.target].per_env:  # bounded by Assumption 1
         args["kappa_max"] = cfg.random_kappa_max
     args.update(kw)
     return make_plan(strategy, target, **args)

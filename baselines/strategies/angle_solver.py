@@ -11,12 +11,12 @@ import math
 
 import numpy as np
 
-from enclose_env.compiled import njit_cached
+from enclose_env.util.compiled import njit_cached
 
-from .. import constraints as C
-from ..constraints import InfeasiblePlanError
-from .common import SampledTarget
-from .gaussian import SLACK, Basis, GaussianSum, first_feasible, search_width, stride
+from baselines import constraints as C
+from baselines.constraints import InfeasiblePlanError
+from baselines.strategies.common import SampledTarget
+from baselines.strategies.gaussian import SLACK, Basis, GaussianSum, first_feasible, search_width, stride
 
 __all__ = ["AngleProblem", "open_sides", "ratio", "solve_angles"]
 

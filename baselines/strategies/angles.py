@@ -12,13 +12,13 @@ import numpy as np
 from enclose_env.geometry import wrap_angle
 from enclose_env.references import FormationState, compute_references
 
-from .. import constraints as C
-from ..constraints import InfeasiblePlanError
-from ..plan import ConstantFormationPlan
-from .angle_solver import solve_angles
-from .common import SampledTarget, base_meta, check_plan, curvature_range, require_target
-from .gaussian import N_DELTA, Basis, GaussianFormationPlan, stride
-from .registry import Strategy, register
+from baselines import constraints as C
+from baselines.constraints import InfeasiblePlanError
+from baselines.plan import ConstantFormationPlan
+from baselines.strategies.angle_solver import solve_angles
+from baselines.strategies.common import SampledTarget, base_meta, check_plan, curvature_range, require_target
+from baselines.strategies.gaussian import N_DELTA, Basis, GaussianFormationPlan, stride
+from baselines.strategies.registry import Strategy, register
 
 __all__ = ["make_constant_angles", "make_variable_angles"]
 

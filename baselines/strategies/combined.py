@@ -6,14 +6,14 @@ import numpy as np
 
 from enclose_env.references import FormationState
 
-from .. import constraints as C
-from ..constraints import InfeasiblePlanError
-from .angle_solver import solve_angles
-from .angles import constant_angle_fallback
-from .common import SampledTarget, check_plan, curvature_range, require_target
-from .gaussian import N_DELTA, Basis, GaussianFormationPlan, GaussianSum, stride
-from .registry import Strategy, register
-from .scale import make_variable_scale
+from baselines import constraints as C
+from baselines.constraints import InfeasiblePlanError
+from baselines.strategies.angle_solver import solve_angles
+from baselines.strategies.angles import constant_angle_fallback
+from baselines.strategies.common import SampledTarget, check_plan, curvature_range, require_target
+from baselines.strategies.gaussian import N_DELTA, Basis, GaussianFormationPlan, GaussianSum, stride
+from baselines.strategies.registry import Strategy, register
+from baselines.strategies.scale import make_variable_scale
 
 __all__ = ["make_combined"]
 
@@ -107,16 +107,21 @@ def make_combined(target: SampledTarget, radii: np.ndarray, angles: np.ndarray, 
     for lam, (_, _, dev, _) in results.items():
         dev_n = dev / dev_D if dev_D > 0 else 0.0
         scores[lam] = alpha * lam / lam_end - (1 - alpha) * dev_n if lam_end > 0 else 0.0
-    best = max(scores.values())
-    lam_best = min(l for l, v in scores.items() if v >= best - 1e-12)
-    if results[lam_best][0] is None:
-        try:
-            results[lam_best] = build(lam_best, (5, 2), widths)
-        except InfeasiblePlanError:  # the estimate was optimistic: fall back to the best exact member
-            del results[lam_best], scores[lam_best]
-            exact = {lam: v for lam, v in scores.items() if results[lam][0] is not None}
-            best = max(exact.values())
-            lam_best = min(l for l, v in exact.items() if v >= best - 1e-12)
+    # the members in the order of their score (ties: the smaller lam); an interior member's score is
+    # an estimate on the sub-grid, so it is solved exactly here, and where that fails the next is tried
+    lam_best, unsolved = None, []
+    for lam in sorted(scores, key=lambda lam: (-round(scores[lam], 12), lam)):
+        if results[lam][0] is None:
+            try:
+                results[lam] = build(lam, (5, 2), widths)
+            except InfeasiblePlanError:  # the estimate was optimistic
+                unsolved.append(lam)
+                continue
+        lam_best = lam
+        break
+    if lam_best is None:
+        raise InfeasiblePlanError(strategy, "no member of the B-to-D family solves exactly on every sample",
+                                  robots=d_failed, formation_angles=angles)
     plan, info, dev, f = results[lam_best]
     margin = check_plan(plan, strategy, t, st, radii, beta, target_radius, fov_margin, robot_safety_radius,
                          target_safety_radius, angles, f)
@@ -124,7 +129,7 @@ def make_combined(target: SampledTarget, radii: np.ndarray, angles: np.ndarray, 
     area = float(np.sum((B.meta["kappa_L"] - kap) * np.gradient(t)))
     meta = dict(B.meta)
     meta.update(info, strategy=strategy, online=False, alpha=float(alpha), lam=float(lam_best),
-                lam_max_feasible=float(lam_end),
+                lam_max_feasible=float(lam_end), lam_unsolved=[float(x) for x in unsolved],
                 scores={f"{l:.3f}": float(v) for l, v in sorted(scores.items())},
                 area=area, deviation_total=dev, a_scale=B.meta["a"], c_scale=B.meta["c"],
                 a=info["a_i"], c=info["c_i"], theta_c=[float(x) for x in angles],

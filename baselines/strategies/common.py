@@ -14,10 +14,10 @@ from enclose_env.geometry import wrap_angle
 from enclose_env.references import FormationState, compute_references
 from enclose_env.target import PROFILE_MAX_SAMPLES, TargetMotion, TargetState, check_profile_range
 
-from .. import constraints as C
-from ..constraints import InfeasiblePlanError
-from ..plan import FormationPlan
-from . import registry
+from baselines import constraints as C
+from baselines.constraints import InfeasiblePlanError
+from baselines.plan import FormationPlan
+from baselines.strategies import registry
 
 _GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
 

@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike
 
 from enclose_env.references import FormationState
 
-from ..plan import FormationPlan
+from baselines.plan import FormationPlan
 
 __all__ = ["N_DELTA", "SLACK", "Basis", "GaussianFormationPlan", "GaussianSum", "first_feasible", "largest_feasible",
            "largest_feasible_2level", "search_width", "stride"]

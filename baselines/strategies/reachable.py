@@ -10,10 +10,10 @@ import numpy as np
 
 from enclose_env.config import EnvConfig
 
-from .. import constraints as C
-from .. import reachability as RA
-from .common import SampledTarget, base_meta, check_plan, require_target
-from .registry import Strategy, register
+from baselines import constraints as C
+from baselines import reachability as RA
+from baselines.strategies.common import SampledTarget, base_meta, check_plan, require_target
+from baselines.strategies.registry import Strategy, register
 
 STRATEGY = "reachable-angles"
 #: the unicycle limits the bounds are derived from: EnvConfig's defaults

@@ -22,11 +22,11 @@ from scipy.ndimage import maximum_filter1d
 from enclose_env.obstacles import ray_clearance
 from enclose_env.target import TargetMotion
 
-from .. import constraints as C
-from ..constraints import InfeasiblePlanError
-from ..plan import ConstantFormationPlan
-from .common import SampledTarget, base_meta, check_inputs, curvature_range, require_target
-from .gaussian import (
+from baselines import constraints as C
+from baselines.constraints import InfeasiblePlanError
+from baselines.plan import ConstantFormationPlan
+from baselines.strategies.common import SampledTarget, base_meta, check_inputs, curvature_range, require_target
+from baselines.strategies.gaussian import (
     N_DELTA,
     SLACK,
     Basis,
@@ -37,7 +37,7 @@ from .gaussian import (
     search_width,
     stride,
 )
-from .registry import Strategy, register
+from baselines.strategies.registry import Strategy, register
 
 __all__ = ["OBSTACLE_MARGIN", "WallBound", "make_constant_scale", "make_variable_scale", "variable_scale_plan", "wall_bound"]
 
@@ -281,84 +281,75 @@ def make_variable_scale(target: SampledTarget, radii: np.ndarray, angles: np.nda
                                robot_safety_radius=robot_safety_radius,
                                target_safety_radius=target_safety_radius, fov_margin=fov_margin,
                                kappa_min=kappa_min)
-    if len(obstacles):
-        return _around_obstacles(target, radii, angles, beta, base, tuple(obstacles), float(obstacle_margin),
-                                 target_radius, robot_safety_radius, target_safety_radius, fov_margin, n_delta)
     kL = base.meta["kappa_L"]
     dmax = float(np.max(radii))
-    t, st = target.t, target.states
+    shape = radii / dmax
     meta = dict(base.meta)
     meta["strategy"], meta["online"] = strategy, False
-    shape = radii / dmax
-    if kL == 0.0:  # straight line: any scale works; keep the prescribed one
+    obstacles = tuple(obstacles)
+    wall = None
+    if obstacles:
+        margin = float(obstacle_margin)
+        floor = 1.0 / dmax if kL == 0.0 else 1e-3 * kL  # a straight target keeps d_0 where there is room
+        # how far out walls can bind: a straight target's plan never exceeds d_0 (the floor)
+        reach = (1.0 + 1e-3) * dmax + RAY_STEP if kL == 0.0 else RAY_REACH * max(dmax, 1.0 / kL)
+        wall = wall_bound(target, shape, angles, obstacles, robot_safety_radius + margin, reach)
+        _check_walls(strategy, wall, radii, angles, beta, target_radius, robot_safety_radius, target_safety_radius,
+                     fov_margin)
+        top = max(kL if kL > 0 else floor, float(np.max(wall.kappa)) * (1.0 + WALL_SLACK))
+    elif kL == 0.0:  # straight line and no obstacles: any scale works; keep the prescribed one
         meta.update(a=0.0, c=None, area=0.0, kappa_r_min=1.0 / dmax, kappa_r_max=1.0 / dmax)
         return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
                                      feasible=True, meta=meta, shape=shape, kappa_base=1.0 / dmax,
                                      angle_gauss=(None,) * angles.size)
-    basis = Basis(t, n_delta)
-    prob = _ScaleProblem(t, st, radii, angles, beta, target_radius, fov_margin, kL, 1e-3 * kL, basis, target)
-    # the width c is searched on a ~400-sample sub-grid; a is then solved for that c on every sample
-    tc, stc = target.every(stride(t))
-    coarse = _ScaleProblem(tc, stc, radii, angles, beta, target_radius, fov_margin, kL, 1e-3 * kL,
-                           Basis(tc, n_delta), target) if tc.size < t.size else prob
-    coarse.stride = 1 if tc.size < t.size else 4
-    lo, hi = basis.width_range()
-    c, area = search_width(lambda c: coarse.best_a(c, full=False)[1], lo, hi)
-    a, area, (s0, _) = prob.best_a(c)
-    kr = kL + a * s0
-    gs = GaussianSum(basis.centers, a * prob.weights[:, 0], c) if a > 0 else None
-    # the paper's a multiplies unnormalised Gaussians; a_normalised = a c sqrt(2 pi) / spacing
-    meta.update(a=float(a), c=float(c), a_normalised=float(a * c * math.sqrt(2 * math.pi) / basis.spacing),
-                n_delta=int(basis.n_delta), area=float(area),
-                kappa_r_min=float(kr.min()), kappa_r_max=float(kr.max()),
-                d_r_max=float(1.0 / kr.min()), d_r_min=float(1.0 / kr.max()))
+    else:
+        top, floor = kL, 1e-3 * kL
+    kr, gs = _optimise_scale(target, radii, angles, beta, target_radius, fov_margin, top, floor, n_delta, meta,
+                             None if wall is None else wall.kappa)
+    if wall is not None:
+        d = shape[None, :] / kr[:, None]
+        meta.update(n_obstacles=len(obstacles), obstacle_margin=margin, d_wall_min=float(1.0 / np.max(wall.kappa)),
+                    min_obstacle_clearance=float(np.min(wall.clearance - d)))
+        if not meta["min_obstacle_clearance"] >= -1e-9:  # the plan itself, on every sample
+            bad = (wall.clearance - d < -1e-9)
+            raise InfeasiblePlanError(strategy, "the optimised plan leaves d_max(t) (numerical failure)",
+                                      robots=np.flatnonzero(bad.any(axis=0)), times=target.t[bad.any(axis=1)],
+                                      formation_angles=angles)
     return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=C.per_robot_value(beta),
-                                 feasible=True, meta=meta, shape=shape, kappa_base=float(kL),
+                                 feasible=True, meta=meta, shape=shape, kappa_base=float(top),
                                  kappa_gauss=gs, angle_gauss=(None,) * angles.size)
 
 
-def _around_obstacles(target: SampledTarget, radii, angles, beta, base: ConstantFormationPlan, obstacles,
-                      margin, target_radius, rr, rt, fov_margin, n_delta) -> GaussianFormationPlan:
-    """make_variable_scale with obstacles (see its docstring)."""
-    strategy = "variable-scale"
-    kL = base.meta["kappa_L"]
-    dmax = float(np.max(radii))
-    shape = radii / dmax
+def _optimise_scale(target: SampledTarget, radii, angles, beta, target_radius, fov_margin, kappa_top: float,
+                    kappa_floor: float, n_delta: int, meta: dict, wall: np.ndarray | None = None):
+    """The one optimiser of eq. 34-36: kappa_r(t) = kappa_top + a sum_b (kappa_wc(b) - kappa_top) G_c(t - b)
+    with the width c searched on a ~400-sample sub-grid and the largest feasible a then solved for that
+    c on every sample (:class:`_ScaleProblem`). Lower bounds on kappa_r: kappa_wc (the FOV) held above
+    ``kappa_floor``, and with obstacles ``wall`` (T,) = kappa_wall(t) on the samples of ``target``.
+    Writes a, c, the area and the kappa_r range into ``meta``; returns kappa_r on the samples and the
+    Gaussian sum (None where a = 0: the constant kappa_top)."""
     t, st = target.t, target.states
-    floor = 1.0 / dmax if kL == 0.0 else 1e-3 * kL  # a straight target keeps d_0 where there is room
-    # how far out walls can bind: a straight target's plan never exceeds d_0 (the floor)
-    reach = (1.0 + 1e-3) * dmax + RAY_STEP if kL == 0.0 else RAY_REACH * max(dmax, 1.0 / kL)
-    wall = wall_bound(target, shape, angles, obstacles, rr + margin, reach)
-    _check_walls(strategy, wall, radii, angles, beta, target_radius, rr, rt, fov_margin)
-    top = max(kL if kL > 0 else floor, float(np.max(wall.kappa)) * (1.0 + WALL_SLACK))
     basis = Basis(t, n_delta)
-    prob = _ScaleProblem(t, st, radii, angles, beta, target_radius, fov_margin, top, floor, basis, target, wall.kappa)
+    prob = _ScaleProblem(t, st, radii, angles, beta, target_radius, fov_margin, kappa_top, kappa_floor, basis,
+                         target, wall)
     q = stride(t)
     tc, stc = target.every(q)
-    coarse = _ScaleProblem(tc, stc, radii, angles, beta, target_radius, fov_margin, top, floor, Basis(tc, n_delta),
-                           target, wall.kappa[::q]) if tc.size < t.size else prob
+    coarse = _ScaleProblem(tc, stc, radii, angles, beta, target_radius, fov_margin, kappa_top, kappa_floor,
+                           Basis(tc, n_delta), target, None if wall is None else wall[::q]) if tc.size < t.size else prob
     coarse.stride = 1 if tc.size < t.size else 4
     lo, hi = basis.width_range()
     c, _ = search_width(lambda c: coarse.best_a(c, full=False)[1], lo, hi)
     a, area, (s0, _) = prob.best_a(c)
-    kr = top + a * s0
+    kr = kappa_top + a * s0
     gs = GaussianSum(basis.centers, a * prob.weights_for(c)[:, 0], c) if a > 0 else None
-    d = shape[None, :] / kr[:, None]
-    meta = dict(base.meta)
-    meta.update(strategy=strategy, online=False, a=float(a), c=float(c),
-                a_normalised=float(a * c * math.sqrt(2 * math.pi) / basis.spacing), n_delta=int(basis.n_delta),
-                area=float(area), kappa_top=float(top), kappa_r_min=float(kr.min()), kappa_r_max=float(kr.max()),
-                d_r_max=float(1.0 / kr.min()), d_r_min=float(1.0 / kr.max()), n_obstacles=len(obstacles),
-                obstacle_margin=float(margin), d_wall_min=float(1.0 / np.max(wall.kappa)),
-                min_obstacle_clearance=float(np.min(wall.clearance - d)))
-    if not meta["min_obstacle_clearance"] >= -1e-9:  # the plan itself, on every sample
-        bad = (wall.clearance - d < -1e-9)
-        raise InfeasiblePlanError(strategy, "the optimised plan leaves d_max(t) (numerical failure)",
-                                  robots=np.flatnonzero(bad.any(axis=0)), times=t[bad.any(axis=1)],
-                                  formation_angles=angles)
-    return GaussianFormationPlan(strategy=strategy, formation_angles=angles, fov_half_angle=float(beta),
-                                 feasible=True, meta=meta, shape=shape, kappa_base=float(top),
-                                 kappa_gauss=gs, angle_gauss=(None,) * angles.size)
+    # the paper's a multiplies unnormalised Gaussians; a_normalised = a c sqrt(2 pi) / spacing
+    meta.update(a=float(a), c=float(c), a_normalised=float(a * c * math.sqrt(2 * math.pi) / basis.spacing),
+                n_delta=int(basis.n_delta), area=float(area))
+    if wall is not None:
+        meta["kappa_top"] = float(kappa_top)
+    meta.update(kappa_r_min=float(kr.min()), kappa_r_max=float(kr.max()),
+                d_r_max=float(1.0 / kr.min()), d_r_min=float(1.0 / kr.max()))
+    return kr, gs
 
 
 def variable_scale_plan(target: TargetMotion, *, formation_radii: ArrayLike, formation_angles: ArrayLike,
