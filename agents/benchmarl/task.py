@@ -1,11 +1,16 @@
 """The enclosing env as a BenchMARL task, and MAPPO / IPPO training on it (extra ``marl``).
 
-BenchMARL builds its algorithms on TorchRL; TorchRL's ``PettingZooWrapper`` turns our
-:class:`~enclose_env.envs.parallel_env.EncloseParallelEnv` into a TorchRL env with one group, ``robots``,
-holding every robot's observation (the same vector as everywhere else, ``OBS_FIELDS``), its (2,)
-action in [-1, 1] and its reward, plus the env's ``state()`` (all observations concatenated) under
-``"state"`` for the centralised critic of MAPPO. Nothing here is hand-written that BenchMARL or
-TorchRL provides: the task class only tells BenchMARL which parts of the wrapper's specs are which.
+The task's env is :class:`agents.torchrl_env.EncloseTorchRLEnv`: the batched core as a native
+TorchRL env with ``batch_size = [num_envs]`` (BenchMARL passes ``num_envs``, its
+``on_policy_n_envs_per_worker``, to :meth:`get_env_fun` as it does for VMAS), one core call per step
+for every env. It has one group, ``robots``, holding every robot's observation (the same vector as
+everywhere else, ``OBS_FIELDS``), its (2,) action in [-1, 1] and its reward, plus ``"state"`` (all
+observations concatenated, the PettingZoo env's ``state()``) for the centralised critic of MAPPO.
+
+The earlier task, TorchRL's ``PettingZooWrapper`` around
+:class:`~enclose_env.envs.parallel_env.EncloseParallelEnv` (B = 1), which BenchMARL steps one copy
+at a time through a ``SerialEnv``, stays as ``env="pettingzoo"`` for comparison
+(``benchmarks/bench_benchmarl.py``); both give the same keys and shapes per env.
 
 benchmarl, torchrl and tensordict are imported only inside the functions below, so importing this
 module (and the rest of the package) works without the extra; :func:`require_marl` says how to
@@ -30,6 +35,10 @@ import yaml
 TASK_CONFIG = Path(__file__).resolve().parents[1] / "hyperparams" / "benchmarl_task.yml"
 GROUP = "robots"
 ALGOS = ("mappo", "ippo")
+#: the task's envs: the batched TorchRL env (default), or the PettingZoo wrapper stepped one copy at a time
+ENVS = ("batched", "pettingzoo")
+#: the most envs make_experiment steps together when not told (see :func:`default_n_envs`)
+MAX_AUTO_ENVS = 50
 
 
 def require_marl() -> None:
@@ -56,46 +65,25 @@ def load_task_config(path: str | Path | None = None, **overrides: Any) -> dict[s
     return cfg
 
 
-@functools.cache
-def _task_class():
-    """The TaskClass subclass (defined on first use: benchmarl is imported only here)."""
+def _only(spec, key):
+    """``spec`` (an unbatched Composite) with only the entries ``key`` of each group (no ``state``)."""
+    out = spec.clone()
+    for group in list(out.keys()):
+        if group == "state":
+            del out[group]
+            continue
+        for k in list(out[group].keys()):
+            if k != key:
+                del out[group][k]
+    return out
+
+
+def _task_base():
+    """The methods both tasks share (defined on first use: benchmarl is imported only here)."""
     require_marl()
     from benchmarl.environments.common import TaskClass
-    from torchrl.envs import PettingZooWrapper
 
-    from enclose_env.envs.parallel_env import EncloseParallelEnv
-
-    def _only(spec, key):
-        out = spec.clone()
-        for group in list(out.keys()):
-            if group == "state":
-                del out[group]
-                continue
-            for k in list(out[group].keys()):
-                if k != key:
-                    del out[group][k]
-        return out
-
-    class EncloseTask(TaskClass):
-        """One group ``robots``; continuous actions; the env's ``state()`` as the global state."""
-
-        def get_env_fun(self, num_envs, continuous_actions, seed, device):
-            config = dict(self.config)
-
-            def make():
-                env = EncloseParallelEnv(**config)
-                return PettingZooWrapper(
-                    env=env,
-                    return_state=True,
-                    group_map={GROUP: list(env.possible_agents)},
-                    use_mask=False,  # every robot lives until the team's episode ends
-                    categorical_actions=True,
-                    seed=seed,
-                    device=device,
-                )
-
-            return make
-
+    class _EncloseTaskBase(TaskClass):
         def supports_continuous_actions(self) -> bool:
             return True
 
@@ -112,18 +100,18 @@ def _task_class():
             return env.group_map
 
         def observation_spec(self, env):
-            return _only(env.observation_spec, "observation")
+            return _only(env.full_observation_spec_unbatched, "observation")
 
         def info_spec(self, env):
-            return _only(env.observation_spec, "info")
+            return _only(env.full_observation_spec_unbatched, "info")
 
         def state_spec(self, env):
             from torchrl.data import Composite
 
-            return Composite({"state": env.observation_spec["state"].clone()})
+            return Composite({"state": env.full_observation_spec_unbatched["state"].clone()})
 
         def action_spec(self, env):
-            return env.full_action_spec
+            return env.full_action_spec_unbatched
 
         def action_mask_spec(self, env):
             return None
@@ -132,22 +120,92 @@ def _task_class():
         def env_name() -> str:
             return "enclose"
 
+    return _EncloseTaskBase
+
+
+def _named(cls, name: str):
     # BenchMARL pickles the task into its run folder: name the class as this module's attribute
     # (served by the module's __getattr__), so pickle finds it by reference.
-    EncloseTask.__qualname__ = "EncloseTask"
-    EncloseTask.__module__ = __name__
-    return EncloseTask
+    cls.__name__ = cls.__qualname__ = name
+    cls.__module__ = __name__
+    return cls
+
+
+@functools.cache
+def _task_class():
+    """The batched task: ``get_env_fun(num_envs, ...)`` builds one EncloseTorchRLEnv of num_envs envs."""
+
+    class EncloseTask(_task_base()):
+        """One group ``robots``; continuous actions; ``state`` for centralised critics; batched."""
+
+        def get_env_fun(self, num_envs, continuous_actions, seed, device):
+            config = dict(self.config)
+
+            def make():
+                from agents.torchrl_env import EncloseTorchRLEnv
+
+                return EncloseTorchRLEnv(config, num_envs=int(num_envs), seed=seed, device=device)
+
+            return make
+
+    return _named(EncloseTask, "EncloseTask")
+
+
+@functools.cache
+def _pettingzoo_task_class():
+    """The earlier task: TorchRL's PettingZooWrapper around the B = 1 ParallelEnv (no batch size, so
+    BenchMARL runs ``num_envs`` copies in a SerialEnv)."""
+
+    class EnclosePettingZooTask(_task_base()):
+        """The same group, spaces and state as EncloseTask, one env per TorchRL env."""
+
+        def get_env_fun(self, num_envs, continuous_actions, seed, device):
+            config = dict(self.config)
+
+            def make():
+                from torchrl.envs import PettingZooWrapper
+
+                from enclose_env.envs.parallel_env import EncloseParallelEnv
+
+                env = EncloseParallelEnv(**config)
+                return PettingZooWrapper(
+                    env=env,
+                    return_state=True,
+                    group_map={GROUP: list(env.possible_agents)},
+                    use_mask=False,  # every robot lives until the team's episode ends
+                    categorical_actions=True,
+                    seed=seed,
+                    device=device,
+                )
+
+            return make
+
+    return _named(EnclosePettingZooTask, "EnclosePettingZooTask")
 
 
 def __getattr__(name: str):
     if name == "EncloseTask":
         return _task_class()
+    if name == "EnclosePettingZooTask":
+        return _pettingzoo_task_class()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def make_task(config: dict[str, Any] | None = None):
-    """A BenchMARL ``TaskClass`` for the env with ``config`` (default: :func:`load_task_config`)."""
-    return _task_class()(name="enclose", config=load_task_config() if config is None else dict(config))
+def make_task(config: dict[str, Any] | None = None, env: str = "batched"):
+    """A BenchMARL ``TaskClass`` for the env with ``config`` (default: :func:`load_task_config`);
+    ``env``: ``"batched"`` (the native batched TorchRL env) or ``"pettingzoo"`` (the earlier wrapper)."""
+    if env not in ENVS:
+        raise ValueError(f"env = {env!r} is not one of {list(ENVS)}")
+    cls = _task_class() if env == "batched" else _pettingzoo_task_class()
+    return cls(name="enclose", config=load_task_config() if config is None else dict(config))
+
+
+def default_n_envs(frames_per_batch: int, cap: int = MAX_AUTO_ENVS) -> int:
+    """The number of envs a batch is collected from when not told: the largest divisor of
+    ``frames_per_batch`` that is at most ``cap``, so that the batch is whole steps of every env
+    (TorchRL's collector would otherwise round the batch up)."""
+    fpb = int(frames_per_batch)
+    return max(d for d in range(1, min(cap, fpb) + 1) if fpb % d == 0)
 
 
 def make_experiment(
@@ -159,18 +217,28 @@ def make_experiment(
     frames_per_batch: int = 6000,
     minibatch_size: int = 400,
     minibatch_iters: int = 45,
-    n_envs: int = 1,
+    n_envs: int | None = None,
     hidden: tuple[int, ...] = (256, 256),
+    env: str = "batched",
 ):
     """A BenchMARL ``Experiment`` of MAPPO or IPPO on the task, CPU, no loggers or evaluation (our
     evaluation is ``enclose evaluate`` on the exported policy). The algorithm and model settings are
-    BenchMARL's defaults except those named here."""
+    BenchMARL's defaults except those named here. ``n_envs``: the envs a batch is collected from
+    (BenchMARL's ``on_policy_n_envs_per_worker``; default :func:`default_n_envs` of the batch), one
+    batched env of that size for ``env="batched"``, a SerialEnv of that many copies for
+    ``env="pettingzoo"``."""
     if algo not in ALGOS:
         raise ValueError(f"algo = {algo!r} is not one of {list(ALGOS)}")
+    if env not in ENVS:
+        raise ValueError(f"env = {env!r} is not one of {list(ENVS)}")
     if frames < frames_per_batch:
         raise ValueError(f"frames = {frames} must be >= frames_per_batch = {frames_per_batch}")
     if minibatch_size > frames_per_batch:
         raise ValueError(f"minibatch_size = {minibatch_size} must be <= frames_per_batch = {frames_per_batch}")
+    if n_envs is None:
+        n_envs = default_n_envs(frames_per_batch)
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or not 1 <= n_envs <= frames_per_batch:
+        raise ValueError(f"n_envs = {n_envs!r} must be an integer in [1, frames_per_batch = {frames_per_batch}]")
     require_marl()
     import torch
     from benchmarl.algorithms import IppoConfig, MappoConfig
@@ -198,7 +266,7 @@ def make_experiment(
     model = MlpConfig(num_cells=list(hidden), activation_class=torch.nn.Tanh, layer_class=torch.nn.Linear)
     critic = MlpConfig(num_cells=list(hidden), activation_class=torch.nn.Tanh, layer_class=torch.nn.Linear)
     return Experiment(
-        task=make_task(task_config),
+        task=make_task(task_config, env=env),
         algorithm_config=algo_cfg,
         model_config=model,
         critic_model_config=critic,

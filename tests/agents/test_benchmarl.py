@@ -32,6 +32,16 @@ def test_missing_extra_is_said_with_the_install_command(monkeypatch):
         require_marl()
 
 
+def test_default_n_envs_divides_the_batch():
+    from agents.benchmarl.task import MAX_AUTO_ENVS, default_n_envs
+
+    for fpb in (1, 97, 100, 6000, 6400, 12345):
+        n = default_n_envs(fpb)
+        assert fpb % n == 0 and 1 <= n <= MAX_AUTO_ENVS
+        assert not any(fpb % m == 0 for m in range(n + 1, MAX_AUTO_ENVS + 1))
+    assert default_n_envs(97) == 1
+
+
 @pytest.fixture(scope="module")
 def marl():
     pytest.importorskip("benchmarl")
@@ -63,13 +73,15 @@ def test_train_export_load_evaluate(marl, algo, tmp_path):
     assert exp.total_frames == 200
     after = marl.actor_layers(exp)
     assert any(not np.array_equal(b, a) for b, (a, _) in zip(before, after)), "training left the actor unchanged"
-    # the task's spec: one group of 5 robots with our observation, and the env's state()
+    # the task's spec: one group of 5 robots with our observation, and the env's state(); the env is
+    # batched: num_envs envs in one TorchRL env
     env = exp.task.get_env_fun(1, True, 0, "cpu")()
+    assert tuple(env.batch_size) == (1,)
     assert exp.task.group_map(env) == {"robots": [f"robot_{i}" for i in range(5)]}
     td = env.reset()
     obs = td["robots", "observation"]
-    assert tuple(obs.shape) == (5, 26)
-    np.testing.assert_array_equal(td["state"].numpy(), obs.numpy().reshape(-1))
+    assert tuple(obs.shape) == (1, 5, 26)
+    np.testing.assert_array_equal(td["state"].numpy(), obs.numpy().reshape(1, -1))
     critic_keys = {k for m in exp.losses["robots"].critic_network.modules() for k in getattr(m, "in_keys", [])}
     assert ("state" in critic_keys) == (algo == "mappo")
 
@@ -88,12 +100,35 @@ def test_train_export_load_evaluate(marl, algo, tmp_path):
         assert not any(m in sys.modules for m in ("benchmarl", "torchrl", "tensordict"))
         print(json.dumps({{"act": act.tolist(), "algo": pol.algorithm, "n": len(res.episodes)}}))
     """)
-    np.save(tmp_path / "obs.npy", obs.numpy())
+    np.save(tmp_path / "obs.npy", obs.numpy().reshape(5, 26))
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=Path(__file__).parents[2])
     assert out.returncode == 0, out.stderr[-2000:]
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["algo"] == "mlp" and got["n"] == 3  # the paper scenario + 2 random targets
     np.testing.assert_allclose(np.asarray(got["act"]), ref.reshape(5, 2), atol=1e-6)
+
+
+def test_batched_task_matches_the_pettingzoo_task(marl, tmp_path):
+    """The batched task's env has batch [num_envs], the earlier (PettingZoo) task's none; BenchMARL sees
+    the same observation, state and action specs from both, and env b of the batch seeded s starts
+    where the PettingZoo env seeded s + b does. The experiment collects from one batched env."""
+    import torch
+
+    batched, serial = marl.make_task(TINY), marl.make_task(TINY, env="pettingzoo")
+    b_env = batched.get_env_fun(3, True, 5, "cpu")()
+    assert tuple(b_env.batch_size) == (3,)
+    for k in range(3):
+        p_env = serial.get_env_fun(1, True, 5 + k, "cpu")()
+        assert tuple(p_env.batch_size) == ()
+        for spec in ("observation_spec", "state_spec", "action_spec"):
+            assert getattr(batched, spec)(b_env) == getattr(serial, spec)(p_env), spec
+        assert torch.equal(b_env.reset()["robots", "observation"][k], p_env.reset()["robots", "observation"])
+    exp = marl.make_experiment("mappo", TINY, frames=100, frames_per_batch=100, minibatch_size=50, minibatch_iters=1,
+                               out_dir=tmp_path / "b", hidden=(8,), seed=0)
+    env = exp.env_func()
+    assert tuple(env.batch_size) == (marl.default_n_envs(100),) and "SerialEnv" not in repr(env)
+    with pytest.raises(ValueError, match="env"):
+        marl.make_task(TINY, env="gym")
 
 
 def test_mlp_architecture_against_numpy(tmp_path):
