@@ -220,13 +220,14 @@ def make_experiment(
     n_envs: int | None = None,
     hidden: tuple[int, ...] = (256, 256),
     env: str = "batched",
+    callbacks: list | None = None,
 ):
     """A BenchMARL ``Experiment`` of MAPPO or IPPO on the task, CPU, no loggers or evaluation (our
     evaluation is ``enclose evaluate`` on the exported policy). The algorithm and model settings are
     BenchMARL's defaults except those named here. ``n_envs``: the envs a batch is collected from
     (BenchMARL's ``on_policy_n_envs_per_worker``; default :func:`default_n_envs` of the batch), one
     batched env of that size for ``env="batched"``, a SerialEnv of that many copies for
-    ``env="pettingzoo"``."""
+    ``env="pettingzoo"``. ``callbacks``: BenchMARL ``Callback`` objects (e.g. timers)."""
     if algo not in ALGOS:
         raise ValueError(f"algo = {algo!r} is not one of {list(ALGOS)}")
     if env not in ENVS:
@@ -272,6 +273,7 @@ def make_experiment(
         critic_model_config=critic,
         seed=int(seed),
         config=exp,
+        callbacks=list(callbacks or []),
     )
 
 
