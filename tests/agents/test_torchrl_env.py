@@ -160,3 +160,24 @@ def test_bad_arguments_are_refused():
     td.set((GROUP, "action"), torch.full((1, env.n_robots, 2), float("nan")))
     with pytest.raises(ValueError, match="NaN"):
         env.step(td)
+
+
+def test_docs_torchrl_ppo_example_runs(capsys):
+    """The TorchRL-alone MAPPO example of docs/benchmarl.md, with a small batch, for two iterations."""
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[2] / "docs" / "benchmarl.md").read_text()
+    block = next(b for b in re.findall(r"```python\n(.*?)```", page, re.S) if "ClipPPOLoss" in b)
+    line = "n_envs, frames_per_batch, iterations, epochs, minibatch = 50, 6000, 100, 4, 1000"
+    assert line in block
+    short = block.replace(line, "n_envs, frames_per_batch, iterations, epochs, minibatch = 4, 40, 2, 2, 20")
+    scope: dict = {}
+    exec(compile(short, "docs-benchmarl-torchrl-ppo", "exec"), scope)
+    printed = re.findall(r"iteration (\d+): target in view ([\d.]+) %", capsys.readouterr().out)
+    assert [int(i) for i, _ in printed] == [0, 1]
+    assert all(0.0 <= float(v) <= 100.0 for _, v in printed)
+    # the optimiser stepped epochs * frames_per_batch / minibatch times per iteration
+    steps = {int(st["step"]) for st in scope["optim"].state.values()}
+    assert steps == {2 * 2 * 40 // 20}
+    assert scope["env"].num_envs == 4 and scope["collector"] is not None
