@@ -19,8 +19,10 @@ For each path the script measures
   the collector), for each value of ``--epochs``: 45 is BenchMARL's default (``enclose train``), a
   small value shows the rate where training compute no longer dominates.
 
-An env step advances every robot of one env (BenchMARL's "frame"). The load average (``uptime``)
-before and after is printed, since the machine may be shared. Usage::
+An env step advances every robot of one env (BenchMARL's "frame"). Rates are given per second of
+wall time and per second of the process's CPU time (``time.process_time``; torch runs on
+``--threads`` threads, 1 by default): on a shared machine the wall time grows with the other jobs'
+load, the CPU time much less. The load average (``uptime``) before and after is printed. Usage::
 
     python benchmarks/bench_benchmarl.py [--epochs 45 5] [--iterations 2] [--json out.json]
 """
@@ -50,7 +52,7 @@ except ImportError:  # pragma: no cover
 
 
 class Timer(_Callback):
-    """perf_counter at every batch collected and every training end (BenchMARL pickles its callbacks
+    """perf_counter and process_time at every batch collected and every training end (BenchMARL pickles its callbacks
     into the run folder, so the class lives at module level)."""
 
     def __init__(self):
@@ -58,10 +60,10 @@ class Timer(_Callback):
         self.marks: list[tuple[str, float]] = []
 
     def on_batch_collected(self, batch):
-        self.marks.append(("collected", time.perf_counter()))
+        self.marks.append(("collected", time.perf_counter(), time.process_time()))
 
     def on_train_end(self, training_td, group):
-        self.marks.append(("trained", time.perf_counter()))
+        self.marks.append(("trained", time.perf_counter(), time.process_time()))
 
 
 def _experiment(env: str, n_envs: int | None, args, frames: int, epochs: int, out: str, callbacks=()):
@@ -78,14 +80,16 @@ def measure_sampling(env: str, n_envs: int | None, args, tmp: str) -> dict:
     exp = _experiment(env, n_envs, args, fpb * (1 + args.sample_batches), 1, os.path.join(tmp, f"s-{env}"))
     it = iter(exp.collector)
     next(it)  # warm-up: compiled kernels, first resets, buffers
-    times, frames = [], []
+    times, cpus, frames = [], [], []
     for _ in range(args.sample_batches):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         batch = next(it)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         frames.append(int(batch.numel()))
     exp.collector.shutdown()
-    return {"sample_s": times, "sample_frames": frames, "sample_env_steps_per_s": sum(frames) / sum(times)}
+    return {"sample_s": times, "sample_cpu_s": cpus, "sample_frames": frames,
+            "sample_env_steps_per_s": sum(frames) / sum(times), "sample_env_steps_per_cpu_s": sum(frames) / sum(cpus)}
 
 
 def measure_training(env: str, n_envs: int | None, args, epochs: int, tmp: str) -> dict:
@@ -93,17 +97,21 @@ def measure_training(env: str, n_envs: int | None, args, epochs: int, tmp: str) 
     timer = Timer()
     exp = _experiment(env, n_envs, args, fpb * (1 + args.iterations), epochs, os.path.join(tmp, f"t-{env}-{epochs}"),
                       callbacks=[timer])
-    t0 = time.perf_counter()
+    t0 = (time.perf_counter(), time.process_time())
     exp.run()
     marks = timer.marks
-    starts = [t0] + [t for k, t in marks if k == "trained"][:-1]
-    collected = [t for k, t in marks if k == "collected"]
-    trained = [t for k, t in marks if k == "trained"]
-    iters = [{"iteration_s": e - s, "collect_s": c - s, "train_s": e - c} for s, c, e in zip(starts, collected, trained)]
+    starts = [t0] + [m[1:] for m in marks if m[0] == "trained"][:-1]
+    collected = [m[1:] for m in marks if m[0] == "collected"]
+    trained = [m[1:] for m in marks if m[0] == "trained"]
+    iters = [{"iteration_s": e[0] - s[0], "collect_s": c[0] - s[0], "train_s": e[0] - c[0],
+              "iteration_cpu_s": e[1] - s[1], "collect_cpu_s": c[1] - s[1], "train_cpu_s": e[1] - c[1]}
+             for s, c, e in zip(starts, collected, trained)]
     measured = iters[1:]  # the first iteration is the warm-up
     wall = sum(i["iteration_s"] for i in measured)
+    cpu = sum(i["iteration_cpu_s"] for i in measured)
     return {"epochs": epochs, "iterations": measured, "warmup": iters[0],
             "train_env_steps_per_s": fpb * len(measured) / wall,
+            "train_env_steps_per_cpu_s": fpb * len(measured) / cpu,
             "collect_share": sum(i["collect_s"] for i in measured) / wall}
 
 
@@ -135,29 +143,35 @@ def main(argv: list[str] | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for name, (env, n) in paths.items():
             row = {"env": env, "n_envs": n, **measure_sampling(env, n, args, tmp)}
-            print(f"{name}: sampling {row['sample_env_steps_per_s']:.0f} env steps/s", flush=True)
+            print(f"{name}: sampling {row['sample_env_steps_per_s']:.0f} env steps/s "
+                  f"({row['sample_env_steps_per_cpu_s']:.0f} per CPU second)", flush=True)
             row["training"] = []
             for epochs in args.epochs:
                 tr = measure_training(env, n, args, epochs, tmp)
                 row["training"].append(tr)
                 print(f"{name}: {epochs} epochs: {tr['train_env_steps_per_s']:.0f} env steps/s end to end "
-                      f"(collection {100 * tr['collect_share']:.0f} % of the wall time)", flush=True)
+                      f"({tr['train_env_steps_per_cpu_s']:.0f} per CPU second; collection "
+                      f"{100 * tr['collect_share']:.0f} % of the wall time)", flush=True)
             results[name] = row
     load_after = _uptime()
     s, b = results["serial"], results["batched"]
-    ratios = {"sampling": b["sample_env_steps_per_s"] / s["sample_env_steps_per_s"]}
-    for ts, tb in zip(s["training"], b["training"]):
-        ratios[f"train_{ts['epochs']}_epochs"] = tb["train_env_steps_per_s"] / ts["train_env_steps_per_s"]
+    ratios = {}
+    for clock, suffix in (("wall", "per_s"), ("cpu", "per_cpu_s")):
+        ratios[f"sampling_{clock}"] = b[f"sample_env_steps_{suffix}"] / s[f"sample_env_steps_{suffix}"]
+        for ts, tb in zip(s["training"], b["training"]):
+            ratios[f"train_{ts['epochs']}_epochs_{clock}"] = tb[f"train_env_steps_{suffix}"] / ts[f"train_env_steps_{suffix}"]
     print(f"\nuptime after: {load_after}")
     print(f"MAPPO, batch {args.frames_per_batch} env steps, minibatch {args.minibatch}, horizon {args.horizon}, "
-          f"torch threads {args.threads}; env steps/s (one env step moves every robot of one env)\n")
+          f"torch threads {args.threads}; env steps per second of wall time (per second of this process's CPU "
+          "time); one env step moves every robot of one env\n")
     head = ["path", "envs", "sampling"] + [f"train, {e} epochs" for e in args.epochs]
     print("| " + " | ".join(head) + " |\n|" + " --- |" * len(head))
     for name, row in results.items():
-        cells = [name, str(row["n_envs"]), f"{row['sample_env_steps_per_s']:.0f}"]
-        cells += [f"{t['train_env_steps_per_s']:.0f}" for t in row["training"]]
+        cells = [name, str(row["n_envs"]), f"{row['sample_env_steps_per_s']:.0f} ({row['sample_env_steps_per_cpu_s']:.0f})"]
+        cells += [f"{t['train_env_steps_per_s']:.0f} ({t['train_env_steps_per_cpu_s']:.0f})" for t in row["training"]]
         print("| " + " | ".join(cells) + " |")
-    cells = ["batched / serial", "", f"{ratios['sampling']:.1f}x"] + [f"{ratios[f'train_{e}_epochs']:.1f}x" for e in args.epochs]
+    cells = ["batched / serial", "", f"{ratios['sampling_wall']:.1f}x ({ratios['sampling_cpu']:.1f}x)"]
+    cells += [f"{ratios[f'train_{e}_epochs_wall']:.1f}x ({ratios[f'train_{e}_epochs_cpu']:.1f}x)" for e in args.epochs]
     print("| " + " | ".join(cells) + " |")
     out = {"args": vars(args), "results": results, "ratios": ratios, "uptime_before": load_before,
            "uptime_after": load_after, "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
