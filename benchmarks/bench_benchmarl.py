@@ -37,6 +37,10 @@ import subprocess
 import tempfile
 import time
 
+# one thread for the BLAS, OpenMP and numba pools, as the tests have it (before numpy and torch load;
+# a value set by the caller wins)
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 def _uptime() -> str:
     try:
