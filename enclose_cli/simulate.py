@@ -19,6 +19,7 @@ from enclose_env.config import (MAX_DT, MAX_LENGTH, MAX_ROBOTS, MAX_SPEED, MAX_S
 from enclose_env.metrics import format_intervals
 from enclose_env.target import TARGETS
 from enclose_env.rollout import reset_perturbation, run_episode
+from enclose_env.safety import DEFAULT_MARGIN, DEFAULT_RATE
 from enclose_env.scenarios import SCENARIO_NAMES, scenario_fields
 
 from enclose_cli.errors import GuardedCommand, check_writable
@@ -76,6 +77,10 @@ def plan_start(core, policy):
     ``reset``, like the experts) starts its robots on that plan's reference poses at t = 0, the paper's
     assumption, keeping the seeded start perturbation of the reset; other policies keep the reset's
     rigid formation (the same thing for the rigid policy)."""
+    from enclose_env.safety import SafetyFilteredPolicy
+
+    if isinstance(policy, SafetyFilteredPolicy):  # the filter changes actions, not where the robots start
+        policy = policy.inner
     if getattr(policy, "core", None) is core and getattr(policy, "plans", None):
         from baselines.expert import start_on_plan
 
@@ -118,6 +123,9 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
         f"wall time {summary['wall_time_s']:.3f} s ({summary['steps_per_s']:.0f} steps/s)"
         + (f"; video {summary['video']} ({summary['video_frames']} frames)" if summary.get("video") else ""),
     ]
+    if "filter_active_percent" in summary:
+        lines.append(f"safety filter: changed {summary['filter_active_percent']:.2f} % of the actions; "
+                     f"{summary['filter_infeasible_steps']} steps with a robot it could not keep")
     if summary.get("episode_file"):
         lines.append(f"episode file {summary['episode_file']}")
     return "\n".join(lines)
@@ -174,6 +182,12 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 @click.option("--start-on-plan/--start-on-rigid", default=True, show_default=True,
               help="Start a plan-following policy's robots on its plan at t = 0 (the paper's assumption) "
                    "or on the rigid formation.")
+@click.option("--safety-filter", is_flag=True,
+              help="Pass the policy's actions through the FOV safety filter (the smallest change that keeps the target in view).")
+@click.option("--safety-filter-rate", type=click.FloatRange(0, 100, min_open=True), default=DEFAULT_RATE, show_default=True,
+              help="The filter's class-K rate (1/s): the FOV margin may shrink at most this fast (rate * dt < 1).")
+@click.option("--safety-filter-margin-deg", type=click.FloatRange(0, 180), default=math.degrees(DEFAULT_MARGIN),
+              show_default=True, help="FOV kept free by the filter for one control period's error (deg).")
 @click.option("--save", type=click.Path(dir_okay=False), default=None,
               help="Write the episode (poses, actions, bearings, in-FOV flags, config) to an .npz file "
                    "(format: docs/file-formats.md).")
@@ -216,6 +230,15 @@ def simulate(**opts: Any) -> None:
 
         target_policy = load_policy(opts["target_policy"], agent="target")
     policy = make_policy(spec, **kw)
+    if opts["safety_filter"]:
+        from enclose_env.safety import FovSafetyFilter, SafetyFilteredPolicy
+
+        try:
+            sf = FovSafetyFilter(cfg, opts["safety_filter_rate"], math.radians(opts["safety_filter_margin_deg"]))
+        except ValueError as exc:
+            hint = "--safety-filter-rate" if "rate" in str(exc).split("=")[0] else "--safety-filter-margin-deg"
+            raise click.BadParameter(str(exc), param_hint=hint) from None
+        policy = SafetyFilteredPolicy(policy, sf)
     summary, res = run_episode(
         cfg, policy, opts["seed"], start=plan_start if opts["start_on_plan"] else None,
         video=video, video_fps=opts["video_fps"], video_speed=opts["video_speed"], progress=opts["progress"],

@@ -22,7 +22,10 @@ Definitions (per robot i, over the valid samples of one env):
 - ``peak_v`` (m/s) and ``peak_omega_deg`` (deg/s): max |commanded velocity| after clipping and scaling
   to the robot's limits (what the unicycle of eq. 2 executed);
 - ``collision_steps``: samples in collision (robot) or with any robot in collision (env);
-  ``collision_events``: number of collision onsets (rising edges of the flag).
+  ``collision_events``: number of collision onsets (rising edges of the flag);
+- with a safety-filtered policy (:mod:`enclose_env.safety`): ``filter_active_percent``, the share of
+  robot-steps whose action the filter changed, and ``filter_infeasible_steps``, the steps at which
+  some robot had no action that keeps its target.
 """
 
 from __future__ import annotations
@@ -275,6 +278,11 @@ def summarize(
             "collision_events_per_robot": onsets,
             "fov_violation_intervals": [[list(iv) for iv in ivs] for ivs in intervals],
         }
+        if "filter_active" in arrays:  # a safety-filtered policy: how often the filter changed its action
+            fa = np.asarray(arrays["filter_active"], dtype=bool)[:, b]
+            fi = np.asarray(arrays["filter_infeasible"], dtype=bool)[:, b]
+            d["filter_active_percent"] = _finite(_masked(fa.mean(axis=1).astype(float), am, np.mean) * 100.0)
+            d["filter_infeasible_steps"] = int((fi & am[:, None]).any(axis=1).sum())
         if theta0 is not None:
             d["theta0_deg"] = [float(x) for x in np.degrees(np.asarray(theta0, dtype=float))]
         out.append(d)

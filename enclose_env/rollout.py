@@ -30,6 +30,7 @@ import numpy as np
 from enclose_env.util import budget
 from enclose_env.core import EncloseCore
 from enclose_env.metrics import EpisodeRecorder, summarize
+from enclose_env.safety import SafetyFilteredPolicy
 
 #: ``start(core, policy) -> (observations, info) | None``, called after the reset
 StartHook = Callable[[EncloseCore, Any], "tuple[np.ndarray, dict[str, np.ndarray]] | None"]
@@ -43,7 +44,8 @@ class Rollout:
 
     ``arrays``: every ``core.INFO_KEYS`` entry (T + 1, B, N), ``valid`` (T + 1, B), ``poses``
     (T + 1, B, N, 3) robot x, y, phi, ``actions`` (T, B, N, 2) normalised and clipped as executed,
-    ``action_valid`` (T, B), ``target`` (T + 1, B, 7) in ``core.TABLE_COLUMNS`` order, ``reward``
+    ``action_valid`` (T, B), with a :class:`~enclose_env.safety.SafetyFilteredPolicy` also
+    ``filter_active`` and ``filter_infeasible`` (T, B, N) bool, ``target`` (T + 1, B, 7) in ``core.TABLE_COLUMNS`` order, ``reward``
     (T, B, N) and ``times`` (T + 1,) s. ``returns`` (B,): the sum over steps of the robots' mean
     reward. ``wall_time_s``: time spent in ``predict`` and ``step`` only (recording and callbacks
     excluded).
@@ -145,6 +147,8 @@ def rollout(
     terminated = np.zeros(B, dtype=bool)
     truncated = np.zeros(B, dtype=bool)
     wall = 0.0
+    filtered = isinstance(policy, SafetyFilteredPolicy)  # record the filter's flags per step
+    flags: list[np.ndarray] = []
     with _bar(progress, n_max, desc) as bar:
         for k in range(1, n_max + 1):
             t0 = time.perf_counter()
@@ -156,6 +160,8 @@ def rollout(
             obs, rew, term, trunc, info = core.step(a, ta)
             wall += time.perf_counter() - t0
             rec.record_step(a, info, core.robots, active=active)
+            if filtered:
+                flags.append(np.stack([policy.last.active.reshape(B, N), policy.last.infeasible.reshape(B, N)]))
             targets.append(core.target_state().copy())
             rewards.append(rew.copy())
             ret += np.where(active, rew.mean(axis=1), 0.0)
@@ -174,6 +180,9 @@ def rollout(
     arrays = rec.arrays()
     arrays["target"] = np.stack(targets)
     arrays["reward"] = np.stack(rewards) if rewards else np.zeros((0, B, N))
+    if filtered:
+        fl = np.stack(flags) if flags else np.zeros((0, 2, B, N), dtype=bool)
+        arrays["filter_active"], arrays["filter_infeasible"] = fl[:, 0], fl[:, 1]
     return Rollout(core, arrays, ret, terminated, truncated, wall)
 
 
