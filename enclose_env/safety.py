@@ -266,21 +266,36 @@ def _enumerate(x0: np.ndarray, G: np.ndarray, C: np.ndarray, tol: float):
 class SafetyFilteredPolicy:
     """Any ``predict()`` policy with its actions passed through a :class:`FovSafetyFilter`.
 
-    ``predict(obs)`` on (B * N, D) rows returns the filtered actions; :attr:`last` holds the latest
-    :class:`FilterResult` (the rollout loop records its ``active`` and ``infeasible`` flags);
-    ``reset(core, env_mask)`` is passed on. ``policy`` is available as :attr:`inner`."""
+    ``safety_filter``: a filter, or None to build one (with ``rate`` and ``margin``) from the core's
+    config at every ``reset(core, env_mask)`` (a policy loaded from a file does not know the team it
+    will drive until then). ``predict(obs)`` on (B * N, D) rows returns the filtered actions;
+    :attr:`last` holds the latest :class:`FilterResult` (the rollout loop records its ``active`` and
+    ``infeasible`` flags); ``reset`` is passed on. The wrapped policy is :attr:`inner`."""
 
-    def __init__(self, policy: Any, safety_filter: FovSafetyFilter):
+    def __init__(self, policy: Any, safety_filter: FovSafetyFilter | None = None, *, rate: float = DEFAULT_RATE,
+                 margin: float = DEFAULT_MARGIN):
         self.inner = policy
         self.safety_filter = safety_filter
+        self._settings = (safety_filter.rate, safety_filter.margin) if safety_filter is not None else (float(rate), float(margin))
+        if safety_filter is None:
+            FovSafetyFilter(EnvConfig(), *self._settings)  # the settings' ranges, checked now
         self.last: FilterResult | None = None
         self.name = f"{getattr(policy, 'name', type(policy).__name__)}+safety-filter"
 
     def reset(self, core=None, env_mask=None) -> None:
+        if core is not None and (self.safety_filter is None or self.safety_filter.cfg != core.cfg):
+            self.safety_filter = FovSafetyFilter(core.cfg, *self._settings)
         if callable(getattr(self.inner, "reset", None)):
             self.inner.reset(core, env_mask)
 
+    def __getattr__(self, name: str):  # fallbacks, plans_made, ... of the wrapped policy
+        if name.startswith("_") or name in ("inner", "safety_filter", "last", "name"):
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        if self.safety_filter is None:
+            raise RuntimeError("the safety filter is built at reset(core); call reset first")
         if state is None and episode_start is None:
             act, state = self.inner.predict(observation, deterministic=deterministic)
         else:

@@ -109,7 +109,12 @@ def load_model_policy(
     if not p.exists():
         raise FileNotFoundError(f"policy = {str(path)!r}: no such model file")
     if p.suffix == SUFFIX:
-        return load_policy(p, device=device, deterministic=deterministic)
+        from agents.models.format import read_description
+        from agents.sb3.residual import wrap_loaded_policy
+
+        loaded = load_policy(p, device=device, deterministic=deterministic)
+        # a residual or filtered model is the policy it was trained as (expert + residual, filter)
+        return wrap_loaded_policy(loaded, (read_description(p).get("training") or {}).get("config"))
     if p.suffix != ".zip":
         raise ValueError(f"policy = {str(path)!r} is neither a {SUFFIX} model file nor an SB3 .zip")
     if not trust_pickle:  # refuse before reading anything from the zip

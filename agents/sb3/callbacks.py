@@ -198,9 +198,13 @@ class ValidationCallback(BaseCallback):
     keep the best one as ``best_model.zip`` (rl-zoo's convention). The evaluation bank is never used
     for this selection."""
 
-    def __init__(self, env_cfg: EnvConfig, n_envs: int, freq: int, out: Path, training: dict[str, Any] | None = None):
+    def __init__(self, env_cfg: EnvConfig, n_envs: int, freq: int, out: Path, training: dict[str, Any] | None = None,
+                 training_config: dict[str, Any] | None = None):
+        """``training_config``: the run's settings; a residual or filtered run is validated as the policy
+        it is (expert plus residual, through the filter: :func:`agents.sb3.residual.wrap_loaded_policy`)."""
         super().__init__()
         self.training = training
+        self.training_config = training_config
         if n_envs < 1 or freq < 1:
             raise ValueError(f"validation n_envs = {n_envs!r} and freq = {freq!r} must be integers in [1, inf)")
         self.env_cfg, self.n_envs, self.freq, self.out = env_cfg, int(n_envs), int(freq), Path(out)
@@ -226,7 +230,10 @@ class ValidationCallback(BaseCallback):
         from enclose_env.rollout import rollout
 
         core = EncloseCore(self.env_cfg, self.n_envs)
-        res = rollout(core, self.model, [VALIDATION_SEED_BASE + j for j in range(self.n_envs)])
+        from agents.sb3.residual import wrap_loaded_policy
+
+        policy = wrap_loaded_policy(self.model, self.training_config)
+        res = rollout(core, policy, [VALIDATION_SEED_BASE + j for j in range(self.n_envs)])
         valid, in_fov = res["action_valid"], res["in_fov"][1:]  # (T, B), (T, B, N): the samples after each step
         ret, fov = 0.0, 0.0
         for k in range(res.n_steps):

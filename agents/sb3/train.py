@@ -115,10 +115,18 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
         "time_masked",
         "validation",
         "reward_scale",
+        "residual",
+        "safety_filter",
+        "mixture",
     }
     unknown = sorted(set(cfg) - known)
     if unknown:
         raise ValueError(f"unknown key(s) {unknown} in {path}; known keys: {sorted(known)}")
+    from agents.sb3.residual import filter_settings, mixture_groups, residual_settings
+
+    residual_settings(cfg)  # the sections' ranges, checked before anything is built
+    filter_settings(cfg)
+    mixture_groups(cfg, training_env_config(cfg), int(cfg.get("n_envs", 8)))
     return cfg
 
 
@@ -158,9 +166,15 @@ def training_env_config(cfg: dict[str, Any]) -> EnvConfig:
     return env_cfg
 
 
-def make_vec_env(cfg: dict[str, Any], expert: Any | None = None, n_envs: int | None = None) -> EncloseVecEnv:
+def make_vec_env(cfg: dict[str, Any], expert: Any | None = None, n_envs: int | None = None,
+                 residual: bool = True) -> EncloseVecEnv:
+    """The training VecEnv of a config: an EncloseVecEnv, or the stack its ``mixture``,
+    ``safety_filter`` and ``residual`` sections ask for (:func:`agents.sb3.residual.build_training_env`;
+    ``residual=False``: without the residual wrapper, for demonstrations)."""
+    from agents.sb3.residual import build_training_env
+
     env_cfg = training_env_config(cfg)
-    return EncloseVecEnv(env_cfg, n_envs=int(n_envs or cfg.get("n_envs", 8)), expert=expert)
+    return build_training_env(cfg, env_cfg, int(n_envs or cfg.get("n_envs", 8)), expert=expert, residual=residual)
 
 
 # ---------------------------------------------------------------------------------------- warm start
@@ -184,7 +198,7 @@ def warm_start(
     gamma = float(getattr(model, "gamma", 0.99))
     # infeasible plans (rare random targets) fall back to the rigid formation
     expert = make_analytic_policy(expert_spec, default_fallback="rigid")
-    venv = make_vec_env(cfg, expert=expert, n_envs=n_envs)
+    venv = make_vec_env(cfg, expert=expert, n_envs=n_envs, residual=False)
     t0 = time.perf_counter()
     demos = collect_demonstrations(
         venv, steps, gamma=gamma, seed=seed + DEMO_SEED_OFFSET, progress=progress, desc="demonstrations"
@@ -261,6 +275,12 @@ def train(
         raise ValueError(f"out = {str(out)!r} already holds a run; continue it with --resume {out} or choose another --out")
     if resume is not None and warm_start_expert:
         raise ValueError(f"warm start = {warm_start_expert!r} applies to a new run; a resumed run keeps its policy")
+    from agents.sb3.residual import residual_settings, zero_action_head
+
+    residual = residual_settings(cfg)
+    if residual is not None and (warm_start_expert or algo != "ppo"):
+        raise ValueError(f"residual = {residual!r}: a residual PPO starts from its expert (a zero residual); "
+                         f"it takes no warm start and no algo but ppo (got warm start {warm_start_expert!r}, algo {algo!r})")
     src = resume_source(resume, trust_pickle) if resume is not None else None
 
     algo_kwargs = dict(cfg.get("algo_kwargs", {}) or {})
@@ -302,6 +322,8 @@ def train(
             )
             if src is not None:
                 load_into(model, src)
+            elif residual is not None:
+                zero_action_head(model)  # the first policy is the expert itself
         if src is not None:
             model.set_random_seed(seed + int(model.num_timesteps) % 100_000)
         start_steps = int(model.num_timesteps)
@@ -334,7 +356,8 @@ def train(
         if val.get("freq"):
             extra_callbacks.append(
                 ValidationCallback(
-                    training_env_config(cfg), int(val.get("n_envs", 8)), int(val["freq"]), out, training
+                    training_env_config(cfg), int(val.get("n_envs", 8)), int(val["freq"]), out, training,
+                    training_config=cfg,
                 )
             )
         ck_freq = int(cfg.get("checkpoint_freq", max(int(timesteps) // 5, 1)))
