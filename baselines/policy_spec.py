@@ -6,6 +6,8 @@ A policy string is one of
 * ``expert:<strategy>`` or ``expert:<strategy>/<fallback>``: the expert tracking ``strategy``'s plan;
   with a fallback, an env whose plan is infeasible follows ``fallback``'s plan instead (counted in
   the policy's ``fallbacks``);
+* ``zoo:<name>``: a trained policy shipped with the package (the learning layer's zoo,
+  ``agents.zoo.registry``, knows the names and loads it);
 * anything else: a trained model (a ``.safetensors`` or SB3 ``.zip`` file, or a run directory).
 
 :func:`parse_policy_spec` is the only parser of that grammar; :func:`make_analytic_policy` builds the
@@ -18,24 +20,26 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-PolicyKind = Literal["rigid", "expert", "model"]
+PolicyKind = Literal["rigid", "expert", "zoo", "model"]
 
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """A parsed policy string: its kind, the expert's strategy and fallback, or the model's path."""
+    """A parsed policy string: its kind, the expert's strategy and fallback, the zoo entry's name, or
+    the model's path."""
 
     kind: PolicyKind
     text: str
     strategy: str | None = None
     fallback: str | None = None
     path: str | None = None
+    name: str | None = None
 
 
 def parse_policy_spec(text: str) -> PolicySpec:
     """Parse a policy string (see the module docstring); an unknown strategy is a one-line ValueError."""
     if not isinstance(text, str) or not text.strip():
-        raise ValueError(f"policy = {text!r} must be 'rigid', 'expert:<strategy>[/<fallback>]' or a model path")
+        raise ValueError(f"policy = {text!r} must be 'rigid', 'expert:<strategy>[/<fallback>]', 'zoo:<name>' or a model path")
     text = text.strip()
     if text == "rigid":
         return PolicySpec("rigid", text)
@@ -48,6 +52,11 @@ def parse_policy_spec(text: str) -> PolicySpec:
             if name not in known:
                 raise ValueError(f"policy = {text!r}: strategy {name!r} is not one of {known}")
         return PolicySpec("expert", text, strategy=strategy, fallback=fallback if slash else None)
+    if text.startswith("zoo:"):
+        name = text.split(":", 1)[1]
+        if not name:
+            raise ValueError(f"policy = {text!r} must name a zoo entry: 'zoo:<name>' (enclose zoo lists them)")
+        return PolicySpec("zoo", text, name=name)
     return PolicySpec("model", text, path=text)
 
 
@@ -129,4 +138,4 @@ def make_analytic_policy(spec: PolicySpec | str, default_fallback: str | None = 
         from baselines.expert import make_expert
 
         return make_expert(spec.strategy, **kwargs)
-    raise ValueError(f"policy = {spec.text!r} is a model file; the learning layer loads it")
+    raise ValueError(f"policy = {spec.text!r} is a trained model; the learning layer loads it")

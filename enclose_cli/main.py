@@ -29,6 +29,9 @@ SUBCOMMANDS = {
     "study": "enclose_cli.study:study",
     "sweep": "enclose_cli.sweep:sweep",
     "evader": "enclose_cli.evader:evader",
+    "export": "enclose_cli.deploy:export",
+    "deploy-check": "enclose_cli.deploy:deploy_check",
+    "zoo": "enclose_cli.zoo:zoo",
 }
 
 

@@ -1,4 +1,4 @@
-"""Policy names to policy objects (``rigid``, ``expert:<strategy>``, a model file): the command line's one door.
+"""Policy names to policy objects (``rigid``, ``expert:<strategy>``, ``zoo:<name>``, a model file): the command line's one door.
 
 The library below takes policies as objects with ``predict()``; only the CLI layer turns a name into
 one.
@@ -19,17 +19,22 @@ from enclose_cli.errors import CliError
 def make_policy(spec: str | PolicySpec, trust_pickle: bool = False, default_fallback: str | None = None, **kwargs: Any):
     """Resolve a policy string (grammar: :mod:`baselines.policy_spec`): ``rigid`` and
     ``expert:<strategy>[/<fallback>]`` (:func:`baselines.policy_spec.make_analytic_policy`, keyword
-    arguments to the expert) or a path to a trained model
+    arguments to the expert), ``zoo:<name>`` (:func:`agents.zoo.registry.load_zoo_policy`, its hash
+    and layout checked) or a path to a trained model
     (:func:`agents.evaluation.evaluate.load_model_policy`: a ``.safetensors`` file or run directory;
     an SB3 ``.zip`` only with ``trust_pickle``)."""
     if isinstance(spec, str):
         spec = parse_policy_spec(spec)
+    if spec.kind == "zoo":
+        from agents.zoo.registry import load_zoo_policy
+
+        return load_zoo_policy(spec.name)
     if spec.kind != "model":
         return make_analytic_policy(spec, default_fallback=default_fallback, **kwargs)
     path = spec.path
     if not (path.endswith((".safetensors", ".zip")) or Path(path).is_dir()):
         raise ValueError(
-            f"policy = {path!r} is not known; use 'rigid', 'expert:<strategy>' or a trained model"
+            f"policy = {path!r} is not known; use 'rigid', 'expert:<strategy>', 'zoo:<name>' or a trained model"
             " (RUNDIR/model.safetensors or its run directory)"
         )
     from agents.evaluation.evaluate import load_model_policy

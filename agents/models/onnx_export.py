@@ -202,7 +202,7 @@ def export_onnx(model: str | os.PathLike | mf.LoadedPolicy, out: str | os.PathLi
         proto.metadata_props.add(key=key, value=value)
     onnx.checker.check_model(proto, full_check=True)
     with atomic_path(out_path, suffix=".onnx") as tmp:
-        Path(tmp).write_bytes(proto.SerializeToString())
+        onnx.save_model(proto, str(tmp))
     return out_path
 
 
