@@ -4,7 +4,7 @@ Four blocks are generated, each between a pair of HTML comment markers that stay
 
 * ``<!-- cli-commands -->`` (README.md, docs/cli.md): every ``enclose`` subcommand registered in
   ``enclose_cli.main.SUBCOMMANDS`` (with a group's own subcommands) and its click help summary;
-* ``<!-- obs-fields -->`` (docs/environment.md): the per-robot observation layout,
+* ``<!-- obs-fields -->`` (docs/environment.md, docs/deploying.md): the per-robot observation layout,
   ``enclose_env.core.OBS_FIELDS`` in order, with the description of each field in
   ``enclose_env.core.OBS_DOCS`` (``enclose_env.core.observation_table``);
 * ``<!-- target-obs-fields -->`` (docs/evader.md): the target agent's observation layout
@@ -35,6 +35,7 @@ PAGES: dict[str, tuple[str, ...]] = {
     "docs/cli.md": ("cli-commands",),
     "docs/environment.md": ("obs-fields", "simulate-sample"),
     "docs/evader.md": ("target-obs-fields",),
+    "docs/deploying.md": ("obs-fields",),
 }
 
 COMMAND = "python docs/build_docs.py"

@@ -125,7 +125,7 @@ def format_report(summary: dict[str, Any], cfg: EnvConfig, policy: str, seed: in
 
 @click.command("simulate", cls=GuardedCommand, short_help="Run one episode and print time in FOV and formation errors.")
 @click.option("--policy", default="rigid", show_default=True,
-              help="'rigid', 'expert:<strategy>' or a trained model (RUNDIR/model.safetensors or RUNDIR).")
+              help="'rigid', 'expert:<strategy>', 'zoo:<name>' (enclose zoo) or a trained model (RUNDIR/model.safetensors or RUNDIR).")
 @click.option("--trust-pickle", is_flag=True,
               help="Allow an SB3 .zip model: loading one can run code from the file; only for files you trust.")
 @click.option("--target", type=click.Choice(tuple(TARGETS)), default=None,

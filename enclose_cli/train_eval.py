@@ -173,7 +173,7 @@ def load_yaml_task(config_path):
     "policies",
     multiple=True,
     required=True,
-    help="A policy: RUNDIR/model.safetensors (or RUNDIR), expert:<strategy> or rigid; repeat to compare."
+    help="A policy: RUNDIR/model.safetensors (or RUNDIR), expert:<strategy>, zoo:<name> (enclose zoo) or rigid; repeat to compare."
     " NAME=SPEC names it in the report.",
 )
 @click.option(

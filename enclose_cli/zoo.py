@@ -32,4 +32,4 @@ def zoo(name: str | None, as_json: bool) -> None:
         click.echo(f"    budget: {card['budget']}")
         click.echo(f"    paper scenario (enclose simulate --policy zoo:{card['name']}): time in FOV per robot "
                    f"{fig.get('time_in_fov')} %, mean {fig.get('time_in_fov_mean')} %, all robots in view "
-                   f"{fig.get('time_all_in_fov')} %, scale error {fig.get('scale_error_mean')}")
+                   f"{fig.get('time_all_in_fov')} %, mean scale error {fig.get('scale_error_mean')} m")
