@@ -1,4 +1,4 @@
-"""``enclose export`` (a policy to ONNX) and ``enclose deploy-check`` (the ONNX policy against a saved
+"""``enclose export`` (a policy to ONNX) and ``enclose onnx-check`` (the ONNX policy against a saved
 episode of the torch policy)."""
 
 from __future__ import annotations
@@ -77,14 +77,14 @@ def export(model: str, out: str, opset: int, as_json: bool) -> None:
                    f"({record['observation_width']} floats) -> action (v, omega) in [-1, 1]")
 
 
-@click.command("deploy-check", cls=GuardedCommand,
-               short_help="Replay a saved episode with an ONNX policy and compare its actions.")
+@click.command("onnx-check", cls=GuardedCommand,
+               short_help="Check an ONNX policy's actions against a saved episode.")
 @click.argument("policy", type=click.Path(exists=True, dir_okay=False))
 @click.argument("episode", type=click.Path(exists=True, dir_okay=False))
 @click.option("--atol", type=click.FloatRange(0, 1, max_open=True), default=1e-5, show_default=True,
               help="Largest allowed difference of an action entry.")
 @click.option("--json", "as_json", is_flag=True, help="Print one line of JSON instead of the summary.")
-def deploy_check(policy: str, episode: str, atol: float, as_json: bool) -> None:
+def onnx_check(policy: str, episode: str, atol: float, as_json: bool) -> None:
     """Replay EPISODE.npz (from `enclose simulate --policy MODEL --save`) with POLICY.onnx (from
     `enclose export MODEL`) through the torch-free runtime: the observations are rebuilt by
     driving the env with the recorded actions, and every action of the ONNX policy must match the
@@ -97,11 +97,11 @@ def deploy_check(policy: str, episode: str, atol: float, as_json: bool) -> None:
     try:
         from agents.deploy.replay import replay_check
     except ImportError as exc:
-        raise CliError("missing dependency", "enclose deploy-check", str(exc), "install it and run the command again") from None
+        raise CliError("missing dependency", "enclose onnx-check", str(exc), "install it and run the command again") from None
     try:
         report = replay_check(policy, episode, atol=atol)
     except ImportError as exc:
-        raise CliError("missing dependency", "enclose deploy-check", str(exc).split("; ", 1)[-1],
+        raise CliError("missing dependency", "enclose onnx-check", str(exc).split("; ", 1)[-1],
                        "install it and run the command again") from None
     if as_json:
         click.echo(json_line(report.as_dict()))

@@ -30,7 +30,7 @@ SUBCOMMANDS = {
     "sweep": "enclose_cli.sweep:sweep",
     "evader": "enclose_cli.evader:evader",
     "export": "enclose_cli.deploy:export",
-    "deploy-check": "enclose_cli.deploy:deploy_check",
+    "onnx-check": "enclose_cli.deploy:onnx_check",
     "zoo": "enclose_cli.zoo:zoo",
 }
 

@@ -1,4 +1,4 @@
-"""``enclose deploy-check``: an exported ONNX policy against a saved episode of the torch policy.
+"""``enclose onnx-check``: an exported ONNX policy against a saved episode of the torch policy.
 
 Episode files (:mod:`enclose_env.io.episode`) store every step's executed action but not the
 observations, so the observations are reconstructed: a B = 1 core is rebuilt from the file's

@@ -1,4 +1,4 @@
-"""enclose export, deploy-check and zoo at the command line: the export and the replay of a simulated
+"""enclose export, onnx-check and zoo at the command line: the export and the replay of a simulated
 episode agree (exit 0), another policy's file is a mismatch (exit 1), bad input is one line naming
 the parameter and exit 2 without a traceback, a missing onnx names the extra, and zoo:NAME works as
 a policy wherever one is named."""
@@ -44,22 +44,22 @@ def made(tmp_path_factory):
     return {"tmp": tmp, "model": model, "other": other, "episode": episode}
 
 
-def test_export_then_deploy_check_matches(made):
+def test_export_then_onnx_check_matches(made):
     out = made["tmp"] / "p.onnx"
     res = _run("export", made["model"], "-o", out, "--json")
     assert res.exit_code == 0, res.output
     rec = json.loads(res.output)
     assert rec["algorithm"] == "sac" and rec["observation_width"] == 26 and out.stat().st_size == rec["bytes"]
-    res = _run("deploy-check", out, made["episode"], "--json")
+    res = _run("onnx-check", out, made["episode"], "--json")
     assert res.exit_code == 0, res.output
     rep = json.loads(res.output)
     assert rep["ok"] and rep["mismatched"] == 0 and rep["n_actions"] == 120 * 5 and rep["max_action_diff"] <= 1e-5
 
 
-def test_deploy_check_of_another_policy_exits_1(made):
+def test_onnx_check_of_another_policy_exits_1(made):
     out = made["tmp"] / "other.onnx"
     assert _run("export", made["other"], "-o", out).exit_code == 0
-    res = _run("deploy-check", out, made["episode"])
+    res = _run("onnx-check", out, made["episode"])
     assert res.exit_code == 1 and res.output.startswith("MISMATCH:"), res.output
 
 
@@ -82,14 +82,14 @@ def test_export_bad_models_are_one_line(made, tmp_path):
     assert not list(tmp_path.glob("*.onnx"))
 
 
-def test_deploy_check_bad_inputs_are_one_line(made, tmp_path):
+def test_onnx_check_bad_inputs_are_one_line(made, tmp_path):
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"nonsense")
-    _one_error_line(_run("deploy-check", bad, made["episode"]), "bad.onnx", "not a readable ONNX model")
-    _one_error_line(_run("deploy-check", made["model"], made["episode"]), "POLICY", ".onnx")
+    _one_error_line(_run("onnx-check", bad, made["episode"]), "bad.onnx", "not a readable ONNX model")
+    _one_error_line(_run("onnx-check", made["model"], made["episode"]), "POLICY", ".onnx")
     out = made["tmp"] / "p2.onnx"
     assert _run("export", made["model"], "-o", out).exit_code == 0
-    _one_error_line(_run("deploy-check", out, made["episode"], "--atol", "2"), "--atol")
+    _one_error_line(_run("onnx-check", out, made["episode"], "--atol", "2"), "--atol")
 
 
 def test_missing_onnx_names_the_extra(made, tmp_path, monkeypatch):
