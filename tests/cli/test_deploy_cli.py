@@ -99,6 +99,13 @@ def test_missing_onnx_names_the_extra(made, tmp_path, monkeypatch):
     assert not (tmp_path / "m.onnx").exists()
 
 
+def test_missing_onnxruntime_names_the_extra_at_onnx_check(made, monkeypatch):
+    out = made["tmp"] / "p3.onnx"
+    assert _run("export", made["model"], "-o", out).exit_code == 0
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)
+    _one_error_line(_run("onnx-check", out, made["episode"]), "onnxruntime", "enclose-env[export]")
+
+
 @pytest.mark.skipif(not entries(), reason="the zoo has no entry")
 def test_zoo_lists_every_entry_with_its_figures_and_works_as_a_policy(tmp_path):
     res = _run("zoo")
