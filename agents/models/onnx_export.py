@@ -14,9 +14,9 @@ the deterministic action exactly as :func:`agents.models.format.load_policy` com
   (``OBS_FIELDS`` with the preview fields, its version and clip), the masked fields, the action's
   fields and scaling to SI units, and the source model's whole description (:data:`METADATA_KEYS`).
 
-``onnx`` (and ``onnxruntime``, which runs the result) come with the ``export`` extra; they are
-imported here only, inside the functions, and a missing one is a one-line :class:`ImportError` that
-names the extra. The file is written atomically (:mod:`enclose_env.util.atomic`).
+``onnx`` and ``onnxruntime`` (which runs the result, :mod:`agents.deploy.onnx_policy`) come with the
+``export`` extra; ``onnx`` is imported in this module only, inside its functions, and a missing one is
+a one-line :class:`ImportError` that names the extra. The file is written atomically (:mod:`enclose_env.util.atomic`).
 """
 
 from __future__ import annotations
