@@ -139,3 +139,19 @@ print(json.dumps({{"ok": r.ok, "mods": sorted({{m.split('.')[0] for m in sys.mod
     got = _fresh(code)
     assert got["ok"] is True
     assert not set(got["mods"]) & set(HEAVY), got["mods"]
+
+
+def test_replay_rebuilds_an_episode_that_started_on_a_plan(files, tmp_path):
+    """An expert's episode starts on its plan (not the reset's poses): the replay places the robots on
+    the file's first poses and then retraces every recorded pose; the ONNX policy is not the expert,
+    so its actions differ, and that is reported, not hidden."""
+    from baselines.expert import make_expert, start_on_plan
+    from enclose_env.rollout import reset_perturbation
+
+    cfg = EnvConfig(horizon=100, init_position_noise=0.2)
+    _, res = run_episode(cfg, make_expert("constant-scale"), seed=1, progress=False,
+                         start=lambda core, pol: start_on_plan(core, pol, reset_perturbation(core)))
+    episode = save_episode(tmp_path / "expert.npz", res, policy="expert:constant-scale", seed=1)
+    report = replay_check(files["onnx"], episode)
+    assert report.replay_faithful and report.max_pose_diff == 0.0
+    assert not report.ok and report.mismatched > 0
