@@ -63,7 +63,8 @@ from enclose_env._layout import (
 )
 from enclose_env.config import EnvConfig
 from enclose_env.geometry import camera_angles
-from enclose_env.sensing import usable_half_angle
+from enclose_env.sensing import usable_half_angle_scalar
+from enclose_env.util.compiled import njit_cached
 
 #: the class-K rate (1/s): h may fall at most as fast as rate * h
 DEFAULT_RATE = 2.0
@@ -128,72 +129,211 @@ class FovSafetyFilter:
         return self._r_min(np.asarray(target_speed, dtype=float))
 
     def _du_dr(self, r: np.ndarray) -> np.ndarray:
-        """d u / d r of the usable half-angle u = beta_max - asin(R / r); 0 inside the target."""
-        R = self.target_radius
-        if R <= 0.0:
-            return np.zeros_like(r)
-        q = np.minimum(R / np.maximum(r, 1e-12), 1.0)
-        inside = q < 1.0 - 1e-9
-        return np.where(inside, q / np.maximum(r, 1e-12) / np.sqrt(np.maximum(1.0 - q * q, 1e-18)), 0.0)
+        """d u / d r of the usable half-angle u = beta_max - asin(R / r) (:func:`_usable_slope`)."""
+        r = np.asarray(r, dtype=np.float64)
+        flat = np.ascontiguousarray(r.reshape(-1))
+        out = np.empty_like(flat)
+        _usable_slope_all(self.target_radius, flat, out)
+        return out.reshape(r.shape)
 
     # ------------------------------------------------------------------ the filter
+    def _robot_table(self) -> np.ndarray:
+        """(N, 6) per-robot constants of the compiled rows: camera, beta_max, v_max, omega_max, d_0, unused."""
+        return np.column_stack([self.camera, self.beta_max, self.v_max, self.w_max, self.cfg.radii,
+                                np.zeros(self.N)]).astype(np.float64)
+
+    def _par(self) -> np.ndarray:
+        return np.array([self.target_radius, self.scale, self.margin, self.rate, self.cfg.dt], dtype=np.float64)
+
+    def _rows(self, obs: np.ndarray) -> np.ndarray:
+        o = np.ascontiguousarray(obs.reshape(-1, obs.shape[-1]), dtype=np.float32)
+        if o.shape[0] % self.N:
+            raise ValueError(f"the rows ({o.shape[0]}) must be a multiple of n_robots = {self.N}")
+        return o
+
     def constraint(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The constraints G . a + C >= 0 on the normalised action from observations (B, N, D):
         G (B, N, 3, 2), C (B, N, 3), one row each for the two sides of the FOV (h+ = u - beta - margin,
         h- = u + beta - margin) and the range (h_r = r - r_min, see :meth:`min_range`), C = b + rate h;
         and the FOV barrier h = min(h+, h-) (B, N). Robots that do not see the target get none (G = 0,
-        C = 1)."""
-        o = obs
-        beta = o[..., O_BEARING].astype(np.float64) * math.pi
-        r = np.maximum(o[..., O_RANGE].astype(np.float64) * self.scale, 1e-6)
-        psi = np.arctan2(o[..., O_TARGET_SIN_HEADING].astype(np.float64), o[..., O_TARGET_COS_HEADING].astype(np.float64))
-        v_t = o[..., O_TARGET_V].astype(np.float64) * self.v_max
-        alpha = beta + self.camera  # the target's direction in the robot frame
-        gamma = psi - alpha  # the target's heading relative to the line of sight
-        du = self._du_dr(r)
-        zero = np.zeros_like(r)
-        # rates as (gradient in a, free term): r_dot and beta_dot
-        r_grad = np.stack([-self.v_max * np.cos(alpha), zero], axis=-1)
-        r_free = v_t * np.cos(gamma)
-        b_grad = np.stack([self.v_max * np.sin(alpha) / r, -self.w_max + zero], axis=-1)
-        b_free = v_t * np.sin(gamma) / r
-        u = usable_half_angle(self.beta_max, self.target_radius, r) - self.margin
-        h_up, h_lo = u - beta, u + beta
-        h_r = r - self._r_min(v_t)
-        du2 = du[..., None]
-        G = np.stack([du2 * r_grad - b_grad, du2 * r_grad + b_grad, r_grad], axis=-2)
-        C = np.stack([du * r_free - b_free + self.rate * h_up, du * r_free + b_free + self.rate * h_lo,
-                      r_free + self.rate * h_r], axis=-1)
-        seen = o[..., O_TARGET_VISIBLE] > 0.5
-        G = np.where(seen[..., None, None], G, 0.0)
-        C = np.where(seen[..., None], C, 1.0)
-        return G, C, np.minimum(h_up, h_lo)
+        C = 1). The same compiled rows as :meth:`filter`."""
+        lead = obs.shape[:-1]
+        o = self._rows(np.asarray(obs))
+        G = np.empty((o.shape[0], 3, 2))
+        C = np.empty((o.shape[0], 3))
+        h = np.empty(o.shape[0])
+        _constraints_all(o, self.N, self._robot_table(), self._par(), G, C, h)
+        return G.reshape(lead + (3, 2)), C.reshape(lead + (3,)), h.reshape(lead)
 
     def _r_min(self, v_t: np.ndarray) -> np.ndarray:
         return np.minimum(2.0 * (self.v_max + np.abs(v_t)) * self.cfg.dt, 0.5 * self.cfg.radii)
 
     def filter(self, obs, actions) -> FilterResult:
         """Filter ``actions`` (B * N, 2) or (B, N, 2) proposed on observations (B * N, D) or (B, N, D)
-        (rows env-major: row b * N + i is robot i of env b). Returns a :class:`FilterResult`."""
+        (rows env-major: row b * N + i is robot i of env b). Returns a :class:`FilterResult`.
+        One compiled loop over the rows: no Python loop over envs or robots."""
         o = np.asarray(obs)
         a_in = np.asarray(actions, dtype=np.float64)
         lead = a_in.shape[:-1]
         if a_in.shape[-1:] != (2,) or o.ndim not in (2, 3) or o.shape[:-1] != lead:
             raise ValueError(f"actions {a_in.shape} and observations {o.shape} must be (B * N, 2) and (B * N, D), "
                              f"or (B, N, 2) and (B, N, D)")
-        if a_in.size and a_in.reshape(-1, 2).shape[0] % self.N:
-            raise ValueError(f"the rows ({a_in.reshape(-1, 2).shape[0]}) must be a multiple of n_robots = {self.N}")
-        o3 = o.reshape(-1, self.N, o.shape[-1])
-        a = np.clip(a_in.reshape(-1, self.N, 2), -1.0, 1.0)
+        rows = self._rows(o)
+        a = np.clip(a_in.reshape(-1, 2), -1.0, 1.0)
         if not np.all(np.isfinite(a)):
             raise ValueError("actions contain NaN or inf; every action must be a finite number in [-1, 1]")
-        G, C, h = self.constraint(o3)
-        out, active, infeasible = project_box_polygon(a, G, C)
+        M = rows.shape[0]
+        out = np.empty((M, 2))
+        active = np.empty(M, dtype=np.bool_)
+        infeasible = np.empty(M, dtype=np.bool_)
+        h = np.empty(M)
+        _filter_all(rows, a, self.N, self._robot_table(), self._par(), out, active, infeasible, h)
         return FilterResult(out.reshape(a_in.shape), active.reshape(lead), infeasible.reshape(lead), h.reshape(lead))
 
 
-#: the box [-1, 1]^2 as constraints n . x + 1 >= 0
-_BOX_N = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+# ---------------------------------------------------------------------------------------- compiled rows
+@njit_cached(nogil=True)
+def _usable_slope(R, r):
+    """d/dr of :func:`enclose_env.sensing.usable_half_angle_scalar`: R / (r^2 sqrt(1 - (R / r)^2)); 0 for
+    R = 0 and inside the target."""
+    if R <= 0.0:
+        return 0.0
+    q = min(R / max(r, 1e-12), 1.0)
+    if q >= 1.0 - 1e-9:
+        return 0.0
+    return q / max(r, 1e-12) / math.sqrt(max(1.0 - q * q, 1e-18))
+
+
+@njit_cached(nogil=True)
+def _usable_slope_all(R, r, out):
+    for k in range(r.shape[0]):
+        out[k] = _usable_slope(R, r[k])
+
+
+@njit_cached(nogil=True)
+def _constraints_row(o, rc, par, G, C):
+    """Robot row ``o`` (its observation) with constants ``rc`` (camera, beta_max, v_max, omega_max, d_0)
+    and ``par`` (R, observation scale, margin, rate, dt): fills G (3, 2) and C (3,), returns h."""
+    R, scale, margin, rate, dt = par[0], par[1], par[2], par[3], par[4]
+    cam, beta_max, v_max, w_max, d0 = rc[0], rc[1], rc[2], rc[3], rc[4]
+    beta = float(o[O_BEARING]) * math.pi
+    r = max(float(o[O_RANGE]) * scale, 1e-6)
+    psi = math.atan2(float(o[O_TARGET_SIN_HEADING]), float(o[O_TARGET_COS_HEADING]))
+    v_t = float(o[O_TARGET_V]) * v_max
+    alpha = beta + cam
+    gamma = psi - alpha
+    du = _usable_slope(R, r)
+    u = usable_half_angle_scalar(beta_max, R, r) - margin
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    rg0 = -v_max * ca  # r_dot's gradient (rg0, 0) and free term
+    rf = v_t * math.cos(gamma)
+    bg0, bg1 = v_max * sa / r, -w_max  # beta_dot's gradient and free term
+    bf = v_t * math.sin(gamma) / r
+    h_up, h_lo = u - beta, u + beta
+    r_min = min(2.0 * (v_max + abs(v_t)) * dt, 0.5 * d0)
+    if float(o[O_TARGET_VISIBLE]) > 0.5:
+        G[0, 0], G[0, 1] = du * rg0 - bg0, -bg1
+        G[1, 0], G[1, 1] = du * rg0 + bg0, bg1
+        G[2, 0], G[2, 1] = rg0, 0.0
+        C[0] = du * rf - bf + rate * h_up
+        C[1] = du * rf + bf + rate * h_lo
+        C[2] = rf + rate * (r - r_min)
+    else:  # a held measurement: no constraint (the policy's own recovery acts)
+        for j in range(3):
+            G[j, 0], G[j, 1], C[j] = 0.0, 0.0, 1.0
+    return min(h_up, h_lo)
+
+
+@njit_cached(nogil=True)
+def _constraints_all(obs, n_robots, rtab, par, G, C, h):
+    for m in range(obs.shape[0]):
+        h[m] = _constraints_row(obs[m], rtab[m % n_robots], par, G[m], C[m])
+
+
+@njit_cached(nogil=True)
+def _feasible(n, d, L, x0, x1, tol):
+    for j in range(L):
+        if n[j, 0] * n[j, 0] + n[j, 1] * n[j, 1] <= 1e-24:
+            continue
+        if n[j, 0] * x0 + n[j, 1] * x1 + d[j] < -tol * (1.0 + abs(d[j])):
+            return False
+    return True
+
+
+@njit_cached(nogil=True)
+def _project_row(a0, a1, G, C, tol, out):
+    """The projection of (a0, a1) onto {x in [-1, 1]^2 : G_j . x + C_j >= 0} (see
+    :func:`project_box_polygon`) into ``out`` (2,); returns (active, infeasible)."""
+    J = C.shape[0]
+    ok = True
+    for j in range(J):
+        if G[j, 0] * a0 + G[j, 1] * a1 + C[j] < 0.0:
+            ok = False
+            break
+    if ok:
+        out[0], out[1] = a0, a1
+        return False, False
+    L = J + 4
+    n = np.empty((L, 2))
+    d = np.empty(L)
+    for j in range(J):
+        n[j, 0], n[j, 1], d[j] = G[j, 0], G[j, 1], C[j]
+    for k in range(4):  # the box: +-x0 + 1 >= 0, +-x1 + 1 >= 0
+        n[J + k, 0] = (1.0 if k == 0 else -1.0) if k < 2 else 0.0
+        n[J + k, 1] = 0.0 if k < 2 else (1.0 if k == 2 else -1.0)
+        d[J + k] = 1.0
+    best, bx0, bx1 = np.inf, 0.0, 0.0
+    # best effort when the polygon is empty: the box point whose worst constraint (as a distance) is largest
+    score, sx0, sx1 = -np.inf, a0, a1
+    for p in range(L):
+        nn = n[p, 0] * n[p, 0] + n[p, 1] * n[p, 1]
+        if nn <= 1e-24:
+            continue
+        for q in range(p, L):
+            if q == p:  # the projection onto line p
+                t = (n[p, 0] * a0 + n[p, 1] * a1 + d[p]) / nn
+                x0, x1 = a0 - t * n[p, 0], a1 - t * n[p, 1]
+            else:  # the corner of lines p and q
+                mm = n[q, 0] * n[q, 0] + n[q, 1] * n[q, 1]
+                det = n[p, 0] * n[q, 1] - n[p, 1] * n[q, 0]
+                if mm <= 1e-24 or abs(det) <= 1e-12 * math.sqrt(nn * mm):
+                    continue
+                x0 = (-d[p] * n[q, 1] + d[q] * n[p, 1]) / det
+                x1 = (-d[q] * n[p, 0] + d[p] * n[q, 0]) / det
+            if not (math.isfinite(x0) and math.isfinite(x1)):
+                continue
+            if _feasible(n, d, L, x0, x1, tol):
+                dist = (x0 - a0) ** 2 + (x1 - a1) ** 2
+                if dist < best:
+                    best, bx0, bx1 = dist, x0, x1
+            elif best == np.inf and abs(x0) <= 1.0 + tol and abs(x1) <= 1.0 + tol:
+                worst = np.inf
+                for j in range(J):
+                    gg = n[j, 0] * n[j, 0] + n[j, 1] * n[j, 1]
+                    if gg > 1e-24:
+                        worst = min(worst, (n[j, 0] * x0 + n[j, 1] * x1 + d[j]) / math.sqrt(gg))
+                if worst > score:
+                    score, sx0, sx1 = worst, x0, x1
+    if best < np.inf:
+        out[0], out[1] = min(max(bx0, -1.0), 1.0), min(max(bx1, -1.0), 1.0)
+        return True, False
+    out[0], out[1] = min(max(sx0, -1.0), 1.0), min(max(sx1, -1.0), 1.0)
+    return True, True
+
+
+@njit_cached(nogil=True)
+def _filter_all(obs, a, n_robots, rtab, par, out, active, infeasible, h):
+    G = np.empty((3, 2))
+    C = np.empty(3)
+    for m in range(obs.shape[0]):
+        h[m] = _constraints_row(obs[m], rtab[m % n_robots], par, G, C)
+        active[m], infeasible[m] = _project_row(a[m, 0], a[m, 1], G, C, 1e-9, out[m])
+
+
+@njit_cached(nogil=True)
+def _project_all(a, G, C, tol, out, active, infeasible):
+    for m in range(a.shape[0]):
+        active[m], infeasible[m] = _project_row(a[m, 0], a[m, 1], G[m], C[m], tol, out[m])
 
 
 def project_box_polygon(a: np.ndarray, G: np.ndarray, C: np.ndarray, tol: float = 1e-9):
@@ -201,66 +341,22 @@ def project_box_polygon(a: np.ndarray, G: np.ndarray, C: np.ndarray, tol: float 
     {x in [-1, 1]^2 : G_j . x + C_j >= 0 for every j} (G (..., J, 2), C (..., J)).
 
     Exact, by enumeration of the active sets of a 2-D quadratic programme: the minimiser is ``a``
-    itself, its projection onto one constraint line, or the intersection of two lines (the box's
-    four edges included), so the nearest feasible candidate of these 1 + L + L (L - 1) / 2 (L = J + 4)
-    points is the answer. Returns (x, active, infeasible): rows where ``a`` is feasible come back
-    unchanged (active False); where the polygon is empty, the box point among the candidates with
-    the largest worst constraint value (each scaled to a distance by |G_j|) and infeasible True."""
+    itself, its projection onto one constraint line, or the corner of two lines (the box's four
+    edges included), so the nearest feasible of these 1 + L + L (L - 1) / 2 points (L = J + 4) is it;
+    the enumeration runs only on rows whose proposal breaks a constraint. Returns (x, active,
+    infeasible): rows where ``a`` is feasible come back unchanged (active False); where the polygon is
+    empty, the box point among the candidates whose worst constraint value (scaled to a distance by
+    |G_j|) is largest, and infeasible True."""
     lead = a.shape[:-1]
-    rows_all = int(np.prod(lead)) if lead else 1
-    x_all = a.reshape(rows_all, 2)
     J = G.shape[-2]
-    G2, C2 = G.reshape(rows_all, J, 2), C.reshape(rows_all, J)
-    violated = np.any(np.einsum("mjk,mk->mj", G2, x_all) + C2 < 0.0, axis=1)
-    out = x_all.copy()
-    active_all = violated.copy()
-    infeasible_all = np.zeros(rows_all, dtype=bool)
-    if violated.any():  # the enumeration only where the proposal breaks a constraint (few rows)
-        xs, inf = _enumerate(x_all[violated], G2[violated], C2[violated], tol)
-        out[violated] = xs
-        infeasible_all[violated] = inf
-    return out.reshape(lead + (2,)), active_all.reshape(lead), infeasible_all.reshape(lead)
-
-
-def _enumerate(x0: np.ndarray, G: np.ndarray, C: np.ndarray, tol: float):
-    """:func:`project_box_polygon` on rows (M, 2) whose proposal is infeasible: (x, infeasible)."""
-    M, J = C.shape
-    n = np.concatenate([G, np.broadcast_to(_BOX_N, (M, 4, 2))], axis=1)  # (M, L, 2)
-    d = np.concatenate([C, np.ones((M, 4))], axis=1)  # (M, L)
-    L = J + 4
-    nn = np.einsum("mlk,mlk->ml", n, n)
-    valid_line = nn > 1e-24
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        # candidates: a, its projection onto each line, each pair's intersection
-        proj = x0[:, None, :] - ((np.einsum("mlk,mk->ml", n, x0) + d) / np.where(valid_line, nn, 1.0))[..., None] * n
-        p_idx, q_idx = np.triu_indices(L, 1)
-        n1, n2 = n[:, p_idx], n[:, q_idx]  # (M, P, 2)
-        det = n1[..., 0] * n2[..., 1] - n1[..., 1] * n2[..., 0]
-        d1, d2 = d[:, p_idx], d[:, q_idx]
-        ok_det = np.abs(det) > 1e-12 * np.sqrt(nn[:, p_idx] * nn[:, q_idx])
-        sdet = np.where(ok_det, det, 1.0)
-        ix = np.stack([(-d1 * n2[..., 1] + d2 * n1[..., 1]) / sdet, (-d2 * n1[..., 0] + d1 * n2[..., 0]) / sdet], axis=-1)
-        cand = np.concatenate([x0[:, None, :], proj, ix], axis=1)  # (M, K, 2)
-        cand_ok = np.concatenate([np.ones((M, 1), bool), valid_line, ok_det], axis=1)
-        cand_ok &= np.all(np.isfinite(cand), axis=-1)
-        cand = np.where(cand_ok[..., None], cand, 0.0)
-        vals = np.einsum("mlk,mck->mcl", n, cand) + d[:, None, :]  # (M, K, L)
-        scaled = vals / np.sqrt(np.where(valid_line, nn, 1.0))[:, None, :]
-    slack = tol * (1.0 + np.abs(d))[:, None, :]
-    feasible = cand_ok & np.all((vals >= -slack) | ~valid_line[:, None, :], axis=-1)
-    feasible[:, 0] = False  # the proposal itself breaks a constraint
-    dist = np.where(feasible, np.sum((cand - x0[:, None, :]) ** 2, axis=-1), np.inf)
-    best = np.argmin(dist, axis=1)
-    rows = np.arange(M)
-    x = cand[rows, best]
-    infeasible = ~feasible.any(axis=1)
-    if infeasible.any():
-        in_box = cand_ok & np.all(scaled[..., J:] >= -tol, axis=-1)
-        worst = np.where(valid_line[:, None, :J], scaled[..., :J], np.inf).min(axis=-1)
-        score = np.where(in_box, worst, -np.inf)
-        pick = np.argmax(score, axis=1)
-        x = np.where(infeasible[:, None], cand[rows, pick], x)
-    return np.clip(x, -1.0, 1.0), infeasible
+    a2 = np.ascontiguousarray(a.reshape(-1, 2), dtype=np.float64)
+    M = a2.shape[0]
+    out = np.empty((M, 2))
+    active = np.empty(M, dtype=np.bool_)
+    infeasible = np.empty(M, dtype=np.bool_)
+    _project_all(a2, np.ascontiguousarray(G.reshape(M, J, 2), dtype=np.float64),
+                 np.ascontiguousarray(C.reshape(M, J), dtype=np.float64), float(tol), out, active, infeasible)
+    return out.reshape(lead + (2,)), active.reshape(lead), infeasible.reshape(lead)
 
 
 class SafetyFilteredPolicy:

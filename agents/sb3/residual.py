@@ -80,15 +80,14 @@ def filter_settings(cfg: dict[str, Any]) -> dict[str, float] | None:
 
 def mixture_groups(cfg: dict[str, Any], env_cfg: EnvConfig, n_envs: int) -> list[tuple[EnvConfig, int]]:
     """The config's ``mixture`` (a list of ``{share, env}``) as (EnvConfig, number of envs) per group:
-    shares normalised, envs split by largest remainder (each group at least one env). Without a
-    mixture: one group, the config's env."""
+    shares normalised, envs split by largest remainder, each group at least one env when there are
+    enough envs (with fewer envs than groups, groups get one env each in share order, ties in list
+    order, and the rest none: they are left out). Without a mixture: one group, the config's env."""
     groups = cfg.get("mixture")
     if not groups:
         return [(env_cfg, n_envs)]
     if not isinstance(groups, list) or not all(isinstance(g, dict) and set(g) <= {"share", "env"} for g in groups):
         raise ValueError("mixture must be a list of mappings with keys 'share' and 'env'")
-    if len(groups) > n_envs:
-        raise ValueError(f"mixture has {len(groups)} groups; n_envs = {n_envs} must be at least that")
     shares = []
     for k, g in enumerate(groups):
         s = g.get("share", 1.0)
@@ -96,17 +95,23 @@ def mixture_groups(cfg: dict[str, Any], env_cfg: EnvConfig, n_envs: int) -> list
             raise ValueError(f"mixture[{k}].share = {s!r} is outside the allowed range (0, 1e6]")
         shares.append(float(s))
     w = np.asarray(shares) / sum(shares)
-    extra = n_envs - len(groups)  # one env each, the rest by share
-    raw = w * extra
-    counts = np.floor(raw).astype(int)
-    for k in np.argsort(-(raw - counts), kind="stable")[: extra - int(counts.sum())]:
-        counts[k] += 1
+    if n_envs < len(groups):
+        counts = np.zeros(len(groups), dtype=int)
+        counts[np.argsort(-w, kind="stable")[:n_envs]] = 1
+    else:
+        extra = n_envs - len(groups)  # one env each, the rest by share
+        raw = w * extra
+        counts = np.floor(raw).astype(int) + 1
+        for k in np.argsort(-(raw - np.floor(raw)), kind="stable")[: extra - int(np.floor(raw).sum())]:
+            counts[k] += 1
     out = []
     for k, g in enumerate(groups):
+        if counts[k] == 0:
+            continue
         over = g.get("env") or {}
         if not isinstance(over, dict):
             raise ValueError(f"mixture[{k}].env = {over!r} must be a mapping of EnvConfig fields")
-        out.append((EnvConfig.from_dict({**env_cfg.to_dict(), **over}), int(counts[k]) + 1))
+        out.append((EnvConfig.from_dict({**env_cfg.to_dict(), **over}), int(counts[k])))
     return out
 
 

@@ -296,8 +296,8 @@ def train(
     }
     if src is not None and src.suffix == SUFFIX:
         training = dict(read_description(src).get("training") or training)  # the run's own record
-    if training.get("warm_start"):
-        algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy (see the YAML)
+    if training.get("warm_start") or residual is not None:
+        algo_kwargs.update(finetune)  # gentler RL settings for a cloned policy or a residual on the expert
     training["algo_kwargs"] = plain_json(algo_kwargs)
     env = make_vec_env(cfg)
     cls = ALGOS[algo]
@@ -346,6 +346,8 @@ def train(
                 f"note: training in whole chunks of {what} = {chunk} time steps: {planned} in all (asked {timesteps})",
                 file=sys.stderr,
             )
+        if src is None and residual is not None and critic_warmup > 0:
+            extra_callbacks.append(CriticWarmupCallback(critic_warmup))  # the actor is the expert: value first
         if src is None and warm_start_expert:
             if algo == "ppo" and critic_warmup > 0:
                 extra_callbacks.append(CriticWarmupCallback(critic_warmup))

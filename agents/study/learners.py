@@ -17,6 +17,8 @@ from enclose_env.util.atomic import write_text_atomic
 from enclose_env.config import EnvConfig
 
 WARM_EXPERT = "expert:constant-scale"  # online: the information of a policy without preview
+#: the residual's bound (normalised action units): a third of the command range on top of the expert
+RESIDUAL_SCALE = 0.3
 #: offline: plans from the future the preview shows, and keeps d_0 (variable-scale's scale error is ~30 %)
 PREVIEW_EXPERT = "expert:variable-angles"
 
@@ -207,6 +209,24 @@ def _train_ppo(spec: dict[str, Any], run_dir: Path) -> tuple[Any, dict[str, Any]
     return load_model_policy(model_path), timing
 
 
+def training_mixture(base: EnvConfig | None = None) -> list[dict[str, Any]]:
+    """The hard-case training distribution: every study condition (nominal, noise, latency: the
+    bank's own overrides) crossed with two curvature ranges of the random targets, the training
+    default (kappa <= pi / 20) and the bank's (to 0.95 / max d_0i, the near-bound profile's), one
+    equal share each. Fixed per env (each env of a group keeps its condition for the whole run)."""
+    from agents.study.bank import CONDITIONS, condition_config
+
+    base = base or EnvConfig()
+    kappa_hard = 0.95 / float(np.max(base.radii))
+    groups = []
+    for cond in CONDITIONS:
+        c = condition_config(base, cond)
+        over = {k: getattr(c, k) for k in CONDITIONS[cond]}
+        for kappa in (base.random_kappa_max, kappa_hard):
+            groups.append({"share": 1, "env": {**over, "random_kappa_max": float(kappa)}})
+    return groups
+
+
 #: Each learner: ``algo``, optional ``warm_start`` (expert spec), ``preview``, ``hp`` (training settings
 #: deep-merged over agents/hyperparams/ppo.yml and the study's budgets); ppo-scratch's time steps are
 #: the study's own ``scratch_timesteps``. Why these values: docs/agents.md, "Learner settings".
@@ -219,6 +239,14 @@ LEARNER_SPECS: dict[str, dict[str, Any]] = {
     # windowed cloning needs more data and epochs than the MLP's: 200 + 2 x 200 steps gave 25 %, this 97 %
     "recurrent-ppo": {"algo": "recurrent-ppo", "warm_start": WARM_EXPERT,
                       "hp": {"bc": {"steps": 500, "epochs": 15}, "dagger": {"iterations": 3, "steps": 300, "epochs": 5}}},
+    # the expert plus a learned residual, on the hard-case distribution; with the filter, trained through
+    # it (shielded) and evaluated with it
+    "ppo-residual": {"algo": "ppo", "hp": {"residual": {"expert": WARM_EXPERT, "scale": RESIDUAL_SCALE},
+                                           "mixture": training_mixture()}},
+    "ppo-residual-filter": {"algo": "ppo", "hp": {"residual": {"expert": WARM_EXPERT, "scale": RESIDUAL_SCALE},
+                                                  "mixture": training_mixture(), "safety_filter": True}},
+    # ppo-warm on the hard-case distribution instead of the training default: its effect is this row
+    "ppo-hard": {"algo": "ppo", "warm_start": WARM_EXPERT, "hp": {"mixture": training_mixture()}},
     "mappo": {"algo": "benchmarl", "marl": "mappo"},
     "ippo": {"algo": "benchmarl", "marl": "ippo"},
     "rllib-ppo": {"algo": "rllib", "rllib": "ppo"},

@@ -19,7 +19,11 @@ from agents.study.learners import LEARNER_SPECS
 from agents.study.stats import iqm_ci, performance_profile
 
 METRICS = ("scale_error", "angle_error_deg", "effort", "collision_steps", "lost_events", "recovery_s")
-NO_PREVIEW_LEARNERS = tuple(name for name, spec in LEARNER_SPECS.items() if not spec.get("preview"))
+#: learners with neither preview nor an expert inside them (a residual learner runs its expert)
+NO_PREVIEW_LEARNERS = tuple(name for name, spec in LEARNER_SPECS.items()
+                            if not spec.get("preview") and "residual" not in (spec.get("hp") or {}))
+#: the residual learner whose goal is to beat every expert (with the filter)
+RESIDUAL_LEARNER = "ppo-residual-filter"
 
 
 def _scores(results: list[dict[str, Any]], policy: str, cond: str, key: str = "time_in_fov") -> np.ndarray:
@@ -57,6 +61,9 @@ def summarize_study(cfg, results: list[dict[str, Any]], bank: dict[str, Any], wa
                 d[m] = float(_scores(results, name, cond, m).mean())
             p["conditions"][cond] = d
     timing = {r["spec"]["id"]: r.get("timing", {}) for r in results}
+    from agents.study.team import team_size_goals, team_size_table
+
+    team = team_size_table(results)
     return {
         "bank_id": bank["bank_id"],
         "bank_version": bank["bank_version"],
@@ -67,7 +74,8 @@ def summarize_study(cfg, results: list[dict[str, Any]], bank: dict[str, Any], wa
         "not_run": dict(not_run or {}),
         "pending_units": list(pending or []),
         "timing": timing,
-        "goals": goals(policies, timing),
+        "team_size": team,
+        "goals": goals(policies, timing) + team_size_goals(team),
     }
 
 
@@ -98,6 +106,22 @@ def goals(policies: dict[str, Any], timing: dict[str, Any]) -> list[dict[str, An
         ok = best_l >= best_e and lo >= best_e
         out.append({"goal": f"best learner without preview ({l_name}) IQM and CI low >= best online expert ({e_name})",
                     "value": lo, "limit": best_e, "met": bool(ok), "missed_by": 0.0 if ok else best_e - min(lo, best_l)})
+    for cond in ("noise", "latency"):
+        if best_l is None or cond not in policies[l_name]["conditions"]:
+            continue
+        w = policies[l_name]["conditions"][cond]["time_in_fov_worst"]
+        out.append({"goal": f"{cond}: best learner without preview ({l_name}) worst episode >= 95 %", "value": w,
+                    "limit": 95.0, "met": bool(w >= 95.0), "missed_by": max(0.0, 95.0 - w)})
+    if RESIDUAL_LEARNER in policies and experts:
+        conds = policies[RESIDUAL_LEARNER]["conditions"]
+        for cond in conds:
+            for key, what in (("time_in_fov_iqm", "IQM"), ("time_in_fov_worst", "worst episode")):
+                ev, en = _best(policies, experts, cond, key)
+                rv = conds[cond][key]
+                # strictly above an expert below 100 %, equal to one at 100 %
+                ok = rv > ev if ev < 100.0 else rv >= 100.0
+                out.append({"goal": f"{cond}: {RESIDUAL_LEARNER} {what} beats the best expert's ({en})", "value": rv,
+                            "limit": ev, "met": bool(ok), "missed_by": 0.0 if ok else ev - rv})
     for cond in ("noise", "latency"):
         if not experts or not learners or cond not in policies[experts[0]]["conditions"]:
             continue
@@ -234,6 +258,11 @@ def write_study_report(cfg, results: list[dict[str, Any]], outdir: str | os.Path
     _plot_profile(results, summary, plots / "performance_profile.png")
     best = _plot_trajectories(results, summary, plots / "trajectories.png")
     summary["plots"] = ["plots/time_in_fov_ci.png", "plots/performance_profile.png", "plots/trajectories.png"]
+    if summary.get("team_size"):
+        from agents.study.team import plot_team_size
+
+        plot_team_size(summary["team_size"], plots / "team_size.png")
+        summary["plots"].append("plots/team_size.png")
     links = _episode_pages(results, out) if html else []
     summary["episode_pages"] = [{"policy": p, "episode": lab, "file": f} for p, lab, f in links]
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
@@ -281,6 +310,18 @@ def _markdown(s: dict[str, Any], best: str | None, links: list[tuple[str, str, s
         L += ["", "Where a goal is missed, what was tried to meet it (each learner's settings, one change at a "
               "time, with the figures measured) is in the documentation, docs/agents.md, \"Learner settings: "
               "what was tried\"."]
+    team = s.get("team_size") or {}
+    if team:
+        sizes = sorted({int(n) for per_n in team.values() for n in per_n})
+        L += ["", "## Team size", "",
+              "Trained at N = 5, evaluated at each N (paper scenario and the first random targets of the bank, "
+              "nominal): mean time in FOV %, scale error / d_0 in brackets.", "",
+              "| policy | " + " | ".join(f"N = {n}" for n in sizes) + " |", "|---|" + "---|" * len(sizes)]
+        for name, per_n in team.items():
+            cells = [f"{per_n[str(n)]['time_in_fov']:.2f} ({per_n[str(n)]['scale_error']:.3f})" if str(n) in per_n else "-"
+                     for n in sizes]
+            L.append(f"| {name} | " + " | ".join(cells) + " |")
+        L += ["", "![time in FOV against team size](plots/team_size.png)"]
     L += ["", "## Training time", "", "| unit | learn wall (s) | warm start (s) | env fraction |", "|---|---|---|---|"]
     for u, t in s["timing"].items():
         if "learn_wall_s" in t:

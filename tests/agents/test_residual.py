@@ -87,8 +87,8 @@ def test_bad_sections_are_refused_with_their_range():
         residual_settings({"residual": {"expert": "rigid"}})
     with pytest.raises(ValueError, match=r"mixture\[1\].share = -1 is outside"):
         mixture_groups({"mixture": [{"env": {}}, {"share": -1, "env": {}}]}, EnvConfig(), 4)
-    with pytest.raises(ValueError, match="mixture has 3 groups; n_envs = 2"):
-        mixture_groups({"mixture": [{}, {}, {}]}, EnvConfig(), 2)
+    few = mixture_groups({"mixture": [{"share": 1, "env": {}}, {"share": 2, "env": {"latency_steps": 1}}, {}]}, EnvConfig(), 2)
+    assert [(c.latency_steps, n) for c, n in few] == [(0, 1), (1, 1)]  # the largest shares first, the rest left out
 
 
 def test_the_stack_a_config_asks_for():
