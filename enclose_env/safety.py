@@ -21,17 +21,24 @@ than ``rate * h`` (a control barrier function with a linear class-K rate), by so
 
 exactly (:func:`project_box_polygon`: in two dimensions the minimiser is the proposal, its projection
 onto one constraint line or a corner of two, so the nearest feasible of these few points is it).
-When no action in the box meets the constraints (the line of sight turns faster than the robot can
-follow: the target too fast or too close for omega_max), the filter returns the box point that
-violates them least and flags the robot ``infeasible``.
+When no action in the box meets the three (the range barrier can conflict with the FOV when the
+policy drives the robot close to the target), the FOV sides alone are kept; when no action meets
+those either (the line of sight turns faster than the robot can follow: the target too fast or too
+close for omega_max), the policy's own action goes through: no corner of the box is better than
+the policy's own attempt at a target that is being lost. Either way the robot is flagged
+``infeasible``.
 
 Only what the robot knows is used: its own observation row (the measured bearing, range, relative
 heading and target speed, with the noise and latency of the sensing model) and its own constants
 (limits, FOV, camera mounting). The true target state is never read. A robot whose camera does not
 see the target now (``target_visible`` = 0: its observation holds the last measurement, which does
 not move with the robot) is left to its policy: steering on a held bearing would chase a ghost.
-The filter does not predict through latency: it keeps the *measured* bearing inside the margin, so
-under a delay L dt it protects only as far as the target's motion over L dt stays within ``margin``.
+With a measurement delay (``latency_steps`` L) the filter predicts the present from the delayed
+measurement: the target runs on with its measured speed and turn rate, the robot with its own last
+executed actions (which the filter keeps), both as arcs; the prediction is exact for a target whose
+speed and turn rate hold over the delay. Under bearing noise the margin widens by ``noise_sigmas``
+standard deviations of the sensor's bearing noise. Neither makes a guarantee under noise: a noisy
+measurement can say "inside" for a target just outside.
 
 Why a margin: the robots move on arcs over a control period dt, so the first-order prediction of h
 errs by O(dt^2); ``margin`` (rad) absorbs that. ``DEFAULT_RATE`` and ``DEFAULT_MARGIN`` were chosen
@@ -58,10 +65,15 @@ from enclose_env._layout import (
     O_RANGE,
     O_TARGET_COS_HEADING,
     O_TARGET_SIN_HEADING,
+    O_TARGET_AGE,
+    O_TARGET_OMEGA,
+    O_TARGET_OMEGADOT,
     O_TARGET_V,
+    O_TARGET_VDOT,
     O_TARGET_VISIBLE,
 )
 from enclose_env.config import EnvConfig
+from enclose_env.dynamics import arc_step
 from enclose_env.geometry import camera_angles
 from enclose_env.sensing import usable_half_angle_scalar
 from enclose_env.util.compiled import njit_cached
@@ -70,6 +82,8 @@ from enclose_env.util.compiled import njit_cached
 DEFAULT_RATE = 2.0
 #: rad kept free inside the usable half-angle for the discretisation error of one control period
 DEFAULT_MARGIN = math.radians(1.0)
+#: standard deviations of the camera's bearing noise added to the margin
+DEFAULT_NOISE_SIGMAS = 2.0
 #: the largest rate: rate * dt must stay below 1 (above it the discrete barrier overshoots)
 MAX_RATE = 100.0
 
@@ -90,9 +104,14 @@ class FovSafetyFilter:
     """A batched CBF filter for every robot of a team configured by ``cfg`` (an :class:`EnvConfig`).
 
     ``rate`` (1/s, in (0, MAX_RATE], with rate * dt < 1) and ``margin`` (rad, in [0, usable half-angle))
-    tune it (module docstring). Vectorised numpy: no loop over envs or robots."""
+    tune it (module docstring); ``noise_sigmas`` widens the margin by that many standard deviations of
+    the camera's bearing noise (``cfg.bearing_noise_std``, the sensor's specification). With a
+    measurement delay (``cfg.latency_steps``) the filter keeps the robot's last executed actions and
+    predicts the present geometry from the delayed measurement (:meth:`reset` clears that memory for
+    the envs that restart). One compiled loop over every robot of every env."""
 
-    def __init__(self, cfg: EnvConfig, rate: float = DEFAULT_RATE, margin: float = DEFAULT_MARGIN):
+    def __init__(self, cfg: EnvConfig, rate: float = DEFAULT_RATE, margin: float = DEFAULT_MARGIN,
+                 noise_sigmas: float = DEFAULT_NOISE_SIGMAS):
         if not isinstance(cfg, EnvConfig):
             raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
         rate, margin = float(rate), float(margin)
@@ -103,8 +122,17 @@ class FovSafetyFilter:
         if not (math.isfinite(margin) and 0.0 <= margin < smallest):
             raise ValueError(f"safety filter margin = {margin!r} is outside the allowed range [0, {smallest:.4g}) rad "
                              f"(below the smallest FOV half-angle)")
-        self.cfg, self.rate, self.margin = cfg, rate, margin
+        ns = float(noise_sigmas)
+        if not (math.isfinite(ns) and 0.0 <= ns <= 10.0):
+            raise ValueError(f"safety filter noise_sigmas = {noise_sigmas!r} is outside the allowed range [0, 10]")
+        self.cfg, self.rate, self.margin, self.noise_sigmas = cfg, rate, margin, ns
+        #: the margin the filter keeps: ``margin`` plus noise_sigmas bearing-noise standard deviations
+        self.effective_margin = margin + ns * float(cfg.bearing_noise_std)
         self.N = cfg.n_robots
+        #: the executed actions the delayed measurements have not seen yet: (rows, latency_steps, 2),
+        #: newest last; allocated at the first filter call
+        self.history: np.ndarray | None = None
+        self._hist_len = int(cfg.latency_steps)
         self.camera = camera_angles(cfg.angles, cfg.camera_offsets)  # (N,) camera axis from the heading
         self.beta_max = cfg.fov_half_angles  # (N,)
         self.v_max = cfg.max_speeds  # (N,)
@@ -122,10 +150,11 @@ class FovSafetyFilter:
         return self.w_max / (1.0 / r + self._du_dr(r))
 
     def min_range(self, target_speed: float | np.ndarray = 0.0) -> np.ndarray:
-        """(N,) the range (m) the filter keeps each robot beyond: twice the distance robot and target
-        can close in one control period (nearer, one step could carry the robot past the target and
-        flip the bearing), capped at half the robot's formation radius so that it never fights the
-        formation."""
+        """(N,) the range (m) the filter keeps each robot beyond: the larger of twice the distance robot
+        and target can close in one control period (nearer, one step could carry the robot past the
+        target and flip the bearing) and twice the range v_T / omega_max at which the line of sight
+        turns as fast as the robot can (nearer, no turn keeps the target), capped at half the robot's
+        formation radius so that it never fights the formation."""
         return self._r_min(np.asarray(target_speed, dtype=float))
 
     def _du_dr(self, r: np.ndarray) -> np.ndarray:
@@ -143,7 +172,28 @@ class FovSafetyFilter:
                                 np.zeros(self.N)]).astype(np.float64)
 
     def _par(self) -> np.ndarray:
-        return np.array([self.target_radius, self.scale, self.margin, self.rate, self.cfg.dt], dtype=np.float64)
+        from enclose_env.core import TARGET_AGE_SCALE
+
+        return np.array([self.target_radius, self.scale, self.effective_margin, self.rate, self.cfg.dt,
+                         TARGET_AGE_SCALE / self.cfg.dt], dtype=np.float64)
+
+    def reset(self, env_mask=None) -> None:
+        """Forget the executed actions of the envs in ``env_mask`` (B,) bool (all by default): they
+        restart, and their robots' measurement history with them."""
+        if self.history is None:
+            return
+        if env_mask is None:
+            self.history[:] = 0.0
+        else:
+            m = np.repeat(np.asarray(env_mask, dtype=bool), self.N)
+            if m.shape[0] != self.history.shape[0]:
+                raise ValueError(f"env_mask must have {self.history.shape[0] // self.N} entries, got {m.shape[0] // self.N}")
+            self.history[m] = 0.0
+
+    def _history(self, rows: int) -> np.ndarray:
+        if self.history is None or self.history.shape[0] != rows:
+            self.history = np.zeros((rows, max(self._hist_len, 1), 2))
+        return self.history
 
     def _rows(self, obs: np.ndarray) -> np.ndarray:
         o = np.ascontiguousarray(obs.reshape(-1, obs.shape[-1]), dtype=np.float32)
@@ -162,11 +212,12 @@ class FovSafetyFilter:
         G = np.empty((o.shape[0], 3, 2))
         C = np.empty((o.shape[0], 3))
         h = np.empty(o.shape[0])
-        _constraints_all(o, self.N, self._robot_table(), self._par(), G, C, h)
+        _constraints_all(o, self.N, self._robot_table(), self._par(), self._history(o.shape[0]), self._hist_len, G, C, h)
         return G.reshape(lead + (3, 2)), C.reshape(lead + (3,)), h.reshape(lead)
 
     def _r_min(self, v_t: np.ndarray) -> np.ndarray:
-        return np.minimum(2.0 * (self.v_max + np.abs(v_t)) * self.cfg.dt, 0.5 * self.cfg.radii)
+        v = np.abs(v_t)
+        return np.minimum(np.maximum(2.0 * (self.v_max + v) * self.cfg.dt, 2.0 * v / self.w_max), 0.5 * self.cfg.radii)
 
     def filter(self, obs, actions) -> FilterResult:
         """Filter ``actions`` (B * N, 2) or (B, N, 2) proposed on observations (B * N, D) or (B, N, D)
@@ -187,7 +238,8 @@ class FovSafetyFilter:
         active = np.empty(M, dtype=np.bool_)
         infeasible = np.empty(M, dtype=np.bool_)
         h = np.empty(M)
-        _filter_all(rows, a, self.N, self._robot_table(), self._par(), out, active, infeasible, h)
+        _filter_all(rows, a, self.N, self._robot_table(), self._par(), self._history(M), self._hist_len,
+                    out, active, infeasible, h)
         return FilterResult(out.reshape(a_in.shape), active.reshape(lead), infeasible.reshape(lead), h.reshape(lead))
 
 
@@ -211,15 +263,45 @@ def _usable_slope_all(R, r, out):
 
 
 @njit_cached(nogil=True)
-def _constraints_row(o, rc, par, G, C):
-    """Robot row ``o`` (its observation) with constants ``rc`` (camera, beta_max, v_max, omega_max, d_0)
-    and ``par`` (R, observation scale, margin, rate, dt): fills G (3, 2) and C (3,), returns h."""
+def _predict(beta, r, psi, v_t, w_t, a_t, b_t, cam, hist, n, v_max, w_max, dt):
+    """The target's bearing, range and relative heading now, from a measurement ``n`` steps old: in the
+    frame of the robot when it measured, the target runs on with its measured speed and turn rate
+    (v_T, omega_T, changing at their measured rates a_T, b_T) and the robot with its own executed
+    actions (``hist``, newest last), both as arcs (:func:`enclose_env.dynamics.arc_step`)."""
+    if n <= 0:
+        return beta, r, psi
+    alpha = beta + cam
+    xt, yt, pt = r * math.cos(alpha), r * math.sin(alpha), psi
+    xr, yr, pr = 0.0, 0.0, 0.0
+    H = hist.shape[0]
+    for k, j in enumerate(range(H - n, H)):
+        tm = (k + 0.5) * dt  # the step's midpoint
+        xt, yt, pt, _, _ = arc_step(xt, yt, pt, v_t + a_t * tm, w_t + b_t * tm, dt)
+        xr, yr, pr, _, _ = arc_step(xr, yr, pr, hist[j, 0] * v_max, hist[j, 1] * w_max, dt)
+    dx, dy = xt - xr, yt - yr
+    c, s = math.cos(pr), math.sin(pr)
+    fx, fy = c * dx + s * dy, -s * dx + c * dy
+    b = math.atan2(fy, fx) - cam
+    b = (b + math.pi) % (2.0 * math.pi) - math.pi
+    return b, math.hypot(fx, fy), pt - pr
+
+
+@njit_cached(nogil=True)
+def _constraints_row(o, rc, par, hist, hist_len, G, C):
+    """Robot row ``o`` (its observation) with constants ``rc`` (camera, beta_max, v_max, omega_max, d_0),
+    ``par`` (R, observation scale, margin, rate, dt, age scale / dt) and its executed actions ``hist``:
+    fills G (3, 2) and C (3,), returns h."""
     R, scale, margin, rate, dt = par[0], par[1], par[2], par[3], par[4]
     cam, beta_max, v_max, w_max, d0 = rc[0], rc[1], rc[2], rc[3], rc[4]
     beta = float(o[O_BEARING]) * math.pi
     r = max(float(o[O_RANGE]) * scale, 1e-6)
     psi = math.atan2(float(o[O_TARGET_SIN_HEADING]), float(o[O_TARGET_COS_HEADING]))
     v_t = float(o[O_TARGET_V]) * v_max
+    if hist_len > 0:  # a delayed measurement: predict the present from the robot's own actions since
+        n = min(int(round(float(o[O_TARGET_AGE]) * par[5])), hist_len)
+        beta, r, psi = _predict(beta, r, psi, v_t, float(o[O_TARGET_OMEGA]) * w_max, float(o[O_TARGET_VDOT]) * v_max,
+                                float(o[O_TARGET_OMEGADOT]) * w_max, cam, hist, n, v_max, w_max, dt)
+        r = max(r, 1e-6)
     alpha = beta + cam
     gamma = psi - alpha
     du = _usable_slope(R, r)
@@ -230,7 +312,7 @@ def _constraints_row(o, rc, par, G, C):
     bg0, bg1 = v_max * sa / r, -w_max  # beta_dot's gradient and free term
     bf = v_t * math.sin(gamma) / r
     h_up, h_lo = u - beta, u + beta
-    r_min = min(2.0 * (v_max + abs(v_t)) * dt, 0.5 * d0)
+    r_min = min(max(2.0 * (v_max + abs(v_t)) * dt, 2.0 * abs(v_t) / w_max), 0.5 * d0)
     if float(o[O_TARGET_VISIBLE]) > 0.5:
         G[0, 0], G[0, 1] = du * rg0 - bg0, -bg1
         G[1, 0], G[1, 1] = du * rg0 + bg0, bg1
@@ -245,9 +327,9 @@ def _constraints_row(o, rc, par, G, C):
 
 
 @njit_cached(nogil=True)
-def _constraints_all(obs, n_robots, rtab, par, G, C, h):
+def _constraints_all(obs, n_robots, rtab, par, hist, hist_len, G, C, h):
     for m in range(obs.shape[0]):
-        h[m] = _constraints_row(obs[m], rtab[m % n_robots], par, G[m], C[m])
+        h[m] = _constraints_row(obs[m], rtab[m % n_robots], par, hist[m], hist_len, G[m], C[m])
 
 
 @njit_cached(nogil=True)
@@ -283,8 +365,6 @@ def _project_row(a0, a1, G, C, tol, out):
         n[J + k, 1] = 0.0 if k < 2 else (1.0 if k == 2 else -1.0)
         d[J + k] = 1.0
     best, bx0, bx1 = np.inf, 0.0, 0.0
-    # best effort when the polygon is empty: the box point whose worst constraint (as a distance) is largest
-    score, sx0, sx1 = -np.inf, a0, a1
     for p in range(L):
         nn = n[p, 0] * n[p, 0] + n[p, 1] * n[p, 1]
         if nn <= 1e-24:
@@ -306,28 +386,36 @@ def _project_row(a0, a1, G, C, tol, out):
                 dist = (x0 - a0) ** 2 + (x1 - a1) ** 2
                 if dist < best:
                     best, bx0, bx1 = dist, x0, x1
-            elif best == np.inf and abs(x0) <= 1.0 + tol and abs(x1) <= 1.0 + tol:
-                worst = np.inf
-                for j in range(J):
-                    gg = n[j, 0] * n[j, 0] + n[j, 1] * n[j, 1]
-                    if gg > 1e-24:
-                        worst = min(worst, (n[j, 0] * x0 + n[j, 1] * x1 + d[j]) / math.sqrt(gg))
-                if worst > score:
-                    score, sx0, sx1 = worst, x0, x1
     if best < np.inf:
         out[0], out[1] = min(max(bx0, -1.0), 1.0), min(max(bx1, -1.0), 1.0)
         return True, False
-    out[0], out[1] = min(max(sx0, -1.0), 1.0), min(max(sx1, -1.0), 1.0)
+    out[0], out[1] = a0, a1  # an empty polygon: the proposal, unchanged
     return True, True
 
 
 @njit_cached(nogil=True)
-def _filter_all(obs, a, n_robots, rtab, par, out, active, infeasible, h):
+def _filter_row(a0, a1, G, C, out):
+    """Both FOV sides and the range; where no action meets all three, the FOV sides alone (the target
+    in view comes first); where none meets those either, the policy's own action. Returns (active,
+    infeasible): infeasible when not every constraint could be met."""
+    active, infeasible = _project_row(a0, a1, G, C, 1e-9, out)
+    if infeasible:
+        active, fov_infeasible = _project_row(a0, a1, G[:2], C[:2], 1e-9, out)
+        active = active and not fov_infeasible
+    return active, infeasible
+
+
+@njit_cached(nogil=True)
+def _filter_all(obs, a, n_robots, rtab, par, hist, hist_len, out, active, infeasible, h):
     G = np.empty((3, 2))
     C = np.empty(3)
     for m in range(obs.shape[0]):
-        h[m] = _constraints_row(obs[m], rtab[m % n_robots], par, G, C)
-        active[m], infeasible[m] = _project_row(a[m, 0], a[m, 1], G, C, 1e-9, out[m])
+        h[m] = _constraints_row(obs[m], rtab[m % n_robots], par, hist[m], hist_len, G, C)
+        active[m], infeasible[m] = _filter_row(a[m, 0], a[m, 1], G, C, out[m])
+        if hist_len > 0:  # what the robot executes now, for the next predictions
+            for j in range(hist.shape[1] - 1):
+                hist[m, j, 0], hist[m, j, 1] = hist[m, j + 1, 0], hist[m, j + 1, 1]
+            hist[m, -1, 0], hist[m, -1, 1] = out[m, 0], out[m, 1]
 
 
 @njit_cached(nogil=True)
@@ -345,8 +433,7 @@ def project_box_polygon(a: np.ndarray, G: np.ndarray, C: np.ndarray, tol: float 
     edges included), so the nearest feasible of these 1 + L + L (L - 1) / 2 points (L = J + 4) is it;
     the enumeration runs only on rows whose proposal breaks a constraint. Returns (x, active,
     infeasible): rows where ``a`` is feasible come back unchanged (active False); where the polygon is
-    empty, the box point among the candidates whose worst constraint value (scaled to a distance by
-    |G_j|) is largest, and infeasible True."""
+    empty, unchanged too, with infeasible True (and active True)."""
     lead = a.shape[:-1]
     J = G.shape[-2]
     a2 = np.ascontiguousarray(a.reshape(-1, 2), dtype=np.float64)
@@ -381,6 +468,8 @@ class SafetyFilteredPolicy:
     def reset(self, core=None, env_mask=None) -> None:
         if core is not None and (self.safety_filter is None or self.safety_filter.cfg != core.cfg):
             self.safety_filter = FovSafetyFilter(core.cfg, *self._settings)
+        elif self.safety_filter is not None:
+            self.safety_filter.reset(env_mask)  # the restarting envs' executed actions are forgotten
         if callable(getattr(self.inner, "reset", None)):
             self.inner.reset(core, env_mask)
 

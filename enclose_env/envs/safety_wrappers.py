@@ -55,6 +55,7 @@ class SafetyFilterVecEnv(VecEnvWrapper):
         return self.venv.core
 
     def reset(self):
+        self.safety_filter.reset()
         self._obs = self.venv.reset()
         self.last_info = dict(self.venv.last_info)
         return self._obs
@@ -70,6 +71,9 @@ class SafetyFilterVecEnv(VecEnvWrapper):
         obs, rew, dones, infos = self.venv.step_wait()
         self._obs = obs
         res = self.last_filter
+        done_env = np.asarray(dones, dtype=bool).reshape(self.venv.n_envs, self.venv.n_robots)[:, 0]
+        if done_env.any():
+            self.safety_filter.reset(done_env)  # those envs restarted
         flagged = res.active | res.infeasible
         for k in np.flatnonzero(flagged).tolist():
             infos[k] = {**infos[k], "filter_active": bool(res.active[k]), "filter_infeasible": bool(res.infeasible[k])}
@@ -90,6 +94,7 @@ class SafetyFilterParallelEnv(BaseParallelWrapper):
         self.last_filter: FilterResult | None = None
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        self.safety_filter.reset()
         obs, infos = self.env.reset(seed=seed, options=options)
         self._obs = obs
         for ag in self.env.robot_agents:
@@ -130,6 +135,7 @@ class SafetyFilterGymEnv(gymnasium.Wrapper):
         self.last_filter: FilterResult | None = None
 
     def reset(self, **kwargs):
+        self.safety_filter.reset()
         obs, info = self.env.reset(**kwargs)
         self._obs = obs
         return obs, {**info, "filter_active": np.zeros(self._n, bool), "filter_infeasible": np.zeros(self._n, bool)}

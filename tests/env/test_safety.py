@@ -40,7 +40,7 @@ def test_the_closed_form_qp_equals_an_independent_solver():
         best = np.abs(g[k]).sum() + c[k]  # max of g.x + c over the box
         if best < 0:
             assert infeasible[k]
-            assert g[k] @ x[k] + c[k] == pytest.approx(best, abs=1e-9)  # the best it can do
+            assert np.array_equal(x[k], a[k])  # an empty set: the proposal goes through
             continue
         assert not infeasible[k]
         res = minimize(lambda z, k=k: np.sum((z - a[k]) ** 2), a[k], jac=lambda z, k=k: 2 * (z - a[k]),
@@ -95,15 +95,17 @@ def test_the_barrier_rate_is_what_the_simulation_does(target_radius):
 TARGETS = ["paper-ellipse", "figure-eight", "circle", "random", "line"]
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(target=st.sampled_from(TARGETS), seed=st.integers(0, 10_000), radius=st.sampled_from([0.0, 0.5, 1.0]),
-       fov_deg=st.floats(15.0, 60.0), offset_deg=st.floats(-10.0, 10.0))
-def test_random_actions_through_the_filter_never_lose_a_target_in_view(target, seed, radius, fov_deg, offset_deg):
-    """Per step: a robot that sees its target, in a state within the filter's feasibility condition,
-    still has it in its usable FOV after the step, whatever the proposed action (from the poses)."""
+       fov_deg=st.floats(15.0, 60.0), offset_deg=st.floats(-10.0, 10.0), latency=st.sampled_from([0, 3, 5]))
+def test_random_actions_through_the_filter_never_lose_a_target_in_view(target, seed, radius, fov_deg, offset_deg, latency):
+    """Per step: a robot that sees its target (in its measurement, delayed by ``latency`` steps: the
+    filter predicts the present from it), in a state within the filter's feasibility condition, still
+    has it in its usable FOV after the step, whatever the proposed action (checked from the poses)."""
     fov = math.radians(fov_deg)
     offset = math.radians(offset_deg) if abs(offset_deg) < fov_deg / 2 else 0.0
-    cfg = EnvConfig(target=target, horizon=150, target_radius=radius, fov_half_angle=fov, camera_offset=offset)
+    cfg = EnvConfig(target=target, horizon=150, target_radius=radius, fov_half_angle=fov, camera_offset=offset,
+                    latency_steps=latency)
     core = EncloseCore(cfg, 8)
     f = FovSafetyFilter(cfg)
     rng = np.random.default_rng(seed)
@@ -258,3 +260,31 @@ def test_the_polygon_projection_equals_an_independent_solver_with_three_constrai
                 assert np.sum((x[k] - a[k]) ** 2) <= np.sum((res.x - a[k]) ** 2) + 1e-7
                 solved += 1
     assert solved > 20 and infeasible.any()
+
+
+@pytest.mark.parametrize("target", ["circle", "random"])
+def test_through_latency_the_filter_sees_the_present_geometry(target):
+    """With a measurement delay the barrier the filter computes (from the delayed measurement, its own
+    executed actions and the target's measured rates) equals the barrier from the true poses now."""
+    cfg = EnvConfig(target=target, horizon=60, latency_steps=5)
+    core = EncloseCore(cfg, 16)
+    f = FovSafetyFilter(cfg)
+    rng = np.random.default_rng(0)
+    obs, _ = core.reset(seeds=2)
+    worst = 0.0
+    for k in range(40):
+        _, _, h = f.constraint(obs)
+        seen = obs[..., O_TARGET_VISIBLE] > 0.5
+        err = np.abs(h - _true_barrier(core, f.effective_margin))[seen]
+        worst = max(worst, float(err.max(initial=0.0)))
+        obs, *_ = core.step(f.filter(obs, rng.uniform(-1, 1, (16, cfg.n_robots, 2))).actions)
+    assert worst < (1e-5 if target == "circle" else 2e-3), worst
+
+
+def test_the_noise_margin_is_the_sensor_noise_times_sigmas():
+    cfg = EnvConfig(bearing_noise_std=math.radians(2.0))
+    f = FovSafetyFilter(cfg, margin=math.radians(1.0), noise_sigmas=2.0)
+    assert f.effective_margin == pytest.approx(math.radians(5.0))
+    assert FovSafetyFilter(EnvConfig()).effective_margin == pytest.approx(math.radians(1.0))
+    with pytest.raises(ValueError, match=r"noise_sigmas = -1 is outside the allowed range \[0, 10\]"):
+        FovSafetyFilter(cfg, noise_sigmas=-1)
