@@ -47,9 +47,14 @@ def main() -> None:
         f = FovSafetyFilter(cfg)
         rng = np.random.default_rng(0)
         rand = rng.uniform(-1, 1, (B, cfg.n_robots, 2))
+        # every env starts alike (one shared target, no start noise): the expert plans one and its
+        # actions repeat over the batch
+        small = EncloseCore(cfg, 1)
+        o1, _ = small.reset(seeds=0)
         expert = make_analytic_policy("expert:constant-scale", default_fallback="rigid")
-        expert.reset(core, None)
-        good = np.asarray(expert.predict(obs.reshape(B * cfg.n_robots, -1))[0], dtype=np.float64).reshape(B, cfg.n_robots, 2)
+        expert.reset(small, None)
+        one = np.asarray(expert.predict(o1.reshape(cfg.n_robots, -1))[0], dtype=np.float64).reshape(1, cfg.n_robots, 2)
+        good = np.repeat(one, B, axis=0)
         reps = max(1, min(2000, 4096 // B))
         t_step, t_rand, t_good = [], [], []
         f.filter(obs, rand)  # warm
