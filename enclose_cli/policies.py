@@ -26,9 +26,9 @@ def make_policy(spec: str | PolicySpec, trust_pickle: bool = False, default_fall
     if isinstance(spec, str):
         spec = parse_policy_spec(spec)
     if spec.kind == "zoo":
-        from agents.zoo.registry import load_zoo_policy
+        from agents.zoo.registry import zoo_policy
 
-        return load_zoo_policy(spec.name)
+        return zoo_policy(spec.name)
     if spec.kind != "model":
         return make_analytic_policy(spec, default_fallback=default_fallback, **kwargs)
     path = spec.path

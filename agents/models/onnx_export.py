@@ -186,6 +186,12 @@ def export_onnx(model: str | os.PathLike | mf.LoadedPolicy, out: str | os.PathLi
     loaded = model if isinstance(model, mf.LoadedPolicy) else mf.load_policy(model)
     if loaded.description.get("agent", "robots") != "robots":
         raise mf.ModelFileError(f"model = {str(loaded.path)!r} is a policy of the target; export a robots' policy")
+    tcfg = (loaded.description.get("training") or {}).get("config") or {}
+    if tcfg.get("residual"):
+        raise mf.ModelFileError(
+            f"model = {str(loaded.path)!r} is a residual on the expert {tcfg['residual'].get('expert')!r}: its network "
+            "is only the correction to a planner that runs in Python, so one ONNX graph cannot hold the policy; "
+            "export a policy trained without residual")
     actor = DeterministicActor(loaded).eval()
     width = int(np.prod(loaded.description["observation_space"]["shape"]))
     dummy = torch.zeros(1, width, dtype=torch.float32)
@@ -200,6 +206,8 @@ def export_onnx(model: str | os.PathLike | mf.LoadedPolicy, out: str | os.PathLi
     del proto.metadata_props[:]
     for key, value in onnx_metadata(loaded.description, loaded.path).items():
         proto.metadata_props.add(key=key, value=value)
+    if tcfg.get("safety_filter"):  # trained through the filter: the deployment must run it beside the graph
+        proto.metadata_props.add(key="enclose.safety_filter", value=json.dumps(tcfg["safety_filter"]))
     onnx.checker.check_model(proto, full_check=True)
     with atomic_path(out_path, suffix=".onnx") as tmp:
         onnx.save_model(proto, str(tmp))

@@ -100,6 +100,15 @@ def load_zoo_policy(name: str, folder: str | os.PathLike = ZOO_DIR, device: str 
     return mf.load_policy(entry_path(name, folder), device=device)
 
 
+def zoo_policy(name: str, folder: str | os.PathLike = ZOO_DIR, device: str = "cpu"):
+    """Entry ``name`` as the policy it was trained as: :func:`load_zoo_policy`, then expert plus residual
+    and the safety filter where its training config has them (:func:`agents.sb3.residual.wrap_loaded_policy`)."""
+    from agents.sb3.residual import wrap_loaded_policy
+
+    loaded = load_zoo_policy(name, folder, device)
+    return wrap_loaded_policy(loaded, (loaded.description.get("training") or {}).get("config"))
+
+
 def write_entry(model: str | os.PathLike, name: str, card: dict[str, Any], folder: str | os.PathLike = ZOO_DIR) -> Path:
     """Make entry ``name`` from a policy file of ours (a trained run's ``model.safetensors``): the
     policy tensors only (no optimiser state), the description with ``card`` (its

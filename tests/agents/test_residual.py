@@ -122,3 +122,20 @@ def test_a_trained_residual_model_loads_as_expert_plus_residual_through_the_filt
     assert "filter_active" in res.arrays and res.summarize()[0]["time_in_fov_mean"] > 90.0
     with pytest.raises(ValueError, match="a residual PPO starts from its expert"):
         train("ppo", path, 160, tmp_path / "run2", seed=0, warm_start_expert=EXPERT, progress=False)
+
+
+def test_a_residual_model_does_not_export_to_onnx(tmp_path):
+    pytest.importorskip("onnx")
+    from agents.models.format import ModelFileError
+    from agents.models.onnx_export import export_onnx
+    from agents.sb3.train import train
+
+    cfg = {"algo": "ppo", "env": {"target": "random", "horizon": 100}, "n_envs": 2,
+           "policy_kwargs": {"net_arch": {"pi": [8], "vf": [8]}}, "algo_kwargs": {"n_steps": 16, "batch_size": 80, "n_epochs": 1},
+           "residual": {"expert": EXPERT, "scale": 0.3}}
+    path = tmp_path / "res.yml"
+    path.write_text(yaml.safe_dump(cfg))
+    model_path = train("ppo", path, 160, tmp_path / "run", seed=0, progress=False)
+    with pytest.raises(ModelFileError, match="is a residual on the expert 'expert:constant-scale'"):
+        export_onnx(model_path, tmp_path / "p.onnx")
+    assert not (tmp_path / "p.onnx").exists()

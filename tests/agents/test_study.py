@@ -262,6 +262,18 @@ def test_run_trial_is_deterministic_for_an_expert(tmp_path):
     assert a["episodes"] == b["episodes"] and a["paths"] == b["paths"]
 
 
+@pytest.mark.slow
+def test_learner_units_are_deterministic(tmp_path):
+    """The same learner unit twice (training and evaluation, a shielded residual one included) gives
+    the same episodes and team-size rows bit for bit: seeded training on one torch thread."""
+    cfg = _tiny().replace(learners=("ppo-scratch", "ppo-residual-filter"), seeds=1)
+    for spec in (u for u in st.study_units(cfg) if u["kind"] == "learner"):
+        a = st.run_trial(spec, tmp_path / "a" / spec["id"])
+        b = st.run_trial(spec, tmp_path / "b" / spec["id"])
+        assert a["episodes"] == b["episodes"] and a["paths"] == b["paths"], spec["id"]
+        assert a["team_size"] == b["team_size"] and a["team_size"], spec["id"]
+
+
 def test_bad_settings_name_the_parameter():
     with pytest.raises(ValueError, match="seeds = 0"):
         st.StudyConfig(seeds=0)
