@@ -75,6 +75,7 @@ def train(engine, algo, config_path, timesteps, out_dir, seed, warm, dagger, res
         return _train_rllib(algo, config_path, timesteps, out_dir, seed, warm, dagger, resume, threads, no_progress)
     if not no_progress:  # torch and SB3 take seconds to import on a busy machine
         click.echo("train: loading torch and Stable-Baselines3, building the envs and the model ...", err=True)
+    import enclose_env.util.numerics  # noqa: F401  (before torch: its kernel paths, see there)
     import torch
 
     from agents.sb3.train import HYPERPARAMS_DIR
@@ -125,6 +126,7 @@ def _train_benchmarl(algo, config_path, timesteps, out_dir, seed, warm, dagger, 
         require_marl()
     except ImportError as exc:
         raise click.UsageError(str(exc)) from None
+    import enclose_env.util.numerics  # noqa: F401  (before torch: its kernel paths, see there)
     import torch
 
     torch.set_num_threads(threads)
@@ -150,6 +152,7 @@ def _train_rllib(algo, config_path, timesteps, out_dir, seed, warm, dagger, resu
         require_ray()
     except ImportError as exc:
         raise click.UsageError(str(exc)) from None
+    import enclose_env.util.numerics  # noqa: F401  (before torch: its kernel paths, see there)
     import torch
 
     from agents.rllib.train import train_rllib

@@ -1,5 +1,6 @@
 """enclose-env: multi-robot target enclosing under camera field-of-view limits."""
 
+from enclose_env.util import numerics as _numerics  # noqa: F401  (first: torch's kernel paths, see there)
 from enclose_env.config import EnvConfig, RewardWeights
 from enclose_env.core import OBS_DIM, OBS_FIELDS, EncloseCore
 from enclose_env.target import TargetMotion

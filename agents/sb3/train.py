@@ -40,6 +40,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 
+from enclose_env.util.numerics import NUMERICS
 from enclose_env.config import EnvConfig
 
 from agents.sb3.callbacks import (
@@ -386,6 +387,7 @@ def train(
             "resumed_from_steps": start_steps,
             "python": platform.python_version(),
             "torch": torch.__version__,
+            "numerics": dict(NUMERICS),  # the kernel paths pinned at import (enclose_env/util/numerics.py)
             "stable_baselines3": stable_baselines3.__version__,
             "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }

@@ -362,6 +362,9 @@ def _run_trial(spec: dict[str, Any], out: Path) -> dict[str, Any]:
         t2 = time.perf_counter()
         team = team_size_rows(policy, cfg, out, preview_steps=int(spec.get("preview_steps", 0)))
         timing["team_size_wall_s"] = time.perf_counter() - t2
+    from enclose_env.util.numerics import NUMERICS
+
+    timing["numerics"] = dict(NUMERICS)
     timing.update(unit_wall_s=time.perf_counter() - t0, eval_wall_s=time.perf_counter() - t1)
     return {"spec": spec, "episodes": ev["episodes"], "paths": ev["paths"], "kept": ev["kept"], "timing": timing,
             "fallbacks": fallbacks, "team_size": team}
