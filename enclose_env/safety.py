@@ -64,6 +64,8 @@ from enclose_env._layout import (
     O_BEARING,
     O_RANGE,
     O_TARGET_COS_HEADING,
+    O_TARGET_FX,
+    O_TARGET_FY,
     O_TARGET_SIN_HEADING,
     O_TARGET_AGE,
     O_TARGET_OMEGA,
@@ -244,7 +246,7 @@ class FovSafetyFilter:
 
 
 # ---------------------------------------------------------------------------------------- compiled rows
-@njit_cached(nogil=True)
+@njit_cached(nogil=True, inline="always")
 def _usable_slope(R, r):
     """d/dr of :func:`enclose_env.sensing.usable_half_angle_scalar`: R / (r^2 sqrt(1 - (R / r)^2)); 0 for
     R = 0 and inside the target."""
@@ -263,54 +265,59 @@ def _usable_slope_all(R, r, out):
 
 
 @njit_cached(nogil=True)
-def _predict(beta, r, psi, v_t, w_t, a_t, b_t, cam, hist, n, v_max, w_max, dt):
-    """The target's bearing, range and relative heading now, from a measurement ``n`` steps old: in the
-    frame of the robot when it measured, the target runs on with its measured speed and turn rate
-    (v_T, omega_T, changing at their measured rates a_T, b_T) and the robot with its own executed
-    actions (``hist``, newest last), both as arcs (:func:`enclose_env.dynamics.arc_step`)."""
-    if n <= 0:
-        return beta, r, psi
-    alpha = beta + cam
-    xt, yt, pt = r * math.cos(alpha), r * math.sin(alpha), psi
+def _predict(fx, fy, ch, sh, v_t, w_t, a_t, b_t, hist, n, v_max, w_max, dt):
+    """The target's position (fx, fy) and heading (cos, sin) in the robot's frame now, from a measurement
+    ``n`` steps old: in the frame of the robot when it measured, the target runs on with its measured
+    speed and turn rate (v_T, omega_T, changing at their measured rates a_T, b_T) and the robot with
+    its own executed actions (``hist``, newest last), both as arcs (:func:`enclose_env.dynamics.arc_step`)."""
+    xt, yt, pt = fx, fy, math.atan2(sh, ch)
     xr, yr, pr = 0.0, 0.0, 0.0
     H = hist.shape[0]
-    for k, j in enumerate(range(H - n, H)):
+    for k in range(n):
+        j = H - n + k
         tm = (k + 0.5) * dt  # the step's midpoint
         xt, yt, pt, _, _ = arc_step(xt, yt, pt, v_t + a_t * tm, w_t + b_t * tm, dt)
         xr, yr, pr, _, _ = arc_step(xr, yr, pr, hist[j, 0] * v_max, hist[j, 1] * w_max, dt)
     dx, dy = xt - xr, yt - yr
     c, s = math.cos(pr), math.sin(pr)
-    fx, fy = c * dx + s * dy, -s * dx + c * dy
-    b = math.atan2(fy, fx) - cam
-    b = (b + math.pi) % (2.0 * math.pi) - math.pi
-    return b, math.hypot(fx, fy), pt - pr
+    return c * dx + s * dy, -s * dx + c * dy, math.cos(pt - pr), math.sin(pt - pr)
 
 
-@njit_cached(nogil=True)
+@njit_cached(nogil=True, inline="always")
 def _constraints_row(o, rc, par, hist, hist_len, G, C):
     """Robot row ``o`` (its observation) with constants ``rc`` (camera, beta_max, v_max, omega_max, d_0),
     ``par`` (R, observation scale, margin, rate, dt, age scale / dt) and its executed actions ``hist``:
-    fills G (3, 2) and C (3,), returns h."""
+    fills G (3, 2) and C (3,), returns h. Without a delay no transcendental function runs: the
+    target's direction and heading come as cosines and sines in the observation."""
     R, scale, margin, rate, dt = par[0], par[1], par[2], par[3], par[4]
     cam, beta_max, v_max, w_max, d0 = rc[0], rc[1], rc[2], rc[3], rc[4]
     beta = float(o[O_BEARING]) * math.pi
-    r = max(float(o[O_RANGE]) * scale, 1e-6)
-    psi = math.atan2(float(o[O_TARGET_SIN_HEADING]), float(o[O_TARGET_COS_HEADING]))
+    r = float(o[O_RANGE]) * scale
+    fx, fy = float(o[O_TARGET_FX]) * scale, float(o[O_TARGET_FY]) * scale
+    ch, sh = float(o[O_TARGET_COS_HEADING]), float(o[O_TARGET_SIN_HEADING])
     v_t = float(o[O_TARGET_V]) * v_max
     if hist_len > 0:  # a delayed measurement: predict the present from the robot's own actions since
         n = min(int(round(float(o[O_TARGET_AGE]) * par[5])), hist_len)
-        beta, r, psi = _predict(beta, r, psi, v_t, float(o[O_TARGET_OMEGA]) * w_max, float(o[O_TARGET_VDOT]) * v_max,
-                                float(o[O_TARGET_OMEGADOT]) * w_max, cam, hist, n, v_max, w_max, dt)
-        r = max(r, 1e-6)
-    alpha = beta + cam
-    gamma = psi - alpha
+        if n > 0:
+            fx, fy, ch, sh = _predict(fx, fy, ch, sh, v_t, float(o[O_TARGET_OMEGA]) * w_max,
+                                      float(o[O_TARGET_VDOT]) * v_max, float(o[O_TARGET_OMEGADOT]) * w_max,
+                                      hist, n, v_max, w_max, dt)
+            r = math.hypot(fx, fy)
+            beta = math.atan2(fy, fx) - cam
+            beta = (beta + math.pi) % (2.0 * math.pi) - math.pi
+    f = math.hypot(fx, fy)
+    if f > 1e-9:  # the target's direction alpha = beta + camera in the robot frame
+        ca, sa = fx / f, fy / f
+    else:
+        ca, sa = math.cos(beta + cam), math.sin(beta + cam)
+    r = max(r, 1e-6)
+    cg, sg = ch * ca + sh * sa, sh * ca - ch * sa  # gamma = psi - alpha, the heading off the line of sight
     du = _usable_slope(R, r)
     u = usable_half_angle_scalar(beta_max, R, r) - margin
-    ca, sa = math.cos(alpha), math.sin(alpha)
     rg0 = -v_max * ca  # r_dot's gradient (rg0, 0) and free term
-    rf = v_t * math.cos(gamma)
+    rf = v_t * cg
     bg0, bg1 = v_max * sa / r, -w_max  # beta_dot's gradient and free term
-    bf = v_t * math.sin(gamma) / r
+    bf = v_t * sg / r
     h_up, h_lo = u - beta, u + beta
     r_min = min(max(2.0 * (v_max + abs(v_t)) * dt, 2.0 * abs(v_t) / w_max), 0.5 * d0)
     if float(o[O_TARGET_VISIBLE]) > 0.5:
@@ -343,7 +350,7 @@ def _feasible(n, d, L, x0, x1, tol):
 
 
 @njit_cached(nogil=True)
-def _project_row(a0, a1, G, C, tol, out):
+def _project_row(a0, a1, G, C, tol, out, n, d):
     """The projection of (a0, a1) onto {x in [-1, 1]^2 : G_j . x + C_j >= 0} (see
     :func:`project_box_polygon`) into ``out`` (2,); returns (active, infeasible)."""
     J = C.shape[0]
@@ -355,9 +362,7 @@ def _project_row(a0, a1, G, C, tol, out):
     if ok:
         out[0], out[1] = a0, a1
         return False, False
-    L = J + 4
-    n = np.empty((L, 2))
-    d = np.empty(L)
+    L = J + 4  # n (>= L, 2) and d (>= L,): the caller's scratch
     for j in range(J):
         n[j, 0], n[j, 1], d[j] = G[j, 0], G[j, 1], C[j]
     for k in range(4):  # the box: +-x0 + 1 >= 0, +-x1 + 1 >= 0
@@ -394,13 +399,13 @@ def _project_row(a0, a1, G, C, tol, out):
 
 
 @njit_cached(nogil=True)
-def _filter_row(a0, a1, G, C, out):
+def _filter_row(a0, a1, G, C, out, n, d):
     """Both FOV sides and the range; where no action meets all three, the FOV sides alone (the target
     in view comes first); where none meets those either, the policy's own action. Returns (active,
     infeasible): infeasible when not every constraint could be met."""
-    active, infeasible = _project_row(a0, a1, G, C, 1e-9, out)
+    active, infeasible = _project_row(a0, a1, G, C, 1e-9, out, n, d)
     if infeasible:
-        active, fov_infeasible = _project_row(a0, a1, G[:2], C[:2], 1e-9, out)
+        active, fov_infeasible = _project_row(a0, a1, G[:2], C[:2], 1e-9, out, n, d)
         active = active and not fov_infeasible
     return active, infeasible
 
@@ -409,9 +414,17 @@ def _filter_row(a0, a1, G, C, out):
 def _filter_all(obs, a, n_robots, rtab, par, hist, hist_len, out, active, infeasible, h):
     G = np.empty((3, 2))
     C = np.empty(3)
+    n = np.empty((7, 2))
+    d = np.empty(7)
     for m in range(obs.shape[0]):
         h[m] = _constraints_row(obs[m], rtab[m % n_robots], par, hist[m], hist_len, G, C)
-        active[m], infeasible[m] = _filter_row(a[m, 0], a[m, 1], G, C, out[m])
+        a0, a1 = a[m, 0], a[m, 1]
+        if (G[0, 0] * a0 + G[0, 1] * a1 + C[0] >= 0.0 and G[1, 0] * a0 + G[1, 1] * a1 + C[1] >= 0.0
+                and G[2, 0] * a0 + G[2, 1] * a1 + C[2] >= 0.0):  # the common case: nothing to change
+            out[m, 0], out[m, 1] = a0, a1
+            active[m], infeasible[m] = False, False
+        else:
+            active[m], infeasible[m] = _filter_row(a0, a1, G, C, out[m], n, d)
         if hist_len > 0:  # what the robot executes now, for the next predictions
             for j in range(hist.shape[1] - 1):
                 hist[m, j, 0], hist[m, j, 1] = hist[m, j + 1, 0], hist[m, j + 1, 1]
@@ -420,8 +433,10 @@ def _filter_all(obs, a, n_robots, rtab, par, hist, hist_len, out, active, infeas
 
 @njit_cached(nogil=True)
 def _project_all(a, G, C, tol, out, active, infeasible):
+    n = np.empty((G.shape[1] + 4, 2))
+    d = np.empty(G.shape[1] + 4)
     for m in range(a.shape[0]):
-        active[m], infeasible[m] = _project_row(a[m, 0], a[m, 1], G[m], C[m], tol, out[m])
+        active[m], infeasible[m] = _project_row(a[m, 0], a[m, 1], G[m], C[m], tol, out[m], n, d)
 
 
 def project_box_polygon(a: np.ndarray, G: np.ndarray, C: np.ndarray, tol: float = 1e-9):
