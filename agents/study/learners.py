@@ -26,7 +26,14 @@ PREVIEW_EXPERT = "expert:variable-angles"
 def _experts() -> tuple[str, ...]:
     from baselines.strategies import ONLINE, STRATEGIES
 
-    return tuple(f"online:{s}" for s in STRATEGIES if ONLINE[s]) + tuple(f"offline:{s}" for s in STRATEGIES)
+    online = tuple(f"online:{s}" for s in STRATEGIES if ONLINE[s])
+    # the online experts through the FOV safety filter: what the filter alone gives, beside the
+    # residual learner that adds learning to it
+    return online + tuple(f"offline:{s}" for s in STRATEGIES) + tuple(f"{n}{FILTERED}" for n in online)
+
+
+#: the suffix of an expert run through the FOV safety filter (enclose_env.safety)
+FILTERED = "+filter"
 
 
 EXPERTS = _experts()
@@ -59,11 +66,16 @@ class RecurrentPolicy:
 
 def make_study_expert(name: str) -> Any:
     """``online:<strategy>`` (planned from the curvature range) or ``offline:<strategy>`` (planned
-    from the target's future path); infeasible plans fall back to the rigid formation."""
+    from the target's future path); infeasible plans fall back to the rigid formation.
+    ``online:<strategy>+filter``: the same through the FOV safety filter."""
     from baselines.policy_spec import FallbackExpert
 
     if name not in EXPERTS:
         raise ValueError(f"expert = {name!r} is not one of {list(EXPERTS)}")
+    if name.endswith(FILTERED):
+        from enclose_env.safety import SafetyFilteredPolicy
+
+        return SafetyFilteredPolicy(make_study_expert(name[: -len(FILTERED)]))
     mode, _, strategy = name.partition(":")
     return FallbackExpert(strategy, "rigid", offline=mode == "offline")
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from enclose_env.util.atomic import write_text_atomic
 
-from agents.study.learners import LEARNER_SPECS
+from agents.study.learners import FILTERED, LEARNER_SPECS
 from agents.study.stats import iqm_ci, performance_profile
 
 METRICS = ("scale_error", "angle_error_deg", "effort", "collision_steps", "lost_events", "recovery_s")
@@ -87,7 +87,10 @@ def _best(policies, names, cond, key="time_in_fov_iqm"):
 def goals(policies: dict[str, Any], timing: dict[str, Any]) -> list[dict[str, Any]]:
     """Each goal of the study: met or missed, and by how much."""
     out: list[dict[str, Any]] = []
-    experts = [n for n, p in policies.items() if p["kind"] == "expert"]
+    # the experts the goals name: the planner's own (an expert through the safety filter is a row of
+    # its own, compared with the residual learner below)
+    experts = [n for n, p in policies.items() if p["kind"] == "expert" and not n.endswith(FILTERED)]
+    filtered = [n for n, p in policies.items() if p["kind"] == "expert" and n.endswith(FILTERED)]
     learners = [n for n, p in policies.items() if p["kind"] == "learner"]
     if "ppo-preview" in policies:
         c = policies["ppo-preview"]["conditions"]["nominal"]
@@ -122,6 +125,12 @@ def goals(policies: dict[str, Any], timing: dict[str, Any]) -> list[dict[str, An
                 ok = rv > ev if ev < 100.0 else rv >= 100.0
                 out.append({"goal": f"{cond}: {RESIDUAL_LEARNER} {what} beats the best expert's ({en})", "value": rv,
                             "limit": ev, "met": bool(ok), "missed_by": 0.0 if ok else ev - rv})
+        for cond in conds if filtered else ():  # what learning adds to the filter: >= the expert through it
+            for key, what in (("time_in_fov_iqm", "IQM"), ("time_in_fov_worst", "worst episode")):
+                fv, fn = _best(policies, filtered, cond, key)
+                rv = conds[cond][key]
+                out.append({"goal": f"{cond}: {RESIDUAL_LEARNER} {what} >= the best filtered expert's ({fn})",
+                            "value": rv, "limit": fv, "met": bool(rv >= fv), "missed_by": max(0.0, fv - rv)})
     for cond in ("noise", "latency"):
         if not experts or not learners or cond not in policies[experts[0]]["conditions"]:
             continue

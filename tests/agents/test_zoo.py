@@ -24,9 +24,9 @@ def test_every_entry_loads_checked_and_reruns_its_paper_scenario_figures(name):
     card = zoo.check_entry(name)
     assert set(zoo.CARD_KEYS) <= set(card) and card["name"] == name
     assert card["weights_sha256"] == zoo.weights_sha256(zoo.entry_path(name))
-    assert card["training_command"].startswith("enclose train") and card["git_revision"]
+    assert card["training_command"].startswith(("enclose train", "enclose study")) and card["git_revision"]
     want = card["figures"]["paper_scenario"]
-    got = zoo.paper_scenario_figures(zoo.load_zoo_policy(f"zoo:{name}"))
+    got = zoo.paper_scenario_figures(zoo.zoo_policy(f"zoo:{name}"))  # as trained: residual, filter
     # one step of 2000 is 0.05 %; a different CPU's float rounding may move a boundary step or two
     assert got["time_in_fov"] == pytest.approx(want["time_in_fov"], abs=0.11)
     assert got["time_all_in_fov"] == pytest.approx(want["time_all_in_fov"], abs=0.11)
