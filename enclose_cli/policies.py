@@ -16,6 +16,16 @@ from baselines.policy_spec import PolicySpec, make_analytic_policy, parse_policy
 from enclose_cli.errors import CliError
 
 
+def _one_torch_thread() -> None:
+    """A trained policy is a small network called on a few rows per step: one torch thread runs it in
+    microseconds, while two threads on a busy 2-core machine wait on each other for milliseconds per
+    call (measured: a 26 x 128 layer on 5 rows, 5.6 us on one thread, 0.5-12 ms on two at load 3)."""
+    import enclose_env.util.numerics  # noqa: F401  (before torch: its kernel paths)
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def make_policy(spec: str | PolicySpec, trust_pickle: bool = False, default_fallback: str | None = None, **kwargs: Any):
     """Resolve a policy string (grammar: :mod:`baselines.policy_spec`): ``rigid`` and
     ``expert:<strategy>[/<fallback>]`` (:func:`baselines.policy_spec.make_analytic_policy`, keyword
@@ -25,6 +35,8 @@ def make_policy(spec: str | PolicySpec, trust_pickle: bool = False, default_fall
     an SB3 ``.zip`` only with ``trust_pickle``)."""
     if isinstance(spec, str):
         spec = parse_policy_spec(spec)
+    if spec.kind in ("zoo", "model"):
+        _one_torch_thread()
     if spec.kind == "zoo":
         from agents.zoo.registry import zoo_policy
 

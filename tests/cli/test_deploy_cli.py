@@ -114,10 +114,21 @@ def test_zoo_lists_every_entry_with_its_figures_and_works_as_a_policy(tmp_path):
         assert f"zoo:{name}" in res.output and "paper scenario" in res.output
         card = json.loads(_run("zoo", name).output)
         assert card["name"] == name and len(card["weights_sha256"]) == 64
-        assert make_policy(f"zoo:{name}").algorithm in ("ppo", "sac", "mlp")
-    name = sorted(entries())[0]
-    res = _run("export", f"zoo:{name}", "-o", tmp_path / "z.onnx")
-    assert res.exit_code == 0 and (tmp_path / "z.onnx").is_file(), res.output
+        from agents.zoo.registry import load_zoo_policy
+
+        assert callable(make_policy(f"zoo:{name}").predict)
+        assert load_zoo_policy(name).algorithm in ("ppo", "sac", "mlp")
+    from agents.zoo.registry import read_card
+
+    def residual(n):
+        return bool((read_card(n).get("config") or {}).get("residual"))
+
+    for name in sorted(entries()):  # a plain network exports; a residual on a planner is refused in one line
+        res = _run("export", f"zoo:{name}", "-o", tmp_path / f"{name}.onnx")
+        if residual(name):
+            _one_error_line(res, "is a residual on the expert")
+        else:
+            assert res.exit_code == 0 and (tmp_path / f"{name}.onnx").is_file(), res.output
 
 
 def test_zoo_unknown_name_is_one_line():
