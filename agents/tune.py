@@ -2,10 +2,13 @@
 
 Each Tune trial is an ordinary run folder, made by :func:`agents.sb3.train.train` (model in our
 pickle-free format, config.yml, command.json, tb/, timing.json, validation.json), under
-``OUT/runs/<trial id>``, plus ``node.json`` (the Ray node and host the trial ran on). The trial
+``OUT/runs/<run key>`` (:func:`run_key`: the seed and a hash of the trial's settings), plus
+``node.json`` (the Ray node and host each attempt ran on, with Tune's trial id). The trial
 reports its validation records (mean return and time-in-FOV on the fixed validation episodes) to
-Tune. ``OUT`` also holds ``sweep.yml`` (the sweep as given), ``tune/`` (Tune's experiment state, what
-``resume`` restores) and, at the end, ``summary.csv`` and ``summary.md`` (best trial first).
+Tune. ``OUT`` also holds ``sweep.yml`` (the sweep as given), ``tune/`` (Tune's experiment state, which
+this package never reads back: it holds pickles) and, at the end, ``summary.csv`` and ``summary.md``
+(best trial first). ``resume`` runs the same seeded search again: a trial whose run folder is
+finished reports its records without training, one with a checkpoint continues from it.
 
 A sweep file::
 
@@ -199,6 +202,17 @@ def _param_space(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------------- one trial
+def run_key(config: dict[str, Any]) -> str:
+    """The run folder's name for a trial's settings (seed and parameters): ``seed<s>-<12 hex>``, a
+    SHA-256 of the settings as canonical JSON. The sampler is seeded, so a rerun of the same sweep
+    file draws the same settings, and each finds its folder again: that, not Tune's saved state, is
+    what resuming reads."""
+    import hashlib
+
+    canon = json.dumps({k: config[k] for k in sorted(config)}, sort_keys=True, default=float)
+    return f"seed{int(config['seed'])}-{hashlib.sha256(canon.encode()).hexdigest()[:12]}"
+
+
 def _trial(config: dict[str, Any], spec: dict[str, Any], out: str) -> None:
     """Tune's function trainable: one ``enclose train`` run in ``out/runs/<trial id>``."""
     import ray
@@ -210,13 +224,13 @@ def _trial(config: dict[str, Any], spec: dict[str, Any], out: str) -> None:
 
     torch.set_num_threads(max(1, int(spec["cpus_per_trial"])))
     trial_id = tune.get_context().get_trial_id()
-    run = Path(out) / "runs" / trial_id
+    run = Path(out) / "runs" / run_key(config)  # the same folder for the same settings, every invocation
     seed = int(config["seed"])
     params = {k: v for k, v in config.items() if k != "seed"}
     cfg = trial_config(spec, params)
     ctx = ray.get_runtime_context()
     node = {"node_id": ctx.get_node_id(), "host": socket.gethostname(), "pid": os.getpid(), "trial_id": trial_id}
-    cfg_file = Path(out) / "runs" / f".{trial_id}.config.yml"
+    cfg_file = Path(out) / "runs" / f".{run.name}.config.yml"
     write_text_atomic(cfg_file, yaml.safe_dump(cfg, sort_keys=False))
     done = (run / "timing.json").exists() and (run / "model.safetensors").exists()
     if not done:  # a trial interrupted after its first checkpoint continues from it
@@ -307,20 +321,20 @@ def run_sweep(
         trainable = tune.with_resources(
             tune.with_parameters(_trial, spec=spec, out=str(out)), {"cpu": spec["cpus_per_trial"]}
         )
-        if resume and tune.Tuner.can_restore(str(tune_dir)):
-            tuner = tune.Tuner.restore(str(tune_dir), trainable, resume_unfinished=True, resume_errored=True)
-        else:
-            tuner = tune.Tuner(
-                trainable,
-                param_space=_param_space(spec),
-                tune_config=tune.TuneConfig(
-                    num_samples=spec["num_samples"],
-                    search_alg=BasicVariantGenerator(random_state=spec["sample_seed"]),
-                ),
-                run_config=tune.RunConfig(
-                    name="tune", storage_path=str(out), verbose=verbose, failure_config=tune.FailureConfig(max_failures=0)
-                ),
-            )
+        # Resuming never reads Tune's saved state (tuner.pkl and the trials' pickles: loading them runs
+        # code from the file): the same seeded search runs again, and each trial finds its run folder
+        # (run_key) finished, to be reported, or with a checkpoint, to be continued.
+        tuner = tune.Tuner(
+            trainable,
+            param_space=_param_space(spec),
+            tune_config=tune.TuneConfig(
+                num_samples=spec["num_samples"],
+                search_alg=BasicVariantGenerator(random_state=spec["sample_seed"]),
+            ),
+            run_config=tune.RunConfig(
+                name="tune", storage_path=str(out), verbose=verbose, failure_config=tune.FailureConfig(max_failures=0)
+            ),
+        )
         grid = tuner.fit()
         rows = []
         for res in grid:

@@ -5,6 +5,7 @@ import csv
 import importlib.util
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -23,6 +24,16 @@ TINY = ROOT / "benchmarks" / "ray" / "tiny.yml"
 
 
 HAS_RAY = importlib.util.find_spec("ray") is not None
+
+
+class _Touch:
+    """A pickle that, when loaded, creates the file ``path`` (what a hostile tuner.pkl could do)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __reduce__(self):
+        return (Path.touch, (self.path,))
 
 
 def _sweep(tmp_path: Path, **spec) -> Path:
@@ -74,7 +85,13 @@ def test_local_sweep_interrupted_and_resumed(tmp_path):
     finished = {p.parent.name for p in out.glob("runs/*/timing.json")}
     assert finished, proc.stderr.read().decode()[-2000:]
     interrupted = len(finished) < 4
+    # Tune's own state holds pickles: a hostile one in its place must not run on resume
+    marker = tmp_path / "pickle-ran"
+    (out / "tune").mkdir(exist_ok=True)
+    for name in ("tuner.pkl", "trainable.pkl"):
+        (out / "tune" / name).write_bytes(pickle.dumps(_Touch(marker)))
     res = subprocess.run([*cmd, "--resume"], env=env, capture_output=True, text=True, timeout=400)
+    assert not marker.exists(), "resume unpickled Tune's state"
     assert res.returncode == 0, res.stderr[-2000:]
     rows = list(csv.DictReader(open(out / "summary.csv")))
     assert len(rows) == 4 and all(r["status"] == "done" for r in rows)
