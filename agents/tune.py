@@ -260,32 +260,6 @@ def _trial(config: dict[str, Any], spec: dict[str, Any], out: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------- the sweep
-def _start_ray(address: str | None, num_cpus: int, prefix: str = "enclose-ray-") -> str | None:
-    """Join ``address`` or start a private local Ray (temp folder ``<tmp>/<prefix>*``); returns the
-    temp folder of a local Ray."""
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    if not address or address.split(":")[0] in ("127.0.0.1", "localhost"):
-        # Ray on Linux rewrites 127.0.0.1 to the machine's routable address (its
-        # services.resolve_ip_for_localhost) unless this switch, read when ray is imported, is off
-        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    import ray
-
-    if address:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
-        return None
-    tmp = tempfile.mkdtemp(prefix=prefix)  # short: Ray's socket paths must stay < 108 bytes
-    ray.init(
-        address="local",
-        num_cpus=num_cpus,
-        include_dashboard=False,
-        object_store_memory=200 * 1024**2,
-        _node_ip_address="127.0.0.1",
-        _temp_dir=tmp,
-        log_to_driver=False,
-    )
-    return tmp
-
-
 def run_sweep(
     sweep_file: str | os.PathLike,
     out: str | os.PathLike,
@@ -312,12 +286,12 @@ def run_sweep(
     out.mkdir(parents=True, exist_ok=True)
     if not resume:
         write_text_atomic(stored, Path(sweep_file).read_text())
-    tmp = _start_ray(address, num_cpus)
-    import ray
-    from ray import tune
-    from ray.tune.search.basic_variant import BasicVariantGenerator
+    from agents.ray_local import ray_session
 
-    try:
+    with ray_session(address, num_cpus, record_dir=out):
+        from ray import tune
+        from ray.tune.search.basic_variant import BasicVariantGenerator
+
         trainable = tune.with_resources(
             tune.with_parameters(_trial, spec=spec, out=str(out)), {"cpu": spec["cpus_per_trial"]}
         )
@@ -348,12 +322,6 @@ def run_sweep(
                     **({"error": " ".join(str(res.error).split())[:200]} if res.error else {}),
                 }
             )
-    finally:
-        ray.shutdown()
-        if tmp is not None:
-            import shutil
-
-            shutil.rmtree(tmp, ignore_errors=True)
     return summarise(rows, out, spec["metric"])
 
 

@@ -38,7 +38,6 @@ import os
 import platform
 import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -113,32 +112,13 @@ def load_settings(path: str | os.PathLike | None = None, **overrides: Any) -> di
 
 @contextlib.contextmanager
 def ray_session(num_cpus: int = 2) -> Iterator[str | None]:
-    """A private local Ray (127.0.0.1, its own temp folder under /tmp/ray-rllib-*) for the duration,
-    or the Ray already running in this process. Yields the temp folder (None when Ray was running)."""
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    os.environ.setdefault("RAY_AUTH_MODE", "disabled")  # a private single-user Ray bound to 127.0.0.1
-    # Ray on Linux rewrites 127.0.0.1 to the routable address unless this is off (read at import)
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    import ray
+    """A private local Ray (:func:`agents.ray_local.ray_session`: 127.0.0.1, its own temp folder under
+    /tmp/ray-rllib-*, a reaper) for the duration, or the Ray already running in this process. Yields
+    the temp folder (None when Ray was running)."""
+    from agents.ray_local import ray_session as _session
 
-    if ray.is_initialized():
-        yield None
-        return
-    tmp = tempfile.mkdtemp(prefix="ray-rllib-", dir="/tmp")  # short: socket paths must stay < 108 bytes
-    ray.init(
-        address="local",
-        num_cpus=int(num_cpus),
-        include_dashboard=False,
-        object_store_memory=200 * 1024**2,
-        _node_ip_address="127.0.0.1",
-        _temp_dir=tmp,
-        log_to_driver=False,
-    )
-    try:
+    with _session(None, int(num_cpus), prefix="ray-rllib-") as tmp:
         yield tmp
-    finally:
-        ray.shutdown()
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def settings_env(cfg: Mapping[str, Any]) -> EnvConfig:

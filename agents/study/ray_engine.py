@@ -45,11 +45,14 @@ def run_units_on_ray(specs: list[dict[str, Any]], outdir: str | os.PathLike, uni
     Raises RuntimeError naming the units that failed (the others are done and stay done)."""
     from enclose_env.util.progress import progress_bar
 
-    from agents.tune import _start_ray
+    from agents.ray_local import ray_session
 
     out = Path(outdir).resolve()
-    tmp = _start_ray(address, workers, prefix="ray-study-")
-    import ray
+    with ray_session(address, workers, prefix="ray-study-", record_dir=out):
+        return _run_on_ray(specs, out, unit_fn, workers, progress, trial_fn, progress_bar)
+
+
+def _run_on_ray(specs, out, unit_fn, workers, progress, trial_fn, progress_bar) -> list[str]:
     from ray import tune
 
     bar = progress_bar(len(specs), "study (ray)", "unit", enabled=progress)
@@ -77,11 +80,6 @@ def run_units_on_ray(specs: list[dict[str, Any]], outdir: str | os.PathLike, uni
                   for r in grid if r.error]
     finally:
         bar.close()
-        ray.shutdown()
-        if tmp is not None:
-            import shutil
-
-            shutil.rmtree(tmp, ignore_errors=True)
     if failed:
         raise RuntimeError(f"{len(failed)} study unit(s) failed on Ray ({failed[0]}); the others are done:"
                            " rerun the same command to retry the failed ones")
