@@ -33,8 +33,8 @@ from enclose_cli.errors import GuardedCommand, check_writable
               help="Time steps per run of mappo, ippo, rllib-ppo and rllib-mappo (robot slots, as for PPO).")
 @click.option("--learners", default=None, metavar="NAME,...",
               help="Learners to run, comma-separated (default: all: ppo-warm, ppo-scratch, ppo-preview, "
-                   "recurrent-ppo, mappo, ippo, rllib-ppo, rllib-mappo; mappo and ippo need the marl extra, "
-                   "rllib-* the ray extra, and are skipped without it).")
+                   "recurrent-ppo, ppo-residual, ppo-residual-filter, ppo-hard, mappo, ippo, rllib-ppo, rllib-mappo; "
+                   "mappo and ippo need the marl extra, rllib-* the ray extra, and are skipped without it).")
 @click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
               help="local: one unit after another in this process; ray: the units as Ray Tune trials "
                    "(needs the ray extra), --workers at once; same results.")

@@ -83,6 +83,7 @@ from agents.study.learners import (  # noqa: F401  (re-exported: the learners' e
     _train_recurrent,
     make_study_expert,
 )
+from agents.study.team import TEAM_EXPERT, team_size_rows
 
 __all__ = [
     "BANK_ID",
@@ -105,7 +106,7 @@ __all__ = [
 ]
 
 #: the StudyConfig fields that define the bank and its evaluation (an expert unit depends on these only)
-BANK_FIELDS = ("n_random", "horizon", "stress", "conditions")
+BANK_FIELDS = ("n_random", "horizon", "stress", "conditions", "team_sizes", "team_random")
 #: the fields that say how many units there are and their budgets (each unit carries its own)
 _COUNTS = ("seeds", "recurrent_seeds", "marl_seeds", "timesteps", "scratch_timesteps", "recurrent_timesteps", "marl_timesteps",
            "learners", "experts")
@@ -143,6 +144,9 @@ class StudyConfig:
     learners: tuple[str, ...] = LEARNERS
     experts: tuple[str, ...] = EXPERTS
     conditions: tuple[str, ...] = tuple(CONDITIONS)
+    #: the team sizes every learner (trained at N = 5) and the team expert are evaluated at (agents.study.team)
+    team_sizes: tuple[int, ...] = (3, 4, 5, 6, 8, 12)
+    team_random: int = 10  #: random bank targets of the team-size evaluation (with the paper scenario)
 
     def __post_init__(self):
         for name in ("seeds", "recurrent_seeds", "marl_seeds", "marl_timesteps", "horizon", "timesteps", "scratch_timesteps",
@@ -155,6 +159,14 @@ class StudyConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"{name} = {v!r} is outside the allowed range [0, inf)")
+        from enclose_env.config import MAX_ROBOTS
+
+        for n in self.team_sizes:
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_ROBOTS:
+                raise ValueError(f"team_sizes entry {n!r} is outside the allowed range [1, {MAX_ROBOTS}]")
+        if isinstance(self.team_random, bool) or not isinstance(self.team_random, (int, np.integer)) \
+                or not 0 <= self.team_random <= self.n_random:
+            raise ValueError(f"team_random = {self.team_random!r} is outside the allowed range [0, n_random = {self.n_random}]")
         if self.n_random > 10_000:
             raise ValueError(f"n_random = {self.n_random!r} is outside the allowed range [0, 10000]")
         for name, known in (("learners", LEARNERS), ("experts", EXPERTS), ("conditions", tuple(CONDITIONS))):
@@ -167,6 +179,7 @@ class StudyConfig:
         """The small version (<= 10 min on 2 cores): 2 seeds per learner, 5 random targets,
         300-step episodes, a few PPO rollouts per run, short BC / DAgger."""
         return cls(seeds=2, recurrent_seeds=2, marl_seeds=2, marl_timesteps=1280, n_random=5, horizon=300,
+                   team_sizes=(3, 5, 8), team_random=2,
                    timesteps=5120, scratch_timesteps=51_200, recurrent_timesteps=2560,
                    n_envs=4, n_steps=64, batch_size=320, n_epochs=2, train_horizon=300, bc_steps=100,
                    dagger_iterations=1, dagger_steps=50, bc_epochs=5, critic_warmup_rollouts=1)
@@ -184,14 +197,14 @@ class StudyConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        for k in ("learners", "experts", "conditions"):
+        for k in ("learners", "experts", "conditions", "team_sizes"):
             d[k] = list(d[k])
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> StudyConfig:
         d = dict(d)
-        for k in ("learners", "experts", "conditions"):
+        for k in ("learners", "experts", "conditions", "team_sizes"):
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)
@@ -344,9 +357,17 @@ def _run_trial(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     t1 = time.perf_counter()
     ev = evaluate_on_bank(policy, base, cfg, out, episodes_dir=out / "episodes", policy_name=spec["policy"])
     fallbacks = int(getattr(policy, "fallbacks", 0))
+    team = None
+    if cfg.team_sizes and (spec["kind"] == "learner" or spec["policy"] == TEAM_EXPERT):
+        t2 = time.perf_counter()
+        team = team_size_rows(policy, cfg, out, preview_steps=int(spec.get("preview_steps", 0)))
+        timing["team_size_wall_s"] = time.perf_counter() - t2
+    from enclose_env.util.numerics import NUMERICS
+
+    timing["numerics"] = dict(NUMERICS)
     timing.update(unit_wall_s=time.perf_counter() - t0, eval_wall_s=time.perf_counter() - t1)
     return {"spec": spec, "episodes": ev["episodes"], "paths": ev["paths"], "kept": ev["kept"], "timing": timing,
-            "fallbacks": fallbacks}
+            "fallbacks": fallbacks, "team_size": team}
 
 
 # ---------------------------------------------------------------------------------------- runner

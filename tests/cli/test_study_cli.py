@@ -13,3 +13,12 @@ def test_cli_says_what_quick_shrinks_and_refuses_contradictions(tmp_path):
     res = CliRunner().invoke(main, ["study", str(tmp_path / "s"), "--quick", "--budget", "full"])
     assert res.exit_code == 2 and "contradict" in res.output
     assert not (tmp_path / "s").exists()
+
+
+def test_the_learners_help_names_every_learner():
+    from enclose_cli.study import study
+    from agents.study.runner import LEARNERS
+
+    opt = next(p for p in study.params if p.name == "learners")
+    text = opt.help.split("default: all:")[1].split(";")[0]
+    assert [n.strip() for n in text.split(",")] == list(LEARNERS)
