@@ -60,10 +60,11 @@ def _pids_using(folder: str) -> list[int]:
     return found
 
 
-def teardown(folder: str, grace_s: float = 3.0) -> int:
-    """End every process of the Ray session in ``folder`` (SIGTERM, then SIGKILL after ``grace_s``)
-    and remove the folder. Returns how many processes were signalled."""
-    pids = _pids_using(folder)
+def teardown(folder: str, grace_s: float = 3.0, spare: tuple[int, ...] = ()) -> int:
+    """End every process of the Ray instance in ``folder`` (SIGTERM, then SIGKILL after ``grace_s``),
+    except this one and those in ``spare``, and remove the folder. Returns how many processes were
+    signalled."""
+    pids = [p for p in _pids_using(folder) if p not in spare]
     for pid in pids:
         with contextlib.suppress(OSError):
             os.kill(pid, signal.SIGTERM)
@@ -134,7 +135,7 @@ def ray_session(address: str | None = None, num_cpus: int = 2, prefix: str = "en
     if rec_dir is not None:
         _teardown_recorded(rec_dir)
     tmp = tempfile.mkdtemp(prefix=prefix)
-    reaper = subprocess.Popen([sys.executable, "-m", "agents.ray_local", tmp], stdin=subprocess.PIPE,
+    reaper = subprocess.Popen([sys.executable, "-m", "agents.ray_local", tmp, str(os.getpid())], stdin=subprocess.PIPE,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         if rec_dir is not None:
@@ -160,13 +161,14 @@ def ray_session(address: str | None = None, num_cpus: int = 2, prefix: str = "en
             (rec_dir / RECORD).unlink(missing_ok=True)
 
 
-def _reap(folder: str) -> None:
-    """The reaper: wait until the pipe from the driver closes (the driver ended), then tear down."""
+def _reap(folder: str, driver: int) -> None:
+    """The reaper: wait until the pipe from the driver closes (the driver ended, or it is closing its
+    Ray down itself), then tear down what is left, sparing the driver (on a normal exit it still runs)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C to the terminal is the driver's to handle
     with contextlib.suppress(Exception):
         sys.stdin.buffer.read()
-    teardown(folder)
+    teardown(folder, spare=(driver,))
 
 
 if __name__ == "__main__":
-    _reap(sys.argv[1])
+    _reap(sys.argv[1], int(sys.argv[2]))
