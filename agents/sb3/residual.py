@@ -226,7 +226,30 @@ def _check(actions: Any, rows: int) -> np.ndarray:
     return arr
 
 
-class ResidualVecEnv(VecEnvWrapper):
+class _Timed:
+    """What training reads from the wrapped EncloseVecEnv, passed through a wrapper: the env's share of
+    the time (plus the wrapper's own ``_own_time``) and the vector steps, both resettable."""
+
+    _own_time = 0.0
+
+    @property
+    def env_time(self) -> float:
+        return self.venv.env_time + self._own_time
+
+    @env_time.setter
+    def env_time(self, value: float) -> None:
+        self.venv.env_time, self._own_time = value, 0.0
+
+    @property
+    def env_steps(self) -> int:
+        return self.venv.env_steps
+
+    @env_steps.setter
+    def env_steps(self, value: int) -> None:
+        self.venv.env_steps = value
+
+
+class ResidualVecEnv(_Timed, VecEnvWrapper):
     """The learner's action is a residual r in [-1, 1]^2; the env executes
     clip(expert_actions + scale * r, -1, 1) (module docstring). The wrapped VecEnv must carry the
     expert (``expert_actions``)."""
@@ -238,22 +261,6 @@ class ResidualVecEnv(VecEnvWrapper):
         self.scale = float(scale)
         self.n_envs, self.n_robots = venv.n_envs, venv.n_robots
         self.cfg = venv.cfg
-
-    @property
-    def env_time(self) -> float:
-        return self.venv.env_time
-
-    @env_time.setter
-    def env_time(self, value: float) -> None:
-        self.venv.env_time = value
-
-    @property
-    def env_steps(self) -> int:
-        return self.venv.env_steps
-
-    @env_steps.setter
-    def env_steps(self, value: int) -> None:
-        self.venv.env_steps = value
 
     def reset(self):
         return self.venv.reset()
@@ -292,14 +299,13 @@ def build_training_env(cfg: dict[str, Any], env_cfg: EnvConfig, n_envs: int, exp
     return venv
 
 
-class _FilteredGroup(SafetyFilterVecEnv):
+class _FilteredGroup(_Timed, SafetyFilterVecEnv):
     """A SafetyFilterVecEnv that passes on what training reads from an EncloseVecEnv (the expert, the
     env's share of the time, with the filter's own time counted in it)."""
 
     def __init__(self, venv: EncloseVecEnv, rate: float, margin: float):
         super().__init__(venv, rate, margin)
         self.n_envs, self.n_robots, self.cfg = venv.n_envs, venv.n_robots, venv.cfg
-        self._filter_time = 0.0
 
     @property
     def expert(self):
@@ -309,22 +315,6 @@ class _FilteredGroup(SafetyFilterVecEnv):
     def expert_actions(self):
         return self.venv.expert_actions
 
-    @property
-    def env_time(self) -> float:
-        return self.venv.env_time + self._filter_time
-
-    @env_time.setter
-    def env_time(self, value: float) -> None:
-        self.venv.env_time, self._filter_time = value, 0.0
-
-    @property
-    def env_steps(self) -> int:
-        return self.venv.env_steps
-
-    @env_steps.setter
-    def env_steps(self, value: int) -> None:
-        self.venv.env_steps = value
-
     def _check_actions(self, actions):
         return self.venv._check_actions(actions)
 
@@ -333,7 +323,7 @@ class _FilteredGroup(SafetyFilterVecEnv):
 
         t0 = time.perf_counter()
         super().step_async(actions)
-        self._filter_time += time.perf_counter() - t0
+        self._own_time += time.perf_counter() - t0
 
 
 # ---------------------------------------------------------------------------------------- policies
