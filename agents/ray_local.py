@@ -5,7 +5,9 @@ leaves nothing behind, even when the process that started it is killed with SIGK
 engine (:mod:`agents.study.ray_engine`) and RLlib training (:mod:`agents.rllib.train`):
 
 * a local Ray binds to 127.0.0.1 with no dashboard, a 200 MB object store and its own temporary
-  folder (``/tmp/<prefix>*``: short, because Ray's socket paths must stay under 108 bytes);
+  folder: ``record_dir/.ray-*`` (the output folder) when that path is short enough for Ray's socket
+  paths (under 108 bytes: at most :data:`MAX_FOLDER_CHARS` characters for the folder), else
+  ``/tmp/<prefix>*``;
 * Ray's cluster token (``~/.ray/auth_token``, which Ray 2.60 writes readable by every user) is made
   readable by its owner only: whoever holds it can run code in the cluster;
 * a reaper (``python -m agents.ray_local``, its own session) holds the read end of a pipe whose write
@@ -34,6 +36,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 RECORD = "ray-instance.json"
+#: the longest path of Ray's temporary folder: its sockets (folder + about 60 characters) must stay
+#: under the 108 bytes of a Unix socket path
+MAX_FOLDER_CHARS = 44
 
 
 def _pids_using(folder: str) -> list[int]:
@@ -96,7 +101,9 @@ def _teardown_recorded(record_dir: Path) -> None:
     pid, folder = rec.get("driver_pid"), rec.get("temp_dir")
     if isinstance(pid, int) and _alive(pid):
         return  # another live session uses this folder: not ours to end
-    if isinstance(folder, str) and folder.startswith(tempfile.gettempdir()) and Path(folder).exists():
+    inside = isinstance(folder, str) and (folder.startswith(tempfile.gettempdir() + os.sep)
+                                          or Path(folder).parent.resolve() == record_dir.resolve())
+    if inside and Path(folder).exists():
         teardown(folder)
     path.unlink(missing_ok=True)
 
@@ -131,10 +138,14 @@ def ray_session(address: str | None = None, num_cpus: int = 2, prefix: str = "en
         finally:
             ray.shutdown()
         return
-    rec_dir = Path(record_dir) if record_dir is not None else None
+    rec_dir = Path(record_dir).resolve() if record_dir is not None else None
     if rec_dir is not None:
         _teardown_recorded(rec_dir)
-    tmp = tempfile.mkdtemp(prefix=prefix)
+        rec_dir.mkdir(parents=True, exist_ok=True)
+    # Ray's files in the output folder when its path is short enough for Ray's socket paths (under
+    # 108 bytes: the folder's path plus about 60), else in the temporary folder, recorded either way
+    short = rec_dir is not None and len(str(rec_dir)) + len("/.ray-xxxxxxxx") <= MAX_FOLDER_CHARS
+    tmp = tempfile.mkdtemp(prefix=".ray-" if short else prefix, dir=str(rec_dir) if short else None)
     reaper = subprocess.Popen([sys.executable, "-m", "agents.ray_local", tmp, str(os.getpid())], stdin=subprocess.PIPE,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:

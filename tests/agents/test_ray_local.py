@@ -60,11 +60,15 @@ def test_a_live_drivers_session_is_left_alone(tmp_path):
 
 @pytest.mark.ray
 @pytest.mark.skipif(not HAS_RAY, reason="needs the ray extra")
-def test_kill_9_of_the_driver_leaves_no_ray_process_and_no_folder(tmp_path):
+@pytest.mark.parametrize("short", [True, False], ids=["in-the-output-folder", "in-tmp"])
+def test_kill_9_of_the_driver_leaves_no_ray_process_and_no_folder(tmp_path, short):
+    """Ray's files go into the output folder when its path is short enough for Ray's sockets, else
+    into /tmp; either way a SIGKILL of the driver leaves no process and no folder."""
+    out = Path(tempfile.mkdtemp(prefix="o", dir="/tmp")) if short else tmp_path / ("x" * 60)
     code = textwrap.dedent(f"""
         import time
         from agents.ray_local import ray_session
-        with ray_session(None, 1, prefix="enclose-ray-k9-", record_dir={str(tmp_path)!r}) as tmp:
+        with ray_session(None, 1, prefix="enclose-ray-k9-", record_dir={str(out)!r}) as tmp:
             print(tmp, flush=True)
             time.sleep(300)
     """)
@@ -72,6 +76,8 @@ def test_kill_9_of_the_driver_leaves_no_ray_process_and_no_folder(tmp_path):
     try:
         folder = proc.stdout.readline().strip()
         assert folder and Path(folder).is_dir()
+        assert (Path(folder).parent == out.resolve()) == short, folder
+        assert json.loads((out / ray_local.RECORD).read_text())["temp_dir"] == folder
         time.sleep(3)  # Ray's agents are up
         assert ray_local._pids_using(folder), "no Ray process found in the session's folder"
         token = Path.home() / ".ray" / "auth_token"
@@ -87,3 +93,7 @@ def test_kill_9_of_the_driver_leaves_no_ray_process_and_no_folder(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+        if short:
+            import shutil
+
+            shutil.rmtree(out, ignore_errors=True)
