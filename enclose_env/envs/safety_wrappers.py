@@ -29,9 +29,6 @@ from enclose_env.envs.parallel_env import EncloseParallelEnv
 from enclose_env.envs.vec_env import EncloseVecEnv
 from enclose_env.safety import DEFAULT_MARGIN, DEFAULT_RATE, FilterResult, FovSafetyFilter
 
-FLAGS = ("filter_active", "filter_infeasible")
-
-
 def _require(env: Any, cls: type, what: str) -> None:
     if not isinstance(env, cls):
         raise TypeError(f"the safety filter wraps {what} directly (it reads the raw observations), "
