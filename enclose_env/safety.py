@@ -25,8 +25,7 @@ When no action in the box meets the three (the range barrier can conflict with t
 policy drives the robot close to the target), the FOV sides alone are kept; when no action meets
 those either (the line of sight turns faster than the robot can follow: the target too fast or too
 close for omega_max), the policy's own action goes through: no corner of the box is better than
-the policy's own attempt at a target that is being lost. Either way the robot is flagged
-``infeasible``.
+the policy's own attempt at a target that is being lost, and the robot is flagged ``infeasible``.
 
 Only what the robot knows is used: its own observation row (the measured bearing, range, relative
 heading and target speed, with the noise and latency of the sensing model) and its own constants
@@ -141,6 +140,14 @@ class FovSafetyFilter:
         self.w_max = cfg.max_turn_rates  # (N,)
         self.scale = cfg.observation_scale
         self.target_radius = float(cfg.target_radius)
+        from enclose_env.core import TARGET_AGE_SCALE
+
+        # what the compiled rows read, built once: (N, 5) camera, beta_max, v_max, omega_max, d_0, and
+        # the scalars R, observation scale, margin, rate, dt, age scale / dt
+        self._rtab = np.ascontiguousarray(np.column_stack(
+            [self.camera, self.beta_max, self.v_max, self.w_max, cfg.radii]), dtype=np.float64)
+        self._par = np.array([self.target_radius, self.scale, self.effective_margin, self.rate, cfg.dt,
+                              TARGET_AGE_SCALE / cfg.dt], dtype=np.float64)
 
     # ------------------------------------------------------------------ the condition
     def feasible_speed(self, r: float | np.ndarray) -> np.ndarray:
@@ -157,7 +164,11 @@ class FovSafetyFilter:
         target and flip the bearing) and twice the range v_T / omega_max at which the line of sight
         turns as fast as the robot can (nearer, no turn keeps the target), capped at half the robot's
         formation radius so that it never fights the formation."""
-        return self._r_min(np.asarray(target_speed, dtype=float))
+        v, vm, wm, d0 = np.broadcast_arrays(np.asarray(target_speed, dtype=np.float64), self.v_max, self.w_max,
+                                            self.cfg.radii)
+        out = np.empty(v.shape)
+        _range_floor_all(*(np.ascontiguousarray(x).reshape(-1) for x in (vm, v, wm, d0)), self.cfg.dt, out.reshape(-1))
+        return out
 
     def _du_dr(self, r: np.ndarray) -> np.ndarray:
         """d u / d r of the usable half-angle u = beta_max - asin(R / r) (:func:`_usable_slope`)."""
@@ -168,16 +179,6 @@ class FovSafetyFilter:
         return out.reshape(r.shape)
 
     # ------------------------------------------------------------------ the filter
-    def _robot_table(self) -> np.ndarray:
-        """(N, 6) per-robot constants of the compiled rows: camera, beta_max, v_max, omega_max, d_0, unused."""
-        return np.column_stack([self.camera, self.beta_max, self.v_max, self.w_max, self.cfg.radii,
-                                np.zeros(self.N)]).astype(np.float64)
-
-    def _par(self) -> np.ndarray:
-        from enclose_env.core import TARGET_AGE_SCALE
-
-        return np.array([self.target_radius, self.scale, self.effective_margin, self.rate, self.cfg.dt,
-                         TARGET_AGE_SCALE / self.cfg.dt], dtype=np.float64)
 
     def reset(self, env_mask=None) -> None:
         """Forget the executed actions of the envs in ``env_mask`` (B,) bool (all by default): they
@@ -214,12 +215,11 @@ class FovSafetyFilter:
         G = np.empty((o.shape[0], 3, 2))
         C = np.empty((o.shape[0], 3))
         h = np.empty(o.shape[0])
-        _constraints_all(o, self.N, self._robot_table(), self._par(), self._history(o.shape[0]), self._hist_len, G, C, h)
+        # a query: the executed actions are read, never reallocated (a batch of another size sees none)
+        hist = self.history if self.history is not None and self.history.shape[0] == o.shape[0] \
+            else np.zeros((o.shape[0], max(self._hist_len, 1), 2))
+        _constraints_all(o, self.N, self._rtab, self._par, hist, self._hist_len, G, C, h)
         return G.reshape(lead + (3, 2)), C.reshape(lead + (3,)), h.reshape(lead)
-
-    def _r_min(self, v_t: np.ndarray) -> np.ndarray:
-        v = np.abs(v_t)
-        return np.minimum(np.maximum(2.0 * (self.v_max + v) * self.cfg.dt, 2.0 * v / self.w_max), 0.5 * self.cfg.radii)
 
     def filter(self, obs, actions) -> FilterResult:
         """Filter ``actions`` (B * N, 2) or (B, N, 2) proposed on observations (B * N, D) or (B, N, D)
@@ -240,12 +240,25 @@ class FovSafetyFilter:
         active = np.empty(M, dtype=np.bool_)
         infeasible = np.empty(M, dtype=np.bool_)
         h = np.empty(M)
-        _filter_all(rows, a, self.N, self._robot_table(), self._par(), self._history(M), self._hist_len,
+        _filter_all(rows, a, self.N, self._rtab, self._par, self._history(M), self._hist_len,
                     out, active, infeasible, h)
         return FilterResult(out.reshape(a_in.shape), active.reshape(lead), infeasible.reshape(lead), h.reshape(lead))
 
 
 # ---------------------------------------------------------------------------------------- compiled rows
+@njit_cached(nogil=True, inline="always")
+def _range_floor(v_max, v_t, w_max, dt, d0):
+    """:meth:`FovSafetyFilter.min_range` of one robot: max(2 (v_max + |v_T|) dt, 2 |v_T| / omega_max),
+    at most d_0 / 2."""
+    return min(max(2.0 * (v_max + abs(v_t)) * dt, 2.0 * abs(v_t) / w_max), 0.5 * d0)
+
+
+@njit_cached(nogil=True)
+def _range_floor_all(v_max, v_t, w_max, d0, dt, out):
+    for k in range(out.shape[0]):
+        out[k] = _range_floor(v_max[k], v_t[k], w_max[k], dt, d0[k])
+
+
 @njit_cached(nogil=True, inline="always")
 def _usable_slope(R, r):
     """d/dr of :func:`enclose_env.sensing.usable_half_angle_scalar`: R / (r^2 sqrt(1 - (R / r)^2)); 0 for
@@ -319,7 +332,7 @@ def _constraints_row(o, rc, par, hist, hist_len, G, C):
     bg0, bg1 = v_max * sa / r, -w_max  # beta_dot's gradient and free term
     bf = v_t * sg / r
     h_up, h_lo = u - beta, u + beta
-    r_min = min(max(2.0 * (v_max + abs(v_t)) * dt, 2.0 * abs(v_t) / w_max), 0.5 * d0)
+    r_min = _range_floor(v_max, v_t, w_max, dt, d0)
     if float(o[O_TARGET_VISIBLE]) > 0.5:
         G[0, 0], G[0, 1] = du * rg0 - bg0, -bg1
         G[1, 0], G[1, 1] = du * rg0 + bg0, bg1
@@ -402,11 +415,11 @@ def _project_row(a0, a1, G, C, tol, out, n, d):
 def _filter_row(a0, a1, G, C, out, n, d):
     """Both FOV sides and the range; where no action meets all three, the FOV sides alone (the target
     in view comes first); where none meets those either, the policy's own action. Returns (active,
-    infeasible): infeasible when not every constraint could be met."""
+    infeasible): infeasible when no action keeps the target in the FOV (``filter_infeasible``)."""
     active, infeasible = _project_row(a0, a1, G, C, 1e-9, out, n, d)
-    if infeasible:
-        active, fov_infeasible = _project_row(a0, a1, G[:2], C[:2], 1e-9, out, n, d)
-        active = active and not fov_infeasible
+    if infeasible:  # the range floor cannot be kept with the FOV: the FOV alone
+        active, infeasible = _project_row(a0, a1, G[:2], C[:2], 1e-9, out, n, d)
+        active = active and not infeasible
     return active, infeasible
 
 

@@ -175,9 +175,6 @@ class MixtureVecEnv(VecEnv):
     def reset(self):
         return np.concatenate([e.reset() for e in self.envs])
 
-    def _check_actions(self, actions: Any) -> np.ndarray:
-        return self.envs[0]._check_actions(actions) if self.num_envs == self.envs[0].num_envs else _check(actions, self.num_envs)
-
     def step_async(self, actions: np.ndarray) -> None:
         a = _check(actions, self.num_envs)
         for k, e in enumerate(self.envs):
@@ -314,9 +311,6 @@ class _FilteredGroup(_Timed, SafetyFilterVecEnv):
     @property
     def expert_actions(self):
         return self.venv.expert_actions
-
-    def _check_actions(self, actions):
-        return self.venv._check_actions(actions)
 
     def step_async(self, actions):
         import time
